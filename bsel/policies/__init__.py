@@ -1,6 +1,7 @@
 """Zone policies: the actor-critic network, the batched policy bank, the on-disk library and batched PPO."""
 
 from bsel.policies.bank import PolicyBank
+from bsel.policies.library import DEFAULT_LIBRARY_DIR, LibraryError, PolicyLibrary, save_run
 from bsel.policies.network import ZonePolicy
 
-__all__ = ["PolicyBank", "ZonePolicy"]
+__all__ = ["DEFAULT_LIBRARY_DIR", "LibraryError", "PolicyBank", "PolicyLibrary", "ZonePolicy", "save_run"]
