@@ -1,0 +1,177 @@
+"""The versioned schema of the bsel results store (DuckDB).
+
+Only :class:`bsel.store.ResultsStore` executes this SQL. The column tuples below are the single source of
+truth for what a caller may pass: :meth:`~bsel.store.ResultsStore.finish_run` rejects unknown keys and columns
+instead of dropping them silently.
+
+Conventions
+-----------
+- Timestamps of the store's own bookkeeping (``created_at``, ``finished_at``) are UTC, stored as naive
+  ``TIMESTAMP``. Simulation timestamps (``timeseries.timestamp``) are the building's local standard time, the
+  start of the 15-minute step, exactly as in the log format (:mod:`bsel.logs.schema`).
+- Energies are kWh (per run for KPIs and zone results, per step in the time series), temperatures degC,
+  discomfort K*h, floor area m2, ``sim_seconds`` the wall-clock seconds the simulation took.
+- ``timeseries`` has no primary key on purpose: a year of 15-minute steps for 15 zones is half a million rows
+  per run, and an ART index on them would cost memory and insert time for no query we make (reads filter on
+  ``run_id``, which DuckDB's zone maps serve because a run's rows are inserted together).
+
+Migrations
+----------
+:data:`SCHEMA_VERSION` is the version this code writes. ``MIGRATIONS[v]`` is a list of statements that take a
+version-``v`` store to version ``v + 1``; when the store opens an older file it applies every step up to
+:data:`SCHEMA_VERSION` in one transaction, so a file is either fully migrated or untouched. There is nothing
+to migrate yet (version 1 is the first).
+"""
+
+from __future__ import annotations
+
+SCHEMA_VERSION = 1
+
+RUN_STATUSES = ("running", "done", "failed")
+GT_PROTOCOLS = ("one-zone", "all-zones")
+GT_REWARDS = ("heating", "heating+cooling")
+
+#: KPI names accepted by ``finish_run(kpis=...)``, in table order (method.md section 8). All DOUBLE.
+KPI_COLUMNS = (
+    "hvac_electricity_kwh",
+    "gas_kwh",
+    "total_kwh",
+    "hvac_electricity_kwh_m2",
+    "gas_kwh_m2",
+    "total_kwh_m2",
+    "discomfort_kh",
+    "hours_outside_1k",
+    "reheat_kwh",
+    "cooling_kwh",
+    "fan_kwh",
+    "floor_area_m2",
+    "sim_seconds",
+)
+
+#: Columns of a zone-results frame: name -> SQL type. ``zone`` is required, the rest may be absent (NULL).
+ZONE_RESULT_COLUMNS = {
+    "zone": "VARCHAR",
+    "policy_id": "VARCHAR",  # NULL when the zone ran the default controller
+    "reheat_kwh": "DOUBLE",
+    "cooling_kwh": "DOUBLE",  # the zone's air loop, as in reward 3.2
+    "discomfort_kh": "DOUBLE",
+    "hours_outside_1k": "DOUBLE",
+    "mean_action": "DOUBLE",  # mean minimum air-flow fraction while the air loop ran
+}
+ZONE_RESULT_REQUIRED = ("zone",)
+
+#: Columns of a time-series frame: name -> SQL type. ``timestamp`` and ``zone`` are required.
+TIMESERIES_COLUMNS = {
+    "timestamp": "TIMESTAMP",
+    "zone": "VARCHAR",
+    "action": "DOUBLE",
+    "zone_temp_c": "DOUBLE",
+    "reheat_kwh": "DOUBLE",
+    "cooling_kwh": "DOUBLE",  # the zone's air loop
+    "fan_kwh": "DOUBLE",  # the zone's air loop
+    "heating_setpoint_c": "DOUBLE",
+    "cooling_setpoint_c": "DOUBLE",
+    "occupied": "BOOLEAN",
+    "hvac_on": "BOOLEAN",
+}
+TIMESERIES_REQUIRED = ("timestamp", "zone")
+
+#: Columns of a ground-truth frame: name -> SQL type. All but ``run_id`` are required.
+GROUND_TRUTH_COLUMNS = {
+    "building": "VARCHAR",
+    "period_start": "VARCHAR",
+    "days": "INTEGER",
+    "protocol": "VARCHAR",
+    "reward": "VARCHAR",
+    "policy_id": "VARCHAR",
+    "zone": "VARCHAR",
+    "value": "DOUBLE",
+    "run_id": "VARCHAR",
+}
+GROUND_TRUTH_KEY = ("building", "period_start", "days", "protocol", "reward", "policy_id", "zone")
+
+_statuses = ", ".join(f"'{s}'" for s in RUN_STATUSES)
+_protocols = ", ".join(f"'{s}'" for s in GT_PROTOCOLS)
+_rewards = ", ".join(f"'{s}'" for s in GT_REWARDS)
+
+#: Statements that create a version-``SCHEMA_VERSION`` store from an empty file.
+CREATE_STATEMENTS: tuple[str, ...] = (
+    """
+    CREATE TABLE schema_version (
+        version    INTEGER PRIMARY KEY,
+        applied_at TIMESTAMP NOT NULL
+    )
+    """,
+    f"""
+    CREATE TABLE runs (
+        run_id       VARCHAR PRIMARY KEY,
+        kind         VARCHAR NOT NULL,   -- 'validation' | 'ground_truth' | 'rotation' | 'seasonality' | ...
+        building     VARCHAR NOT NULL,
+        label        VARCHAR,
+        controller   VARCHAR NOT NULL,   -- 'default' | 'selected' | 'policy:<id>' | ...
+        config_json  VARCHAR NOT NULL,
+        status       VARCHAR NOT NULL CHECK (status IN ({_statuses})),
+        error        VARCHAR,
+        pid          INTEGER,
+        pid_start    BIGINT,             -- process start (Linux clock ticks since boot): tells a reused pid
+        host         VARCHAR,
+        created_at   TIMESTAMP NOT NULL, -- UTC
+        finished_at  TIMESTAMP,          -- UTC
+        code_version VARCHAR,
+        group_id     VARCHAR             -- ties the default and selected runs of one validation together
+    )
+    """,
+    f"""
+    CREATE TABLE run_kpis (
+        run_id VARCHAR PRIMARY KEY,
+        {", ".join(f"{c} DOUBLE" for c in KPI_COLUMNS)}
+    )
+    """,
+    f"""
+    CREATE TABLE zone_results (
+        run_id VARCHAR NOT NULL,
+        {
+        ", ".join(
+            f'"{c}" {t}' + (" NOT NULL" if c in ZONE_RESULT_REQUIRED else "") for c, t in ZONE_RESULT_COLUMNS.items()
+        )
+    },
+        PRIMARY KEY (run_id, zone)
+    )
+    """,
+    f"""
+    CREATE TABLE timeseries (
+        run_id VARCHAR NOT NULL,
+        {
+        ", ".join(
+            f'"{c}" {t}' + (" NOT NULL" if c in TIMESERIES_REQUIRED else "") for c, t in TIMESERIES_COLUMNS.items()
+        )
+    }
+    )
+    """,
+    f"""
+    CREATE TABLE ground_truth (
+        building     VARCHAR NOT NULL,
+        period_start VARCHAR NOT NULL CHECK (regexp_full_match(period_start, '[0-1][0-9]-[0-3][0-9]')),
+        days         INTEGER NOT NULL CHECK (days > 0),
+        protocol     VARCHAR NOT NULL CHECK (protocol IN ({_protocols})),
+        reward       VARCHAR NOT NULL CHECK (reward IN ({_rewards})),
+        policy_id    VARCHAR NOT NULL,
+        zone         VARCHAR NOT NULL,
+        value        DOUBLE NOT NULL,    -- minus the zone's energy (kWh) over the period, per the reward
+        run_id       VARCHAR,            -- the run that produced it (no foreign key: runs may be deleted)
+        PRIMARY KEY ({", ".join(GROUND_TRUTH_KEY)})
+    )
+    """,
+    """
+    CREATE TABLE selections (
+        selection_id VARCHAR PRIMARY KEY,
+        building     VARCHAR NOT NULL,
+        created_at   TIMESTAMP NOT NULL, -- UTC
+        options_json VARCHAR NOT NULL,
+        result_json  VARCHAR NOT NULL
+    )
+    """,
+)
+
+#: ``MIGRATIONS[v]``: statements taking a version-``v`` store to version ``v + 1``.
+MIGRATIONS: dict[int, tuple[str, ...]] = {}
