@@ -99,9 +99,7 @@ class BuildingModel:
         for z in self.zones:
             if z.name == name:
                 return z
-        raise KeyError(
-            f"zone {name!r} is not a VAV zone of {self.source.name}; zones: {', '.join(self.zone_names)}"
-        )
+        raise KeyError(f"zone {name!r} is not a VAV zone of {self.source.name}; zones: {', '.join(self.zone_names)}")
 
     def copy_epjson(self) -> dict:
         return copy.deepcopy(self.epjson)
@@ -138,9 +136,7 @@ def convert_idf_to_epjson(idf_path: Path, out_dir: Path) -> Path:
     if rc != 0 or not out.exists():
         err = out_dir / "eplusout.err"
         detail = err.read_text(errors="replace")[-2000:] if err.exists() else ""
-        raise ModelError(
-            f"{idf_path.name}: EnergyPlus could not convert this IDF to epJSON (exit {rc}). {detail}"
-        )
+        raise ModelError(f"{idf_path.name}: EnergyPlus could not convert this IDF to epJSON (exit {rc}). {detail}")
     return out
 
 
@@ -182,10 +178,7 @@ def _polygon_area(vertices: np.ndarray) -> float:
 
 def _surface_vertices(obj: dict) -> np.ndarray:
     if "vertices" in obj:
-        pts = [
-            (v["vertex_x_coordinate"], v["vertex_y_coordinate"], v["vertex_z_coordinate"])
-            for v in obj["vertices"]
-        ]
+        pts = [(v["vertex_x_coordinate"], v["vertex_y_coordinate"], v["vertex_z_coordinate"]) for v in obj["vertices"]]
     else:
         pts, i = [], 1
         while f"vertex_{i}_x_coordinate" in obj:
@@ -295,13 +288,10 @@ def discover(source: Path, epjson: dict) -> BuildingModel:
                 loop_by_demand_inlet[str(node).lower()] = loop_name
     people_zones = set()
     zone_lists = {
-        n.lower(): [z["zone_name"] for z in zl.get("zones", [])]
-        for n, zl in epjson.get("ZoneList", {}).items()
+        n.lower(): [z["zone_name"] for z in zl.get("zones", [])] for n, zl in epjson.get("ZoneList", {}).items()
     }
     for people in epjson.get("People", {}).values():
-        target = people.get("zone_or_zonelist_or_space_or_spacelist_name") or people.get(
-            "zone_or_zonelist_name", ""
-        )
+        target = people.get("zone_or_zonelist_or_space_or_spacelist_name") or people.get("zone_or_zonelist_name", "")
         if (
             float(people.get("number_of_people", 1) or 0) == 0
             and people.get("number_of_people_calculation_method") == "People"

@@ -147,9 +147,7 @@ def _add_min_flow_schedules(
                 if sched in epjson.get(stype, {}):
                     break
             else:
-                raise ModelError(
-                    f"{model.source.name}: schedule {sched!r} of terminal {zone.terminal!r} not found"
-                )
+                raise ModelError(f"{model.source.name}: schedule {sched!r} of terminal {zone.terminal!r} not found")
             defaults[zone.name] = sched
             if controllable:
                 constants[name] = {"hourly_value": min(_schedule_min(epjson[stype][sched]), ACTION_LOW)}

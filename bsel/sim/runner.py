@@ -70,6 +70,7 @@ class StepInfo:
     cooling_kwh : ``[Z]`` cooling energy of each zone's air loop in the previous step (kWh).
     hvac_on : ``[Z]`` whether each zone's air loop ran in the previous step.
     last : whether this is the final step of the run.
+    default_action : ``[Z]`` the model's own minimum fraction for this step (what the default controller sets).
     """
 
     step: int
@@ -78,6 +79,7 @@ class StepInfo:
     cooling_kwh: np.ndarray
     hvac_on: np.ndarray
     last: bool
+    default_action: np.ndarray
 
 
 #: A controller maps per-zone states ``[Z, 6]`` (bsel.spaces order) to per-zone minimum fractions ``[Z]`` in
@@ -207,10 +209,7 @@ class SimulationRunner:
         requests = self._requests()
         out_dir = Path(tempfile.mkdtemp(prefix="bsel-eplus-"))
         # -- per-step record arrays [n_steps, Z]
-        rec = {
-            k: np.zeros((n_steps, n_zones))
-            for k in ("temp", "rh", "occ", "hsp", "csp", "frac", "reheat", "action")
-        }
+        rec = {k: np.zeros((n_steps, n_zones)) for k in ("temp", "rh", "occ", "hsp", "csp", "frac", "reheat", "action")}
         loop_cool = np.zeros((n_steps, n_loops))
         loop_fan = np.zeros((n_steps, n_loops))
         env = np.zeros((n_steps, 2))
@@ -260,9 +259,7 @@ class SimulationRunner:
             if meter_handles[0] < 0:
                 bad.append("meter Electricity:HVAC")
             if bad:
-                raise SimulationError(
-                    f"{self.model.source.name}: invalid EnergyPlus handles: " + "; ".join(bad)
-                )
+                raise SimulationError(f"{self.model.source.name}: invalid EnergyPlus handles: " + "; ".join(bad))
             ctx["ready"] = True
 
         def active(st) -> bool:
@@ -289,8 +286,7 @@ class SimulationRunner:
             try:
                 if not active(st) or ctx["step"] < 0:
                     return
-                for i, h in enumerate(handles["reheat"]):
-                    acc_reheat[i] += get_var(st, h)
+                np.add(acc_reheat, [get_var(st, h) for h in handles["reheat"]], out=acc_reheat)
                 for i, h in enumerate(handles["cooling"]):
                     acc_cool[self._cooling_loop[i]] += get_var(st, h)
                 for i, h in enumerate(handles["fan"]):
@@ -298,9 +294,7 @@ class SimulationRunner:
                 acc_meter[0] += get_meter(st, meter_handles[0])
                 if meter_handles[1] >= 0:
                     acc_meter[1] += get_meter(st, meter_handles[1])
-                fr = rec["frac"][ctx["step"]]
-                for i, h in enumerate(handles["frac"]):
-                    fr[i] = get_var(st, h)
+                rec["frac"][ctx["step"]] = [get_var(st, h) for h in handles["frac"]]
             except BaseException as exc:  # noqa: BLE001 - re-raised after the run
                 ctx["error"] = exc
                 api.runtime.stop_simulation(st)
@@ -328,15 +322,11 @@ class SimulationRunner:
                 env[k, 0] = get_var(st, handles["env"][0])
                 env[k, 1] = get_var(st, handles["env"][1])
                 for key in ("temp", "rh", "hsp", "csp"):
-                    row = rec[key][k]
-                    for i, h in enumerate(handles[key]):
-                        row[i] = get_var(st, h)
-                row = rec["occ"][k]
-                for i, h in enumerate(handles["occ"]):
-                    row[i] = get_var(st, h) if h >= 0 else 0.0
+                    rec[key][k] = [get_var(st, h) for h in handles[key]]
+                rec["occ"][k] = [get_var(st, h) if h >= 0 else 0.0 for h in handles["occ"]]
+                for j, h in zip(sched_zones, handles["default_sched"], strict=True):
+                    default_values[j] = get_var(st, h)
                 if actuate_default:
-                    for j, h in zip(sched_zones, handles["default_sched"], strict=True):
-                        default_values[j] = get_var(st, h)
                     rec["action"][k] = default_values
                     for i, h in enumerate(actuator_handles):
                         set_act(st, h, float(default_values[i]))
@@ -350,13 +340,17 @@ class SimulationRunner:
                     states[:, 4] = rec["temp"][k]
                     states[:, 5] = rec["occ"][k] > 0
                     info = StepInfo(
-                        k, stamp, prev_info["reheat"], prev_info["cool"], prev_info["on"], k == n_steps - 1
+                        k,
+                        stamp,
+                        prev_info["reheat"],
+                        prev_info["cool"],
+                        prev_info["on"],
+                        k == n_steps - 1,
+                        default_values.copy(),
                     )
                     actions = controller(states, info)
                     if actions is not None:
-                        actions = np.clip(
-                            np.asarray(actions, dtype=float).reshape(n_zones), ACTION_LOW, ACTION_HIGH
-                        )
+                        actions = np.clip(np.asarray(actions, dtype=float).reshape(n_zones), ACTION_LOW, ACTION_HIGH)
                         rec["action"][k] = actions
                         for i, h in enumerate(actuator_handles):
                             set_act(st, h, float(actions[i]))
@@ -374,17 +368,13 @@ class SimulationRunner:
                     ex.request_variable(state, name, key)
             api.runtime.callback_begin_zone_timestep_after_init_heat_balance(state, on_zone_step)
             api.runtime.callback_end_system_timestep_after_hvac_reporting(state, on_system_step)
-            rc = api.runtime.run_energyplus(
-                state, ["-w", str(self.weather), "-d", str(out_dir), str(patched.path)]
-            )
+            rc = api.runtime.run_energyplus(state, ["-w", str(self.weather), "-d", str(out_dir), str(patched.path)])
             wall = time.perf_counter() - started
             if ctx["error"] is not None:
                 raise ctx["error"]
             severe, warnings = read_err_lines(out_dir / "eplusout.err")
             if rc != 0:
-                raise SimulationError(
-                    f"EnergyPlus failed on {self.model.source.name} (exit code {rc})", severe
-                )
+                raise SimulationError(f"EnergyPlus failed on {self.model.source.name} (exit code {rc})", severe)
             if ctx["step"] != n_steps - 1:
                 raise SimulationError(
                     f"EnergyPlus simulated {ctx['step'] + 1} of {n_steps} steps of {self.model.source.name}",

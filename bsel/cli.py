@@ -1,0 +1,119 @@
+"""The ``bsel`` command line (typer). Each command builds a config and calls the library; no algorithm lives here."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from bsel.buildings import BUILDING_KEYS, DEFAULT_BUILDING, get_building
+
+app = typer.Typer(help="Policy selection for transfer learning in building control.", no_args_is_help=True)
+logs_app = typer.Typer(help="Check and generate BMS logs.", no_args_is_help=True)
+bench_app = typer.Typer(help="Benchmarks printing figures (last line: one JSON object).", no_args_is_help=True)
+app.add_typer(logs_app, name="logs")
+app.add_typer(bench_app, name="bench")
+
+BUILDING_HELP = f"bundled building ({', '.join(BUILDING_KEYS)}) or a model path (.idf/.epJSON) with --weather"
+WEATHER_HELP = "EPW weather file (needed with a model path; overrides a bundled building's weather)"
+
+
+def _fail(message: str) -> None:
+    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(1)
+
+
+def resolve_building(building: str, weather: Path | None):
+    try:
+        return get_building(building, weather)
+    except (KeyError, FileNotFoundError, ValueError) as exc:
+        _fail(str(exc).strip("'\""))
+
+
+@app.command()
+def buildings(as_json: bool = typer.Option(False, "--json", help="print JSON")) -> None:
+    """List the bundled buildings with their zones and air loops."""
+    out = []
+    for key in BUILDING_KEYS:
+        spec = get_building(key)
+        model = spec.load()
+        out.append(
+            {
+                "key": key,
+                "description": spec.description,
+                "model": spec.model_path.name,
+                "weather": spec.weather_path.name,
+                "north_axis_deg": spec.north_axis_deg,
+                **model.summary(),
+            }
+        )
+    if as_json:
+        typer.echo(json.dumps(out, indent=2))
+        return
+    for b in out:
+        typer.secho(f"{b['key']}: {b['description']}", bold=True)
+        typer.echo(f"  model {b['model']}, weather {b['weather']}, rotation {b['north_axis_deg']:g} deg")
+        typer.echo(f"  {b['zones']} VAV zones, {b['floor_area_m2']:.0f} m2, reheat {', '.join(b['reheat'])}")
+        for loop, info in b["air_loops"].items():
+            typer.echo(f"  loop {loop}: {', '.join(info['zones'])}")
+
+
+@logs_app.command("check")
+def logs_check(
+    file: Path = typer.Argument(..., help="log CSV"),
+    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+) -> None:
+    """Validate a log CSV against the format and the building's zones; exit status 1 on errors."""
+    from bsel.logs import check_logs
+
+    spec = resolve_building(building, weather)
+    table, issues = check_logs(file, zones=spec.load().zone_names)
+    if issues:
+        typer.secho(f"{file}: {len(issues)} problem(s)", fg=typer.colors.RED, err=True)
+        for issue in issues[:50]:
+            typer.echo(f"  {issue}", err=True)
+        raise typer.Exit(1)
+    summary = table.summary()
+    typer.echo(json.dumps(summary, indent=2, default=str))
+
+
+@logs_app.command("generate")
+def logs_generate(
+    building: str = typer.Argument(..., help=BUILDING_HELP),
+    start: str = typer.Option("01-01", "--start", help="first day MM-DD"),
+    days: int = typer.Option(14, "--days", help="number of days"),
+    out: Path = typer.Option(..., "--out", help="output CSV"),
+    explore: float = typer.Option(0.0, "--explore", help="band of random perturbation of the default fraction"),
+    seed: int = typer.Option(0, "--seed"),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+) -> None:
+    """Write default-controller logs simulated by EnergyPlus (plus a JSON sidecar with the command)."""
+    from bsel.logs.generate import GenerateConfig, generate_logs
+
+    spec = resolve_building(building, weather)
+    try:
+        config = GenerateConfig(start=start, days=days, explore_band=explore, seed=seed)
+        sidecar = generate_logs(spec, config, out)
+    except ValueError as exc:
+        _fail(str(exc))
+    typer.echo(f"wrote {out} ({sidecar['rows']} rows, {len(sidecar['zones'])} zones) and {out.with_suffix('.json')}")
+
+
+@bench_app.command("control-loop")
+def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; the median is reported")) -> None:
+    """January of B_Denver under a callable controller versus the same run with no callback (ratio)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.control_loop import main
+
+    main(repeats)
+
+
+def main() -> None:  # pragma: no cover - console entry
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()
