@@ -3,5 +3,15 @@
 from bsel.policies.bank import PolicyBank
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, LibraryError, PolicyLibrary, save_run
 from bsel.policies.network import ZonePolicy
+from bsel.policies.ppo import BatchedPPO, PPOConfig
 
-__all__ = ["DEFAULT_LIBRARY_DIR", "LibraryError", "PolicyBank", "PolicyLibrary", "ZonePolicy", "save_run"]
+__all__ = [
+    "DEFAULT_LIBRARY_DIR",
+    "BatchedPPO",
+    "LibraryError",
+    "PPOConfig",
+    "PolicyBank",
+    "PolicyLibrary",
+    "ZonePolicy",
+    "save_run",
+]

@@ -57,9 +57,7 @@ class PolicyBank:
         missing = [k for k in STACKED_KEYS if k not in tensors]
         if missing:
             raise KeyError(f"PolicyBank tensors lack keys {missing}")
-        self.tensors: dict[str, torch.Tensor] = {
-            k: torch.as_tensor(tensors[k]).to(torch.float32) for k in STACKED_KEYS
-        }
+        self.tensors: dict[str, torch.Tensor] = {k: torch.as_tensor(tensors[k]).to(torch.float32) for k in STACKED_KEYS}
         p = self.tensors["log_std"].shape[0]
         if self.tensors["log_std"].dim() == 2:  # tolerate [P, 1]
             self.tensors["log_std"] = self.tensors["log_std"].reshape(p)
@@ -160,15 +158,11 @@ class PolicyBank:
         obs = torch.as_tensor(obs, dtype=torch.float32)
         if obs.dim() == 2:
             if obs.shape[1] != STATE_DIM:
-                raise ValueError(
-                    f"obs must be [N, {STATE_DIM}] or [P, N, {STATE_DIM}], got {tuple(obs.shape)}"
-                )
+                raise ValueError(f"obs must be [N, {STATE_DIM}] or [P, N, {STATE_DIM}], got {tuple(obs.shape)}")
             return obs.unsqueeze(0)
         if obs.dim() == 3 and obs.shape[0] == len(self) and obs.shape[2] == STATE_DIM:
             return obs
-        raise ValueError(
-            f"obs must be [N, {STATE_DIM}] or [{len(self)}, N, {STATE_DIM}], got {tuple(obs.shape)}"
-        )
+        raise ValueError(f"obs must be [N, {STATE_DIM}] or [{len(self)}, N, {STATE_DIM}], got {tuple(obs.shape)}")
 
     def normalize(self, obs) -> torch.Tensor:
         """Normalised observations ``[P, N, 6]`` (each policy's own statistics, clipped to +-10)."""

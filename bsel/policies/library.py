@@ -268,9 +268,7 @@ def save_run(
         _atomic_write(directory / weights_rel, lambda tmp: save_file(tensors, tmp, metadata=meta))
         smeta = {"format": _STATES_FORMAT, "run_id": run_id, "policy_ids": json.dumps(ids)}
         st = {"states": torch.from_numpy(np.ascontiguousarray(states))}
-        _atomic_write(
-            directory / f"states/{run_id}.safetensors", lambda tmp: save_file(st, tmp, metadata=smeta)
-        )
+        _atomic_write(directory / f"states/{run_id}.safetensors", lambda tmp: save_file(st, tmp, metadata=smeta))
         _atomic_write(manifest_path, lambda tmp: manifest.to_csv(tmp, index=False))
 
         info.setdefault("runs", {})[run_id] = {
@@ -341,8 +339,7 @@ class PolicyLibrary:
         info = _read_json(info_path)
         if info.get("format_version") != LIBRARY_FORMAT_VERSION:
             raise LibraryError(
-                f"{info_path}: format_version {info.get('format_version')!r}, "
-                f"this bsel reads {LIBRARY_FORMAT_VERSION}"
+                f"{info_path}: format_version {info.get('format_version')!r}, this bsel reads {LIBRARY_FORMAT_VERSION}"
             )
         manifest_path = directory / "manifest.csv"
         manifest = _read_manifest(manifest_path)
@@ -377,8 +374,7 @@ class PolicyLibrary:
                     )
                 if file_ids is not None and file_ids[k] != pid:
                     raise LibraryError(
-                        f"{manifest_path}: policy {pid!r} points to index {k} of {path}, "
-                        f"which is {file_ids[k]!r}"
+                        f"{manifest_path}: policy {pid!r} points to index {k} of {path}, which is {file_ids[k]!r}"
                     )
                 global_idx[row] = total + k
             offsets[wf] = total
@@ -446,9 +442,7 @@ class PolicyLibrary:
         parts = [self._states_of(i) for i in idx]
         sizes = {p.shape[0] for p in parts}
         if len(sizes) > 1:
-            raise ValueError(
-                f"policies store different numbers of visited states {sorted(sizes)}; ask one by one"
-            )
+            raise ValueError(f"policies store different numbers of visited states {sorted(sizes)}; ask one by one")
         return np.stack(parts) if parts else np.zeros((0, 0, STATE_DIM), np.float32)
 
     def pooled_states(self, n: int, seed: int = 0) -> np.ndarray:

@@ -112,9 +112,7 @@ class ZonePolicy(nn.Module):
     numpy).
     """
 
-    def __init__(
-        self, hidden: int = HIDDEN, log_std_init: float = 0.0, generator: torch.Generator | None = None
-    ):
+    def __init__(self, hidden: int = HIDDEN, log_std_init: float = 0.0, generator: torch.Generator | None = None):
         super().__init__()
         self.actor = nn.Sequential(
             nn.Linear(STATE_DIM, hidden),

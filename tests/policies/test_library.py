@@ -106,9 +106,7 @@ def test_filter_and_summary(library):
     lib = PolicyLibrary.load(library[0])
     np.testing.assert_array_equal(lib.filter(zone="Core_ZN"), [0, 3])
     np.testing.assert_array_equal(lib.filter(zone="Core_ZN", diversity_weight=1.0), [3])
-    np.testing.assert_array_equal(
-        lib.filter(zone=["Core_ZN", "Perimeter_ZN_2"], diversity_weight=0.0), [0, 2]
-    )
+    np.testing.assert_array_equal(lib.filter(zone=["Core_ZN", "Perimeter_ZN_2"], diversity_weight=0.0), [0, 2])
     np.testing.assert_array_equal(lib.filter(final_return=lambda s: s < -11.5), [2, 5])
     with pytest.raises(KeyError, match="no column 'colour'"):
         lib.filter(colour="red")

@@ -16,13 +16,9 @@ def _policy(seed: int, log_std: float = -0.3, scale: float = 30.0) -> ZonePolicy
     pol = ZonePolicy(generator=torch.Generator().manual_seed(seed))
     with torch.no_grad():
         pol.log_std.fill_(log_std)
-        pol.actor[4].weight.mul_(
-            scale
-        )  # leave the near-zero initial output so actions differ between policies
+        pol.actor[4].weight.mul_(scale)  # leave the near-zero initial output so actions differ between policies
         pol.actor[4].bias.fill_(0.1 * seed)
-        pol.set_obs_stats(
-            np.array([5.0, 200.0, 11.5, 40.0, 21.0, 0.5]), np.array([25.0, 4e4, 48.0, 100.0, 4.0, 0.25])
-        )
+        pol.set_obs_stats(np.array([5.0, 200.0, 11.5, 40.0, 21.0, 0.5]), np.array([25.0, 4e4, 48.0, 100.0, 4.0, 0.25]))
     return pol
 
 
@@ -64,9 +60,7 @@ def test_normalisation_clips_like_vecnormalize():
     pol = ZonePolicy()
     pol.set_obs_stats(np.zeros(6), np.ones(6))
     z = pol.normalize(torch.tensor([[100.0, -100.0, 0.5, 0.0, 0.0, 0.0]]))
-    torch.testing.assert_close(
-        z[0, :3], torch.tensor([10.0, -10.0, 0.5 / np.sqrt(1 + 1e-8)], dtype=torch.float32)
-    )
+    torch.testing.assert_close(z[0, :3], torch.tensor([10.0, -10.0, 0.5 / np.sqrt(1 + 1e-8)], dtype=torch.float32))
 
 
 def test_same_generator_seed_same_weights():
@@ -87,9 +81,7 @@ def test_log_prob_is_a_density_on_the_action_interval():
     # against the finite difference of the CDF: P(a <= t) = Phi((logit(t) - mu) / std)
     dist = pol.distribution(obs[:1])
     mu, std = dist.mean.item(), dist.stddev.item()
-    normal = torch.distributions.Normal(
-        torch.tensor(mu, dtype=torch.float64), torch.tensor(std, dtype=torch.float64)
-    )
+    normal = torch.distributions.Normal(torch.tensor(mu, dtype=torch.float64), torch.tensor(std, dtype=torch.float64))
 
     def cdf(t: float) -> float:
         u = (t - ACTION_LOW) / (ACTION_HIGH - ACTION_LOW)
