@@ -14,7 +14,9 @@ app = typer.Typer(help="Policy selection for transfer learning in building contr
 logs_app = typer.Typer(help="Check and generate BMS logs.", no_args_is_help=True)
 bench_app = typer.Typer(help="Benchmarks printing figures (last line: one JSON object).", no_args_is_help=True)
 app.add_typer(logs_app, name="logs")
+library_app = typer.Typer(help="Train, inspect and report on the policy library.", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
+app.add_typer(library_app, name="library")
 
 BUILDING_HELP = f"bundled building ({', '.join(BUILDING_KEYS)}) or a model path (.idf/.epJSON) with --weather"
 WEATHER_HELP = "EPW weather file (needed with a model path; overrides a bundled building's weather)"
@@ -100,6 +102,42 @@ def logs_generate(
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(f"wrote {out} ({sidecar['rows']} rows, {len(sidecar['zones'])} zones) and {out.with_suffix('.json')}")
+
+
+@library_app.command("train")
+def library_train(
+    episodes: int = typer.Option(25, help="training episodes (months) per run"),
+    seeds: int = typer.Option(2, help="number of seeds (0..N-1)"),
+    variants: str = typer.Option("base,blinds,nolunch,both", help="comma-separated environment variants"),
+    weights: str = typer.Option("0,0.1,1,10", help="comma-separated diversity weights"),
+    workers: int = typer.Option(0, help="parallel runs (0: one per core)"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    building: str = typer.Option("A", "--building", "-b", help="source building"),
+    start: str = typer.Option("01-01", help="episode start MM-DD"),
+    days: int = typer.Option(31, help="episode length in days"),
+    log: Path | None = typer.Option(None, help="append per-episode progress lines to this file"),
+) -> None:
+    """Train the diverse library (resumes: runs already in the manifest are skipped)."""
+    import os
+
+    from bsel.policies.train import TrainConfig, train_library
+
+    try:
+        config = TrainConfig(
+            building=building,
+            start=start,
+            days=days,
+            episodes=episodes,
+            variants=tuple(v.strip() for v in variants.split(",") if v.strip()),
+            weights=tuple(float(w) for w in weights.split(",") if w.strip()),
+            seeds=tuple(range(seeds)),
+            workers=workers or max(1, os.cpu_count() or 1),
+            library_dir=str(library_dir),
+        )
+    except ValueError as exc:
+        _fail(str(exc))
+    summaries = train_library(config, log_path=str(log) if log else None)
+    typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
 
 
 @bench_app.command("control-loop")

@@ -1,0 +1,279 @@
+"""Training the diverse policy library (``bsel library train``).
+
+One training *run* = one environment variant x one diversity weight x one seed: the 15 zones of the source building
+advance in one EnergyPlus simulation per episode (a month) and are updated together by :class:`BatchedPPO`.
+Runs with ``w > 0`` are pushed away from the ``w = 0`` policies of the same variant and seed (method.md 2), so the
+``w = 0`` runs are trained first. Each finished run is written atomically to the library; an interrupted training
+resumes with the runs that are not in the manifest yet. Runs go to a process pool, one simulation per core.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary, save_run
+from bsel.policies.ppo import BatchedPPO, PPOConfig
+from bsel.spaces import unsquash
+
+#: Environment variants of the source building (method.md 2): patch options of each.
+VARIANTS: dict[str, dict[str, bool]] = {
+    "base": {},
+    "blinds": {"blinds": True},
+    "nolunch": {"no_lunch_dip": True},
+    "both": {"blinds": True, "no_lunch_dip": True},
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Options of ``bsel library train``.
+
+    Attributes
+    ----------
+    building : source building key (the library is trained on ``A``).
+    start, days : the training episode: ``days`` from ``start`` (MM-DD); one month of January by default.
+    episodes : training episodes per run.
+    variants : environment variants (keys of :data:`VARIANTS`).
+    weights : diversity weights w.
+    seeds : seeds; run seed = seed * 1000 + variant index, identical across weights of a variant.
+    workers : parallel runs (one EnergyPlus simulation per core).
+    library_dir : where the library is written.
+    learning_rate, n_steps, batch_size, n_epochs, gamma, log_std_init : PPO hyperparameters.
+    init_action : the actor's output bias is initialised so that the initial mean action is this fraction (the
+        source building's own minimum, 0.3): training starts near the default controller instead of at 0.55.
+    """
+
+    building: str = "A"
+    start: str = "01-01"
+    days: int = 31
+    episodes: int = 20
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    weights: tuple[float, ...] = (0.0, 0.1, 1.0, 10.0)
+    seeds: tuple[int, ...] = (0, 1)
+    workers: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))
+    library_dir: str = str(DEFAULT_LIBRARY_DIR)
+    learning_rate: float = 1e-3
+    n_steps: int = 1024
+    batch_size: int = 256
+    n_epochs: int = 10
+    gamma: float = 0.99
+    log_std_init: float = -0.5
+    init_action: float = 0.3
+
+    def __post_init__(self):
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown:
+            raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
+        if self.episodes < 1:
+            raise ValueError("episodes must be >= 1")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run of the library grid."""
+
+    variant: str
+    weight: float
+    seed: int
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.variant}_w{self.weight:g}_s{self.seed}"
+
+    @property
+    def reference_id(self) -> str:
+        """The ``w = 0`` run this run is pushed away from."""
+        return RunSpec(self.variant, 0.0, self.seed).run_id
+
+    def ppo_seed(self) -> int:
+        return self.seed * 1000 + list(VARIANTS).index(self.variant)
+
+
+def plan_runs(config: TrainConfig) -> list[RunSpec]:
+    """All runs of the grid, ``w = 0`` runs first."""
+    runs = [RunSpec(v, float(w), int(s)) for w in config.weights for v in config.variants for s in config.seeds]
+    return sorted(runs, key=lambda r: r.weight > 0)
+
+
+def _ppo_config(config: TrainConfig, run: RunSpec) -> PPOConfig:
+    return PPOConfig(
+        learning_rate=config.learning_rate,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        log_std_init=config.log_std_init,
+        diversity_weight=run.weight,
+        seed=run.ppo_seed(),
+    )
+
+
+class TrainingController:
+    """Drives :class:`BatchedPPO` from the runner: reward of step k (minus zone reheat, kWh) arrives at step k+1."""
+
+    def __init__(self, agent: BatchedPPO):
+        self.agent = agent
+
+    def __call__(self, states: np.ndarray, info) -> np.ndarray:
+        if info.step > 0:
+            self.agent.observe(-info.reheat_kwh, done=False)
+        return self.agent.act(states)
+
+    def finish(self, records: pd.DataFrame, zones: Sequence[str]) -> None:
+        """Deliver the last step's reward (read from the run's records) and end the episode."""
+        last = records[records["timestamp"] == records["timestamp"].max()].set_index("zone")
+        self.agent.observe(-last.loc[list(zones), "reheat_kwh"].to_numpy(), done=True)
+
+
+def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) -> dict:
+    """Train one run and save it to the library; returns a summary. Runs in a worker process."""
+    import torch
+
+    from bsel.buildings import get_building
+    from bsel.provenance import code_version, command_line
+    from bsel.sim import PatchOptions, build_runner
+
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    spec = get_building(config.building)
+    options = PatchOptions(start=config.start, days=config.days, **VARIANTS[run.variant])
+    runner = build_runner(spec, options)
+    zones = runner.zones
+    agent = BatchedPPO(len(zones), _ppo_config(config, run), zone_names=zones)
+    with torch.no_grad():
+        agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
+    agent._refresh_inference()
+    if run.weight > 0:
+        library = PolicyLibrary.load(config.library_dir)
+        ref_idx = library.filter(run_id=run.reference_id)
+        if len(ref_idx) == 0:
+            raise RuntimeError(f"run {run.run_id}: reference run {run.reference_id} is not in the library")
+        manifest = library.manifest.iloc[ref_idx]
+        by_zone = dict(zip(manifest["zone"], ref_idx, strict=True))
+        agent.set_diversity_references([library.bank.subset([by_zone[z]]) for z in zones])
+    controller = TrainingController(agent)
+    curve_rows = []
+    log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed below
+    try:
+        for episode in range(1, config.episodes + 1):
+            t0 = time.perf_counter()
+            result = runner.run(controller)
+            controller.finish(result.records, zones)
+            returns = agent.episode_returns[-1]
+            last = agent.history[-1] if agent.history else {}
+            for zone, ret in zip(zones, returns, strict=True):
+                curve_rows.append({"run_id": run.run_id, "episode": episode, "zone": zone, "return": float(ret)})
+            if log:
+                log.write(
+                    f"{run.run_id} episode {episode}/{config.episodes}: mean return {returns.mean():.2f} kWh-, "
+                    f"diversity {np.nanmean(last.get('diversity', [np.nan])):.3g}, "
+                    f"HVAC {result.kpis.hvac_electricity_kwh:.0f} kWh, {time.perf_counter() - t0:.1f} s\n"
+                )
+                log.flush()
+        # deterministic evaluation of the trained policies and of the default controller, same variant
+        policies = agent.export_policies()
+        evaluation = runner.run(lambda s, i: agent.predict(s, deterministic=True))
+        default = runner.run(None)
+    finally:
+        if log:
+            log.close()
+    zk = evaluation.zone_kpis.set_index("zone")
+    dk = default.zone_kpis.set_index("zone")
+    final = agent.episode_returns[-1]
+    rows = [
+        {
+            "zone": zone,
+            "variant": run.variant,
+            "diversity_weight": run.weight,
+            "seed": run.seed,
+            "episodes": config.episodes,
+            "final_return": float(final[i]),
+            "source_hvac_kwh": evaluation.kpis.hvac_electricity_kwh,
+            "source_discomfort_kh": float(zk.loc[zone, "discomfort_kh"]),
+            "default_hvac_kwh": default.kpis.hvac_electricity_kwh,
+            "default_discomfort_kh": float(dk.loc[zone, "discomfort_kh"]),
+            "source_zone_reheat_kwh": float(zk.loc[zone, "reheat_kwh"]),
+            "default_zone_reheat_kwh": float(dk.loc[zone, "reheat_kwh"]),
+            "source_gas_kwh": evaluation.kpis.gas_kwh,
+            "default_gas_kwh": default.kpis.gas_kwh,
+            "source_mean_discomfort_kh": evaluation.kpis.discomfort_kh,
+            "default_mean_discomfort_kh": default.kpis.discomfort_kh,
+        }
+        for i, zone in enumerate(zones)
+    ]
+    library_dir = Path(config.library_dir)
+    save_run(
+        library_dir,
+        run.run_id,
+        policies,
+        rows,
+        agent.visited_states(),
+        command=command_line(),
+        git_commit=code_version(),
+        config={"train": dataclasses.asdict(config), "ppo": agent.config_dict(), "run": dataclasses.asdict(run)},
+    )
+    curves_dir = library_dir / "curves"
+    curves_dir.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(curve_rows).to_csv(curves_dir / f"{run.run_id}.csv", index=False)
+    history = [{k: v for k, v in h.items()} for h in agent.history]
+    (curves_dir / f"{run.run_id}.updates.json").write_text(json.dumps(history, default=float))
+    return {
+        "run_id": run.run_id,
+        "seconds": time.perf_counter() - started,
+        "hvac_kwh": evaluation.kpis.hvac_electricity_kwh,
+        "default_hvac_kwh": default.kpis.hvac_electricity_kwh,
+    }
+
+
+def _train_run_star(args):
+    return train_run(*args)
+
+
+def finished_runs(library_dir: str | Path) -> set[str]:
+    manifest = Path(library_dir) / "manifest.csv"
+    if not manifest.exists():
+        return set()
+    return set(pd.read_csv(manifest, usecols=["run_id"])["run_id"].astype(str))
+
+
+def train_library(config: TrainConfig, *, log_path: str | None = None, show_progress: bool = True) -> list[dict]:
+    """Train every run of the grid that is not in the library yet (w = 0 runs first); returns run summaries."""
+    from tqdm import tqdm
+
+    runs = plan_runs(config)
+    done = finished_runs(config.library_dir)
+    todo = [r for r in runs if r.run_id not in done]
+    summaries: list[dict] = []
+    bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc="library runs", disable=not show_progress)
+    ctx = mp.get_context("spawn")
+    for phase in (
+        [r for r in todo if r.weight == 0],
+        [r for r in todo if r.weight > 0],
+    ):
+        if not phase:
+            continue
+        workers = max(1, min(config.workers, len(phase)))
+        if workers == 1:
+            results = (train_run(config, r, log_path) for r in phase)
+            for summary in results:
+                summaries.append(summary)
+                bar.update(1)
+                bar.set_postfix_str(summary["run_id"])
+            continue
+        with ctx.Pool(workers, maxtasksperchild=1) as pool:
+            for summary in pool.imap_unordered(_train_run_star, [(config, r, log_path) for r in phase]):
+                summaries.append(summary)
+                bar.update(1)
+                bar.set_postfix_str(summary["run_id"])
+    bar.close()
+    return summaries
