@@ -98,7 +98,12 @@ def logs_generate(
     spec = resolve_building(building, weather)
     try:
         config = GenerateConfig(start=start, days=days, explore_band=explore, seed=seed)
-        sidecar = generate_logs(spec, config, out)
+        command = f"bsel logs generate {building} --start {start} --days {days} --out {out}"
+        if weather:
+            command += f" --weather {weather}"
+        if explore:
+            command += f" --explore {explore:g} --seed {seed}"
+        sidecar = generate_logs(spec, config, out, command=command)
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(f"wrote {out} ({sidecar['rows']} rows, {len(sidecar['zones'])} zones) and {out.with_suffix('.json')}")
@@ -138,6 +143,46 @@ def library_train(
         _fail(str(exc))
     summaries = train_library(config, log_path=str(log) if log else None)
     typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
+
+
+@library_app.command("info")
+def library_info(
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    as_json: bool = typer.Option(False, "--json", help="print JSON"),
+) -> None:
+    """Summarise the policy library (policies per zone, variants, weights, seeds, provenance)."""
+    from bsel.policies import PolicyLibrary
+    from bsel.policies.library import LibraryError
+
+    try:
+        library = PolicyLibrary.load(library_dir)
+    except LibraryError as exc:
+        _fail(str(exc))
+    summary = library.summary()
+    runs = library.info.get("runs", {})
+    summary["commands"] = sorted({str(r.get("command")) for r in runs.values()})
+    summary["code_versions"] = sorted({str(r.get("git_commit")) for r in runs.values()})
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2, default=str))
+        return
+    typer.echo(f"{library_dir}: {summary['n_policies']} policies in {summary['n_runs']} runs")
+    typer.echo(f"  zones ({len(summary['zones'])}): {', '.join(summary['zones'])}")
+    typer.echo(f"  variants: {', '.join(summary['variants'])}")
+    typer.echo(f"  diversity weights: {', '.join(f'{w:g}' for w in summary['diversity_weights'])}")
+    typer.echo(f"  seeds: {', '.join(str(s) for s in summary['seeds'])}")
+    for command in summary["commands"]:
+        typer.echo(f"  made by: {command}")
+
+
+@library_app.command("report")
+def library_report(
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+) -> None:
+    """Write REPORT.md (learning curves, energy vs the default controller, behaviour spread vs w) with plots."""
+    from bsel.policies.report import write_report
+
+    out = write_report(library_dir)
+    typer.echo(f"wrote {out}")
 
 
 @bench_app.command("control-loop")

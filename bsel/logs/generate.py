@@ -59,9 +59,10 @@ def records_to_log_frame(records: pd.DataFrame) -> pd.DataFrame:
     return frame
 
 
-def generate_logs(spec, config: GenerateConfig, out: str | Path, *, progress=None) -> dict:
+def generate_logs(spec, config: GenerateConfig, out: str | Path, *, command: str | None = None, progress=None) -> dict:
     """Simulate ``spec`` (a :class:`bsel.buildings.BuildingSpec`) and write logs to ``out`` plus a JSON sidecar.
 
+    ``command`` is the command line recorded in the sidecar (default: this process's argv).
     Returns the sidecar's content (command, code version, building, period, rows, KPIs).
     """
     out = Path(out)
@@ -75,6 +76,7 @@ def generate_logs(spec, config: GenerateConfig, out: str | Path, *, progress=Non
     tmp.replace(out)
     sidecar = {
         **stamp(),
+        **({"command": command} if command else {}),
         "building": spec.key,
         "model": spec.model_path.name,
         "weather": spec.weather_path.name,

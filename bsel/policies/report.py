@@ -1,0 +1,191 @@
+"""``bsel library report``: ``policy_library/REPORT.md`` with plots, computed from the shipped library.
+
+It shows (issue 3): that the learning curves flatten; that the ``w = 0`` policies use less HVAC electricity than
+the default controller on the source building in January (with gas and discomfort beside it, since a lower minimum
+flow trades electric reheat against AHU gas heating); and that the spread of policy behaviour (deterministic
+actions at the clustering states) grows with the diversity weight w.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bsel.markdown import markdown_table
+from bsel.policies.library import PolicyLibrary
+
+
+def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0) -> pd.DataFrame:
+    """Per (zone, w): the spread of deterministic actions at ``n_states`` pooled visited states.
+
+    Columns: ``zone, diversity_weight, n_policies, spread`` (mean over states of the standard deviation of the
+    action across that zone's policies with that w) and ``distance_to_w0`` (mean |a - a_ref| to the w = 0
+    policy of the same zone, variant and seed).
+    """
+    import torch
+
+    states = torch.as_tensor(library.pooled_states(n_states, seed=seed), dtype=torch.float32)
+    with torch.no_grad():
+        actions = library.bank.deterministic_action(states).numpy()  # [P, n]
+    m = library.manifest.reset_index(drop=True)
+    ref_index = {
+        (r.zone, r.variant, r.seed): i for i, r in m.iterrows() if float(r.diversity_weight) == 0.0
+    }
+    rows = []
+    for (zone, w), group in m.groupby(["zone", "diversity_weight"]):
+        idx = group.index.to_numpy()
+        spread = float(actions[idx].std(axis=0).mean()) if len(idx) > 1 else float("nan")
+        dists = [
+            np.abs(actions[i] - actions[ref_index[(zone, m.loc[i, "variant"], m.loc[i, "seed"])]]).mean()
+            for i in idx
+            if (zone, m.loc[i, "variant"], m.loc[i, "seed"]) in ref_index
+        ]
+        rows.append(
+            {
+                "zone": zone,
+                "diversity_weight": float(w),
+                "n_policies": len(idx),
+                "spread": spread,
+                "distance_to_w0": float(np.mean(dists)) if dists else float("nan"),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def learning_curves(library_dir: Path) -> pd.DataFrame:
+    """All runs' per-episode returns (``run_id, episode, zone, return``) from ``curves/*.csv``."""
+    files = sorted((library_dir / "curves").glob("*.csv"))
+    if not files:
+        return pd.DataFrame(columns=["run_id", "episode", "zone", "return"])
+    return pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+
+
+def _run_table(manifest: pd.DataFrame) -> pd.DataFrame:
+    cols = ["source_hvac_kwh", "default_hvac_kwh", "source_gas_kwh", "default_gas_kwh",
+            "source_mean_discomfort_kh", "default_mean_discomfort_kh"]
+    cols = [c for c in cols if c in manifest.columns]
+    runs = manifest.groupby(["run_id", "variant", "diversity_weight", "seed"], as_index=False)[cols].first()
+    if "source_hvac_kwh" in runs:
+        runs["hvac_change_pct"] = 100 * (runs["source_hvac_kwh"] / runs["default_hvac_kwh"] - 1)
+    return runs.sort_values(["diversity_weight", "variant", "seed"])
+
+
+def write_report(library_dir: str | Path = "policy_library", n_states: int = 200) -> Path:
+    """Write ``REPORT.md`` and its PNG plots into ``library_dir``; returns the report path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    library_dir = Path(library_dir)
+    library = PolicyLibrary.load(library_dir)
+    manifest = library.manifest
+    info = json.loads((library_dir / "library.json").read_text())
+    curves = learning_curves(library_dir)
+    runs = _run_table(manifest)
+    spread = behaviour_spread(library, n_states=n_states)
+
+    # 1. learning curves: mean over zones of the episode return, one line per run, coloured by w
+    fig, ax = plt.subplots(figsize=(7, 4))
+    weights = sorted(manifest["diversity_weight"].unique())
+    colours = dict(zip(weights, plt.cm.viridis(np.linspace(0, 0.9, len(weights))), strict=True))
+    flatten_rows = []
+    for run_id, g in curves.groupby("run_id"):
+        mean = g.groupby("episode")["return"].mean()
+        w = float(manifest.loc[manifest["run_id"] == run_id, "diversity_weight"].iloc[0])
+        ax.plot(mean.index, mean.values, color=colours[w], alpha=0.7, lw=1)
+        if len(mean) >= 10:
+            k = max(2, len(mean) // 5)
+            first, last = mean.iloc[:k].mean(), mean.iloc[-k:].mean()
+            early = mean.iloc[k : 2 * k].mean() - first
+            late = mean.iloc[-k:].mean() - mean.iloc[-2 * k : -k].mean()
+            flatten_rows.append({"run_id": run_id, "w": w, "first": first, "last": last,
+                                 "gain_early": early, "gain_late": late})
+    for w in weights:
+        ax.plot([], [], color=colours[w], label=f"w = {w:g}")
+    ax.set_xlabel("episode (January month)")
+    ax.set_ylabel("mean zone return (-kWh reheat)")
+    ax.set_title("Learning curves on building A")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(library_dir / "learning_curves.png", dpi=110)
+    plt.close(fig)
+
+    # 2. spread of behaviour against w
+    fig, ax = plt.subplots(figsize=(6, 4))
+    by_w = spread.groupby("diversity_weight")[["spread", "distance_to_w0"]].mean()
+    ax.plot(range(len(by_w)), by_w["spread"], "o-", label="std of actions across policies")
+    ax.plot(range(len(by_w)), by_w["distance_to_w0"], "s-", label="mean |a - a(w=0)|")
+    ax.set_xticks(range(len(by_w)), [f"{w:g}" for w in by_w.index])
+    ax.set_xlabel("diversity weight w")
+    ax.set_ylabel("action (minimum flow fraction)")
+    ax.set_title(f"Policy behaviour at {n_states} clustering states")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(library_dir / "behaviour_spread.png", dpi=110)
+    plt.close(fig)
+
+    flatten = pd.DataFrame(flatten_rows)
+    w0 = runs[runs["diversity_weight"] == 0]
+    lines = [
+        "# Policy library report",
+        "",
+        "Generated by `bsel library report` from the files in this folder; do not edit by hand.",
+        "",
+        f"- policies: {len(manifest)} ({manifest['zone'].nunique()} zones x {manifest['variant'].nunique()} variants"
+        f" x {len(weights)} weights x {manifest['seed'].nunique()} seeds)",
+        f"- training commands: {sorted({r.get('command', '?') for r in info.get('runs', {}).values()})}",
+        f"- code versions: {sorted({str(r.get('git_commit', '?')) for r in info.get('runs', {}).values()})}",
+        "",
+        "## Learning curves",
+        "",
+        "![learning curves](learning_curves.png)",
+        "",
+    ]
+    if len(flatten):
+        lines += [
+            "Mean zone return gained per fifth of training, early (second fifth vs first) and late (last vs the one "
+            "before): a curve that flattens gains much less late than early.",
+            "",
+            f"- runs: {len(flatten)}; mean early gain {flatten['gain_early'].mean():.1f} kWh, mean late gain "
+            f"{flatten['gain_late'].mean():.1f} kWh; runs whose late gain is below half the early gain: "
+            f"{int((flatten['gain_late'].abs() < 0.5 * flatten['gain_early'].abs()).sum())} of {len(flatten)}",
+            "",
+        ]
+    lines += [
+        "## Energy of the w = 0 policies on building A, January (deterministic actions, all zones)",
+        "",
+        "HVAC electricity and gas from EnergyPlus's meters; discomfort = mean over zones of occupied K*h outside the "
+        "setpoints. The default controller runs on the same patched model.",
+        "",
+        markdown_table(w0, ".1f") if len(w0) else "(no w = 0 runs yet)",
+        "",
+    ]
+    if len(w0):
+        lines += [
+            f"- w = 0 runs using less HVAC electricity than the default: "
+            f"{int((w0['source_hvac_kwh'] < w0['default_hvac_kwh']).sum())} of {len(w0)}; "
+            f"with no more discomfort: "
+            f"{int((w0['source_mean_discomfort_kh'] <= w0['default_mean_discomfort_kh']).sum())} of {len(w0)}.",
+            "- A lower minimum flow cuts electric reheat and fan energy but raises AHU gas heating; compare "
+            "the gas columns before calling a policy better.",
+            "",
+        ]
+    lines += [
+        "## All runs",
+        "",
+        markdown_table(runs, ".1f"),
+        "",
+        "## Spread of policy behaviour against w",
+        "",
+        "![behaviour spread](behaviour_spread.png)",
+        "",
+        markdown_table(by_w.reset_index(), ".4f"),
+        "",
+    ]
+    out = library_dir / "REPORT.md"
+    out.write_text("\n".join(lines))
+    return out

@@ -1,0 +1,62 @@
+"""A tiny real training run end to end: EnergyPlus episodes of 1 day, PPO with a few hundred steps."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+from bsel.policies import PolicyLibrary
+from bsel.policies.train import RunSpec, TrainConfig, plan_runs, train_library, train_run
+
+TINY = dict(
+    start="01-10", days=1, episodes=2, variants=("base",), weights=(0.0, 1.0), seeds=(0,), workers=1,
+    n_steps=48, batch_size=24, n_epochs=2,
+)
+
+
+def test_plan_puts_reference_runs_first():
+    runs = plan_runs(TrainConfig(variants=("base", "blinds"), weights=(0.0, 0.1, 1.0), seeds=(0, 1)))
+    assert len(runs) == 12
+    first_positive = next(i for i, r in enumerate(runs) if r.weight > 0)
+    assert all(r.weight == 0 for r in runs[:first_positive]) and first_positive == 4
+    assert RunSpec("blinds", 1.0, 1).reference_id == "blinds_w0_s1"
+
+
+def test_tiny_library_end_to_end_and_resume(tmp_path):
+    config = TrainConfig(library_dir=str(tmp_path / "lib"), **TINY)
+    summaries = train_library(config, show_progress=False)
+    assert {s["run_id"] for s in summaries} == {"base_w0_s0", "base_w1_s0"}
+    library = PolicyLibrary.load(tmp_path / "lib")
+    assert len(library) == 30
+    m = library.manifest
+    assert set(m["diversity_weight"]) == {0.0, 1.0}
+    assert m["source_hvac_kwh"].notna().all() and m["default_hvac_kwh"].gt(0).all()
+    assert (tmp_path / "lib" / "curves" / "base_w1_s0.csv").exists()
+    # the w > 0 run saw its reference: a non-zero diversity term in its updates
+    import json
+
+    updates = json.loads((tmp_path / "lib" / "curves" / "base_w1_s0.updates.json").read_text())
+    assert updates and np.nanmean([np.nanmean(u["diversity"]) for u in updates]) > 0
+    # resuming trains nothing new and keeps the finished runs
+    assert train_library(config, show_progress=False) == []
+    assert len(PolicyLibrary.load(tmp_path / "lib")) == 30
+
+
+def test_same_seed_gives_the_same_weights(tmp_path):
+    config = TrainConfig(**{**TINY, "episodes": 1})
+    run = RunSpec("base", 0.0, 0)
+    weights = []
+    for name in ("a", "b"):
+        train_run(dataclasses.replace(config, library_dir=str(tmp_path / name)), run)
+        weights.append(load_file(str(tmp_path / name / "weights" / "base_w0_s0.safetensors")))
+    assert weights[0].keys() == weights[1].keys()
+    for key in weights[0]:
+        np.testing.assert_array_equal(weights[0][key], weights[1][key], err_msg=key)
+
+
+def test_unknown_variant_is_refused():
+    with pytest.raises(ValueError, match="unknown variants"):
+        TrainConfig(variants=("sunny",))

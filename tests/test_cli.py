@@ -1,0 +1,61 @@
+"""The command line on real data: buildings, logs generate (real EnergyPlus, 1 day) and logs check."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+from typer.testing import CliRunner
+
+from bsel.cli import app
+from bsel.logs import load_logs
+
+runner = CliRunner()
+
+
+def test_buildings_lists_the_four_bundled_buildings():
+    result = runner.invoke(app, ["buildings", "--json"])
+    assert result.exit_code == 0, result.output
+    data = {b["key"]: b for b in json.loads(result.output)}
+    assert set(data) == {"A", "B_Denver", "B_SF", "C"}
+    assert data["C"]["zones"] == 22 and data["B_SF"]["north_axis_deg"] == 45
+
+
+def test_generate_then_check_logs_with_exploration(tmp_path):
+    out = tmp_path / "logs.csv"
+    result = runner.invoke(
+        app, ["logs", "generate", "B_Denver", "--start", "01-10", "--days", "1", "--explore", "0.05",
+              "--seed", "3", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    sidecar = json.loads(out.with_suffix(".json").read_text())
+    assert sidecar["command"] == f"bsel logs generate B_Denver --start 01-10 --days 1 --out {out} --explore 0.05 --seed 3"
+    assert sidecar["rows"] == 96 * 15 and sidecar["explore_band"] == 0.05
+    table = load_logs(out, zones=None)
+    on = table.frame[table.frame["hvac_on"] == 1]
+    core_mid = on[on["zone"] == "Core_mid"]["action"]
+    assert core_mid.between(0.256 - 0.05 - 1e-6, 0.256 + 0.05 + 1e-6).all() and core_mid.std() > 0.01
+    check = runner.invoke(app, ["logs", "check", str(out), "--building", "B_Denver"])
+    assert check.exit_code == 0, check.output
+    assert json.loads(check.output)["rows"] == 96 * 15
+
+
+def test_logs_check_reports_errors_with_exit_status_1(tmp_path):
+    frame = pd.read_csv("sample_logs/B_Denver_jan.csv", nrows=200)
+    frame.loc[17, "zone_rh_pct"] = 104.2
+    bad = tmp_path / "bad.csv"
+    frame.to_csv(bad, index=False)
+    result = runner.invoke(app, ["logs", "check", str(bad), "--building", "B_Denver"])
+    assert result.exit_code == 1
+    assert "bad.csv" in result.output and "zone_rh_pct" in result.output and "104.2" in result.output
+
+
+def test_unknown_zone_for_the_chosen_building(tmp_path):
+    result = runner.invoke(app, ["logs", "check", "sample_logs/B_Denver_jan.csv", "--building", "C"])
+    assert result.exit_code == 1
+    assert "Core_mid" in result.output
+
+
+def test_unknown_building_is_a_clear_error():
+    result = runner.invoke(app, ["logs", "check", "sample_logs/B_Denver_jan.csv", "--building", "Z"])
+    assert result.exit_code == 1 and "unknown building" in result.output
