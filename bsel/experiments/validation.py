@@ -1,0 +1,471 @@
+"""Validation of a selection in EnergyPlus, next to the building's own controller (method.md 7 and 8).
+
+:func:`validate` simulates the same patched model twice, under the default controller and under the selected
+per-zone assignment, and reports the KPIs side by side with their relative change, per zone too, and a verdict:
+a selection is an *improvement* only if it saves total HVAC energy (electricity + gas) without raising the
+thermal discomfort by more than a tolerance (method.md 8; 5 % by default, plus a small absolute allowance so
+that a default run with almost no discomfort does not make any change look infinite).
+
+With a :class:`~bsel.store.ResultsStore` every run is recorded (kind ``'validation'``; controller ``'default'``
+or ``'selected'``; one ``group_id`` tying them together): it is ``'running'`` while it simulates, ``'done'``
+with its KPIs, per-zone results and time series once finished, ``'failed'`` if it raised; a run whose process
+died stays ``'running'`` until :meth:`~bsel.store.ResultsStore.mark_stale_runs` (called by every listing) fails
+it. A crashed run is never ``'done'``.
+
+With ``rotate=True`` the selected side runs policy rotation (Algorithm 1, :mod:`bsel.experiments.rotation`):
+the period is cut into calendar months, the selection controls the first, and each later month is controlled by
+a selection made from the previous month's simulated logs. Each month is one stored run (controller
+``'rotation'``) in the same group.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import uuid
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bsel.sim import PatchOptions, SimulationResult, build_runner
+from bsel.sim.controllers import AssignmentController, resolve_assignment
+from bsel.store import schema as store_schema
+
+__all__ = [
+    "ENERGY_KPIS",
+    "COMFORT_KPIS",
+    "ValidationReport",
+    "kpi_change",
+    "result_to_store",
+    "timeseries_frame",
+    "validate",
+    "verdict",
+]
+
+#: KPIs reported side by side (all of RunKPIs but the bookkeeping ones).
+ENERGY_KPIS = (
+    "hvac_electricity_kwh",
+    "gas_kwh",
+    "total_kwh",
+    "hvac_electricity_kwh_m2",
+    "gas_kwh_m2",
+    "total_kwh_m2",
+    "reheat_kwh",
+    "cooling_kwh",
+    "fan_kwh",
+)
+COMFORT_KPIS = ("discomfort_kh", "hours_outside_1k")
+REPORTED_KPIS = ENERGY_KPIS + COMFORT_KPIS
+ZONE_METRICS = ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k", "mean_action")
+
+
+def _finite(x: Any) -> float | None:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def kpi_change(default: Mapping[str, float], selected: Mapping[str, float]) -> tuple[dict, dict]:
+    """Relative change ``(selected - default) / |default|`` (``None`` when the default is 0) and the difference
+    ``selected - default`` of every KPI in both."""
+    rel, diff = {}, {}
+    for k in default:
+        if k not in selected:
+            continue
+        d, s = _finite(default[k]), _finite(selected[k])
+        if d is None or s is None:
+            rel[k], diff[k] = None, None
+            continue
+        diff[k] = s - d
+        rel[k] = (s - d) / abs(d) if d != 0 else None
+    return rel, diff
+
+
+def verdict(
+    default: Mapping[str, float],
+    selected: Mapping[str, float],
+    *,
+    tolerance: float = 0.05,
+    discomfort_abs_tol_kh: float = 0.1,
+    energy_key: str = "total_kwh",
+) -> dict[str, Any]:
+    """The method.md 8 rule: an improvement only if energy is saved without raising discomfort beyond a tolerance.
+
+    Parameters
+    ----------
+    default, selected : KPI dicts.
+    tolerance : allowed relative rise of the mean zone discomfort (``discomfort_kh``), e.g. 0.05 = 5 %.
+    discomfort_abs_tol_kh : allowed absolute rise (K*h, mean over zones) on top of the relative one.
+    energy_key : the energy KPI that must fall (total HVAC electricity + gas by default; never electricity
+        alone, energyplus-facts.md).
+
+    Returns
+    -------
+    dict
+        ``improvement`` (bool), ``energy_saved``, ``comfort_ok``, ``energy_change`` (relative),
+        ``discomfort_change`` (relative, ``None`` for a zero default), ``discomfort_limit_kh`` and ``reason``.
+    """
+    if tolerance < 0 or discomfort_abs_tol_kh < 0:
+        raise ValueError("tolerances must be >= 0")
+    e_d, e_s = float(default[energy_key]), float(selected[energy_key])
+    c_d, c_s = float(default["discomfort_kh"]), float(selected["discomfort_kh"])
+    limit = c_d * (1.0 + tolerance) + discomfort_abs_tol_kh
+    saved = e_s < e_d
+    comfort_ok = c_s <= limit
+    if saved and comfort_ok:
+        reason = f"saves {100 * (e_d - e_s) / e_d:.1f} % of {energy_key} with discomfort within tolerance"
+    elif saved:
+        reason = (
+            f"saves {100 * (e_d - e_s) / e_d:.1f} % of {energy_key} but raises discomfort from {c_d:.2f} to "
+            f"{c_s:.2f} K*h (limit {limit:.2f})"
+        )
+    else:
+        reason = f"uses {100 * (e_s - e_d) / e_d if e_d else float('inf'):.1f} % more {energy_key} than the default"
+    return {
+        "improvement": bool(saved and comfort_ok),
+        "energy_saved": bool(saved),
+        "comfort_ok": bool(comfort_ok),
+        "energy_key": energy_key,
+        "energy_change": (e_s - e_d) / abs(e_d) if e_d else None,
+        "discomfort_change": (c_s - c_d) / abs(c_d) if c_d else None,
+        "discomfort_limit_kh": limit,
+        "tolerance": tolerance,
+        "discomfort_abs_tol_kh": discomfort_abs_tol_kh,
+        "reason": reason,
+    }
+
+
+def timeseries_frame(records: pd.DataFrame) -> pd.DataFrame:
+    """The runner's records reduced to the store's time-series columns."""
+    cols = [c for c in store_schema.TIMESERIES_COLUMNS if c in records.columns]
+    frame = records.loc[:, cols].copy()
+    for c in ("occupied", "hvac_on"):
+        if c in frame:
+            frame[c] = frame[c].astype(bool)
+    return frame
+
+
+def zone_frame(result: SimulationResult, policy_ids: Sequence[str | None] | Mapping[str, str | None]) -> pd.DataFrame:
+    """Per-zone results in the store's columns, with the policy each zone ran (``None``: default)."""
+    zk = result.zone_kpis.copy()
+    if isinstance(policy_ids, Mapping):
+        zk["policy_id"] = zk["zone"].map(lambda z: policy_ids.get(z))
+    else:
+        by_zone = dict(zip(result.records["zone"].unique(), policy_ids, strict=False))
+        zk["policy_id"] = zk["zone"].map(by_zone)
+    zk["policy_id"] = zk["policy_id"].astype(object).where(zk["policy_id"].notna(), None)
+    return zk[[c for c in store_schema.ZONE_RESULT_COLUMNS if c in zk.columns]]
+
+
+def result_to_store(
+    store,
+    run_id: str,
+    result: SimulationResult,
+    policy_ids: Sequence[str | None] | Mapping[str, str | None],
+    *,
+    timeseries: bool = True,
+) -> None:
+    """``finish_run`` with a simulation result: its KPIs, per-zone results and (optionally) its time series."""
+    store.finish_run(
+        run_id,
+        result.kpis.to_dict(),
+        zone_frame(result, policy_ids),
+        timeseries_frame(result.records) if timeseries else None,
+    )
+
+
+def _sum_kpis(results: Sequence[SimulationResult]) -> dict[str, float]:
+    """KPIs of consecutive runs: energies, discomfort and hours add up; per-m2 figures from the sums."""
+    if len(results) == 1:
+        return results[0].kpis.to_dict()
+    dicts = [r.kpis.to_dict() for r in results]
+    out = {k: float(sum(d[k] for d in dicts)) for k in dicts[0]}
+    area = dicts[0]["floor_area_m2"]
+    out["floor_area_m2"] = area
+    for k in ("hvac_electricity_kwh", "gas_kwh", "total_kwh"):
+        out[f"{k}_m2"] = out[k] / max(area, 1e-9)
+    return out
+
+
+def _sum_zones(results: Sequence[SimulationResult]) -> pd.DataFrame:
+    frames = [r.zone_kpis for r in results]
+    if len(frames) == 1:
+        return frames[0].copy()
+    cat = pd.concat(frames, ignore_index=True)
+    agg = cat.groupby("zone", sort=False).agg(
+        reheat_kwh=("reheat_kwh", "sum"),
+        cooling_kwh=("cooling_kwh", "sum"),
+        discomfort_kh=("discomfort_kh", "sum"),
+        hours_outside_1k=("hours_outside_1k", "sum"),
+        mean_action=("mean_action", "mean"),
+    )
+    return agg.reset_index()
+
+
+@dataclass
+class ValidationReport:
+    """Default controller versus the selected assignment over one period.
+
+    Attributes
+    ----------
+    building : building key.
+    start, days : the simulated period.
+    assignment : zone -> policy id (``None``: the zone ran the default controller). With rotation, the first
+        month's assignment; ``monthly_assignments`` holds all.
+    default, selected : KPI dicts (kWh, kWh/m2, K*h, h) of the two runs (summed over months with rotation).
+    change : relative change ``(selected - default) / |default|`` per KPI (``None`` for a zero default).
+    difference : ``selected - default`` per KPI.
+    verdict : see :func:`verdict`.
+    zones : per zone: ``zone, policy_id`` and ``<metric>_default``, ``<metric>_selected``, ``<metric>_change``
+        for reheat, cooling (the zone's air loop), discomfort, hours outside 1 K and the mean action.
+    group_id : ties the stored runs together (also set without a store).
+    run_ids : ``{"default": id, "selected": [ids]}`` of the stored runs (empty without a store).
+    rotate : whether the selected side used policy rotation.
+    monthly_assignments : with rotation, one ``{zone: policy_id}`` per simulated month.
+    wall_s : wall-clock seconds of the whole validation.
+    """
+
+    building: str
+    start: str
+    days: int
+    assignment: dict[str, str | None]
+    default: dict[str, float]
+    selected: dict[str, float]
+    change: dict[str, float | None]
+    difference: dict[str, float | None]
+    verdict: dict[str, Any]
+    zones: pd.DataFrame
+    group_id: str
+    run_ids: dict[str, Any] = field(default_factory=dict)
+    rotate: bool = False
+    monthly_assignments: list[dict[str, str | None]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict: ``{"default": {kpi: value}, "selected": {...}, "change": {...}, "difference",
+        "verdict", "zones": [{...}], "building", "start", "days", "assignment", "group_id", "run_ids",
+        "rotate", "monthly_assignments", "wall_s"}`` (NaN written as ``None``)."""
+
+        def clean(d: Mapping[str, Any]) -> dict[str, Any]:
+            return {
+                k: (_finite(v) if isinstance(v, float | int | np.floating) and not isinstance(v, bool) else v)
+                for k, v in d.items()
+            }
+
+        zones = [clean(r) for r in self.zones.astype(object).where(self.zones.notna(), None).to_dict("records")]
+        return {
+            "format": "bsel-validation/1",
+            "building": self.building,
+            "start": self.start,
+            "days": self.days,
+            "default": clean({k: self.default[k] for k in REPORTED_KPIS if k in self.default}),
+            "selected": clean({k: self.selected[k] for k in REPORTED_KPIS if k in self.selected}),
+            "change": clean({k: self.change.get(k) for k in REPORTED_KPIS if k in self.change}),
+            "difference": clean({k: self.difference.get(k) for k in REPORTED_KPIS if k in self.difference}),
+            "verdict": clean(self.verdict),
+            "assignment": dict(self.assignment),
+            "zones": zones,
+            "group_id": self.group_id,
+            "run_ids": self.run_ids,
+            "rotate": self.rotate,
+            "monthly_assignments": self.monthly_assignments,
+            "wall_s": self.wall_s,
+        }
+
+    def summary_table(self) -> pd.DataFrame:
+        """KPI rows ``kpi, default, selected, change`` for display."""
+        rows = [
+            {"kpi": k, "default": self.default.get(k), "selected": self.selected.get(k), "change": self.change.get(k)}
+            for k in REPORTED_KPIS
+        ]
+        return pd.DataFrame(rows)
+
+
+def _zone_comparison(default_zones: pd.DataFrame, selected_zones: pd.DataFrame, assignment: Mapping) -> pd.DataFrame:
+    d = default_zones.set_index("zone")
+    s = selected_zones.set_index("zone").reindex(d.index)
+    out = pd.DataFrame({"zone": d.index, "policy_id": [assignment.get(z) for z in d.index]})
+    for m in ZONE_METRICS:
+        if m not in d or m not in s:
+            continue
+        dv, sv = d[m].to_numpy(float), s[m].to_numpy(float)
+        out[f"{m}_default"] = dv
+        out[f"{m}_selected"] = sv
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[f"{m}_change"] = np.where(dv != 0, (sv - dv) / np.abs(dv), np.nan)
+    return out.reset_index(drop=True)
+
+
+def _run_stored(store, kind, building, controller, config, group_id, label, simulate, policy_ids, timeseries):
+    """Simulate with the run life cycle in the store (or without a store); returns (result, run_id)."""
+    if store is None:
+        return simulate(), None
+    run_id = store.start_run(kind, building, controller, config, label=label, group_id=group_id)
+    try:
+        result = simulate()
+        result_to_store(store, run_id, result, policy_ids, timeseries=timeseries)
+    except BaseException as exc:
+        try:
+            store.fail_run(run_id, f"{type(exc).__name__}: {exc}")
+        except Exception:  # noqa: BLE001 - the original error matters more
+            pass
+        raise
+    return result, run_id
+
+
+def validate(
+    spec,
+    selection: Mapping[str, Any],
+    library,
+    start: str = "01-01",
+    days: int = 31,
+    store=None,
+    rotate: bool = False,
+    progress: Callable[[str, int, int], None] | None = None,
+    *,
+    tolerance: float = 0.05,
+    discomfort_abs_tol_kh: float = 0.1,
+    selection_config=None,
+    store_timeseries: bool = True,
+    controllable: bool = True,
+    label: str | None = None,
+) -> ValidationReport:
+    """Simulate the default controller and the selected assignment over one period and compare them.
+
+    Parameters
+    ----------
+    spec : :class:`bsel.buildings.BuildingSpec` (``get_building(...)``).
+    selection : a ``bsel-selection/1`` dict (``Selection.to_json()``) or ``{zone: policy_id}``; zones it does
+        not name run the default controller.
+    library : the :class:`~bsel.policies.PolicyLibrary` the selection was made from (policies are resolved by
+        ``policy_id``).
+    start, days : the period, ``"MM-DD"`` and number of days.
+    store : a :class:`~bsel.store.ResultsStore`, or ``None`` to keep nothing.
+    rotate : run policy rotation on the selected side (monthly re-selection from the simulated logs).
+    progress : ``progress(phase, step, n_steps)`` with phase ``"default"``, ``"selected"`` or
+        ``"rotation MM"``, about once per simulated day.
+    tolerance, discomfort_abs_tol_kh : allowed rise of discomfort for the verdict (see :func:`verdict`).
+    selection_config : the :class:`bsel.selection.SelectionConfig` used to re-select with ``rotate=True``
+        (default: rebuilt from ``selection["options"]``).
+    store_timeseries : store the per-step time series of both runs.
+    controllable : :class:`~bsel.sim.PatchOptions` ``controllable`` (the default keeps the whole action range
+        effective; the default controller then actuates the model's own values).
+    label : free text stored with the runs.
+
+    Returns
+    -------
+    ValidationReport
+    """
+    t0 = time.perf_counter()
+    options = PatchOptions(start=start, days=int(days), controllable=controllable)
+    options.period()  # validates start/days before anything is stored
+    runner = build_runner(spec, options)
+    zones = list(runner.zones)
+    indices = resolve_assignment(library, selection, zones)
+    ids = list(library.ids)
+    assignment = {z: (ids[i] if i is not None else None) for z, i in zip(zones, indices, strict=True)}
+    group_id = f"val-{uuid.uuid4().hex[:12]}"
+    building = spec.key
+    config = {
+        "building": building,
+        "model": spec.model_path.name,
+        "weather": spec.weather_path.name,
+        "start": start,
+        "days": int(days),
+        "controllable": controllable,
+        "rotate": rotate,
+        "assignment": assignment,
+        "library": str(getattr(library, "directory", "")),
+        "selection_options": selection.get("options") if isinstance(selection, Mapping) else None,
+    }
+
+    def cb(phase):
+        return (lambda k, n: progress(phase, k, n)) if progress is not None else None
+
+    default_result, default_id = _run_stored(
+        store,
+        "validation",
+        building,
+        "default",
+        config,
+        group_id,
+        label,
+        lambda: runner.run(None, progress=cb("default")),
+        {z: None for z in zones},
+        store_timeseries,
+    )
+    monthly: list[dict[str, str | None]] = []
+    if not rotate:
+        controller = AssignmentController(library, indices)
+        selected_result, sel_id = _run_stored(
+            store,
+            "validation",
+            building,
+            "selected",
+            config,
+            group_id,
+            label,
+            lambda: runner.run(controller, progress=cb("selected")),
+            assignment,
+            store_timeseries,
+        )
+        selected_results, selected_ids = [selected_result], [sel_id]
+    else:
+        from bsel.experiments.rotation import calendar_periods, rotate_policies
+
+        periods = calendar_periods(start, int(days))
+        rot = rotate_policies(
+            spec,
+            library,
+            initial=indices,
+            periods=periods,
+            config=selection_config if selection_config is not None else _config_from_selection(selection),
+            store=store,
+            group_id=group_id,
+            kind="validation",
+            controller_name="rotation",
+            store_timeseries=store_timeseries,
+            controllable=controllable,
+            progress=progress,
+            label=label,
+        )
+        selected_results, selected_ids = rot.results, rot.run_ids
+        monthly = rot.assignments
+    default = default_result.kpis.to_dict()
+    selected = _sum_kpis(selected_results)
+    change, difference = kpi_change(default, selected)
+    report = ValidationReport(
+        building=building,
+        start=start,
+        days=int(days),
+        assignment=assignment,
+        default=default,
+        selected=selected,
+        change=change,
+        difference=difference,
+        verdict=verdict(default, selected, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh),
+        zones=_zone_comparison(default_result.zone_kpis, _sum_zones(selected_results), assignment),
+        group_id=group_id,
+        run_ids={"default": default_id, "selected": [r for r in selected_ids if r is not None]}
+        if store is not None
+        else {},
+        rotate=rotate,
+        monthly_assignments=monthly,
+        wall_s=time.perf_counter() - t0,
+    )
+    return report
+
+
+def _config_from_selection(selection: Mapping[str, Any]):
+    """A SelectionConfig from the ``options`` a selection was made with (fields it does not know are ignored)."""
+    from bsel.selection import SelectionConfig
+
+    options = selection.get("options", {}) if isinstance(selection, Mapping) else {}
+    names = {f.name for f in dataclasses.fields(SelectionConfig)}
+    return SelectionConfig(**{k: v for k, v in (options or {}).items() if k in names})
