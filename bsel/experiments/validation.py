@@ -21,11 +21,14 @@ a selection made from the previous month's simulated logs. Each month is one sto
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,11 +42,14 @@ __all__ = [
     "ENERGY_KPIS",
     "COMFORT_KPIS",
     "ValidationReport",
+    "as_selection_dict",
     "kpi_change",
     "result_to_store",
     "timeseries_frame",
     "validate",
     "verdict",
+    "zone_frame",
+    "zone_frame_from_kpis",
 ]
 
 #: KPIs reported side by side (all of RunKPIs but the bookkeeping ones).
@@ -141,6 +147,21 @@ def verdict(
     }
 
 
+def as_selection_dict(selection) -> dict[str, Any]:
+    """A selection as its ``bsel-selection/1`` dict: a :class:`bsel.selection.Selection` (``to_dict()``), JSON
+    text, a path to a selection file, or a mapping (returned as is: a selection dict or ``{zone: policy_id}``)."""
+    if hasattr(selection, "to_dict") and not isinstance(selection, Mapping):
+        return selection.to_dict()
+    if isinstance(selection, str | os.PathLike):
+        text = str(selection)
+        if not text.lstrip().startswith("{"):
+            text = Path(selection).read_text(encoding="utf-8")
+        return json.loads(text)
+    if isinstance(selection, Mapping):
+        return dict(selection)
+    raise TypeError(f"cannot read a selection from {type(selection).__name__}")
+
+
 def timeseries_frame(records: pd.DataFrame) -> pd.DataFrame:
     """The runner's records reduced to the store's time-series columns."""
     cols = [c for c in store_schema.TIMESERIES_COLUMNS if c in records.columns]
@@ -151,6 +172,15 @@ def timeseries_frame(records: pd.DataFrame) -> pd.DataFrame:
     return frame
 
 
+def zone_frame_from_kpis(zone_kpis: pd.DataFrame) -> pd.DataFrame:
+    """A per-zone KPI frame (with a ``policy_id`` column, NaN/None for default zones) in the store's columns."""
+    zk = zone_kpis.copy()
+    if "policy_id" not in zk:
+        zk["policy_id"] = None
+    zk["policy_id"] = zk["policy_id"].astype(object).where(zk["policy_id"].notna(), None)
+    return zk[[c for c in store_schema.ZONE_RESULT_COLUMNS if c in zk.columns]]
+
+
 def zone_frame(result: SimulationResult, policy_ids: Sequence[str | None] | Mapping[str, str | None]) -> pd.DataFrame:
     """Per-zone results in the store's columns, with the policy each zone ran (``None``: default)."""
     zk = result.zone_kpis.copy()
@@ -159,8 +189,7 @@ def zone_frame(result: SimulationResult, policy_ids: Sequence[str | None] | Mapp
     else:
         by_zone = dict(zip(result.records["zone"].unique(), policy_ids, strict=False))
         zk["policy_id"] = zk["zone"].map(by_zone)
-    zk["policy_id"] = zk["policy_id"].astype(object).where(zk["policy_id"].notna(), None)
-    return zk[[c for c in store_schema.ZONE_RESULT_COLUMNS if c in zk.columns]]
+    return zone_frame_from_kpis(zk)
 
 
 def result_to_store(
@@ -247,10 +276,10 @@ class ValidationReport:
     monthly_assignments: list[dict[str, str | None]] = field(default_factory=list)
     wall_s: float = 0.0
 
-    def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict: ``{"default": {kpi: value}, "selected": {...}, "change": {...}, "difference",
-        "verdict", "zones": [{...}], "building", "start", "days", "assignment", "group_id", "run_ids",
-        "rotate", "monthly_assignments", "wall_s"}`` (NaN written as ``None``)."""
+    def to_dict(self) -> dict[str, Any]:
+        """The ``bsel-validation/1`` object: ``{"default": {kpi: value}, "selected": {...}, "change": {...},
+        "difference", "verdict", "zones": [{...}], "building", "start", "days", "assignment", "group_id",
+        "run_ids", "rotate", "monthly_assignments", "wall_s"}`` (NaN written as ``None``)."""
 
         def clean(d: Mapping[str, Any]) -> dict[str, Any]:
             return {
@@ -277,6 +306,13 @@ class ValidationReport:
             "monthly_assignments": self.monthly_assignments,
             "wall_s": self.wall_s,
         }
+
+    def to_json(self, path: str | os.PathLike[str] | None = None, *, indent: int | None = 2) -> str:
+        """:meth:`to_dict` as strict JSON text (like ``Selection.to_json``); also written to ``path`` if given."""
+        text = json.dumps(self.to_dict(), indent=indent, allow_nan=False) + "\n"
+        if path is not None:
+            Path(path).write_text(text, encoding="utf-8")
+        return text
 
     def summary_table(self) -> pd.DataFrame:
         """KPI rows ``kpi, default, selected, change`` for display."""
@@ -341,8 +377,8 @@ def validate(
     Parameters
     ----------
     spec : :class:`bsel.buildings.BuildingSpec` (``get_building(...)``).
-    selection : a ``bsel-selection/1`` dict (``Selection.to_json()``) or ``{zone: policy_id}``; zones it does
-        not name run the default controller.
+    selection : a :class:`bsel.selection.Selection`, its ``bsel-selection/1`` dict or JSON (text or file), or a
+        plain ``{zone: policy_id}``; zones it does not name run the default controller.
     library : the :class:`~bsel.policies.PolicyLibrary` the selection was made from (policies are resolved by
         ``policy_id``).
     start, days : the period, ``"MM-DD"`` and number of days.
@@ -363,6 +399,7 @@ def validate(
     ValidationReport
     """
     t0 = time.perf_counter()
+    selection = as_selection_dict(selection)
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
     runner = build_runner(spec, options)
@@ -466,6 +503,6 @@ def _config_from_selection(selection: Mapping[str, Any]):
     """A SelectionConfig from the ``options`` a selection was made with (fields it does not know are ignored)."""
     from bsel.selection import SelectionConfig
 
-    options = selection.get("options", {}) if isinstance(selection, Mapping) else {}
+    options = selection.get("options") or {}
     names = {f.name for f in dataclasses.fields(SelectionConfig)}
-    return SelectionConfig(**{k: v for k, v in (options or {}).items() if k in names})
+    return SelectionConfig.from_dict({k: v for k, v in options.items() if k in names})

@@ -131,8 +131,8 @@ def test_validation_one_day_stored_and_read_back(tiny_library, tmp_path):
     report = validate(spec, selection, tiny_library, "01-03", 1, store, progress=lambda ph, k, n: phases.add(ph))
     assert phases == {"default", "selected"}
 
-    out = report.to_json()
-    json.dumps(out)  # JSON-ready
+    out = json.loads(report.to_json())
+    assert out == json.loads(json.dumps(report.to_dict()))
     for key in ("hvac_electricity_kwh", "gas_kwh", "total_kwh", "total_kwh_m2", "discomfort_kh", "hours_outside_1k"):
         assert key in out["default"] and key in out["selected"] and key in out["change"]
     d, s = out["default"]["total_kwh"], out["selected"]["total_kwh"]
