@@ -1,0 +1,175 @@
+"""Plotly figures of the pages (pure functions of frames and arrays; no Streamlit here)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+import plotly.express as px
+import plotly.graph_objects as go
+
+__all__ = [
+    "agreement_heatmap",
+    "cluster_scatter",
+    "cluster_sizes_bar",
+    "elbow_figure",
+    "kpi_comparison_bar",
+    "log_zone_figure",
+    "score_strip",
+    "timeseries_figure",
+    "zone_energy_bar",
+]
+
+_LAYOUT = dict(margin=dict(l=10, r=10, t=40, b=10), legend=dict(orientation="h", y=-0.2))
+
+
+def log_zone_figure(zone_frame: pd.DataFrame, zone: str) -> go.Figure:
+    """One zone's logs over time: temperatures, action and energies on three stacked panels."""
+    from plotly.subplots import make_subplots
+
+    fig = make_subplots(
+        rows=3,
+        cols=1,
+        shared_xaxes=True,
+        vertical_spacing=0.06,
+        subplot_titles=("Temperatures (degC)", "Minimum air-flow fraction (logged action)", "Energy per step (kWh)"),
+    )
+    t = zone_frame["timestamp"]
+    fig.add_trace(go.Scatter(x=t, y=zone_frame["zone_temp_c"], name="zone temperature", line=dict(width=1)), 1, 1)
+    fig.add_trace(go.Scatter(x=t, y=zone_frame["outdoor_temp_c"], name="outdoor", line=dict(width=1)), 1, 1)
+    for col, label in (("heating_setpoint_c", "heating setpoint"), ("cooling_setpoint_c", "cooling setpoint")):
+        if col in zone_frame:
+            fig.add_trace(go.Scatter(x=t, y=zone_frame[col], name=label, line=dict(width=1, dash="dot")), 1, 1)
+    fig.add_trace(go.Scatter(x=t, y=zone_frame["action"], name="action", line=dict(width=1, shape="hv")), 2, 1)
+    fig.add_trace(go.Scatter(x=t, y=zone_frame["reheat_kwh"], name="reheat", line=dict(width=1)), 3, 1)
+    fig.add_trace(go.Scatter(x=t, y=zone_frame["cooling_kwh"], name="loop cooling", line=dict(width=1)), 3, 1)
+    fig.update_layout(height=620, title=f"Logs of {zone}", **_LAYOUT)
+    return fig
+
+
+def elbow_figure(k_range: Sequence[int], inertia: Sequence[float], k: int, k_source: str = "") -> go.Figure:
+    """Inertia over k with the chosen k marked."""
+    fig = go.Figure(go.Scatter(x=list(k_range), y=list(inertia), mode="lines+markers", name="inertia"))
+    if k in list(k_range):
+        y = list(inertia)[list(k_range).index(k)]
+        fig.add_trace(go.Scatter(x=[k], y=[y], mode="markers", marker=dict(size=14, symbol="star"), name=f"k = {k}"))
+    fig.add_vline(x=k, line_dash="dot")
+    fig.update_layout(
+        title=f"Elbow curve (chosen k = {k}{', ' + k_source if k_source else ''})",
+        xaxis_title="number of clusters k",
+        yaxis_title="K-Means inertia",
+        height=360,
+        **_LAYOUT,
+    )
+    return fig
+
+
+def cluster_scatter(frame: pd.DataFrame, *, centroids: np.ndarray | None = None, title: str = "") -> go.Figure:
+    """2-D projection of the policy features coloured by cluster.
+
+    ``frame``: columns ``pc1, pc2, cluster, policy_id`` and optionally ``representative`` (bool) and
+    ``selected`` (bool).
+    """
+    f = frame.copy()
+    f["cluster"] = f["cluster"].astype(str)
+    symbol = None
+    if "role" in f:
+        symbol = "role"
+    fig = px.scatter(
+        f,
+        x="pc1",
+        y="pc2",
+        color="cluster",
+        symbol=symbol,
+        hover_data=[c for c in ("policy_id", "variant", "diversity_weight", "seed", "role") if c in f],
+        title=title or "Policies in the first two principal components of their features",
+    )
+    if centroids is not None and len(centroids):
+        fig.add_trace(
+            go.Scatter(
+                x=centroids[:, 0],
+                y=centroids[:, 1],
+                mode="markers",
+                marker=dict(symbol="x", size=12, color="black"),
+                name="centroids",
+            )
+        )
+    fig.update_layout(height=440, xaxis_title="PC 1", yaxis_title="PC 2", **_LAYOUT)
+    return fig
+
+
+def cluster_sizes_bar(sizes: Sequence[int], top_cluster: int | None = None) -> go.Figure:
+    colors = ["#d62728" if i == top_cluster else "#1f77b4" for i in range(len(sizes))]
+    fig = go.Figure(go.Bar(x=[str(i) for i in range(len(sizes))], y=list(sizes), marker_color=colors))
+    fig.update_layout(
+        title="Cluster sizes (red: kept cluster)", xaxis_title="cluster", yaxis_title="policies", height=300, **_LAYOUT
+    )
+    return fig
+
+
+def score_strip(scores: pd.DataFrame, labels: dict[str, str], highlight: Sequence[str] = ()) -> go.Figure:
+    """Per method, the scores of all policies of one zone (normalised to 0-1 per method for comparability).
+
+    ``scores``: columns ``method, policy_id, score``.
+    """
+    f = scores.copy()
+    g = f.groupby("method")["score"]
+    lo, hi = g.transform("min"), g.transform("max")
+    f["normalised score"] = np.where(hi > lo, (f["score"] - lo) / (hi - lo).where(hi > lo, 1), 0.5)
+    f["method"] = f["method"].map(lambda m: labels.get(m, m))
+    f["selected"] = f["policy_id"].isin(list(highlight))
+    fig = px.strip(f, x="method", y="normalised score", color="selected", hover_data=["policy_id", "score"])
+    fig.update_layout(title="Scores of all policies per method (min-max normalised)", height=380, **_LAYOUT)
+    return fig
+
+
+def agreement_heatmap(matrix: pd.DataFrame, title: str = "Spearman rank correlation between methods") -> go.Figure:
+    fig = go.Figure(
+        go.Heatmap(
+            z=matrix.to_numpy(dtype=float),
+            x=list(matrix.columns),
+            y=list(matrix.index),
+            zmin=-1,
+            zmax=1,
+            colorscale="RdBu",
+            text=np.round(matrix.to_numpy(dtype=float), 2),
+            texttemplate="%{text}",
+        )
+    )
+    fig.update_layout(title=title, height=380, **_LAYOUT)
+    return fig
+
+
+def kpi_comparison_bar(kpis: pd.DataFrame, columns: Sequence[str], title: str) -> go.Figure:
+    """Grouped bars of KPI columns, one group per controller (``kpis`` has a ``controller`` column)."""
+    long = kpis.melt(id_vars=["controller"], value_vars=[c for c in columns if c in kpis], var_name="kpi")
+    fig = px.bar(long, x="kpi", y="value", color="controller", barmode="group", title=title)
+    fig.update_layout(height=380, **_LAYOUT)
+    return fig
+
+
+def zone_energy_bar(zones: pd.DataFrame, value: str, title: str) -> go.Figure:
+    """Per-zone bars of one zone-result column, one colour per controller."""
+    fig = px.bar(zones, x="zone", y=value, color="controller", barmode="group", title=title)
+    fig.update_layout(height=400, **_LAYOUT)
+    return fig
+
+
+def timeseries_figure(series: pd.DataFrame, columns: Sequence[str], title: str) -> go.Figure:
+    """Lines over time, one per (column, controller); ``series`` has ``timestamp`` and ``controller``."""
+    fig = go.Figure()
+    for controller, part in series.groupby("controller", sort=False):
+        for col in columns:
+            if col in part:
+                fig.add_trace(
+                    go.Scatter(
+                        x=part["timestamp"],
+                        y=part[col],
+                        name=f"{col} ({controller})",
+                        mode="lines",
+                        line=dict(width=1),
+                    )
+                )
+    fig.update_layout(title=title, height=380, **_LAYOUT)
+    return fig

@@ -1,0 +1,230 @@
+"""The app's calls into :mod:`bsel.selection` and :mod:`bsel.ope`, cached per unit of work.
+
+Rankings and selections are cached per (zone, method) and per zone with ``st.cache_data``, keyed by the
+library's identity (folder + manifest version), the building, the logs' digests and the options as JSON; the
+loops over the units run in the page script so that the progress bar shows real progress, and a unit that is
+already cached costs only its lookup. Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all`
+and :func:`bsel.selection.select`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import pandas as pd
+import streamlit as st
+
+from bsel.app.context import Inputs
+from bsel.app.state import OPE_METHODS, SelectionOptions
+
+__all__ = [
+    "ENGINE_MODULES",
+    "compute_rankings",
+    "compute_selection",
+    "engine_available",
+    "method_agreement",
+    "methods",
+    "selection_config",
+]
+
+#: What the rankings and selections need: module -> names it must provide.
+ENGINE_MODULES = {"bsel.ope": ("score_policies", "METHODS"), "bsel.selection": ("select", "rank_all")}
+Progress = Callable[[int, int, str], None]
+
+
+def engine_available() -> tuple[bool, str | None]:
+    """Whether :mod:`bsel.ope` and :mod:`bsel.selection` are installed; else the first missing module."""
+    from bsel.app.ui import feature_available
+
+    for module, names in ENGINE_MODULES.items():
+        if not feature_available(module, *names):
+            return False, module
+    return True, None
+
+
+def methods() -> tuple[str, ...]:
+    """The OPE methods in display order (those of ``bsel.ope.METHODS``, GK and SNIP* first)."""
+    try:
+        from bsel.ope import METHODS
+    except ImportError:
+        return OPE_METHODS
+    known = [m for m in OPE_METHODS if m in METHODS]
+    return tuple(known + [m for m in METHODS if m not in known])
+
+
+def selection_config(options: SelectionOptions):
+    """The :class:`bsel.selection.SelectionConfig` of the page's options."""
+    from bsel.selection import SelectionConfig
+
+    names = {f.name for f in dataclasses.fields(SelectionConfig)}
+    values = {
+        "step3_method": options.method_a,
+        "step5_method": options.method_b,
+        "reward": options.reward,
+        "top_k": int(options.top_k),
+        "seed": int(options.seed),
+        "k_clusters": int(options.k_clusters) if options.k_clusters else None,
+        "n_representatives": int(options.n_representatives),
+        "n_states": int(options.n_states),
+        **dict(options.extra),
+    }
+    return SelectionConfig(**{k: v for k, v in values.items() if k in names})
+
+
+def _config_json(config) -> str:
+    return json.dumps(config.to_dict(), sort_keys=True, default=str)
+
+
+@st.cache_data(show_spinner=False, max_entries=500)
+def _rank_unit(
+    library_key: tuple,
+    building: str,
+    logs_key: tuple,
+    zone: str,
+    method_list: tuple[str, ...],
+    config_json: str,
+    _library,
+    _logs,
+) -> pd.DataFrame:
+    """All methods on one zone in one pass (:func:`bsel.ope.rank_zone` shares the actor and critic passes, the
+    behaviour model and the bootstrap across methods), with the manifest columns of each policy."""
+    from bsel.logs import to_arrays
+    from bsel.ope import rank_zone
+    from bsel.selection import SelectionConfig
+
+    config = SelectionConfig.from_dict(json.loads(config_json))
+    data = to_arrays(_logs, zone, include_hvac_off=config.include_hvac_off)
+    if len(data) == 0:
+        raise ValueError(f"zone {zone!r} has no logged step with the air loop on to score")
+    frame = rank_zone(
+        list(method_list),
+        _library.bank,
+        data,
+        reward=config.reward,
+        random_state=config.seed,
+        n_bootstrap=config.n_bootstrap,
+        bandwidth=config.bandwidth,
+    )
+    frame["zone"] = zone
+    frame["rows_excluded_hvac_off"] = int(data.n_excluded)
+    frame["reward"] = config.reward
+    return frame
+
+
+@st.cache_data(show_spinner=False, max_entries=500)
+def _select_unit(library_key: tuple, building: str, logs_key: tuple, zone: str, config_json: str, _library, _logs):
+    from bsel.selection import SelectionConfig, select
+
+    config = SelectionConfig.from_dict(json.loads(config_json))
+    return select(_library, _logs, config, zones=[zone], building=building)
+
+
+def _zones(inputs: Inputs, zones: Sequence[str] | None) -> list[str]:
+    logged = inputs.logs.zones
+    return logged if zones is None else [z for z in zones if z in logged]
+
+
+def compute_rankings(
+    inputs: Inputs,
+    options: SelectionOptions,
+    method_list: Sequence[str] | None = None,
+    zones: Sequence[str] | None = None,
+    progress: Progress | None = None,
+) -> pd.DataFrame:
+    """Every policy scored and ranked by each method in each zone (the rows of :func:`bsel.selection.rank_all`).
+
+    Columns of :func:`bsel.ope.rank_zone` (``zone, policy_index, policy_id, method, score, rank`` and the
+    diagnostics ``rows_used, ess, ess_fraction, coverage, max_weight_share, ci_low, ci_high``) plus
+    ``rows_excluded_hvac_off`` and ``reward``. ``progress(done, total, message)`` is called before each zone.
+    """
+    config = selection_config(options)
+    cj = _config_json(config)
+    method_list = list(method_list or methods())
+    zone_list = _zones(inputs, zones)
+    frames = []
+    for i, zone in enumerate(zone_list):
+        if progress is not None:
+            progress(i, len(zone_list), zone)
+        frames.append(
+            _rank_unit(
+                inputs.library_key,
+                inputs.building.ident,
+                inputs.logs_choice.key,
+                zone,
+                tuple(method_list),
+                cj,
+                inputs.library,
+                inputs.logs,
+            )
+        )
+    if progress is not None:
+        progress(len(zone_list), len(zone_list), "done")
+    if not frames:
+        return pd.DataFrame(columns=["zone", "policy_id", "method", "score", "rank"])
+    return pd.concat(frames, ignore_index=True)
+
+
+def compute_selection(
+    inputs: Inputs, options: SelectionOptions, zones: Sequence[str] | None = None, progress: Progress | None = None
+):
+    """The two-step selection for each zone of the logs (a :class:`bsel.selection.Selection`)."""
+    config = selection_config(options)
+    cj = _config_json(config)
+    zone_list = _zones(inputs, zones)
+    if not zone_list:
+        raise ValueError("the logs have no zone to select for")
+    parts = []
+    for i, zone in enumerate(zone_list):
+        if progress is not None:
+            progress(i, len(zone_list), zone)
+        parts.append(
+            _select_unit(
+                inputs.library_key,
+                inputs.building.ident,
+                inputs.logs_choice.key,
+                zone,
+                cj,
+                inputs.library,
+                inputs.logs,
+            )
+        )
+    if progress is not None:
+        progress(len(zone_list), len(zone_list), "done")
+    merged = {}
+    for part in parts:
+        merged.update(part.zones)
+    first = parts[0]
+    return dataclasses.replace(first, zones=merged, logs=first.logs, library=first.library)
+
+
+def method_agreement(rankings: pd.DataFrame, zone: str | None = None) -> pd.DataFrame:
+    """Signed Spearman correlation between the methods' scores (one zone, or the mean over zones).
+
+    Returns a square frame indexed and labelled by method.
+    """
+    from bsel.experiments.metrics import spearman
+
+    frame = rankings if zone is None else rankings[rankings["zone"] == zone]
+    ms = list(dict.fromkeys(frame["method"]))
+    per_zone: list[pd.DataFrame] = []
+    for _, part in frame.groupby("zone", sort=True):
+        wide = part.pivot_table(index="policy_id", columns="method", values="score")
+        mat = pd.DataFrame(index=ms, columns=ms, dtype=float)
+        for a in ms:
+            for b in ms:
+                if a in wide and b in wide:
+                    both = wide[[a, b]].dropna()
+                    mat.loc[a, b] = 1.0 if a == b else spearman(both[a].to_numpy(), both[b].to_numpy())
+        per_zone.append(mat)
+    if not per_zone:
+        return pd.DataFrame(index=ms, columns=ms, dtype=float)
+    stacked = pd.concat(per_zone, keys=range(len(per_zone)))
+    return stacked.groupby(level=1, sort=False).mean().reindex(index=ms, columns=ms)  # NaN-skipping mean
+
+
+def selection_record(selection) -> dict[str, Any]:
+    """The ``bsel-selection/1`` dict of a selection (what the store, the validation and the export take)."""
+    return selection.to_dict()

@@ -1,0 +1,168 @@
+"""Cached loaders: the policy library and building models (``st.cache_resource``: shared, never mutated) and
+the logs and store queries (``st.cache_data``: copied per caller, keyed by what they depend on).
+
+Keys are plain values (paths, file digests, a fingerprint of the library's manifest) so that a cached result is
+reused exactly when its inputs are the same: the same bytes uploaded twice are parsed once, and a library that
+grows while training is reloaded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import streamlit as st
+
+from bsel.app.uploads import LogSource, load_log_sources
+from bsel.logs import LogTable
+from bsel.policies import PolicyLibrary
+from bsel.policies.library import LibraryError
+from bsel.sim.model import BuildingModel, load_model
+from bsel.store import ResultsStore
+
+__all__ = [
+    "cached_library",
+    "cached_logs",
+    "cached_model",
+    "library_fingerprint",
+    "load_library",
+    "store_ground_truth_settings",
+    "store_ground_truth",
+    "store_runs",
+    "store_run_detail",
+    "validation_detail",
+    "validation_groups",
+]
+
+
+def library_fingerprint(directory: str | Path) -> tuple[int, int] | None:
+    """``(mtime_ns, size)`` of the library's manifest, or None if there is none yet."""
+    manifest = Path(directory) / "manifest.csv"
+    try:
+        stat = manifest.stat()
+    except OSError:
+        return None
+    return (stat.st_mtime_ns, stat.st_size)
+
+
+@st.cache_resource(show_spinner="Loading the policy library...", max_entries=2)
+def cached_library(directory: str, fingerprint: tuple[int, int] | None) -> PolicyLibrary:
+    """The library as of ``fingerprint`` (read once per version of the manifest, shared by all sessions)."""
+    return PolicyLibrary.load(directory)
+
+
+def load_library(directory: str | Path) -> PolicyLibrary:
+    """The current library; a helpful :class:`LibraryError` if there is none yet (e.g. still training)."""
+    fp = library_fingerprint(directory)
+    if fp is None:
+        raise LibraryError(
+            f"no policy library in {directory} yet (no manifest.csv). Train one with `bsel library train`; "
+            "policies appear as training runs finish."
+        )
+    return cached_library(str(directory), fp)
+
+
+@st.cache_resource(show_spinner="Reading the building model...", max_entries=8)
+def cached_model(model_path: str) -> BuildingModel:
+    """A building model with its VAV zones and air loops (the IDF is converted once per file)."""
+    return load_model(model_path)
+
+
+@st.cache_data(show_spinner="Reading the logs...", max_entries=8)
+def cached_logs(sources: tuple[tuple[str, str, str], ...], zones: tuple[str, ...] | None) -> LogTable:
+    """The session's logs, validated against the building's zones (``sources``: name, path, digest)."""
+    return load_log_sources([LogSource(*s) for s in sources], zones)
+
+
+@st.cache_data(ttl=3, show_spinner=False)
+def store_runs(store_path: str, kind: str | None = None, building: str | None = None) -> pd.DataFrame:
+    """Runs in the store, newest first (cached a few seconds: running validations change it)."""
+    return ResultsStore(store_path).list_runs(kind=kind, building=building)
+
+
+@st.cache_data(ttl=3, show_spinner=False)
+def store_run_detail(store_path: str, run_id: str) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
+    """One run: its record with KPIs, its zone results and its time series."""
+    store = ResultsStore(store_path)
+    return store.get_run(run_id), store.zone_results(run_id), store.timeseries(run_id)
+
+
+@st.cache_data(ttl=10, show_spinner=False)
+def store_ground_truth_settings(store_path: str, building: str) -> pd.DataFrame:
+    """The ground-truth settings stored for a building (period, days, protocol, reward, sizes)."""
+    return ResultsStore(store_path).list_ground_truth(building)
+
+
+@st.cache_data(ttl=10, show_spinner=False)
+def store_ground_truth(
+    store_path: str, building: str, period_start: str, days: int, protocol: str, reward: str
+) -> pd.DataFrame:
+    return ResultsStore(store_path).ground_truth(building, period_start, days, protocol, reward)
+
+
+@st.cache_data(ttl=3, show_spinner=False)
+def validation_groups(store_path: str, building: str | None = None) -> pd.DataFrame:
+    """One row per validation (group of runs): ``group_id, created_at, status, controllers, n_runs, start, days,
+    rotate, label``, newest first."""
+    runs = ResultsStore(store_path).list_runs(kind="validation", building=building)
+    if runs.empty:
+        return pd.DataFrame(
+            columns=[
+                "group_id",
+                "created_at",
+                "building",
+                "status",
+                "controllers",
+                "n_runs",
+                "start",
+                "days",
+                "rotate",
+                "label",
+            ]
+        )
+    import json
+
+    rows = []
+    for gid, part in runs.groupby(runs["group_id"].fillna(runs["run_id"]), sort=False):
+        cfg = json.loads(part["config_json"].iloc[-1] or "{}")
+        statuses = set(part["status"])
+        status = "failed" if "failed" in statuses else "running" if "running" in statuses else "done"
+        rows.append(
+            {
+                "group_id": gid,
+                "created_at": part["created_at"].min(),
+                "building": part["building"].iloc[0],
+                "status": status,
+                "controllers": ", ".join(dict.fromkeys(part["controller"][::-1])),
+                "n_runs": len(part),
+                "start": cfg.get("start"),
+                "days": cfg.get("days"),
+                "rotate": bool(cfg.get("rotate", False)),
+                "label": part["label"].iloc[0],
+            }
+        )
+    return pd.DataFrame(rows).sort_values("created_at", ascending=False).reset_index(drop=True)
+
+
+@st.cache_data(ttl=3, show_spinner=False)
+def validation_detail(store_path: str, group_id: str) -> dict:
+    """The runs of one validation with their KPIs, zone results and time series, each with a ``controller``
+    column (``default``, ``selected`` or ``rotation``)."""
+    store = ResultsStore(store_path)
+    runs = store.list_runs(kind="validation", group_id=group_id)
+    done = runs[runs["status"] == "done"]
+    kpis = store.kpis(done["run_id"].tolist()) if len(done) else pd.DataFrame()
+    zones, series = [], []
+    for r in done.itertuples():
+        z = store.zone_results(r.run_id)
+        z["controller"], z["run_id"] = r.controller, r.run_id
+        zones.append(z)
+        t = store.timeseries(r.run_id)
+        t["controller"], t["run_id"] = r.controller, r.run_id
+        series.append(t)
+    return {
+        "runs": runs,
+        "kpis": kpis,
+        "zones": pd.concat(zones, ignore_index=True) if zones else pd.DataFrame(),
+        "timeseries": pd.concat(series, ignore_index=True) if series else pd.DataFrame(),
+    }

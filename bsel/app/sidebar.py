@@ -1,0 +1,35 @@
+"""The sidebar every page shares: what the session works on (building, logs, library, store)."""
+
+from __future__ import annotations
+
+import streamlit as st
+
+from bsel.app.loaders import library_fingerprint, load_library
+from bsel.app.state import get_building_choice, get_logs_choice, get_options, get_settings
+from bsel.app.ui import error_message
+
+__all__ = ["render_sidebar"]
+
+
+def render_sidebar() -> None:
+    settings = get_settings()
+    building = get_building_choice()
+    logs = get_logs_choice()
+    options = get_options()
+    with st.sidebar:
+        st.markdown("### Session")
+        st.markdown(f"**Building** `{building.ident}`")
+        st.markdown(f"**Logs** {logs.label}")
+        if library_fingerprint(settings.library_dir) is None:
+            st.markdown("**Library** none yet")
+        else:
+            try:
+                lib = load_library(settings.library_dir)
+                st.markdown(f"**Library** {len(lib)} policies")
+            except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
+                st.markdown(f"**Library** unreadable: {error_message(exc)}")
+        st.markdown(
+            f"**Selection** {options.method_a.upper()} then {options.method_b.upper()}, reward "
+            f"{'3.1' if options.reward == 'heating' else '3.2'}, seed {options.seed}"
+        )
+        st.caption(f"Results store: `{settings.store_path}`")

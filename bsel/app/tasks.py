@@ -1,0 +1,75 @@
+"""Tasks the app runs in a worker process (:mod:`bsel.app.jobs`): each builds the library objects from JSON
+parameters and calls bsel, reporting progress through the callback it is given."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+__all__ = ["PhaseProgress", "run_validation"]
+
+
+class PhaseProgress:
+    """Turns ``progress(phase, step, n_steps)`` of consecutive phases into overall ``progress(done, total, msg)``.
+
+    Each phase counts as one unit of ``total = n_phases``; a phase is placed in the order it first reports.
+    """
+
+    def __init__(self, progress: Callable[..., None], n_phases: int) -> None:
+        self.progress = progress
+        self.n_phases = max(1, int(n_phases))
+        self.phases: list[str] = []
+
+    def __call__(self, phase: str, step: int, n_steps: int) -> None:
+        if phase not in self.phases:
+            self.phases.append(phase)
+        i = self.phases.index(phase)
+        frac = min(1.0, step / n_steps) if n_steps else 0.0
+        total = max(self.n_phases, len(self.phases))
+        self.progress(i + frac, total, f"{phase} controller: day {step} of {n_steps}")
+
+
+def _building(params: dict[str, Any]):
+    from bsel.buildings import get_building
+
+    if params.get("model_path"):
+        return get_building(params["model_path"], params["weather_path"], float(params.get("north_axis_deg") or 0.0))
+    return get_building(params["building"])
+
+
+def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dict[str, Any]:
+    """EnergyPlus validation of a selection next to the building's default controller.
+
+    ``params``: ``building`` (registry key) or ``model_path`` + ``weather_path``; ``selection`` (the
+    ``bsel-selection/1`` dict); ``library_dir``; ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
+    optional ``label``. The runs with their KPIs, zone results and time series are written to the store by
+    :func:`bsel.experiments.validation.validate`; the report is returned as JSON.
+    """
+    from bsel.experiments.validation import validate
+    from bsel.policies import PolicyLibrary
+    from bsel.store import ResultsStore
+
+    progress(0, 0, "loading the building model and the policy library")
+    spec = _building(params)
+    library = PolicyLibrary.load(Path(params["library_dir"]))
+    store = ResultsStore(Path(params["store_path"]))
+    start, days, rotate = str(params["start"]), int(params["days"]), bool(params.get("rotate", False))
+    n_phases = 2
+    if rotate:
+        from bsel.experiments.rotation import calendar_periods
+
+        n_phases = 1 + len(calendar_periods(start, days))
+    progress(0, n_phases, "preparing the EnergyPlus model")
+    report = validate(
+        spec,
+        params["selection"],
+        library,
+        start,
+        days,
+        store,
+        rotate=rotate,
+        progress=PhaseProgress(progress, n_phases),
+        label=params.get("label"),
+    )
+    return report.to_json()

@@ -1,0 +1,81 @@
+"""Small UI pieces shared by the pages: friendly errors, notices for parts of bsel not installed yet."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import traceback
+from collections.abc import Iterator
+
+import streamlit as st
+
+__all__ = ["ProgressBar", "error_message", "feature_available", "page_guard", "show_error", "unavailable_notice"]
+
+
+def error_message(exc: BaseException) -> str:
+    """One line for the user: the error's own message (bsel errors are written for engineers), its type
+    only when the message is empty."""
+    text = str(exc).strip()
+    if isinstance(exc, KeyError) and text.startswith(("'", '"')) and text.endswith(("'", '"')):
+        text = text[1:-1]
+    return text or type(exc).__name__
+
+
+def show_error(exc: BaseException, what: str | None = None) -> None:
+    """``st.error`` with a readable message, and the technical details folded away in an expander."""
+    head = f"{what}: " if what else ""
+    st.error(f"{head}{error_message(exc)}")
+    with st.expander("Technical details"):
+        st.code("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)), language="text")
+
+
+@contextlib.contextmanager
+def page_guard(page: str) -> Iterator[None]:
+    """Run a page body; an unexpected exception becomes an ``st.error`` instead of a traceback.
+
+    Streamlit's own control flow (rerun, stop, page switch) derives from ``BaseException`` and passes through.
+    """
+    try:
+        yield
+    except Exception as exc:  # noqa: BLE001 - the page must never show a raw traceback
+        show_error(exc, f"The {page} page hit an unexpected problem")
+
+
+def feature_available(module: str, *names: str) -> bool:
+    """Whether a part of bsel (e.g. ``bsel.selection``) is installed and provides ``names``.
+
+    A module that is missing (or an empty folder, which Python imports as a namespace package) is
+    unavailable; a module that exists but fails to import raises, so that the page shows the real error.
+    """
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name and (module == exc.name or module.startswith(exc.name + ".")):
+            return False
+        raise
+    if getattr(mod, "__file__", None) is None:  # namespace package: the folder exists, the code not yet
+        return False
+    return all(hasattr(mod, n) for n in names)
+
+
+def unavailable_notice(feature: str, module: str) -> None:
+    """Explain that a page needs a part of bsel that this installation does not have yet."""
+    st.info(
+        f"{feature} needs `{module}`, which this installation of bsel does not provide yet. "
+        "The page will work as soon as it is installed; the other pages work meanwhile."
+    )
+
+
+class ProgressBar:
+    """A ``st.progress`` bar driven by ``progress(done, total, message)`` callbacks; removed by :meth:`close`."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.bar = st.progress(0.0, text=label)
+
+    def __call__(self, done: float, total: float, message: str = "") -> None:
+        frac = 0.0 if not total else max(0.0, min(1.0, done / total))
+        self.bar.progress(frac, text=f"{self.label}: {message} ({int(done)}/{int(total)})" if total else self.label)
+
+    def close(self) -> None:
+        self.bar.empty()

@@ -1,0 +1,84 @@
+"""Pieces several pages show: the current selection and rankings (computed through the caches with a progress
+bar), and tables built from them."""
+
+from __future__ import annotations
+
+import pandas as pd
+import streamlit as st
+
+from bsel.app.context import Inputs, require
+from bsel.app.engine import compute_rankings, compute_selection, engine_available
+from bsel.app.state import METHOD_LABELS, SelectionOptions, get_options
+from bsel.app.ui import ProgressBar, unavailable_notice
+
+__all__ = [
+    "assignment_table",
+    "current_rankings",
+    "current_selection",
+    "engine_ready",
+    "policy_metadata",
+    "show_assignment",
+]
+
+
+def engine_ready(feature: str) -> bool:
+    """True when the selection code is installed; else an informative notice and False."""
+    ok, missing = engine_available()
+    if not ok:
+        unavailable_notice(feature, missing or "bsel.selection")
+    return ok
+
+
+def current_selection(inputs: Inputs, options: SelectionOptions | None = None):
+    """The selection for the session's inputs and options (None, with the reason shown, if it cannot be made)."""
+    if not require(inputs, "model", "logs", "library") or not engine_ready("The selection"):
+        return None
+    bar = ProgressBar("Selecting a policy per zone")
+    try:
+        return compute_selection(inputs, options or get_options(), progress=bar)
+    finally:
+        bar.close()
+
+
+def current_rankings(inputs: Inputs, options: SelectionOptions | None = None, methods=None) -> pd.DataFrame | None:
+    """Every method's ranking of the library in every zone (None, with the reason shown, if unavailable)."""
+    if not require(inputs, "model", "logs", "library") or not engine_ready("The rankings"):
+        return None
+    bar = ProgressBar("Scoring the library with each method")
+    try:
+        return compute_rankings(inputs, options or get_options(), methods, progress=bar)
+    finally:
+        bar.close()
+
+
+def policy_metadata(inputs: Inputs) -> pd.DataFrame:
+    """Manifest columns worth showing next to a policy id."""
+    m = inputs.library.manifest
+    cols = [c for c in ("policy_id", "zone", "variant", "diversity_weight", "seed") if c in m.columns]
+    return m[cols].rename(columns={"zone": "trained for zone"})
+
+
+def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
+    """One row per zone: the selected policy, its metadata, score, cluster and the estimator diagnostics."""
+    table = selection.table()
+    table = table.merge(policy_metadata(inputs), on="policy_id", how="left")
+    opts = selection.config
+    table = table.rename(
+        columns={
+            "score": f"score ({METHOD_LABELS.get(opts.step5_method, opts.step5_method)})",
+            "n_clusters": "k",
+            "rows_used": "rows used",
+        }
+    )
+    warnings = {z: "; ".join(s.diagnostics.get("warnings") or []) for z, s in selection.zones.items()}
+    table["notes"] = table["zone"].map(warnings)
+    front = ["zone", "policy_id", "trained for zone", "variant", "diversity_weight"]
+    return table[[c for c in front if c in table] + [c for c in table.columns if c not in front]]
+
+
+def show_assignment(selection, inputs: Inputs) -> None:
+    st.dataframe(
+        assignment_table(selection, inputs).drop(columns=["policy_index"], errors="ignore"),
+        hide_index=True,
+        width="stretch",
+    )

@@ -1,0 +1,66 @@
+"""Overview: what the session works on and the result on it (the default building, sample log and library on a
+fresh start, so a new user sees a complete selection without uploading anything)."""
+
+from __future__ import annotations
+
+import pandas as pd
+import streamlit as st
+
+from bsel.app.context import load_inputs
+from bsel.app.state import METHOD_LABELS, REWARD_LABELS, get_options
+from bsel.app.ui import page_guard
+from bsel.app.views import current_rankings, current_selection, show_assignment
+
+
+def _render() -> None:
+    st.title("bsel: a pre-trained control policy for every VAV zone")
+    st.markdown(
+        "bsel picks, per VAV zone, one RL policy from a library of pre-trained policies, using two weeks of the "
+        "building's BMS logs (clustering + two-step off-policy evaluation), validates the pick in EnergyPlus "
+        "against the building's own controller, and exports the chosen policies. Change the inputs on the "
+        "**Building** and **Logs** pages and the options on the **Selection** page; everything below updates."
+    )
+    inputs = load_inputs()
+    options = get_options()
+    c = st.columns(3)
+    c[0].metric(
+        "Building",
+        inputs.building.ident,
+        f"{len(inputs.model.zones)} VAV zones" if inputs.model else None,
+        delta_color="off",
+    )
+    c[1].metric(
+        "Logs",
+        f"{inputs.logs.days:.0f} days" if inputs.logs else "none",
+        inputs.logs_choice.label if inputs.logs else None,
+        delta_color="off",
+    )
+    c[2].metric("Policy library", f"{len(inputs.library)} policies" if inputs.library else "not available")
+
+    selection = current_selection(inputs, options)
+    if selection is None:
+        return
+    st.subheader("Selected policy per zone")
+    st.caption(
+        f"{METHOD_LABELS.get(options.method_a)} ranks the clusters, {METHOD_LABELS.get(options.method_b)} the best "
+        f"cluster's policies; reward {REWARD_LABELS[options.reward]}; seed {options.seed}."
+    )
+    show_assignment(selection, inputs)
+
+    rankings = current_rankings(inputs, options)
+    if rankings is None:
+        return
+    st.subheader("Best policy per zone by each method")
+    best = rankings.sort_values(["zone", "method", "rank"]).groupby(["zone", "method"], sort=True).head(1)
+    wide = best.pivot_table(index="zone", columns="method", values="policy_id", aggfunc="first")
+    wide = wide.rename(columns=METHOD_LABELS)
+    agree = pd.Series({z: s.policy_id for z, s in selection.zones.items()}, name="selected")
+    st.dataframe(wide.join(agree), width="stretch")
+    c1, c2, c3 = st.columns(3)
+    c1.page_link("pages/rankings.py", label="Rankings and agreement", icon=":material/leaderboard:")
+    c2.page_link("pages/clusters.py", label="Clusters", icon=":material/bubble_chart:")
+    c3.page_link("pages/validation.py", label="Validate in EnergyPlus", icon=":material/science:")
+
+
+with page_guard("Overview"):
+    _render()

@@ -1,0 +1,146 @@
+"""Rankings: every OPE method's ranking of the library per zone, how far the methods agree, the estimators'
+diagnostics, and Spearman / Regret@k against the ground truth when the store has it."""
+
+from __future__ import annotations
+
+import pandas as pd
+import streamlit as st
+
+from bsel.app.charts import agreement_heatmap, score_strip
+from bsel.app.context import load_inputs
+from bsel.app.engine import method_agreement
+from bsel.app.loaders import store_ground_truth, store_ground_truth_settings
+from bsel.app.state import METHOD_LABELS, REWARD_LABELS, get_options, get_settings
+from bsel.app.ui import page_guard, show_error
+from bsel.app.views import current_rankings, policy_metadata
+
+
+def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """One row per policy: rank and score of each method, best (by the first method) first."""
+    wide_rank = zone_rank.pivot_table(index="policy_id", columns="method", values="rank", aggfunc="first")
+    wide_score = zone_rank.pivot_table(index="policy_id", columns="method", values="score", aggfunc="first")
+    out = pd.DataFrame(index=wide_rank.index)
+    for m in methods:
+        if m in wide_rank:
+            label = METHOD_LABELS.get(m, m)
+            out[f"{label} rank"] = wide_rank[m].astype("Int64")
+            out[f"{label} score"] = wide_score[m]
+    out = out.reset_index().merge(meta, on="policy_id", how="left")
+    first = f"{METHOD_LABELS.get(methods[0], methods[0])} rank"
+    return out.sort_values(first, kind="stable") if first in out else out
+
+
+def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
+    """Per zone and method: rows used, median ESS (and share of rows), median coverage."""
+    g = rankings.groupby(["zone", "method"], sort=True)
+    out = g.agg(
+        rows_used=("rows_used", "max"),
+        median_ess=("ess", "median"),
+        median_ess_fraction=("ess_fraction", "median"),
+        median_coverage=("coverage", "median"),
+        distinct_scores=("score", "nunique"),
+    ).reset_index()
+    out["method"] = out["method"].map(lambda m: METHOD_LABELS.get(m, m))
+    return out
+
+
+def _ground_truth(rankings: pd.DataFrame, building: str, reward: str, top_k: int) -> None:
+    settings = get_settings()
+    st.subheader("Against the ground truth")
+    try:
+        gts = store_ground_truth_settings(str(settings.store_path), building)
+    except Exception as exc:  # noqa: BLE001
+        show_error(exc, "The results store could not be read")
+        return
+    gts = gts[gts["reward"] == reward] if len(gts) else gts
+    if gts.empty:
+        st.info(
+            f"No ground truth for {building} with reward {REWARD_LABELS.get(reward, reward)} in the results store yet "
+            "(`bsel ground-truth ...` simulates it); Spearman and Regret@k appear here once it exists."
+        )
+        return
+    labels = [
+        f"{r.period_start}, {r.days} days, {r.protocol} ({r.n_policies} policies, {r.n_zones} zones)"
+        for r in gts.itertuples()
+    ]
+    i = st.selectbox("Ground-truth setting", range(len(labels)), format_func=lambda j: labels[j])
+    row = gts.iloc[int(i)]
+    truth = store_ground_truth(
+        str(settings.store_path), building, row["period_start"], int(row["days"]), row["protocol"], reward
+    )
+    from bsel.experiments.metrics import ranking_metrics
+
+    ks = sorted({1, int(top_k)})
+    metrics = ranking_metrics(rankings[["policy_id", "zone", "method", "score"]], truth, ks=ks)
+    if metrics.empty:
+        st.info("The ground truth shares no (policy, zone) with these rankings (another library?).")
+        return
+    metrics["method"] = metrics["method"].map(lambda m: METHOD_LABELS.get(m, m))
+    mean = metrics.groupby("method")[["spearman", *(f"regret@{k}" for k in ks)]].mean().reset_index()
+    c1, c2 = st.columns(2)
+    c1.markdown("**Mean over zones**")
+    c1.dataframe(mean, hide_index=True, width="stretch")
+    import plotly.express as px
+
+    fig = px.box(
+        metrics,
+        x="method",
+        y="spearman",
+        points="all",
+        hover_data=["zone"],
+        title="Spearman correlation with the true values, per zone",
+    )
+    c2.plotly_chart(fig, width="stretch")
+    with st.expander("Per zone"):
+        st.dataframe(metrics, hide_index=True, width="stretch")
+
+
+def _render() -> None:
+    st.title("Rankings")
+    options = get_options()
+    inputs = load_inputs()
+    rankings = current_rankings(inputs, options)
+    if rankings is None:
+        return
+    methods = [m for m in dict.fromkeys(rankings["method"])]
+    order = [options.method_a, options.method_b] + [m for m in methods if m not in (options.method_a, options.method_b)]
+    methods = [m for m in dict.fromkeys(order) if m in methods]
+    st.caption(
+        f"{len(inputs.library)} policies scored by {', '.join(METHOD_LABELS.get(m, m) for m in methods)} in "
+        f"{rankings['zone'].nunique()} zones; reward {REWARD_LABELS[options.reward]}; higher score = better."
+    )
+    zones = sorted(rankings["zone"].unique())
+    zone = st.selectbox("Zone", zones, key="rankings_zone")
+    zone_rank = rankings[rankings["zone"] == zone]
+    meta = policy_metadata(inputs)
+    st.subheader(f"{zone}: rankings side by side")
+    st.dataframe(_side_by_side(zone_rank, meta, methods), hide_index=True, width="stretch", height=360)
+
+    c1, c2 = st.columns(2)
+    c1.plotly_chart(score_strip(zone_rank, METHOD_LABELS), width="stretch")
+    agree = method_agreement(rankings, zone).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
+    c2.plotly_chart(agreement_heatmap(agree, f"Agreement in {zone} (Spearman)"), width="stretch")
+    with st.expander("Agreement between methods, mean over all zones"):
+        mean_agree = method_agreement(rankings).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
+        st.plotly_chart(agreement_heatmap(mean_agree, "Mean Spearman over zones"), width="stretch")
+
+    st.subheader("Diagnostics")
+    st.caption(
+        "ESS: effective sample size of the importance weights; coverage: share of logged rows the policy's "
+        "kernel (or bin) supports. Low values mean the logs say little about that policy."
+    )
+    diag = _diagnostics(rankings)
+    st.dataframe(diag[diag["zone"] == zone], hide_index=True, width="stretch")
+    if (diag["distinct_scores"] <= 1).any():
+        tied = diag.loc[diag["distinct_scores"] <= 1, ["zone", "method"]]
+        st.info(
+            f"{len(tied)} (zone, method) pairs score every policy the same (nearly deterministic logs): those "
+            "rankings are ties. Logs with exploration, e.g. `sample_logs/B_Denver_jan_explore.csv`, help."
+        )
+    with st.expander("Diagnostics of all zones"):
+        st.dataframe(diag, hide_index=True, width="stretch")
+    _ground_truth(rankings, inputs.building.spec().key, options.reward, options.top_k)
+
+
+with page_guard("Rankings"):
+    _render()

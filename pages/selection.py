@@ -1,0 +1,121 @@
+"""Selection: the options of the two-step selection and the per-zone assignment it gives."""
+
+from __future__ import annotations
+
+import json
+
+import streamlit as st
+
+from bsel.app.context import load_inputs
+from bsel.app.engine import methods
+from bsel.app.state import METHOD_LABELS, REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
+from bsel.app.ui import page_guard, show_error
+from bsel.app.views import current_selection, show_assignment
+
+_SAVED = "bsel_saved_selection"
+
+
+def _options_form(current: SelectionOptions) -> None:
+    ms = list(methods())
+    with st.form("selection_options"):
+        st.markdown(
+            "**Two-step selection** (method.md 5): clusters ranked by method A, members of the best cluster "
+            "by method B."
+        )
+        c = st.columns(3)
+        a = c[0].selectbox(
+            "Method A (rank the clusters)",
+            ms,
+            index=ms.index(current.method_a) if current.method_a in ms else 0,
+            format_func=lambda m: METHOD_LABELS.get(m, m),
+        )
+        b = c[1].selectbox(
+            "Method B (rank the best cluster)",
+            ms,
+            index=ms.index(current.method_b) if current.method_b in ms else 0,
+            format_func=lambda m: METHOD_LABELS.get(m, m),
+        )
+        rewards = list(REWARD_LABELS)
+        reward = c[2].radio(
+            "Reward", rewards, index=rewards.index(current.reward), format_func=REWARD_LABELS.get, horizontal=False
+        )
+        c = st.columns(4)
+        top_k = c[0].number_input("Top-k kept per zone", 1, 50, int(current.top_k))
+        seed = c[1].number_input("Seed", 0, 2**31 - 1, int(current.seed))
+        k_clusters = c[2].number_input("Clusters k (0: elbow)", 0, 30, int(current.k_clusters))
+        n_reps = c[3].number_input("Representatives per cluster", 1, 50, int(current.n_representatives))
+        c = st.columns(4)
+        n_states = c[0].number_input("Feature states m", 2, 100, int(current.n_states))
+        rotate = c[1].toggle(
+            "Policy rotation in validation",
+            value=current.rotate,
+            help="Algorithm 1: re-select each month from the simulated logs of the previous month (Validation page).",
+        )
+        if st.form_submit_button("Run selection", type="primary"):
+            set_options(
+                SelectionOptions(
+                    method_a=a,
+                    method_b=b,
+                    reward=reward,
+                    rotate=bool(rotate),
+                    top_k=int(top_k),
+                    seed=int(seed),
+                    k_clusters=int(k_clusters),
+                    n_representatives=int(n_reps),
+                    n_states=int(n_states),
+                )
+            )
+            st.session_state.pop(_SAVED, None)
+            st.rerun()
+
+
+def _render() -> None:
+    st.title("Selection")
+    options = get_options()
+    _options_form(options)
+    inputs = load_inputs()
+    try:
+        selection = current_selection(inputs, options)
+    except Exception as exc:  # noqa: BLE001 - e.g. invalid options for the installed estimators
+        show_error(exc, "The selection could not be made")
+        return
+    if selection is None:
+        return
+    label_a = METHOD_LABELS.get(options.method_a, options.method_a)
+    label_b = METHOD_LABELS.get(options.method_b, options.method_b)
+    st.subheader(f"Assignment: {len(selection.zones)} zones")
+    st.caption(
+        f"{label_a} then {label_b}, reward {REWARD_LABELS[options.reward]}, seed {options.seed}, "
+        f"{len(inputs.library)} policies, logs {inputs.logs_choice.label}."
+    )
+    show_assignment(selection, inputs)
+
+    zone = st.selectbox("Top-k of a zone", list(selection.zones), key="selection_zone")
+    zs = selection.zones[zone]
+    st.dataframe([r.to_dict() for r in zs.top_k], hide_index=True, width="stretch")
+    for note in zs.diagnostics.get("warnings") or []:
+        st.warning(f"{zone}: {note}")
+
+    c1, c2 = st.columns(2)
+    text = selection.to_json()
+    c1.download_button(
+        "Download selection JSON", text, file_name=f"selection_{inputs.building.ident}.json", mime="application/json"
+    )
+    if c2.button("Save to the results store"):
+        try:
+            from bsel.store import ResultsStore
+
+            sid = ResultsStore(get_settings().store_path).save_selection(
+                inputs.building.ident, selection.config.to_dict(), json.loads(text)
+            )
+            st.session_state[_SAVED] = sid
+        except Exception as exc:  # noqa: BLE001
+            show_error(exc, "The selection could not be saved")
+    if _SAVED in st.session_state:
+        st.success(f"Saved as selection {st.session_state[_SAVED]}.")
+    st.page_link("pages/validation.py", label="Validate it in EnergyPlus", icon=":material/science:")
+    st.page_link("pages/export.py", label="Export the policies", icon=":material/download:")
+
+
+with page_guard("Selection"):
+    _render()

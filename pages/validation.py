@@ -1,0 +1,211 @@
+"""Validation: simulate the selection in EnergyPlus next to the building's own controller, in the background,
+with real progress; energy and comfort against the default, per zone and over time; the run history."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import pandas as pd
+import streamlit as st
+
+from bsel.app.charts import kpi_comparison_bar, timeseries_figure, zone_energy_bar
+from bsel.app.context import load_inputs
+from bsel.app.jobs import cancel_job, read_job, start_job
+from bsel.app.loaders import validation_detail, validation_groups
+from bsel.app.state import K_JOB, get_options, get_settings
+from bsel.app.ui import feature_available, page_guard, show_error, unavailable_notice
+from bsel.app.views import current_selection
+
+_ENERGY = ("total_kwh", "hvac_electricity_kwh", "gas_kwh", "reheat_kwh", "cooling_kwh", "fan_kwh")
+_COMFORT = ("discomfort_kh", "hours_outside_1k")
+_PICKED = "bsel_validation_group"
+
+
+def _jobs_root():
+    return get_settings().store_path.parent / "jobs"
+
+
+def _launch_form(inputs, selection) -> None:
+    options = get_options()
+    logs = inputs.logs
+    start_default = logs.start.date() if logs is not None else dt.date(2017, 1, 1)
+    with st.form("validation_form"):
+        c = st.columns(4)
+        start = c[0].date_input(
+            "First day", value=start_default, min_value=dt.date(2017, 1, 1), max_value=dt.date(2017, 12, 31)
+        )
+        days = c[1].number_input("Days", 1, 365, int(round(logs.days)) if logs is not None else 14)
+        rotate = c[2].toggle("Policy rotation", value=options.rotate, help="Re-select each month (Algorithm 1).")
+        label = c[3].text_input("Label", value="")
+        submitted = st.form_submit_button("Launch the validation", type="primary")
+    if not submitted:
+        return
+    settings = get_settings()
+    params = {
+        **inputs.building.task_params(),
+        "selection": selection.to_dict(),
+        "library_dir": str(settings.library_dir),
+        "store_path": str(settings.store_path),
+        "start": f"{start.month:02d}-{start.day:02d}",
+        "days": int(days),
+        "rotate": bool(rotate),
+        "label": label or None,
+    }
+    try:
+        job_id = start_job(_jobs_root(), "validation", params)
+    except Exception as exc:  # noqa: BLE001
+        show_error(exc, "The validation could not be started")
+        return
+    st.session_state[K_JOB] = job_id
+    st.session_state.pop(_PICKED, None)
+    st.rerun()
+
+
+@st.fragment(run_every=1.0)
+def _job_progress(job_id: str) -> None:
+    """Polls the worker's progress file once a second; a full rerun when the job ends shows its results."""
+    status = read_job(_jobs_root(), job_id)
+    if status.finished:
+        st.rerun(scope="app")
+    st.progress(status.fraction, text=f"Validation running: {status.message} ({100 * status.fraction:.0f} %)")
+    if st.button("Stop it", key=f"stop_{job_id}"):
+        cancel_job(_jobs_root(), job_id)
+        st.rerun(scope="app")
+
+
+def _job_status() -> str | None:
+    """Shows the session's latest job; returns its validation group id when it finished."""
+    job_id = st.session_state.get(K_JOB)
+    if not job_id:
+        return None
+    try:
+        status = read_job(_jobs_root(), job_id)
+    except FileNotFoundError:
+        st.session_state.pop(K_JOB, None)
+        return None
+    if not status.finished:
+        _job_progress(job_id)
+        return None
+    if status.state == "failed":
+        st.error(f"The validation failed: {status.error}")
+        return None
+    result = status.result or {}
+    verdict = result.get("verdict") or {}
+    text = f"Validation finished in {result.get('wall_s', 0):.0f} s: {verdict.get('reason', '')}."
+    (st.success if verdict.get("improvement") else st.warning)(text)
+    return result.get("group_id")
+
+
+def _kpi_table(kpis: pd.DataFrame) -> pd.DataFrame | None:
+    default = kpis[kpis["controller"] == "default"]
+    selected = kpis[kpis["controller"] != "default"]
+    if default.empty or selected.empty:
+        return None
+    cols = [c for c in (*_ENERGY, "total_kwh_m2", *_COMFORT) if c in kpis.columns]
+    d = default[cols].iloc[0]
+    if len(selected) > 1:
+        from bsel.experiments.rotation import sum_kpis
+
+        s = pd.Series(sum_kpis(selected[cols + ["floor_area_m2"]].to_dict("records")))[cols]
+    else:
+        s = selected[cols].iloc[0]
+    out = pd.DataFrame({"kpi": cols, "default": d.to_numpy(float), "selected": s.to_numpy(float)})
+    out["change %"] = 100 * (out["selected"] - out["default"]) / out["default"].abs().where(out["default"] != 0)
+    return out
+
+
+def _show_group(group_id: str) -> None:
+    settings = get_settings()
+    detail = validation_detail(str(settings.store_path), group_id)
+    kpis = detail["kpis"]
+    if kpis.empty:
+        st.info("This validation has no finished run yet.")
+        return
+    table = _kpi_table(kpis)
+    if table is not None:
+        from bsel.experiments.validation import verdict
+
+        d = dict(zip(table["kpi"], table["default"], strict=True))
+        s = dict(zip(table["kpi"], table["selected"], strict=True))
+        if "total_kwh" in d and "discomfort_kh" in d:
+            v = verdict(d, s)
+            (st.success if v["improvement"] else st.warning)(
+                ("Improvement: " if v["improvement"] else "Not an improvement: ") + v["reason"]
+            )
+        c = st.columns(4)
+        for i, k in enumerate(("total_kwh", "gas_kwh", "hvac_electricity_kwh", "discomfort_kh")):
+            row = table[table["kpi"] == k]
+            if len(row):
+                r = row.iloc[0]
+                c[i].metric(k, f"{r['selected']:,.1f}", f"{r['change %']:+.1f} % vs default", delta_color="inverse")
+        st.dataframe(table, hide_index=True, width="stretch")
+    two = kpis.assign(controller=kpis["controller"].where(kpis["controller"] == "default", "selected"))
+    two = two.groupby("controller", sort=False)[[c for c in (*_ENERGY, *_COMFORT) if c in two]].sum().reset_index()
+    c1, c2 = st.columns(2)
+    c1.plotly_chart(kpi_comparison_bar(two, _ENERGY, "Energy (kWh)"), width="stretch")
+    c2.plotly_chart(kpi_comparison_bar(two, _COMFORT, "Comfort (K*h, h)"), width="stretch")
+
+    zones = detail["zones"]
+    if not zones.empty:
+        zones = zones.assign(controller=zones["controller"].where(zones["controller"] == "default", "selected"))
+        value_cols = [c for c in ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k") if c in zones]
+        per_zone = zones.groupby(["zone", "controller"], sort=True)[value_cols].sum().reset_index()
+        metric = st.selectbox("Per-zone result", value_cols, key="validation_zone_metric")
+        st.plotly_chart(zone_energy_bar(per_zone, metric, f"{metric} per zone"), width="stretch")
+    series = detail["timeseries"]
+    if not series.empty:
+        series = series.assign(controller=series["controller"].where(series["controller"] == "default", "selected"))
+        zone = st.selectbox("Zone over time", sorted(series["zone"].unique()), key="validation_ts_zone")
+        part = series[series["zone"] == zone]
+        st.plotly_chart(timeseries_figure(part, ["zone_temp_c"], f"{zone}: zone temperature (degC)"), width="stretch")
+        st.plotly_chart(timeseries_figure(part, ["action"], f"{zone}: minimum air-flow fraction"), width="stretch")
+        energy = [c for c in ("reheat_kwh", "cooling_kwh", "fan_kwh") if c in series]
+        total = series.groupby(["controller", "timestamp"], sort=True)[energy].sum().reset_index()
+        total["hvac_kwh"] = total[energy].sum(axis=1)
+        daily = total.set_index("timestamp").groupby("controller")["hvac_kwh"].resample("D").sum().reset_index()
+        st.plotly_chart(
+            timeseries_figure(daily, ["hvac_kwh"], "Building: daily reheat + cooling + fan energy (kWh)"),
+            width="stretch",
+        )
+
+
+def _history(building: str, preferred: str | None) -> None:
+    settings = get_settings()
+    st.subheader("Run history")
+    groups = validation_groups(str(settings.store_path), building)
+    if groups.empty:
+        st.info(f"No validation of {building} in the results store yet.")
+        return
+    st.dataframe(groups, hide_index=True, width="stretch")
+    finished = groups[groups["status"] == "done"]["group_id"].tolist()
+    if not finished:
+        return
+    default = preferred if preferred in finished else st.session_state.get(_PICKED, finished[0])
+    index = finished.index(default) if default in finished else 0
+    gid = st.selectbox("Show validation", finished, index=index, key="validation_group_pick")
+    st.session_state[_PICKED] = gid
+    _show_group(gid)
+
+
+def _render() -> None:
+    st.title("Validation")
+    inputs = load_inputs()
+    if not feature_available("bsel.experiments.validation", "validate"):
+        unavailable_notice("The validation", "bsel.experiments.validation")
+    else:
+        selection = current_selection(inputs, get_options())
+        if selection is not None:
+            st.caption(
+                "Simulates the building twice over the period (default controller, then the selected policy per "
+                "zone) in a background process; the results go to the results store. You can leave the page."
+            )
+            _launch_form(inputs, selection)
+    finished_group = _job_status()
+    try:
+        _history(inputs.building.spec().key, finished_group)
+    except Exception as exc:  # noqa: BLE001
+        show_error(exc, "The run history could not be read")
+
+
+with page_guard("Validation"):
+    _render()
