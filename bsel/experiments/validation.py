@@ -368,6 +368,7 @@ def validate(
     tolerance: float = 0.05,
     discomfort_abs_tol_kh: float = 0.1,
     selection_config=None,
+    select_fn=None,
     store_timeseries: bool = True,
     controllable: bool = True,
     label: str | None = None,
@@ -389,6 +390,8 @@ def validate(
     tolerance, discomfort_abs_tol_kh : allowed rise of discomfort for the verdict (see :func:`verdict`).
     selection_config : the :class:`bsel.selection.SelectionConfig` used to re-select with ``rotate=True``
         (default: rebuilt from ``selection["options"]``).
+    select_fn : with ``rotate=True``, an injected selection step ``(logs, zones) -> selection`` instead of
+        :func:`bsel.selection.select` (see :func:`bsel.experiments.rotation.rotate_policies`).
     store_timeseries : store the per-step time series of both runs.
     controllable : :class:`~bsel.sim.PatchOptions` ``controllable`` (the default keeps the whole action range
         effective; the default controller then actuates the model's own values).
@@ -462,7 +465,8 @@ def validate(
             library,
             initial=indices,
             periods=periods,
-            config=selection_config if selection_config is not None else _config_from_selection(selection),
+            config=None if select_fn is not None else (selection_config or _config_from_selection(selection)),
+            select_fn=select_fn,
             store=store,
             group_id=group_id,
             kind="validation",

@@ -203,3 +203,32 @@ def test_killed_validation_is_failed_never_done(tiny_library, tmp_path):
     assert len(runs) == 1 and failed == runs["run_id"].tolist()
     assert runs["status"].tolist() == ["failed"] and runs["error"].tolist() == ["process died"]
     assert store.kpis(runs["run_id"].tolist()).empty
+
+
+def test_validation_with_rotation_across_a_month_boundary(tiny_library, tmp_path):
+    spec = get_building("B_Denver")
+    store = ResultsStore(tmp_path / "bsel.duckdb")
+    zones = spec.load().zone_names
+
+    def select_fn(logs, zones_):
+        assert str(logs.start) == "2017-01-31 00:00:00"  # the simulated January day
+        return {z: tiny_library.ids[3] for z in zones_}
+
+    report = validate(
+        spec,
+        {z: tiny_library.ids[0] for z in zones},
+        tiny_library,
+        "01-31",
+        2,
+        store,
+        rotate=True,
+        select_fn=select_fn,
+        store_timeseries=False,
+    )
+    assert report.rotate and len(report.monthly_assignments) == 2
+    assert set(report.monthly_assignments[0].values()) == {tiny_library.ids[0]}
+    assert set(report.monthly_assignments[1].values()) == {tiny_library.ids[3]}
+    runs = store.list_runs(group_id=report.group_id)
+    assert sorted(runs["controller"]) == ["default", "rotation", "rotation"] and set(runs["status"]) == {"done"}
+    months = store.kpis(report.run_ids["selected"])
+    assert report.selected["total_kwh"] == pytest.approx(months["total_kwh"].sum())
