@@ -1,0 +1,164 @@
+"""Options of the clustering + two-step selection (method.md 5), as one frozen dataclass.
+
+The CLI and the Streamlit pages build a :class:`SelectionConfig` and pass it to :func:`bsel.selection.select`;
+nothing in :mod:`bsel.selection` reads argv or the environment. Every field is written to the selection JSON
+(``"options"``) so that a selection can be reproduced from its file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["KNOWN_METHODS", "REWARDS", "SelectionConfig"]
+
+#: Estimator names accepted when :mod:`bsel.ope` cannot be imported (its ``METHODS`` is used when it can).
+KNOWN_METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
+#: Rewards of method.md 1: 3.1 (``"heating"``) and 3.2 (``"heating+cooling"``).
+REWARDS: tuple[str, ...] = ("heating", "heating+cooling")
+
+
+def _methods() -> tuple[str, ...]:
+    try:
+        from bsel.ope import METHODS
+    except ImportError:  # bsel.ope not there yet (or broken): fall back to the documented names
+        return KNOWN_METHODS
+    return tuple(METHODS)
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Options of the per-zone clustering and two-step selection (thesis 4.3.1; defaults in brackets).
+
+    Build it with keyword arguments; it is validated on construction. :meth:`to_dict` / :meth:`from_dict` give
+    the JSON form stored in the selection file.
+    """
+
+    step3_method: str = "gk"
+    """OPE method A, used in step 3 to rank the clusters by the mean score of their representatives [gk]."""
+
+    step5_method: str = "snip"
+    """OPE method B, used in step 5 to rank the members of the top cluster [snip]."""
+
+    reward: str = "heating"
+    """Reward the estimators score: ``"heating"`` (minus zone reheat, 3.1) or ``"heating+cooling"`` (3.2)."""
+
+    top_k: int = 5
+    """Length of the ranked list kept for each zone (the top-k of the top cluster; shorter if it has fewer)."""
+
+    n_states: int = 10
+    """m, the length of a policy's feature vector: deterministic actions at m-1 pooled library states plus the
+    target zone's initial logged state [10]."""
+
+    n_representatives: int = 5
+    """n, representatives per cluster: the member nearest its own centroid plus n-1 members drawn at random
+    (seeded); all members when the cluster has n or fewer [5]."""
+
+    k_clusters: int | None = None
+    """Number of K-Means clusters; ``None`` picks it by the elbow of inertia over ``k_min..k_max`` [None]."""
+
+    k_min: int = 2
+    """Smallest k tried by the elbow search [2]."""
+
+    k_max: int = 15
+    """Largest k tried by the elbow search (bounded by the number of policies - 1 and of distinct features) [15]."""
+
+    elbow_on: str = "inertia"
+    """Curve the elbow is looked for on: ``"inertia"`` (the usual elbow) or ``"log_inertia"`` (every drop weighed
+    by its ratio; finds the last of many tight clusters that raw inertia can miss) [inertia]."""
+
+    kmeans_n_init: int = 10
+    """K-Means restarts (scikit-learn ``n_init``; the best inertia is kept) [10]."""
+
+    seed: int = 0
+    """The one seed: the pooled-state sample, K-Means, the random representatives and the OPE bootstrap [0]."""
+
+    include_hvac_off: bool = False
+    """Also score steps in which the air loop was off (they carry no information on the action) [False]."""
+
+    n_bootstrap: int = 200
+    """Bootstrap resamples for the estimators' confidence intervals (``ci_low``/``ci_high``) [200]."""
+
+    bandwidth: float = 0.3
+    """GK kernel bandwidth h, in action units (fraction of air flow); passed as ``bandwidth`` to ``gk`` [0.3]."""
+
+    step3_options: Mapping[str, Any] = field(default_factory=dict)
+    """Further keyword options for method A, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
+
+    step5_options: Mapping[str, Any] = field(default_factory=dict)
+    """Further keyword options for method B, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
+
+    def __post_init__(self) -> None:
+        methods = _methods()
+        for name in ("step3_method", "step5_method"):
+            value = getattr(self, name)
+            if value not in methods:
+                raise ValueError(f"{name} must be one of {', '.join(methods)}; got {value!r}")
+        if self.elbow_on not in ("inertia", "log_inertia"):
+            raise ValueError(f"elbow_on must be 'inertia' or 'log_inertia'; got {self.elbow_on!r}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {', '.join(REWARDS)}; got {self.reward!r}")
+        for name, low in (
+            ("top_k", 1),
+            ("n_states", 1),
+            ("n_representatives", 1),
+            ("k_min", 1),
+            ("k_max", 1),
+            ("kmeans_n_init", 1),
+            ("n_bootstrap", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
+        if self.k_min > self.k_max:
+            raise ValueError(f"k_min ({self.k_min}) must not exceed k_max ({self.k_max})")
+        if self.k_clusters is not None and (
+            isinstance(self.k_clusters, bool) or not isinstance(self.k_clusters, int) or self.k_clusters < 1
+        ):
+            raise ValueError(f"k_clusters must be None or an integer >= 1; got {self.k_clusters!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0; got {self.seed!r}")
+        if not self.bandwidth > 0:
+            raise ValueError(f"bandwidth must be > 0; got {self.bandwidth!r}")
+        for name in ("step3_options", "step5_options"):
+            value = getattr(self, name)
+            if not isinstance(value, Mapping):
+                raise ValueError(f"{name} must be a mapping of keyword options; got {type(value).__name__}")
+            # a private copy, so that a caller mutating its dict cannot change a frozen config
+            object.__setattr__(self, name, dict(value))
+
+    def __hash__(self) -> int:  # the option dicts are not hashable; hash the JSON form instead
+        return hash(json.dumps(self.to_dict(), sort_keys=True, default=str))
+
+    # -- OPE keyword options -----------------------------------------------------------------------------------
+    def options_for(self, step: int) -> dict[str, Any]:
+        """Keyword options for :func:`bsel.ope.score_policies` in step 3 (method A) or step 5 (method B)."""
+        if step not in (3, 5):
+            raise ValueError(f"step must be 3 or 5; got {step!r}")
+        method = self.step3_method if step == 3 else self.step5_method
+        extra = self.step3_options if step == 3 else self.step5_options
+        opts: dict[str, Any] = {}
+        if method == "gk":
+            opts["bandwidth"] = float(self.bandwidth)
+        opts.update(extra)
+        return opts
+
+    # -- JSON form ---------------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Every field, JSON-serialisable (the ``"options"`` of a selection file)."""
+        out = dataclasses.asdict(self)
+        out["step3_options"] = dict(self.step3_options)
+        out["step5_options"] = dict(self.step5_options)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SelectionConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error (a file written by another bsel version)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown selection options {unknown}; known: {sorted(names)}")
+        return cls(**dict(data))

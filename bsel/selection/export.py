@@ -1,0 +1,352 @@
+"""Export a selection for deployment: per zone the chosen policy as ONNX, with a manifest and a README, in a zip.
+
+Each ONNX model maps raw observations ``obs`` (float32 ``[N, 6]``, state order and units of
+:data:`bsel.spaces.STATE_NAMES` / :data:`bsel.spaces.STATE_UNITS`) to the deterministic action ``action``
+(float32 ``[N, 1]``, VAV minimum air-flow fraction in [0.1, 1]). The policy's frozen observation normalisation
+``clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`` and the squashing ``0.1 + 0.9 * sigmoid(x)`` are part of
+the graph, so a BMS integration needs nothing but onnxruntime.
+
+Zip layout::
+
+    manifest.json          zone -> policy id, file, sha256, normalisation mean/var, scores; state order and
+                           units, action range, the method pair and every selection option
+    README.txt             how to run a policy with onnxruntime
+    selection.json         the selection the export was made from (bsel-selection/1)
+    policies/<zone>.onnx   one model per zone
+
+The models are written with the TorchScript-based exporter of ``torch.onnx.export`` (``dynamo=False``), which
+needs no ``onnxscript``; opset :data:`ONNX_OPSET`. Every model is run with onnxruntime right after export and
+compared with the torch policy (:data:`EXPORT_TOLERANCE`).
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime as dt
+import hashlib
+import io
+import json
+import os
+import re
+import tempfile
+import warnings
+import zipfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from bsel.policies.library import PolicyLibrary
+from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy
+from bsel.selection.two_step import Selection, _jsonable
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_SPAN, STATE_DIM, STATE_NAMES, STATE_UNITS
+
+__all__ = ["EXPORT_FORMAT", "EXPORT_TOLERANCE", "ONNX_OPSET", "DeployedPolicy", "export_selection", "policy_to_onnx"]
+
+#: ``format`` of the export manifest.
+EXPORT_FORMAT = "bsel-export/1"
+#: ONNX opset of the exported models (onnxruntime >= 1.12 runs it).
+ONNX_OPSET = 17
+#: Largest accepted difference between onnxruntime's and torch's action on the export check states.
+EXPORT_TOLERANCE = 1e-5
+#: Number of states each exported model is checked on (around and beyond the policy's normalisation range).
+_CHECK_STATES = 256
+
+_README = """\
+bsel policy export ({fmt})
+{rule}
+
+Building: {building}
+Selected: {created} with {code} (methods {step3} then {step5}, reward "{reward}")
+Exported: {exported} with {exporter}
+
+One ONNX model per VAV zone, in policies/. manifest.json maps each zone to its file and lists the policy id,
+its normalisation statistics, its scores and the selection options.
+
+Input  "obs":    float32, shape [N, 6], raw units, in this order:
+{states}
+Output "action": float32, shape [N, 1], the zone's VAV box minimum air-flow fraction in [{low}, {high}]
+                 (the deterministic action of the policy; normalisation and squashing are inside the model).
+
+Run it (Python, needs only numpy and onnxruntime):
+
+    import json, zipfile
+    import numpy as np
+    import onnxruntime as ort
+
+    with zipfile.ZipFile("{zipname}") as zf:
+        manifest = json.loads(zf.read("manifest.json"))
+        zone = "{zone}"
+        entry = manifest["zones"][zone]
+        session = ort.InferenceSession(zf.read(entry["file"]), providers=["CPUExecutionProvider"])
+
+    # one row per time step: outdoor C, direct solar W/m2, hour 0-23, zone RH %, zone temperature C, occupied 0/1
+    obs = np.array([[-5.0, 300.0, 10, 30.0, 21.5, 1]], dtype=np.float32)
+    action = session.run(["action"], {{"obs": obs}})[0][:, 0]
+    print(zone, entry["policy_id"], action)
+
+Feed the state at the start of each 15-minute step and write the action to the zone's VAV minimum air-flow
+fraction setpoint. Other runtimes (C, C++, C#, Java, JavaScript) load the same .onnx files.
+"""
+
+
+class DeployedPolicy(nn.Module):
+    """A policy's deterministic action as one module: raw ``obs [N, 6]`` -> ``action [N, 1]`` in [0.1, 1].
+
+    ``action = 0.1 + 0.9 * sigmoid(actor(clip((obs - mean) / sqrt(var + 1e-8), -10, 10)))``, the policy's
+    frozen normalisation statistics as constants.
+    """
+
+    def __init__(self, policy: ZonePolicy):
+        super().__init__()
+        self.actor = copy.deepcopy(policy.actor).float().eval()
+        self.register_buffer("obs_mean", policy.obs_mean.detach().clone().float().reshape(1, STATE_DIM))
+        self.register_buffer("obs_var", policy.obs_var.detach().clone().float().reshape(1, STATE_DIM))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = torch.clamp((obs - self.obs_mean) / torch.sqrt(self.obs_var + OBS_EPS), -OBS_CLIP, OBS_CLIP)
+        return ACTION_LOW + ACTION_SPAN * torch.sigmoid(self.actor(x))
+
+
+def policy_to_onnx(policy: ZonePolicy, *, metadata: Mapping[str, str] | None = None) -> bytes:
+    """The ONNX model (bytes) of a policy's deterministic action; input ``obs [N, 6]``, output ``action [N, 1]``.
+
+    ``metadata`` is stored in the model's ``metadata_props``.
+    """
+    import onnx
+
+    module = DeployedPolicy(policy).eval()
+    dummy = torch.zeros(2, STATE_DIM, dtype=torch.float32)
+    buf = io.BytesIO()
+    kwargs: dict[str, Any] = dict(
+        input_names=["obs"],
+        output_names=["action"],
+        dynamic_axes={"obs": {0: "N"}, "action": {0: "N"}},
+        opset_version=ONNX_OPSET,
+        do_constant_folding=True,
+    )
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the TorchScript exporter is deprecated in torch >= 2.9, not removed
+        torch.onnx.export(module, (dummy,), buf, dynamo=False, **kwargs)
+    model = onnx.load_from_string(buf.getvalue())
+    model.doc_string = "bsel zone policy: obs [N,6] raw units -> VAV minimum air-flow fraction [N,1] in [0.1, 1]"
+    for key, value in (metadata or {}).items():
+        prop = model.metadata_props.add()
+        prop.key, prop.value = str(key), str(value)
+    onnx.checker.check_model(model)
+    return model.SerializeToString()
+
+
+def _check_states(policy: ZonePolicy, n: int = _CHECK_STATES) -> np.ndarray:
+    """States around the policy's normalisation range (+-4 std, so some are clipped), float32 ``[n, 6]``."""
+    rng = np.random.default_rng(0)
+    mean = policy.obs_mean.detach().numpy().astype(np.float64)
+    std = np.sqrt(policy.obs_var.detach().numpy().astype(np.float64) + OBS_EPS)
+    return (mean + std * rng.uniform(-4.0, 4.0, size=(n, STATE_DIM))).astype(np.float32)
+
+
+def _max_onnx_error(model: bytes, policy: ZonePolicy) -> float:
+    import onnxruntime as ort
+
+    obs = _check_states(policy)
+    session = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
+    got = session.run(["action"], {"obs": obs})[0].reshape(-1)
+    want = policy.act(obs, deterministic=True).reshape(-1)
+    return float(np.max(np.abs(got.astype(np.float64) - want.astype(np.float64))))
+
+
+def _load_selection(selection: Selection | Mapping[str, Any] | str | os.PathLike[str]) -> Selection:
+    if isinstance(selection, Selection):
+        return selection
+    if isinstance(selection, Mapping):
+        return Selection.from_dict(selection)
+    return Selection.from_json(selection)
+
+
+def _file_names(zones: Iterable[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for zone in zones:
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", zone).strip("._") or "zone"
+        name, n = stem, 1
+        while name.lower() in used:
+            n += 1
+            name = f"{stem}-{n}"
+        used.add(name.lower())
+        out[zone] = f"policies/{name}.onnx"
+    return out
+
+
+def _resolve_index(library: PolicyLibrary, zone: str, policy_id: str, policy_index: int) -> int:
+    ids = library.ids
+    if 0 <= policy_index < len(ids) and ids[policy_index] == policy_id:
+        return policy_index
+    try:
+        return ids.index(policy_id)
+    except ValueError:
+        raise ValueError(
+            f"zone {zone!r}: selected policy {policy_id!r} is not in the library {library.directory}"
+        ) from None
+
+
+def export_selection(
+    selection: Selection | Mapping[str, Any] | str | os.PathLike[str],
+    library: PolicyLibrary,
+    out_zip: str | os.PathLike[str],
+    *,
+    zones: Iterable[str] | None = None,
+    created_utc: str | None = None,
+    code_version: str | None = None,
+) -> Path:
+    """Write the selected policies of a selection as a deployable zip of ONNX models.
+
+    Parameters
+    ----------
+    selection : a :class:`Selection`, its JSON dict, JSON text, or the path of a selection file.
+    library : the library the selection was made from (policies are found by id; the manifest's index is used
+        when it still points to the same id).
+    out_zip : the zip to write (replaced atomically).
+    zones : export only these zones (default: all zones of the selection).
+    created_utc, code_version : recorded in the manifest (defaults: now, :func:`bsel.provenance.code_version`).
+
+    Returns
+    -------
+    Path of the zip.
+
+    Raises
+    ------
+    ValueError
+        A selected policy is not in the library, a zone is not in the selection, or an exported model does not
+        reproduce its policy within :data:`EXPORT_TOLERANCE`.
+    """
+    import onnxruntime as ort
+
+    sel = _load_selection(selection)
+    wanted = list(sel.zones) if zones is None else [str(z) for z in zones]
+    missing = [z for z in wanted if z not in sel.zones]
+    if missing:
+        raise ValueError(f"zones {missing} are not in the selection (it has {sorted(sel.zones)})")
+    if not wanted:
+        raise ValueError("the selection has no zones to export")
+    if created_utc is None:
+        created_utc = dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    if code_version is None:
+        from bsel.provenance import code_version as _code_version
+
+        code_version = _code_version()
+
+    files = _file_names(wanted)
+    man = library.manifest
+    models: dict[str, bytes] = {}
+    zones_out: dict[str, Any] = {}
+    for zone in wanted:
+        zs = sel.zones[zone]
+        idx = _resolve_index(library, zone, zs.policy_id, zs.policy_index)
+        policy = library.policy(idx)
+        meta = {"bsel_format": EXPORT_FORMAT, "zone": zone, "policy_id": zs.policy_id}
+        meta["state_names"] = ",".join(STATE_NAMES)
+        model = policy_to_onnx(policy, metadata=meta)
+        err = _max_onnx_error(model, policy)
+        if not err <= EXPORT_TOLERANCE:
+            raise ValueError(f"zone {zone!r}: the ONNX model differs from policy {zs.policy_id!r} by {err:.3g}")
+        models[files[zone]] = model
+        row = man.iloc[idx]
+        best = zs.top_k[0].to_dict() if zs.top_k else {}
+        zones_out[zone] = {
+            "policy_id": zs.policy_id,
+            "policy_index": int(idx),
+            "file": files[zone],
+            "sha256": hashlib.sha256(model).hexdigest(),
+            "score": best.get("score"),
+            "ess": best.get("ess"),
+            "coverage": best.get("coverage"),
+            "cluster": zs.cluster,
+            "n_clusters": zs.n_clusters,
+            "rows_used": zs.diagnostics.get("rows_used"),
+            "obs_mean": [float(v) for v in policy.obs_mean.tolist()],
+            "obs_var": [float(v) for v in policy.obs_var.tolist()],
+            "source_zone": _jsonable(row.get("zone")),
+            "variant": _jsonable(row.get("variant")),
+            "diversity_weight": _jsonable(row.get("diversity_weight")),
+            "top_k": [r.to_dict() for r in zs.top_k],
+            "check_max_abs_diff": err,
+        }
+
+    cfg = sel.config
+    manifest = {
+        "format": EXPORT_FORMAT,
+        "building": sel.building,
+        "created_utc": created_utc,
+        "code_version": code_version,
+        "selection": {
+            "created_utc": sel.created_utc,
+            "code_version": sel.code_version,
+            "logs": _jsonable(sel.logs),
+            "library": _jsonable(sel.library),
+        },
+        "input": {"name": "obs", "dtype": "float32", "shape": ["N", STATE_DIM]},
+        "output": {"name": "action", "dtype": "float32", "shape": ["N", 1]},
+        "state_names": list(STATE_NAMES),
+        "state_units": dict(STATE_UNITS),
+        "action": {
+            "name": "vav_min_flow_fraction",
+            "unit": "fraction of the maximum air flow",
+            "low": ACTION_LOW,
+            "high": ACTION_HIGH,
+            "formula": f"{ACTION_LOW} + {ACTION_SPAN:g} * sigmoid(actor(normalised obs))",
+        },
+        "normalisation": {
+            "formula": f"clip((obs - obs_mean) / sqrt(obs_var + {OBS_EPS:g}), -{OBS_CLIP:g}, {OBS_CLIP:g})",
+            "eps": OBS_EPS,
+            "clip": OBS_CLIP,
+            "included_in_model": True,
+        },
+        "method_pair": {"step3": cfg.step3_method, "step5": cfg.step5_method},
+        "reward": cfg.reward,
+        "options": cfg.to_dict(),
+        "onnx": {
+            "opset": ONNX_OPSET,
+            "exporter": f"torch.onnx.export (TorchScript, torch {torch.__version__})",
+            "checked_with": f"onnxruntime {ort.__version__}",
+            "tolerance": EXPORT_TOLERANCE,
+        },
+        "zones": zones_out,
+    }
+    first = wanted[0]
+    readme = _README.format(
+        fmt=EXPORT_FORMAT,
+        rule="=" * (len("bsel policy export ()") + len(EXPORT_FORMAT)),
+        building=sel.building or "(not given)",
+        created=sel.created_utc,
+        code=sel.code_version,
+        step3=cfg.step3_method,
+        step5=cfg.step5_method,
+        reward=cfg.reward,
+        exported=created_utc,
+        exporter=code_version,
+        states="\n".join(f"                 {i}  {n:<20} {STATE_UNITS[n]}" for i, n in enumerate(STATE_NAMES)),
+        low=ACTION_LOW,
+        high=ACTION_HIGH,
+        zipname=Path(out_zip).name,
+        zone=first,
+    )
+
+    out = Path(out_zip)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("manifest.json", json.dumps(manifest, indent=2, allow_nan=False) + "\n")
+            zf.writestr("README.txt", readme)
+            zf.writestr("selection.json", sel.to_json())
+            for name, model in models.items():
+                zf.writestr(name, model)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out

@@ -1,0 +1,752 @@
+"""Two-step policy selection per target zone (method.md 5, thesis Figure 4.1) and the selection record.
+
+For each target zone, independently:
+
+1. features: each library policy's deterministic actions at m states (:mod:`bsel.selection.features`);
+2. K-Means clusters, k by the elbow (:mod:`bsel.selection.clustering`);
+3. representatives of every cluster (nearest its own centroid + seeded random members), scored with method A
+   [GK] on the zone's logs; clusters ranked by the mean score of their representatives;
+4. the top cluster is kept;
+5. its members are scored with method B [SNIP*]; the selection is the top-1, and the top-k list is kept.
+
+Entry points: :func:`select` (all or some zones -> :class:`Selection`, written as ``bsel-selection/1`` JSON by
+:meth:`Selection.to_json`), :func:`select_zone` (one zone), :func:`rank_all` (one method over the whole
+library, for ``bsel rank``). Every OPE call goes through a *scorer* with the signature of
+:func:`bsel.ope.score_policies` (the default), so tests and studies can inject their own.
+
+Seeding: one seed (:attr:`SelectionConfig.seed`) drives everything. The pooled-state sample, K-Means and the
+estimators get it as given; the random representatives of a zone use ``numpy.random.default_rng([seed,
+crc32(zone)])``, so a zone's selection does not depend on which other zones are selected.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import os
+import zlib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bsel.logs.errors import UnknownZoneError
+from bsel.logs.loader import TIMESTAMP_FORMAT, LogTable, ZoneArrays, to_arrays
+from bsel.policies.bank import PolicyBank
+from bsel.policies.library import PolicyLibrary
+from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
+from bsel.selection.config import SelectionConfig
+from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
+
+__all__ = [
+    "SELECTION_FORMAT",
+    "RankedPolicy",
+    "Scorer",
+    "Selection",
+    "ZoneSelection",
+    "rank_all",
+    "rank_order",
+    "select",
+    "select_zone",
+    "zone_rng",
+]
+
+#: ``format`` of a selection file.
+SELECTION_FORMAT = "bsel-selection/1"
+#: ``scorer(method, bank, data, *, reward, random_state, n_bootstrap, **options) -> OPEResult`` (an object with
+#: ``scores`` ``[P]``, higher is better, and ``diagnostics``, a DataFrame with one row per policy in bank order
+#: and columns among ``rows_used, ess, coverage, ci_low, ci_high``; ``info``, a dict, is optional).
+Scorer = Callable[..., Any]
+#: ``progress(done, total, message)``: called before each zone (``done`` zones finished) and once at the end.
+Progress = Callable[[int, int, str], None]
+#: Per-policy diagnostics carried from the estimators into the ranked lists.
+DIAGNOSTIC_COLUMNS: tuple[str, ...] = ("rows_used", "ess", "coverage", "ci_low", "ci_high")
+#: Logged actions with fewer distinct values than this (or a spread below ``_CONSTANT_STD``) are flagged as
+#: nearly deterministic (method.md 3: the default controller holds one constant per zone).
+_FEW_DISTINCT = 3
+_CONSTANT_STD = 1e-3
+#: A selected policy whose estimate rests on fewer effective samples than this is flagged in the warnings.
+LOW_ESS = 30.0
+#: Arrays in an estimator's ``info`` longer than this are summarised by their shape in the JSON.
+_MAX_INFO_LIST = 64
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Helpers
+# ------------------------------------------------------------------------------------------------------------
+
+
+def _default_scorer() -> Scorer:
+    try:
+        from bsel.ope import score_policies
+    except ImportError as exc:
+        raise ImportError(f"bsel.ope.score_policies is not available ({exc}); pass scorer=... explicitly") from exc
+    return score_policies
+
+
+def zone_rng(seed: int, zone: str) -> np.random.Generator:
+    """The generator of a zone's random representatives: ``default_rng([seed, crc32(zone)])``."""
+    return np.random.default_rng([int(seed), zlib.crc32(zone.encode("utf-8"))])
+
+
+def rank_order(scores) -> np.ndarray:
+    """Indices that sort ``scores`` best first: higher score first, NaN last, ties by lower index."""
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    nan = np.isnan(s)
+    key = np.where(nan, 0.0, -s)
+    return np.lexsort((np.arange(s.size), key, nan))
+
+
+def _ranks(scores) -> np.ndarray:
+    """1-based ranks (1 = best) in the order of :func:`rank_order`."""
+    order = rank_order(scores)
+    ranks = np.empty(order.size, dtype=np.int64)
+    ranks[order] = np.arange(1, order.size + 1)
+    return ranks
+
+
+def _float(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _json_float(v) -> float | None:
+    f = _float(v)
+    return f if math.isfinite(f) else None
+
+
+def _jsonable(v: Any, limit: int | None = None) -> Any:
+    """A JSON-safe copy: numpy to Python, NaN/inf to ``None``; arrays and lists longer than ``limit`` (if given)
+    summarised by their shape or length."""
+    if isinstance(v, Mapping):
+        return {str(k): _jsonable(x, limit) for k, x in v.items()}
+    if isinstance(v, np.ndarray):
+        if limit is not None and v.size > limit:
+            return {"shape": list(v.shape), "dtype": str(v.dtype)}
+        return [_jsonable(x, limit) for x in v.tolist()]
+    if isinstance(v, list | tuple):
+        if limit is not None and len(v) > limit:
+            return {"length": len(v)}
+        return [_jsonable(x, limit) for x in v]
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        return _json_float(v)
+    if v is None or isinstance(v, str):
+        return v
+    if isinstance(v, pd.DataFrame | pd.Series):
+        return {"shape": list(v.shape)}
+    return str(v)
+
+
+def _zone_list(logs: LogTable, zones: str | Iterable[str] | None) -> list[str]:
+    known = logs.zones
+    if zones is None:
+        return known
+    wanted = [zones] if isinstance(zones, str) else [str(z) for z in zones]
+    for z in wanted:
+        if z not in known:
+            raise UnknownZoneError(z, known)
+    return list(dict.fromkeys(wanted))
+
+
+def _zone_data(logs: LogTable, zone: str, include_hvac_off: bool) -> ZoneArrays:
+    data = to_arrays(logs, zone, include_hvac_off=include_hvac_off)
+    if len(data) == 0:
+        hint = "" if include_hvac_off else " (all its steps have the air loop off; include_hvac_off scores them)"
+        raise ValueError(f"zone {zone!r} has no logged steps to score{hint}")
+    return data
+
+
+@dataclass(frozen=True, eq=False)
+class _Scored:
+    """Scores of a subset of the library: ``indices [n]`` into the library, ``scores [n]``, diagnostics."""
+
+    indices: np.ndarray
+    scores: np.ndarray
+    diagnostics: pd.DataFrame
+    info: dict
+    result: Any
+
+
+def _score(
+    scorer: Scorer,
+    method: str,
+    bank: PolicyBank,
+    indices: np.ndarray,
+    data: ZoneArrays,
+    config: SelectionConfig,
+    options: Mapping[str, Any],
+) -> _Scored:
+    indices = np.asarray(indices, dtype=np.int64)
+    sub = bank if indices.size == len(bank) and np.array_equal(indices, np.arange(len(bank))) else bank.subset(indices)
+    result = scorer(
+        method,
+        sub,
+        data,
+        reward=config.reward,
+        random_state=config.seed,
+        n_bootstrap=config.n_bootstrap,
+        **dict(options),
+    )
+    scores = np.asarray(result.scores, dtype=np.float64).reshape(-1)
+    if scores.size != indices.size:
+        raise ValueError(f"scorer returned {scores.size} scores for {indices.size} policies ({method})")
+    raw = getattr(result, "diagnostics", None)
+    diag = pd.DataFrame(index=range(indices.size))
+    for col in DIAGNOSTIC_COLUMNS:
+        if isinstance(raw, pd.DataFrame) and col in raw.columns and len(raw) == indices.size:
+            diag[col] = pd.to_numeric(raw[col], errors="coerce").to_numpy(dtype=np.float64)
+        else:
+            diag[col] = np.nan
+    info = getattr(result, "info", None)
+    return _Scored(indices, scores, diag, dict(info) if isinstance(info, Mapping) else {}, result)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Records
+# ------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RankedPolicy:
+    """One entry of a zone's top-k list (scores of method B on the zone's logs; higher is better).
+
+    ``ess`` is the estimator's effective sample size, ``coverage`` the share of logged actions the policy's
+    kernel covers, ``ci_low``/``ci_high`` a bootstrap confidence interval of the score (NaN where the
+    estimator does not report them).
+    """
+
+    policy_id: str
+    policy_index: int
+    score: float
+    rank: int
+    ess: float = math.nan
+    coverage: float = math.nan
+    ci_low: float = math.nan
+    ci_high: float = math.nan
+    rows_used: float = math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (NaN as ``null``; ``rows_used`` an integer when known)."""
+        rows = _json_float(self.rows_used)
+        return {
+            "policy_id": self.policy_id,
+            "policy_index": int(self.policy_index),
+            "score": _json_float(self.score),
+            "rank": int(self.rank),
+            "ess": _json_float(self.ess),
+            "coverage": _json_float(self.coverage),
+            "ci_low": _json_float(self.ci_low),
+            "ci_high": _json_float(self.ci_high),
+            "rows_used": None if rows is None else int(rows),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RankedPolicy:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            policy_id=str(d["policy_id"]),
+            policy_index=int(d["policy_index"]),
+            score=_float(d.get("score")),
+            rank=int(d["rank"]),
+            ess=_float(d.get("ess")),
+            coverage=_float(d.get("coverage")),
+            ci_low=_float(d.get("ci_low")),
+            ci_high=_float(d.get("ci_high")),
+            rows_used=_float(d.get("rows_used")),
+        )
+
+
+@dataclass(eq=False)
+class ZoneSelection:
+    """The selection for one target zone.
+
+    Attributes
+    ----------
+    zone : the target zone.
+    policy_id, policy_index : the selected policy (library id and manifest row).
+    cluster : the top cluster (0-based; clusters are numbered by their lowest member index).
+    n_clusters : k.
+    cluster_sizes : members per cluster, ``[k]``.
+    representatives : library ids of every cluster's representatives, cluster by cluster (nearest-to-centroid
+        member first in each); ``representative_indices`` / ``representative_clusters`` /
+        ``representative_scores`` are parallel to it (scores with method A).
+    cluster_scores : mean score of each cluster's representatives with method A, ``[k]`` (NaN for a cluster
+        whose scores are all NaN).
+    top_k : the top cluster's members ranked with method B, best first, at most ``config.top_k``.
+    diagnostics : rows used and excluded, methods, ESS/coverage of the selection, warnings, estimator info.
+    clustering_summary : the inertia curve, k, how k was chosen, the labels of all policies.
+    feature_states : the m states ``[m, 6]`` of the features (last: the zone's initial logged state).
+    clustering, step3, step5 : in-memory only (not written to JSON): the full :class:`ClusteringResult`
+        (features, centroids, 2-D projection) and the raw estimator results of steps 3 and 5.
+    """
+
+    zone: str
+    policy_id: str
+    policy_index: int
+    cluster: int
+    n_clusters: int
+    cluster_sizes: list[int]
+    representatives: list[str]
+    representative_indices: list[int]
+    representative_clusters: list[int]
+    representative_scores: list[float]
+    cluster_scores: list[float]
+    top_k: list[RankedPolicy]
+    diagnostics: dict[str, Any]
+    clustering_summary: dict[str, Any] = field(default_factory=dict)
+    feature_states: list[list[float]] = field(default_factory=list)
+    clustering: ClusteringResult | None = field(default=None, repr=False)
+    step3: Any = field(default=None, repr=False)
+    step5: Any = field(default=None, repr=False)
+
+    @property
+    def score(self) -> float:
+        """Method-B score of the selected policy."""
+        return self.top_k[0].score if self.top_k else math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (the value under ``zones[<zone>]`` of a selection file)."""
+        return {
+            "policy_id": self.policy_id,
+            "policy_index": int(self.policy_index),
+            "cluster": int(self.cluster),
+            "n_clusters": int(self.n_clusters),
+            "cluster_sizes": [int(v) for v in self.cluster_sizes],
+            "representatives": list(self.representatives),
+            "cluster_scores": [_json_float(v) for v in self.cluster_scores],
+            "top_k": [r.to_dict() for r in self.top_k],
+            "diagnostics": _jsonable(self.diagnostics),
+            "representative_indices": [int(v) for v in self.representative_indices],
+            "representative_clusters": [int(v) for v in self.representative_clusters],
+            "representative_scores": [_json_float(v) for v in self.representative_scores],
+            "clustering": _jsonable(self.clustering_summary) if self.clustering_summary else {},
+            "feature_states": [[float(v) for v in row] for row in self.feature_states],
+        }
+
+    @classmethod
+    def from_dict(cls, zone: str, d: Mapping[str, Any]) -> ZoneSelection:
+        """Inverse of :meth:`to_dict` (without the in-memory results)."""
+        return cls(
+            zone=zone,
+            policy_id=str(d["policy_id"]),
+            policy_index=int(d["policy_index"]),
+            cluster=int(d["cluster"]),
+            n_clusters=int(d["n_clusters"]),
+            cluster_sizes=[int(v) for v in d.get("cluster_sizes", [])],
+            representatives=[str(v) for v in d.get("representatives", [])],
+            representative_indices=[int(v) for v in d.get("representative_indices", [])],
+            representative_clusters=[int(v) for v in d.get("representative_clusters", [])],
+            representative_scores=[_float(v) for v in d.get("representative_scores", [])],
+            cluster_scores=[_float(v) for v in d.get("cluster_scores", [])],
+            top_k=[RankedPolicy.from_dict(r) for r in d.get("top_k", [])],
+            diagnostics=dict(d.get("diagnostics", {})),
+            clustering_summary=dict(d.get("clustering", {})),
+            feature_states=[[float(v) for v in row] for row in d.get("feature_states", [])],
+        )
+
+
+@dataclass(eq=False)
+class Selection:
+    """A per-zone policy assignment for one building, with what is needed to reproduce and judge it.
+
+    ``building``, ``created_utc`` and ``code_version`` are given by the caller (the CLI); ``logs`` holds
+    ``source, start, end, rows`` of the logs used, ``library`` ``dir, n_policies`` of the library.
+    """
+
+    building: str
+    created_utc: str
+    code_version: str
+    logs: dict[str, Any]
+    library: dict[str, Any]
+    config: SelectionConfig
+    zones: dict[str, ZoneSelection]
+
+    # -- views -------------------------------------------------------------------------------------------------
+    def assignment(self) -> dict[str, str]:
+        """Zone -> selected policy id."""
+        return {z: s.policy_id for z, s in self.zones.items()}
+
+    def table(self) -> pd.DataFrame:
+        """One row per zone: selection, its score, cluster, k, rows used, ESS and coverage."""
+        rows = []
+        for z, s in self.zones.items():
+            best = s.top_k[0] if s.top_k else None
+            rows.append(
+                {
+                    "zone": z,
+                    "policy_id": s.policy_id,
+                    "policy_index": s.policy_index,
+                    "score": s.score,
+                    "cluster": s.cluster,
+                    "n_clusters": s.n_clusters,
+                    "cluster_size": s.cluster_sizes[s.cluster] if s.cluster_sizes else 0,
+                    "rows_used": s.diagnostics.get("rows_used"),
+                    "ess": best.ess if best else math.nan,
+                    "coverage": best.coverage if best else math.nan,
+                }
+            )
+        return pd.DataFrame(rows)
+
+    # -- JSON --------------------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The ``bsel-selection/1`` JSON object."""
+        return {
+            "format": SELECTION_FORMAT,
+            "building": self.building,
+            "created_utc": self.created_utc,
+            "code_version": self.code_version,
+            "logs": _jsonable(self.logs),
+            "library": _jsonable(self.library),
+            "options": self.config.to_dict(),
+            "zones": {z: s.to_dict() for z, s in self.zones.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Selection:
+        """Inverse of :meth:`to_dict`; refuses other formats."""
+        if d.get("format") != SELECTION_FORMAT:
+            raise ValueError(f"not a {SELECTION_FORMAT} file (format {d.get('format')!r})")
+        return cls(
+            building=str(d.get("building", "")),
+            created_utc=str(d.get("created_utc", "")),
+            code_version=str(d.get("code_version", "")),
+            logs=dict(d.get("logs", {})),
+            library=dict(d.get("library", {})),
+            config=SelectionConfig.from_dict(d.get("options", {})),
+            zones={str(z): ZoneSelection.from_dict(str(z), v) for z, v in d.get("zones", {}).items()},
+        )
+
+    def to_json(self, path: str | os.PathLike[str] | None = None, *, indent: int | None = 2) -> str:
+        """The selection as JSON text (strict JSON: NaN written as ``null``); also written to ``path`` if given."""
+        text = json.dumps(self.to_dict(), indent=indent, allow_nan=False) + "\n"
+        if path is not None:
+            Path(path).write_text(text, encoding="utf-8")
+        return text
+
+    @classmethod
+    def from_json(cls, source: str | os.PathLike[str]) -> Selection:
+        """Read a selection from JSON text or from a file path."""
+        if isinstance(source, str) and source.lstrip().startswith("{"):
+            text = source
+        else:
+            text = Path(source).read_text(encoding="utf-8")
+        return cls.from_dict(json.loads(text))
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Selection
+# ------------------------------------------------------------------------------------------------------------
+
+
+def _logged_action_notes(data: ZoneArrays) -> tuple[dict[str, Any], list[str]]:
+    a = np.asarray(data.actions, dtype=np.float64)
+    distinct = int(np.unique(np.round(a, 6)).size)
+    std = float(a.std()) if a.size else math.nan
+    notes = []
+    if a.size and (distinct < _FEW_DISTINCT or std < _CONSTANT_STD):
+        notes.append(
+            f"the logged actions are nearly deterministic ({distinct} distinct value(s), std {std:.3g}): the "
+            "estimates only see policies near those actions; read ESS and coverage"
+        )
+    return {"logged_action_distinct": distinct, "logged_action_std": std}, notes
+
+
+def select_zone(
+    library: PolicyLibrary,
+    logs: LogTable,
+    zone: str,
+    config: SelectionConfig,
+    *,
+    scorer: Scorer | None = None,
+    pooled_states: np.ndarray | None = None,
+) -> ZoneSelection:
+    """Two-step selection for one target zone.
+
+    Parameters
+    ----------
+    library : the policy library (all its policies are candidates).
+    logs : the target building's logs; only ``zone``'s rows are scored.
+    zone : the target zone.
+    config : the options.
+    scorer : OPE scorer with the signature of :func:`bsel.ope.score_policies` (the default).
+    pooled_states : the m-1 library states of the features, ``[m-1, 6]``; drawn with
+        :func:`~bsel.selection.features.pooled_feature_states` when not given (:func:`select` draws them once).
+
+    Returns
+    -------
+    ZoneSelection
+
+    Raises
+    ------
+    UnknownZoneError
+        If the logs have no rows of ``zone``.
+    ValueError
+        If no logged step of the zone is left to score.
+    """
+    scorer = _default_scorer() if scorer is None else scorer
+    data = _zone_data(logs, zone, config.include_hvac_off)
+    if pooled_states is None:
+        pooled_states = pooled_feature_states(library, config.n_states, config.seed)
+    states = feature_states(pooled_states, initial_state(logs, zone))
+    if states.shape[0] != config.n_states:
+        raise ValueError(f"{states.shape[0]} feature states for n_states={config.n_states}")
+    bank = library.bank
+    ids = bank.ids
+
+    # 1-2: features and clusters
+    clus = cluster_policies(
+        policy_features(bank, states),
+        k=config.k_clusters,
+        k_min=config.k_min,
+        k_max=config.k_max,
+        n_init=config.kmeans_n_init,
+        seed=config.seed,
+        elbow_on=config.elbow_on,
+    )
+    # 3: representatives, scored with method A; clusters ranked by the mean of their representatives
+    rng = zone_rng(config.seed, zone)
+    reps = pick_representatives(clus.features, clus.labels, clus.centroids, config.n_representatives, rng)
+    rep_idx = np.concatenate(reps)
+    rep_cluster = np.concatenate([np.full(r.size, c, dtype=np.int64) for c, r in enumerate(reps)])
+    s3 = _score(scorer, config.step3_method, bank, rep_idx, data, config, config.options_for(3))
+    cluster_scores = np.full(clus.k, math.nan)
+    for c in range(clus.k):
+        vals = s3.scores[rep_cluster == c]
+        vals = vals[~np.isnan(vals)]
+        if vals.size:
+            cluster_scores[c] = float(vals.mean())
+    # 4: the top cluster
+    top = int(rank_order(cluster_scores)[0])
+    members = clus.members(top)
+    # 5: its members, scored with method B
+    s5 = _score(scorer, config.step5_method, bank, members, data, config, config.options_for(5))
+    order = rank_order(s5.scores)
+    top_k = []
+    for rank, j in enumerate(order[: config.top_k], start=1):
+        d = s5.diagnostics.iloc[int(j)]
+        top_k.append(
+            RankedPolicy(
+                policy_id=ids[int(members[j])],
+                policy_index=int(members[j]),
+                score=float(s5.scores[j]),
+                rank=rank,
+                ess=_float(d["ess"]),
+                coverage=_float(d["coverage"]),
+                ci_low=_float(d["ci_low"]),
+                ci_high=_float(d["ci_high"]),
+                rows_used=_float(d["rows_used"]),
+            )
+        )
+    best = top_k[0]
+
+    action_stats, warnings_ = _logged_action_notes(data)
+    if math.isfinite(best.ess) and best.ess < LOW_ESS:
+        warnings_.append(
+            f"the selected policy's estimate rests on an effective sample size of {best.ess:.1f} "
+            f"(of {len(data)} rows): treat its rank with caution"
+        )
+    if clus.k_source == "fallback":
+        warnings_.append("no knee in the inertia curve: k taken furthest below its chord")
+    if np.isnan(cluster_scores).all():
+        warnings_.append(f"method {config.step3_method} gave no finite score to any representative")
+    if np.isnan(s5.scores).all():
+        warnings_.append(f"method {config.step5_method} gave no finite score to any member of the top cluster")
+    diagnostics = {
+        "rows_used": len(data),
+        "rows_excluded_hvac_off": int(data.n_excluded),
+        "rows_logged": len(data) + int(data.n_excluded),
+        "include_hvac_off": bool(config.include_hvac_off),
+        "step3_method": config.step3_method,
+        "step5_method": config.step5_method,
+        "reward": config.reward,
+        "n_policies": len(bank),
+        "k_source": clus.k_source,
+        "n_scored_step3": int(rep_idx.size),
+        "n_scored_step5": int(members.size),
+        "ess": _json_float(best.ess),
+        "coverage": _json_float(best.coverage),
+        **action_stats,
+        "warnings": warnings_,
+        "step3_info": _jsonable(s3.info, _MAX_INFO_LIST),
+        "step5_info": _jsonable(s5.info, _MAX_INFO_LIST),
+    }
+    return ZoneSelection(
+        zone=zone,
+        policy_id=best.policy_id,
+        policy_index=best.policy_index,
+        cluster=top,
+        n_clusters=clus.k,
+        cluster_sizes=[int(v) for v in clus.sizes],
+        representatives=[ids[int(i)] for i in rep_idx],
+        representative_indices=[int(i) for i in rep_idx],
+        representative_clusters=[int(c) for c in rep_cluster],
+        representative_scores=[float(v) for v in s3.scores],
+        cluster_scores=[float(v) for v in cluster_scores],
+        top_k=top_k,
+        diagnostics=diagnostics,
+        clustering_summary=clus.summary(),
+        feature_states=states.astype(np.float64).tolist(),
+        clustering=clus,
+        step3=s3.result,
+        step5=s5.result,
+    )
+
+
+def _logs_record(logs: LogTable) -> dict[str, Any]:
+    empty = logs.frame.empty
+    return {
+        "source": logs.source,
+        "start": None if empty else logs.start.strftime(TIMESTAMP_FORMAT),
+        "end": None if empty else logs.end.strftime(TIMESTAMP_FORMAT),
+        "rows": int(logs.n_rows),
+    }
+
+
+def select(
+    library: PolicyLibrary,
+    logs: LogTable,
+    config: SelectionConfig | None = None,
+    zones: str | Iterable[str] | None = None,
+    progress: Progress | None = None,
+    *,
+    building: str = "",
+    created_utc: str | None = None,
+    code_version: str | None = None,
+    scorer: Scorer | None = None,
+) -> Selection:
+    """Select a policy for every (or each given) zone of the logs.
+
+    Parameters
+    ----------
+    library : the policy library.
+    logs : the target building's logs.
+    config : options (defaults: the thesis's, :class:`SelectionConfig`).
+    zones : zones to select for (a name or a list); ``None``: every zone of the logs. Each must be in the logs.
+    progress : ``progress(done, total, message)``, called before each zone and once at the end.
+    building : the building's name, recorded in the selection.
+    created_utc : creation time to record (default: now, ``YYYY-MM-DDTHH:MM:SSZ``).
+    code_version : code version to record (default: :func:`bsel.provenance.code_version`).
+    scorer : OPE scorer (default :func:`bsel.ope.score_policies`).
+
+    Returns
+    -------
+    Selection
+        Same library, logs, config and zones give the same selection (up to ``created_utc``).
+    """
+    config = SelectionConfig() if config is None else config
+    scorer = _default_scorer() if scorer is None else scorer
+    wanted = _zone_list(logs, zones)
+    if created_utc is None:
+        created_utc = dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    if code_version is None:
+        from bsel.provenance import code_version as _code_version
+
+        code_version = _code_version()
+    pooled = pooled_feature_states(library, config.n_states, config.seed)
+    out: dict[str, ZoneSelection] = {}
+    for i, zone in enumerate(wanted):
+        if progress is not None:
+            progress(i, len(wanted), f"zone {zone}")
+        out[zone] = select_zone(library, logs, zone, config, scorer=scorer, pooled_states=pooled)
+    if progress is not None:
+        progress(len(wanted), len(wanted), "done")
+    return Selection(
+        building=building,
+        created_utc=created_utc,
+        code_version=code_version,
+        logs=_logs_record(logs),
+        library={"dir": str(library.directory), "n_policies": len(library)},
+        config=config,
+        zones=out,
+    )
+
+
+def _method_options(method: str, config: SelectionConfig) -> dict[str, Any]:
+    opts: dict[str, Any] = {}
+    if method == "gk":
+        opts["bandwidth"] = float(config.bandwidth)
+    if method == config.step3_method:
+        opts.update(config.step3_options)
+    if method == config.step5_method:
+        opts.update(config.step5_options)
+    return opts
+
+
+def rank_all(
+    library: PolicyLibrary,
+    logs: LogTable,
+    method: str,
+    config: SelectionConfig | None = None,
+    zones: str | Iterable[str] | None = None,
+    *,
+    options: Mapping[str, Any] | None = None,
+    scorer: Scorer | None = None,
+    progress: Progress | None = None,
+) -> pd.DataFrame:
+    """Score and rank every library policy in every (or each given) zone with one method (``bsel rank``).
+
+    Parameters
+    ----------
+    library, logs, zones, progress : as in :func:`select`.
+    method : OPE method name (:data:`bsel.ope.METHODS`).
+    config : reward, seed, bootstrap, HVAC-off filter and estimator options are taken from it.
+    options : keyword options for the estimator; default: ``bandwidth`` for ``gk``, plus
+        ``config.step3_options`` if ``method`` is the step-3 method and ``config.step5_options`` if it is the
+        step-5 method.
+    scorer : OPE scorer (default :func:`bsel.ope.score_policies`).
+
+    Returns
+    -------
+    DataFrame
+        One row per (zone, policy), zones in order and policies best first: ``zone, policy_index, policy_id,
+        score, rank`` (1 = best; NaN scores last), ``rows_used, ess, coverage, ci_low, ci_high``,
+        ``rows_excluded_hvac_off``, ``method, reward``, and the policy's ``source_zone, variant,
+        diversity_weight`` from the manifest.
+    """
+    config = SelectionConfig() if config is None else config
+    scorer = _default_scorer() if scorer is None else scorer
+    opts = _method_options(method, config) if options is None else dict(options)
+    wanted = _zone_list(logs, zones)
+    bank = library.bank
+    all_idx = np.arange(len(bank))
+    man = library.manifest
+    frames = []
+    for i, zone in enumerate(wanted):
+        if progress is not None:
+            progress(i, len(wanted), f"zone {zone}")
+        data = _zone_data(logs, zone, config.include_hvac_off)
+        s = _score(scorer, method, bank, all_idx, data, config, opts)
+        df = pd.DataFrame(
+            {
+                "zone": zone,
+                "policy_index": all_idx,
+                "policy_id": bank.ids,
+                "score": s.scores,
+                "rank": _ranks(s.scores),
+            }
+        )
+        for col in DIAGNOSTIC_COLUMNS:
+            df[col] = s.diagnostics[col].to_numpy()
+        df["rows_excluded_hvac_off"] = int(data.n_excluded)
+        df["method"] = method
+        df["reward"] = config.reward
+        for src, dst in (("zone", "source_zone"), ("variant", "variant"), ("diversity_weight", "diversity_weight")):
+            df[dst] = man[src].to_numpy() if src in man.columns else None
+        frames.append(df.sort_values("rank", kind="stable"))
+    if progress is not None:
+        progress(len(wanted), len(wanted), "done")
+    columns = ["zone", "policy_index", "policy_id", "score", "rank", *DIAGNOSTIC_COLUMNS]
+    columns += ["rows_excluded_hvac_off", "method", "reward", "source_zone", "variant", "diversity_weight"]
+    if not frames:
+        return pd.DataFrame(columns=columns)
+    return pd.concat(frames, ignore_index=True)[columns]

@@ -1,0 +1,119 @@
+"""Export: the zip's ONNX models run in a fresh process without bsel and reproduce the policies' actions."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+from bsel.selection import EXPORT_FORMAT, SelectionConfig, export_selection, select
+from bsel.spaces import STATE_NAMES, STATE_UNITS
+from tests.selection.test_two_step import KNOWN, STAMP, KnownScorer, build_library, build_logs
+
+# Runs in a fresh interpreter: only the standard library, numpy and onnxruntime.
+_CHILD = textwrap.dedent(
+    """
+    import json, sys, zipfile
+    import numpy as np
+    import onnxruntime as ort
+
+    zip_path, states_path, out_path = sys.argv[1:4]
+    obs = np.load(states_path)
+    out = {}
+    with zipfile.ZipFile(zip_path) as zf:
+        manifest = json.loads(zf.read("manifest.json"))
+        for zone, entry in manifest["zones"].items():
+            sess = ort.InferenceSession(zf.read(entry["file"]), providers=["CPUExecutionProvider"])
+            (name,) = [o.name for o in sess.get_outputs()]
+            action = sess.run([name], {sess.get_inputs()[0].name: obs})[0]
+            assert action.shape == (obs.shape[0], 1), action.shape
+            out[zone] = action[:, 0]
+    assert not any(m == "bsel" or m.startswith(("bsel.", "torch")) for m in sys.modules), "imported bsel/torch"
+    np.savez(out_path, **out)
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    library = build_library(tmp_path_factory.mktemp("lib"))
+    logs = build_logs()
+    config = SelectionConfig(n_representatives=2, seed=2)
+    sel = select(library, logs, config, scorer=KnownScorer(KNOWN), **STAMP)
+    return library, sel
+
+
+def _states(n: int = 300) -> np.ndarray:
+    rng = np.random.default_rng(5)
+    low = np.array([-25.0, 0.0, 0.0, 5.0, 14.0, 0.0])
+    high = np.array([15.0, 1000.0, 23.0, 80.0, 28.0, 1.0])
+    obs = rng.uniform(low, high, size=(n, 6))
+    obs[:5] = [[-400.0, 1e5, 0, 0, -50, 0]] * 5  # far outside the normalisation range: clipped inputs
+    return obs.astype(np.float32)
+
+
+def test_export_runs_in_fresh_process_and_matches_policies(setup, tmp_path):
+    library, sel = setup
+    out = export_selection(sel.to_json(), library, tmp_path / "export.zip", created_utc="2026-01-02T00:00:00Z")
+    assert out.is_file()
+    obs = _states()
+    np.save(tmp_path / "obs.npy", obs)
+    proc = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(out), str(tmp_path / "obs.npy"), str(tmp_path / "act.npz")],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    got = np.load(tmp_path / "act.npz")
+    assert sorted(got.files) == sorted(sel.zones)
+    with torch.no_grad():
+        want = library.bank.deterministic_action(obs).numpy()
+    for zone, zs in sel.zones.items():
+        np.testing.assert_allclose(got[zone], want[zs.policy_index], atol=1e-5, rtol=0)
+        assert np.all((got[zone] >= 0.1) & (got[zone] <= 1.0))
+
+
+def test_export_manifest_and_readme(setup, tmp_path):
+    library, sel = setup
+    path = tmp_path / "sel.json"
+    sel.to_json(path)
+    out = export_selection(path, library, tmp_path / "one.zip", zones=["Core_mid"], code_version="bsel x")
+    with zipfile.ZipFile(out) as zf:
+        names = set(zf.namelist())
+        manifest = json.loads(zf.read("manifest.json"))
+        readme = zf.read("README.txt").decode()
+        inner = json.loads(zf.read("selection.json"))
+    assert names == {"manifest.json", "README.txt", "selection.json", "policies/Core_mid.onnx"}
+    assert manifest["format"] == EXPORT_FORMAT and manifest["code_version"] == "bsel x"
+    assert manifest["state_names"] == list(STATE_NAMES) and manifest["state_units"] == STATE_UNITS
+    assert manifest["action"]["low"] == 0.1 and manifest["action"]["high"] == 1.0
+    assert manifest["method_pair"] == {"step3": "gk", "step5": "snip"}
+    assert manifest["options"] == sel.config.to_dict() and inner == sel.to_dict()
+    entry = manifest["zones"]["Core_mid"]
+    zs = sel.zones["Core_mid"]
+    assert entry["policy_id"] == zs.policy_id and entry["file"] == "policies/Core_mid.onnx"
+    assert entry["score"] == zs.top_k[0].score and len(entry["top_k"]) == len(zs.top_k)
+    pol = library.policy(zs.policy_index)
+    assert entry["obs_mean"] == pytest.approx(pol.obs_mean.tolist())
+    assert entry["obs_var"] == pytest.approx(pol.obs_var.tolist())
+    assert entry["check_max_abs_diff"] <= 1e-5
+    assert "onnxruntime" in readme and "Core_mid" in readme and "zone_temp_c" in readme
+
+
+def test_export_errors(setup, tmp_path):
+    library, sel = setup
+    with pytest.raises(ValueError, match="not in the selection"):
+        export_selection(sel, library, tmp_path / "x.zip", zones=["Nope"])
+    data = sel.to_dict()
+    data["zones"]["Core_mid"]["policy_id"] = "missing/0"
+    with pytest.raises(ValueError, match="'missing/0' is not in the library"):
+        export_selection(data, library, tmp_path / "x.zip")
+    assert not (tmp_path / "x.zip").exists()

@@ -1,0 +1,300 @@
+"""Two-step selection with an injected scorer of known scores, seeding, the zone filter, JSON, rank_all."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from bsel.logs import LogTable, UnknownZoneError, load_logs, to_arrays
+from bsel.policies import PolicyLibrary, ZonePolicy, save_run
+from bsel.selection import SELECTION_FORMAT, Selection, SelectionConfig, rank_all, select, select_zone
+
+torch.set_num_threads(1)
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "B_Denver_jan.csv"
+ZONES = ("Core_mid", "Perimeter_bot_ZN_1")
+GROUP_BIAS = (-2.0, 0.0, 2.0)  # actor output bias per group: actions near 0.21, 0.55, 0.89
+PER_GROUP = 4
+OBS_MEAN = np.array([0.0, 200.0, 12.0, 30.0, 21.0, 0.5])
+OBS_VAR = np.array([25.0, 1e4, 48.0, 100.0, 4.0, 0.25])
+STAMP = dict(building="B_Denver", created_utc="2026-01-01T00:00:00Z", code_version="bsel test")
+
+
+def build_library(directory: Path) -> PolicyLibrary:
+    """12 policies in 3 well-separated behaviour groups (4 each, in id order g0..., g1..., g2...)."""
+    policies, rows = [], []
+    for g, bias in enumerate(GROUP_BIAS):
+        for j in range(PER_GROUP):
+            pol = ZonePolicy(generator=torch.Generator().manual_seed(10 * g + j))
+            with torch.no_grad():
+                pol.actor[4].weight.mul_(5.0)
+                pol.actor[4].bias.fill_(bias)
+                pol.log_std.fill_(-0.5)
+            pol.set_obs_stats(OBS_MEAN, OBS_VAR)
+            policies.append(pol)
+            rows.append(
+                dict(
+                    policy_id=f"g{g}_p{j}",
+                    zone=ZONES[j % 2],
+                    variant="base",
+                    diversity_weight=float(g),
+                    seed=j,
+                    episodes=1,
+                    final_return=-1.0,
+                )
+            )
+    rng = np.random.default_rng(0)
+    low = np.array([-15.0, 0.0, 0.0, 10.0, 17.0, 0.0])
+    high = np.array([10.0, 800.0, 23.0, 60.0, 25.0, 1.0])
+    states = rng.uniform(low, high, size=(len(policies), 20, 6))
+    states[..., 2] = np.floor(states[..., 2])
+    states[..., 5] = np.round(states[..., 5])
+    save_run(directory, "toy", policies, rows, states.astype(np.float32), command="test", git_commit="0" * 40)
+    return PolicyLibrary.load(directory)
+
+
+def build_logs(zones=ZONES, start="2017-01-02", days=2) -> LogTable:
+    """Two days of two zones of the bundled B_Denver sample (HVAC on from Monday morning)."""
+    frame = load_logs(SAMPLE).frame
+    t0 = pd.Timestamp(start)
+    keep = frame["zone"].isin(zones) & (frame["timestamp"] >= t0) & (frame["timestamp"] < t0 + pd.Timedelta(days=days))
+    return LogTable.from_frame(frame.loc[keep].reset_index(drop=True), source="B_Denver_jan.csv (slice)")
+
+
+class KnownScorer:
+    """Scores from a table ``{method: {policy_id: score}}``; records every call."""
+
+    def __init__(self, table):
+        self.table = table
+        self.calls = []
+
+    def __call__(self, method, bank, data, *, reward, random_state, n_bootstrap, **options):
+        self.calls.append(
+            dict(method=method, ids=list(bank.ids), zone=data.zone, rows=len(data), data=data, options=options)
+        )
+        scores = np.array([self.table[method][pid] for pid in bank.ids], dtype=float)
+        diag = pd.DataFrame(
+            {
+                "policy_index": np.arange(len(bank)),
+                "rows_used": len(data),
+                "ess": np.linspace(1.0, 2.0, len(bank)),
+                "coverage": 0.5,
+                "ci_low": scores - 1.0,
+                "ci_high": np.nan,  # NaN must be written as null
+            }
+        )
+        return SimpleNamespace(method=method, scores=scores, diagnostics=diag, info={"note": "known", "h": 0.3})
+
+
+# method A: group 1 has the best mean (-1.375); group 0 holds the single best policy (5) but a poor mean.
+# method B ranks group 1 as p0 > p2 > p1 > p3 (its method-A favourite, p3, comes last).
+KNOWN = {
+    "gk": {
+        **{f"g0_p{j}": v for j, v in enumerate([-10.0, -10.0, -10.0, 5.0])},
+        **{f"g1_p{j}": v for j, v in enumerate([-1.0, -2.0, -3.0, 0.5])},
+        **{f"g2_p{j}": -5.0 for j in range(4)},
+    },
+    "snip": {
+        **{f"g0_p{j}": 100.0 for j in range(4)},
+        **{f"g1_p{j}": v for j, v in enumerate([3.0, 1.0, 2.0, 0.0])},
+        **{f"g2_p{j}": 100.0 for j in range(4)},
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> PolicyLibrary:
+    return build_library(tmp_path_factory.mktemp("lib"))
+
+
+@pytest.fixture(scope="module")
+def logs() -> LogTable:
+    return build_logs()
+
+
+def test_two_step_picks_best_member_of_top_cluster(library, logs):
+    scorer = KnownScorer(KNOWN)
+    config = SelectionConfig(top_k=5, k_clusters=None, seed=0)
+    zs = select_zone(library, logs, "Core_mid", config, scorer=scorer)
+    assert zs.n_clusters == 3 and zs.clustering_summary["k_source"] == "elbow"
+    assert zs.cluster_sizes == [4, 4, 4]
+    assert zs.cluster == 1  # group 1 (clusters are numbered by their lowest member)
+    assert zs.cluster_scores == pytest.approx([-6.25, -1.375, -5.0])
+    assert zs.policy_id == "g1_p0" and zs.policy_index == 4
+    assert [r.policy_id for r in zs.top_k] == ["g1_p0", "g1_p2", "g1_p1", "g1_p3"]  # fewer members than top_k
+    assert [r.rank for r in zs.top_k] == [1, 2, 3, 4]
+    assert zs.top_k[0].score == 3.0 and zs.top_k[0].ci_low == 2.0 and np.isnan(zs.top_k[0].ci_high)
+    # step 3 scored the representatives (all members here) with method A, step 5 the top cluster with B
+    step3, step5 = scorer.calls
+    assert step3["method"] == "gk" and sorted(step3["ids"]) == sorted(KNOWN["gk"])
+    assert step3["options"] == {"bandwidth": 0.3}
+    assert step5["method"] == "snip" and sorted(step5["ids"]) == [f"g1_p{j}" for j in range(4)]
+    # the representative list starts each cluster with its member nearest the centroid
+    clus = zs.clustering
+    for c in range(3):
+        members = clus.members(c)
+        d = np.linalg.norm(clus.features[members] - clus.centroids[c], axis=1)
+        first = zs.representative_clusters.index(c)
+        assert zs.representative_indices[first] == members[int(np.argmin(d))]
+    assert zs.diagnostics["rows_used"] + zs.diagnostics["rows_excluded_hvac_off"] == 192
+    assert zs.diagnostics["rows_used"] == len(to_arrays(logs, "Core_mid"))
+    assert zs.diagnostics["logged_action_distinct"] == 1 and zs.diagnostics["warnings"]  # near-deterministic logs
+    assert zs.diagnostics["step5_info"] == {"note": "known", "h": 0.3}
+    # the features: m = 10 states, the last the zone's first logged state
+    assert len(zs.feature_states) == 10
+    first = logs.zone_frame("Core_mid").iloc[0]
+    assert zs.feature_states[-1] == pytest.approx(first[list(library.info["state_names"])].astype(float).tolist())
+    assert clus.features.shape == (12, 10)
+    assert zs.to_dict()["clustering"]["labels"] == clus.labels.tolist()
+
+
+def test_few_representatives_and_override(library, logs):
+    scorer = KnownScorer(KNOWN)
+    config = SelectionConfig(n_representatives=2, k_clusters=2, seed=1)
+    zs = select_zone(library, logs, "Core_mid", config, scorer=scorer)
+    assert zs.n_clusters == 2 and zs.clustering_summary["k_source"] == "override"
+    counts = np.bincount(zs.representative_clusters)
+    assert list(counts) == [2, 2] and len(set(zs.representatives)) == 4
+    assert len(scorer.calls[0]["ids"]) == 4
+    top_members = [i for i, lab in enumerate(zs.clustering.labels) if lab == zs.cluster]
+    assert sorted(scorer.calls[1]["ids"]) == sorted(library.ids[i] for i in top_members)
+
+
+def test_same_seed_same_selection(library, logs):
+    config = SelectionConfig(n_representatives=2, seed=7)
+    a = select(library, logs, config, scorer=KnownScorer(KNOWN), **STAMP)
+    b = select(library, logs, config, scorer=KnownScorer(KNOWN), **STAMP)
+    assert a.to_json() == b.to_json()
+    np.testing.assert_array_equal(a.zones["Core_mid"].clustering.features, b.zones["Core_mid"].clustering.features)
+    # a zone's selection does not depend on which other zones are selected
+    one = select(library, logs, config, zones=["Perimeter_bot_ZN_1"], scorer=KnownScorer(KNOWN), **STAMP)
+    assert one.zones["Perimeter_bot_ZN_1"].to_dict() == a.zones["Perimeter_bot_ZN_1"].to_dict()
+
+
+def test_zone_filter_really_filters(library, logs):
+    scorer = KnownScorer(KNOWN)
+    seen = []
+    sel = select(
+        library,
+        logs,
+        SelectionConfig(),
+        zones="Perimeter_bot_ZN_1",
+        progress=lambda done, total, msg: seen.append((done, total, msg)),
+        scorer=scorer,
+        **STAMP,
+    )
+    assert list(sel.zones) == ["Perimeter_bot_ZN_1"]
+    assert seen == [(0, 1, "zone Perimeter_bot_ZN_1"), (1, 1, "done")]
+    want = to_arrays(logs, "Perimeter_bot_ZN_1")
+    other = to_arrays(logs, "Core_mid")
+    assert not np.array_equal(want.states, other.states)
+    for call in scorer.calls:
+        assert call["zone"] == "Perimeter_bot_ZN_1"
+        np.testing.assert_array_equal(call["data"].states, want.states)
+        np.testing.assert_array_equal(call["data"].reheat_kwh, want.reheat_kwh)
+    # the features' last state is this zone's own first logged state
+    first = logs.zone_frame("Perimeter_bot_ZN_1").iloc[0]
+    assert sel.zones["Perimeter_bot_ZN_1"].feature_states[-1][4] == pytest.approx(first["zone_temp_c"])
+    with pytest.raises(UnknownZoneError, match="Core_top"):
+        select(library, logs, SelectionConfig(), zones=["Core_top"], scorer=scorer, **STAMP)
+    # HVAC-off rows are excluded by default and kept on request
+    full = select(library, logs, SelectionConfig(include_hvac_off=True), zones=["Core_mid"], scorer=scorer, **STAMP)
+    assert full.zones["Core_mid"].diagnostics["rows_used"] == 192
+    assert full.zones["Core_mid"].diagnostics["rows_excluded_hvac_off"] == 0
+
+
+def test_selection_json_round_trip(library, logs, tmp_path):
+    config = SelectionConfig(n_bootstrap=50, step3_options={"x": 1})
+    sel = select(library, logs, config, scorer=KnownScorer(KNOWN), **STAMP)
+    path = tmp_path / "selection.json"
+    text = sel.to_json(path)
+    data = json.loads(path.read_text())  # strict JSON (NaN written as null)
+    assert "NaN" not in text
+    top = ["format", "building", "created_utc", "code_version", "logs", "library", "options", "zones"]
+    assert list(data) == top
+    assert data["format"] == SELECTION_FORMAT and data["building"] == "B_Denver"
+    span = {"start": "2017-01-02 00:00", "end": "2017-01-03 23:45"}
+    assert data["logs"] == {"source": "B_Denver_jan.csv (slice)", **span, "rows": 384}
+    assert data["library"] == {"dir": str(library.directory), "n_policies": 12}
+    assert data["options"] == config.to_dict()
+    zone = data["zones"]["Core_mid"]
+    for key in ("policy_id", "policy_index", "cluster", "n_clusters", "cluster_sizes", "representatives",
+                "cluster_scores", "top_k", "diagnostics"):  # fmt: skip
+        assert key in zone
+    entry = {"policy_id", "policy_index", "score", "rank", "ess", "coverage", "ci_low", "ci_high"}
+    assert set(zone["top_k"][0]) >= entry
+    assert zone["top_k"][0]["ci_high"] is None
+    assert {"rows_used", "rows_excluded_hvac_off"} <= set(zone["diagnostics"])
+    # long lists (labels of a 480-policy library) are kept whole
+    big = dataclasses.replace(sel.zones["Core_mid"], clustering_summary={"labels": list(range(500))})
+    assert big.to_dict()["clustering"]["labels"] == list(range(500))
+    back = Selection.from_json(path)
+    assert back.to_dict() == sel.to_dict()
+    assert Selection.from_json(text).to_json() == text
+    assert back.config == sel.config and back.assignment() == sel.assignment()
+    assert list(back.table()["zone"]) == list(ZONES)
+    with pytest.raises(ValueError, match="bsel-selection/1"):
+        Selection.from_dict({**data, "format": "other"})
+    with pytest.raises(ValueError, match="unknown selection options"):
+        Selection.from_dict({**data, "options": {**data["options"], "bogus": 1}})
+
+
+def test_rank_all(library, logs):
+    scorer = KnownScorer(KNOWN)
+    df = rank_all(library, logs, "gk", SelectionConfig(), zones=["Core_mid"], scorer=scorer)
+    assert list(df.columns[:5]) == ["zone", "policy_index", "policy_id", "score", "rank"]
+    assert len(df) == 12 and set(df["zone"]) == {"Core_mid"}
+    assert df["policy_id"].iloc[0] == "g0_p3" and list(df["rank"]) == list(range(1, 13))
+    assert np.all(np.diff(df["score"].to_numpy()) <= 0)
+    assert set(df.loc[df["policy_id"].str.startswith("g1"), "diversity_weight"]) == {1.0}
+    assert scorer.calls[0]["options"] == {"bandwidth": 0.3} and len(scorer.calls[0]["ids"]) == 12
+    both = rank_all(library, logs, "snip", SelectionConfig(), scorer=scorer)
+    assert list(both["zone"].unique()) == list(ZONES) and len(both) == 24
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"step3_method": "bogus"}, "step3_method must be one of"),
+        ({"reward": "cooling"}, "reward must be one of"),
+        ({"top_k": 0}, "top_k must be an integer >= 1"),
+        ({"k_clusters": 0}, "k_clusters must be None or an integer >= 1"),
+        ({"k_min": 5, "k_max": 3}, "must not exceed"),
+        ({"bandwidth": 0.0}, "bandwidth must be > 0"),
+        ({"elbow_on": "log"}, "elbow_on must be"),
+        ({"step5_options": [1]}, "must be a mapping"),
+    ],
+)
+def test_config_validation(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SelectionConfig(**kwargs)
+
+
+def test_config_is_frozen_and_hashable():
+    c = SelectionConfig(step5_options={"clip": 0.2})
+    with pytest.raises(AttributeError):
+        c.seed = 3  # type: ignore[misc]
+    assert hash(c) == hash(SelectionConfig(step5_options={"clip": 0.2}))
+    assert SelectionConfig.from_dict(c.to_dict()) == c
+    assert c.options_for(5) == {"clip": 0.2} and c.options_for(3) == {"bandwidth": 0.3}
+
+
+def test_with_real_estimators(library, logs):
+    ope = pytest.importorskip("bsel.ope")
+    if not hasattr(ope, "score_policies"):
+        pytest.skip("bsel.ope.score_policies not available yet")
+    config = SelectionConfig(n_bootstrap=20, n_representatives=2, seed=3)
+    a = select(library, logs, config, **STAMP)
+    b = select(library, logs, config, **STAMP)
+    assert a.to_json() == b.to_json()
+    for zs in a.zones.values():
+        assert zs.policy_id in library.ids and zs.top_k[0].rank == 1
+        assert zs.top_k[0].score == max(r.score for r in zs.top_k)
+    df = rank_all(library, logs, "gk", config, zones=["Core_mid"])
+    assert len(df) == 12 and df["score"].notna().all()
