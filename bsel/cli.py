@@ -145,6 +145,164 @@ def library_train(
     typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
 
 
+def _load_library(library_dir: Path):
+    from bsel.policies import PolicyLibrary
+    from bsel.policies.library import LibraryError
+
+    try:
+        return PolicyLibrary.load(library_dir)
+    except LibraryError as exc:
+        _fail(str(exc))
+
+
+def _load_logs(files: list[Path], spec):
+    from bsel.logs import LogTable, LogValidationError, load_logs
+
+    zones = spec.load().zone_names
+    try:
+        tables = [load_logs(f, zones=zones) for f in files]
+    except (LogValidationError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    return tables[0] if len(tables) == 1 else LogTable.concat(tables)
+
+
+def _selection_config(**kw):
+    from bsel.selection import SelectionConfig
+
+    try:
+        return SelectionConfig(**{k: v for k, v in kw.items() if v is not None})
+    except (TypeError, ValueError) as exc:
+        _fail(str(exc))
+
+
+REWARD_HELP = "reward signal: heating (3.1, minus zone reheat) or heating+cooling (3.2, plus the loop's cooling)"
+
+
+@app.command()
+def rank(
+    logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
+    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    method: str = typer.Option("gk", "--method", "-m", help="ipw, snipw, gk, gn or snip"),
+    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
+    top: int = typer.Option(5, "--top", help="policies shown per zone"),
+    seed: int = typer.Option(0, "--seed"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    out: Path | None = typer.Option(None, "--out", help="write the full ranking as CSV"),
+) -> None:
+    """Rank the whole library for every zone of the logs with one OPE method."""
+    from bsel.selection import rank_all
+
+    spec = resolve_building(building, weather)
+    table = _load_logs(logs, spec)
+    library = _load_library(library_dir)
+    config = _selection_config(reward=reward, seed=seed)
+    try:
+        ranking = rank_all(library, table, method, config, zones=zone or None)
+    except (KeyError, ValueError) as exc:
+        _fail(str(exc).strip("'\""))
+    if out:
+        ranking.to_csv(out, index=False)
+    for z, group in ranking.groupby("zone", sort=False):
+        typer.secho(f"{z} ({method}, reward {reward}; rows used {int(group['rows_used'].iloc[0])})", bold=True)
+        for row in group.head(top).itertuples():
+            typer.echo(f"  {row.rank:>4.0f}. {row.policy_id:<28} score {row.score: .5g}  ess {row.ess:.1f}")
+
+
+@app.command()
+def select(
+    logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
+    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    step3: str = typer.Option("gk", "--step3", help="method ranking the clusters"),
+    step5: str = typer.Option("snip", "--step5", help="method ranking the top cluster's members"),
+    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    k: int = typer.Option(5, "--k", help="top-k kept per zone"),
+    clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),
+    seed: int = typer.Option(0, "--seed"),
+    zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    out: Path = typer.Option(Path("selection.json"), "--out", help="selection file to write"),
+) -> None:
+    """Cluster the library and select a policy per zone (two-step selection); writes selection.json."""
+    from bsel.selection import select as run_select
+
+    spec = resolve_building(building, weather)
+    table = _load_logs(logs, spec)
+    library = _load_library(library_dir)
+    config = _selection_config(
+        step3_method=step3, step5_method=step5, reward=reward, top_k=k, k_clusters=clusters, seed=seed
+    )
+    try:
+        selection = run_select(library, table, config, zones=zone or None, building=spec.key)
+    except (KeyError, ValueError) as exc:
+        _fail(str(exc).strip("'\""))
+    selection.to_json(out)
+    for z, sel in selection.zones.items():
+        best = sel.top_k[0] if sel.top_k else None
+        score = f"{best.score:.5g}" if best is not None else "-"
+        typer.echo(f"{z:<34} -> {sel.policy_id:<28} cluster {sel.cluster}/{sel.n_clusters}  score {score}")
+    typer.echo(f"wrote {out}")
+
+
+@app.command()
+def export(
+    selection: Path = typer.Argument(..., help="selection.json written by bsel select"),
+    out: Path = typer.Option(Path("policies.zip"), "--out", help="zip to write"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+) -> None:
+    """Export the selected zone policies as ONNX models with a manifest (runs with onnxruntime alone)."""
+    from bsel.selection import export_selection
+
+    library = _load_library(library_dir)
+    try:
+        path = export_selection(selection, library, out)
+    except (FileNotFoundError, KeyError, ValueError) as exc:
+        _fail(str(exc).strip("'\""))
+    typer.echo(f"wrote {path}")
+
+
+@app.command()
+def validate(
+    selection: Path = typer.Option(..., "--selection", help="selection.json written by bsel select"),
+    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    start: str = typer.Option("01-15", "--start", help="first day MM-DD"),
+    days: int = typer.Option(14, "--days", help="number of days"),
+    rotate: bool = typer.Option(False, "--rotate", help="policy rotation: reselect each month from its simulated logs"),
+    db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    tolerance: float = typer.Option(0.05, "--tolerance", help="allowed relative rise of discomfort"),
+    as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
+) -> None:
+    """Simulate the selected assignment and the default controller; print energy and comfort side by side."""
+    from bsel.experiments.validation import validate as run_validate
+    from bsel.store import ResultsStore, StoreError
+
+    spec = resolve_building(building, weather)
+    library = _load_library(library_dir)
+    try:
+        store = ResultsStore(db)
+        report = run_validate(
+            spec, selection, library, start=start, days=days, store=store, rotate=rotate, tolerance=tolerance
+        )
+    except (FileNotFoundError, KeyError, ValueError, StoreError) as exc:
+        _fail(str(exc).strip("'\""))
+    table = report.summary_table()
+    typer.echo(f"{spec.key}, {days} days from {start}{' (rotation)' if rotate else ''}")
+    typer.echo(f"{'kpi':<28}{'default':>14}{'selected':>14}{'change':>10}")
+    for row in table.itertuples():
+        change = f"{100 * row.change:+.1f}%" if row.change is not None and row.change == row.change else "-"
+        d = f"{row.default:.2f}" if row.default is not None else "-"
+        sv = f"{row.selected:.2f}" if row.selected is not None else "-"
+        typer.echo(f"{row.kpi:<28}{d:>14}{sv:>14}{change:>10}")
+    typer.echo(f"verdict: {report.verdict.get('summary', report.verdict)}")
+    typer.echo(f"stored in {db} (group {report.group_id})")
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), allow_nan=False))
+
+
 @library_app.command("info")
 def library_info(
     library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
@@ -190,6 +348,15 @@ def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; t
     """January of B_Denver under a callable controller versus the same run with no callback (ratio)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from benchmarks.control_loop import main
+
+    main(repeats)
+
+
+@bench_app.command("train-episode")
+def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; the median is reported")) -> None:
+    """One PPO training episode (January, building A, 15 zones) versus the bare simulation (ratio)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.train_episode import main
 
     main(repeats)
 
