@@ -1,0 +1,47 @@
+"""Offline policy evaluation of a policy bank on one zone's logs (method.md 3-4).
+
+Five methods, all "higher score = better policy": IPW and SNIPW on Freedman-Diaconis-binned actions
+(:mod:`~bsel.ope.ipw`), kernelized IPW "GK" (:mod:`~bsel.ope.kernel`), and the gradient proxies GN* and SNIP*
+(:mod:`~bsel.ope.gradient`). :func:`score_policies` / :func:`rank_zone` (:mod:`~bsel.ope.api`) score a whole
+:class:`~bsel.policies.bank.PolicyBank` at once; the estimator classes also work on plain arrays.
+"""
+
+from bsel.ope.api import (
+    DEFAULT_OPTIONS,
+    METHODS,
+    bin_log_mass,
+    canonical_method,
+    rank_zone,
+    score_methods,
+    score_policies,
+)
+from bsel.ope.base import DIAGNOSTIC_COLUMNS, OPEResult, bootstrap_counts, effective_sample_size
+from bsel.ope.behaviour import BehaviourModel, freedman_diaconis_edges
+from bsel.ope.gradient import GradientProxy, GradientScores, normalised_returns
+from bsel.ope.ipw import InverseProbabilityWeighting, SelfNormalizedInverseProbabilityWeighting
+from bsel.ope.kernel import KernelizedIPW
+from bsel.ope.rewards import REWARDS, compute_rewards
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "DIAGNOSTIC_COLUMNS",
+    "METHODS",
+    "REWARDS",
+    "BehaviourModel",
+    "GradientProxy",
+    "GradientScores",
+    "InverseProbabilityWeighting",
+    "KernelizedIPW",
+    "OPEResult",
+    "SelfNormalizedInverseProbabilityWeighting",
+    "bin_log_mass",
+    "bootstrap_counts",
+    "canonical_method",
+    "compute_rewards",
+    "effective_sample_size",
+    "freedman_diaconis_edges",
+    "normalised_returns",
+    "rank_zone",
+    "score_methods",
+    "score_policies",
+]

@@ -1,0 +1,430 @@
+"""Score and rank a whole policy bank on one zone's logs with the five OPE methods (method.md 3-4).
+
+Entry points::
+
+    score_policies(method, bank, data, *, reward="heating", random_state=0, n_bootstrap=200, **options) -> OPEResult
+    score_methods(methods, bank, data, **kw) -> dict[str, OPEResult]
+    rank_zone(methods, bank, data, **kw) -> DataFrame   # long: one row per (policy, method)
+
+``method`` is one of :data:`METHODS` (``"gn*"`` and ``"snip*"`` are accepted too). A higher score means a better
+policy for every method (value estimators in reward units, minus kWh per step; the gradient proxies by the
+thesis's convention, :mod:`bsel.ope.gradient`). Everything is batched over the P policies of the bank: one actor
+pass gives the pre-squash means for all methods, one critic pass and one backward pass give GN* and SNIP* (both
+from the same gradients), the behaviour model is fitted once per zone and one bootstrap resampling ``[B, N]`` serves
+every value estimator and policy (so their intervals are paired). :func:`score_methods` / :func:`rank_zone` share
+all of that across methods; :func:`score_policies` computes what its one method needs.
+
+What each method uses
+---------------------
+IPW, SNIPW: ``w_t = pi_e(bin(a_t) | s_t) / pi_b(bin(a_t) | s_t)``. ``pi_e`` of a bin is the exact mass the policy's
+squashed Gaussian puts on it, ``Phi((x_hi - mu) / sigma) - Phi((x_lo - mu) / sigma)`` with the edges mapped to
+pre-squash space (:func:`bin_log_mass`, computed in log space; a mass needs no Jacobian). ``pi_b`` is the smoothed
+conditional bin frequency of :class:`~bsel.ope.behaviour.BehaviourModel`.
+GK: the deterministic action ``squash(mu(s_t))``, the kernel of :class:`~bsel.ope.kernel.KernelizedIPW` and the
+behaviour density ``q`` (or ``q = 1`` with ``behaviour="thesis"``).
+GN*, SNIP*: ``rho_t = pi_e(a_t | s_t) / q(a_t | s_t)`` with the policy's density (Jacobian included) and the same
+``q`` (:class:`~bsel.ope.gradient.GradientProxy`).
+
+Nearly deterministic logs (the default controller)
+--------------------------------------------------
+With one constant action per zone the action has a single Freedman-Diaconis bin: ``pi_b = 1`` on it and, the outer
+bins being open-ended, every policy puts mass 1 on it, so IPW and SNIPW give **every policy the behaviour's mean
+reward**: the logs contain no information to rank policies by binned importance weighting (the ranks are all tied;
+``info["notes"]`` says so). GK then measures how close each policy's deterministic action is to the logged constant,
+weighted by the rewards (``q`` is the same on every row, so it only scales the scores); its ``coverage`` is 0 or 1
+per row. GN*/SNIP* see the same: ``rho`` varies only through the policy's density at the constant. No estimate
+divides by zero or returns NaN: weights are formed in log space, self-normalised estimates with zero total weight
+take the ``no_support`` value, and ``ess`` / ``coverage`` in the diagnostics report how much of the log supports
+each policy. Logs with exploration (e.g. ``B_Denver_jan_explore.csv``) are needed for IPW/SNIPW to say anything.
+
+Options (``**options``; each method ignores those it does not use; an unknown name is a ``TypeError``)
+-------------------------------------------------------------------------------------------------------
+bandwidth [0.3]                 GK kernel bandwidth h, action units.
+behaviour ["density"]           "density" or "thesis" (q = 1) for GK, GN*, SNIP*.
+self_normalized [False]         GK: self-normalised variant.
+no_support ["min"]              SNIPW / self-normalised GK with all weights 0: "min", "mean" or a number.
+smoothing [1.0], prior ["marginal"], max_action_bins [100], max_state_bins [5], state_dims [None],
+density_bandwidth ["silverman"], min_density_bandwidth [0.01], open_ends [True]
+                                behaviour model (:class:`~bsel.ope.behaviour.BehaviourModel`).
+clip_eps [0.2], include_biases [False], max_log_ratio [20.0], max_ratio [None]
+                                GN*/SNIP* (:class:`~bsel.ope.gradient.GradientProxy`).
+ci_level [0.95], block_length [1]
+                                bootstrap (percentile interval; block_length > 1: circular block bootstrap).
+support_tol [1e-6]              IPW/SNIPW coverage: rows whose logged bin gets at least this mass.
+include_hvac_off [False]        keep rows of ``data`` whose air loop was off (excluded by default).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from scipy.special import log_ndtr
+
+from bsel.ope.base import OPEResult, bootstrap_counts, diagnostics_frame, effective_sample_size, percentile_interval
+from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
+from bsel.ope.gradient import GradientProxy, GradientScores
+from bsel.ope.ipw import InverseProbabilityWeighting, SelfNormalizedInverseProbabilityWeighting
+from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
+from bsel.ope.rewards import canonical_reward, compute_rewards
+from bsel.policies.bank import PolicyBank
+from bsel.spaces import squash
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "METHODS",
+    "OPEResult",
+    "bin_log_mass",
+    "canonical_method",
+    "rank_zone",
+    "score_methods",
+    "score_policies",
+]
+
+#: Method names, in the thesis's order.
+METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
+VALUE_METHODS = ("ipw", "snipw", "gk")
+GRADIENT_METHODS = ("gn", "snip")
+_ALIASES = {"gn*": "gn", "snip*": "snip", "gradnorm": "gn", "sn-ipw": "snipw", "sipw": "snipw", "kernel": "gk"}
+
+#: Every option of :func:`score_policies` and its default.
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "bandwidth": 0.3,
+    "behaviour": "density",
+    "self_normalized": False,
+    "no_support": "min",
+    "smoothing": 1.0,
+    "prior": "marginal",
+    "max_action_bins": 100,
+    "max_state_bins": 5,
+    "state_dims": None,
+    "density_bandwidth": "silverman",
+    "min_density_bandwidth": 0.01,
+    "open_ends": True,
+    "clip_eps": 0.2,
+    "include_biases": False,
+    "max_log_ratio": 20.0,
+    "max_ratio": None,
+    "ci_level": 0.95,
+    "block_length": 1,
+    "support_tol": 1e-6,
+    "include_hvac_off": False,
+}
+_BEHAVIOUR_KEYS = (
+    "smoothing",
+    "prior",
+    "max_action_bins",
+    "max_state_bins",
+    "state_dims",
+    "density_bandwidth",
+    "min_density_bandwidth",
+    "open_ends",
+)
+
+
+def canonical_method(method: str) -> str:
+    """``"ipw" | "snipw" | "gk" | "gn" | "snip"`` for a method name or alias (case-insensitive)."""
+    key = str(method).strip().lower()
+    key = _ALIASES.get(key, key)
+    if key not in METHODS:
+        raise ValueError(f"unknown OPE method {method!r}; choose one of {METHODS} (or 'gn*', 'snip*')")
+    return key
+
+
+def bin_log_mass(mu: np.ndarray, sigma: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> np.ndarray:
+    """``log(Phi((x_hi - mu) / sigma) - Phi((x_lo - mu) / sigma))``, ``[P, N]``, stable in both tails.
+
+    Parameters
+    ----------
+    mu : ``[P, N]`` pre-squash means; sigma : ``[P]`` pre-squash standard deviations.
+    x_lo, x_hi : ``[N]`` bin edges in pre-squash space (``-inf`` / ``+inf`` allowed), ``x_lo <= x_hi``.
+
+    Returns ``-inf`` for a zero-width bin (e.g. one entirely below the action range).
+    """
+    s = np.asarray(sigma, dtype=float)[:, None]
+    a = (x_lo[None, :] - mu) / s
+    b = (x_hi[None, :] - mu) / s
+    upper = a > 0  # both in the upper tail: use the reflected form Phi(-a) - Phi(-b)
+    hi_term = np.where(upper, -a, b)
+    lo_term = np.where(upper, -b, a)
+    l_hi, l_lo = log_ndtr(hi_term), log_ndtr(lo_term)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = l_lo - l_hi  # <= 0
+        log1mexp = np.where(z > -0.6931471805599453, np.log(-np.expm1(z)), np.log1p(-np.exp(z)))
+        out = l_hi + log1mexp
+    zero = (x_hi[None, :] <= x_lo[None, :]) | np.isnan(out) | (l_hi == -np.inf)
+    return np.where(zero, -np.inf, out)
+
+
+def _filter_rows(data, include_hvac_off: bool):
+    """``(states, actions, keep_mask, rows_excluded)`` of a ZoneArrays-like ``data``."""
+    states = np.asarray(data.states, dtype=np.float64)
+    actions = np.asarray(data.actions, dtype=np.float64)
+    n = len(actions)
+    hvac_on = np.asarray(getattr(data, "hvac_on", np.ones(n, bool)), dtype=bool)
+    excluded_before = int(getattr(data, "n_excluded", 0) or 0)
+    keep = np.ones(n, bool) if include_hvac_off else hvac_on
+    return states[keep], actions[keep], keep, excluded_before + int((~keep).sum())
+
+
+class _ZoneContext:
+    """Shared, lazily computed pieces for scoring one bank on one zone's rows."""
+
+    def __init__(self, bank: PolicyBank, data, reward: str, random_state, n_bootstrap: int, options, methods):
+        if not isinstance(bank, PolicyBank):
+            raise TypeError(f"bank must be a PolicyBank, got {type(bank).__name__}")
+        unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
+        if unknown:
+            raise TypeError(f"unknown OPE option(s) {unknown}; valid options: {sorted(DEFAULT_OPTIONS)}")
+        self.opts = {**DEFAULT_OPTIONS, **options}
+        self.bank = bank
+        self.reward = canonical_reward(reward)
+        self.random_state = random_state
+        self.n_bootstrap = n_bootstrap
+        self.zone = str(getattr(data, "zone", ""))
+        states, actions, keep, n_excl = _filter_rows(data, bool(self.opts["include_hvac_off"]))
+        self.states, self.actions = states, actions
+        self.rewards = compute_rewards(data, self.reward)[keep]
+        self.rows_excluded = n_excl
+        self.n = len(actions)
+        if self.n == 0:
+            raise ValueError(
+                f"zone {self.zone!r} has no logged rows to evaluate on ({n_excl} excluded because the air loop was off)"
+            )
+        if states.ndim != 2 or states.shape[1] != 6:
+            raise ValueError(f"data.states must be [N, 6], got {states.shape}")
+        self.methods = methods
+        self._behaviour: BehaviourModel | None = None
+        self._log_q: np.ndarray | None = None
+        self._mu: np.ndarray | None = None
+        self._grad: GradientScores | None = None
+        self._counts: np.ndarray | None = None
+
+    # -- shared pieces ---------------------------------------------------------------------------------------
+    @property
+    def behaviour(self) -> BehaviourModel:
+        if self._behaviour is None:
+            kw = {k: self.opts[k] for k in _BEHAVIOUR_KEYS}
+            self._behaviour = BehaviourModel(**kw).fit(self.states, self.actions)
+        return self._behaviour
+
+    @property
+    def log_q(self) -> np.ndarray:
+        """``log q(a_t|s_t)`` [N]; zeros with behaviour="thesis"."""
+        if self._log_q is None:
+            beh = self.opts["behaviour"]
+            if beh == "thesis":
+                self._log_q = np.zeros(self.n)
+            elif beh == "density":
+                self._log_q = self.behaviour.log_density(self.states, self.actions)
+            else:
+                raise ValueError(f"behaviour must be 'density' or 'thesis', got {beh!r}")
+        return self._log_q
+
+    @property
+    def grad(self) -> GradientScores:
+        if self._grad is None:
+            proxy = GradientProxy(
+                clip_eps=self.opts["clip_eps"],
+                include_biases=self.opts["include_biases"],
+                max_log_ratio=self.opts["max_log_ratio"],
+                max_ratio=self.opts["max_ratio"],
+            )
+            self._grad = proxy.score(self.bank, self.states, self.actions, self.rewards, self.log_q)
+            self._mu = self._grad.mean_pre_action
+        return self._grad
+
+    @property
+    def mu(self) -> np.ndarray:
+        """Pre-squash means ``[P, N]`` float64 (from the gradient pass when one is needed anyway)."""
+        if self._mu is None:
+            if any(m in GRADIENT_METHODS for m in self.methods):
+                _ = self.grad
+            else:
+                with torch.no_grad():
+                    self._mu = self.bank.mean_pre_action(torch.as_tensor(self.states, dtype=torch.float32)).double()
+                    self._mu = self._mu.numpy()
+        return self._mu
+
+    @property
+    def counts(self) -> np.ndarray:
+        if self._counts is None:
+            self._counts = bootstrap_counts(self.n, self.n_bootstrap, self.random_state, self.opts["block_length"])
+        return self._counts
+
+    def _interval(self, boot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return percentile_interval(boot, float(self.opts["ci_level"]))
+
+    # -- methods ---------------------------------------------------------------------------------------------
+    def _binned(self, method: str):
+        beh = self.behaviour
+        est = (
+            InverseProbabilityWeighting()
+            if method == "ipw"
+            else SelfNormalizedInverseProbabilityWeighting(no_support=self.opts["no_support"])
+        )
+        xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]))
+        k = beh.action_bin_of_row_
+        sigma = self.bank.std.detach().double().numpy()
+        log_pe = bin_log_mass(self.mu, sigma, xe[k], xe[k + 1])
+        log_pb = np.log(beh.prob(self.states, self.actions))
+        log_w = log_pe - log_pb[None, :]
+        scores = est.estimate_policy_value_from_log_weights(self.rewards, log_w)
+        lo, hi = self._interval(est._bootstrap(self.rewards, log_w, self.counts))
+        ess, share = effective_sample_size(log_w)
+        tol = float(self.opts["support_tol"])
+        coverage = (log_pe >= np.log(tol)).mean(1)
+        return scores, dict(ess=ess, coverage=coverage, max_weight_share=share, ci_low=lo, ci_high=hi)
+
+    def _kernel(self):
+        est = KernelizedIPW(
+            self.opts["bandwidth"],
+            behaviour=self.opts["behaviour"],
+            self_normalized=self.opts["self_normalized"],
+            no_support=self.opts["no_support"],
+        )
+        est._validate()
+        a_e = squash(self.mu)
+        log_q = self.log_q if est.behaviour == "density" else None
+        log_w = gaussian_kernel_log_weights(self.actions, a_e, float(est.bandwidth), log_q)
+        scores = est._value(self.rewards, log_w)
+        lo, hi = self._interval(est._bootstrap(self.rewards, log_w, self.counts))
+        ess, share = effective_sample_size(log_w)
+        coverage = est.coverage(self.actions, a_e)
+        return scores, dict(ess=ess, coverage=coverage, max_weight_share=share, ci_low=lo, ci_high=hi)
+
+    def _gradient(self, method: str):
+        g = self.grad
+        ess, share = effective_sample_size(g.log_rho)
+        scores = g.gn if method == "gn" else g.snip
+        return scores, dict(ess=ess, coverage=g.coverage, max_weight_share=share)
+
+    def result(self, method: str) -> OPEResult:
+        if method in ("ipw", "snipw"):
+            scores, diag = self._binned(method)
+        elif method == "gk":
+            scores, diag = self._kernel()
+        else:
+            scores, diag = self._gradient(method)
+        scores = np.asarray(scores, dtype=np.float64)
+        if not np.all(np.isfinite(scores)):
+            bad = np.flatnonzero(~np.isfinite(scores))[:5].tolist()
+            raise FloatingPointError(f"{method}: non-finite scores for policies {bad} in zone {self.zone!r}")
+        frame = diagnostics_frame(self.bank.ids, self.n, **diag)
+        return OPEResult(method=method, scores=scores, diagnostics=frame, info=self.info(method, scores))
+
+    def info(self, method: str, scores: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "method": method,
+            "zone": self.zone,
+            "reward": self.reward,
+            "rows_used": self.n,
+            "rows_excluded_hvac_off": self.rows_excluded,
+            "n_policies": len(self.bank),
+            "random_state": self.random_state,
+            "n_bootstrap": self.n_bootstrap if method in VALUE_METHODS else 0,
+            "ci_level": self.opts["ci_level"],
+            "bandwidth": self.opts["bandwidth"] if method == "gk" else None,
+            "behaviour": self.opts["behaviour"] if method in ("gk", "gn", "snip") else "binned",
+        }
+        notes = []
+        summ = self.behaviour.summary()
+        out.update(summ)
+        if summ["deterministic_logs"]:
+            notes.append(
+                "The logged actions are (nearly) constant: one Freedman-Diaconis action bin. IPW and SNIPW give "
+                "every policy the behaviour's mean reward (no information to rank by binned importance "
+                "weighting); GK, GN* and SNIP* only see how close each policy's action is to the logged one. "
+                "Check ess and coverage; logs with exploration are needed for a reliable ranking."
+            )
+        if np.all(self.rewards == 0):
+            notes.append(f"All rewards ({self.reward}) are zero in this zone: value estimates are all 0.")
+        if len(scores) > 1 and np.ptp(scores) == 0:
+            notes.append(f"{method}: every policy has the same score; the ranking is a tie.")
+        out["notes"] = notes
+        out["options"] = dict(self.opts)
+        return out
+
+
+def _methods_list(methods) -> list[str]:
+    if isinstance(methods, str):
+        methods = list(METHODS) if methods.strip().lower() == "all" else [methods]
+    out: list[str] = []
+    for m in methods:
+        c = canonical_method(m)
+        if c not in out:
+            out.append(c)
+    if not out:
+        raise ValueError("no OPE method given")
+    return out
+
+
+def score_policies(
+    method: str,
+    bank: PolicyBank,
+    data,
+    *,
+    reward: str = "heating",
+    random_state: int = 0,
+    n_bootstrap: int = 200,
+    **options,
+) -> OPEResult:
+    """Score every policy of ``bank`` on one zone's logs with one OPE method (higher = better).
+
+    Parameters
+    ----------
+    method : one of :data:`METHODS` or an alias (``"gn*"``, ``"snip*"``).
+    bank : the P policies (not modified).
+    data : :class:`~bsel.logs.loader.ZoneArrays` of one zone (``to_arrays(table, zone)``); rows whose air loop
+        was off are excluded unless ``include_hvac_off=True``.
+    reward : ``"heating"`` (3.1) or ``"heating+cooling"`` (3.2).
+    random_state : seed of the bootstrap.
+    n_bootstrap : bootstrap resamples for the intervals of IPW/SNIPW/GK (0: no interval).
+    **options : see the module docstring (:data:`DEFAULT_OPTIONS`).
+
+    Returns
+    -------
+    OPEResult with ``scores [P]`` (finite), per-policy ``diagnostics`` and zone-level ``info``.
+    """
+    m = canonical_method(method)
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m])
+    return ctx.result(m)
+
+
+def score_methods(
+    methods: Iterable[str] | str,
+    bank: PolicyBank,
+    data,
+    *,
+    reward: str = "heating",
+    random_state: int = 0,
+    n_bootstrap: int = 200,
+    **options,
+) -> dict[str, OPEResult]:
+    """:func:`score_policies` for several methods at once, sharing the actor pass, the behaviour model, the
+    gradients (GN* and SNIP*) and the bootstrap resamples. Keys are the canonical method names."""
+    ms = _methods_list(methods)
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms)
+    return {m: ctx.result(m) for m in ms}
+
+
+def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.DataFrame:
+    """Scores and ranks of every policy by every method on one zone, as a long table.
+
+    Columns: ``zone, policy_index, policy_id, method, score, rank`` (1 = best; ties share the best rank), then the
+    diagnostics (``rows_used, ess, ess_fraction, coverage, max_weight_share, ci_low, ci_high``). ``methods`` is a
+    sequence of names, one name, or ``"all"``; ``kw`` as for :func:`score_methods`.
+    """
+    results = score_methods(methods, bank, data, **kw)
+    frames = []
+    for m, res in results.items():
+        d = res.diagnostics.copy()
+        d.insert(0, "zone", res.info["zone"])
+        d.insert(3, "method", m)
+        d.insert(4, "score", res.scores)
+        d.insert(5, "rank", pd.Series(res.scores).rank(ascending=False, method="min").astype(np.int64).to_numpy())
+        frames.append(d)
+    return pd.concat(frames, ignore_index=True)

@@ -1,0 +1,319 @@
+"""Gradient-based zero-cost proxies on a re-weighted logged trajectory: GN* and SNIP* (thesis 4.2; method.md 4).
+
+For each policy p of a bank and the logged trajectory ``(s_t, a_t, r_t)``, ``t = 1..N`` in time order:
+
+1. ``log rho[p, t] = log pi_p(a_t | s_t) - log q(a_t | s_t)``: the policy's density of the logged action, squashing
+   Jacobian included (:meth:`bsel.policies.bank.PolicyBank.log_prob` semantics), over the behaviour density
+   (:meth:`bsel.ope.behaviour.BehaviourModel.log_density`, or ``q = 1`` with ``behaviour="thesis"``). Ratios are
+   formed from log-densities only (the published code fed probabilities into ``exp(p - q)``).
+2. Re-weighted rewards ``r^[p, t] = rho[p, t] r_t``; returns ``G[p, t] = sum_{k >= t} r^[p, k]`` (discount 1),
+   normalised over t to zero mean and unit variance (all zero if G is constant, e.g. a zone without reheat).
+   Normalisation makes G invariant to a common factor of a policy's ratios, so they are computed as
+   ``exp(log rho - max_t log rho)``: exact, and no overflow or underflow to all-zero however far the policy is
+   from the logs.
+3. Advantage ``A[p, t] = G[p, t] - V_p(s_t)`` with the policy's own critic (a constant: no gradient).
+4. PPO clipped surrogate loss ``L_p = -mean_t min(rho A, clip(rho, 1 - eps, 1 + eps) A)`` [eps 0.2] with the
+   ratio ``rho = exp(log rho)`` carrying the gradient of ``log pi_p``. Its value is clamped to
+   ``exp(+-max_log_ratio)`` in a straight-through way (value clamped, gradient of the unclamped log-ratio), so
+   it never overflows to inf and no row's gradient is silently cut.
+5. Back-propagation to the actor's linear-layer weights ``W1 [64, 6], W2 [64, 64], W3 [1, 64]`` (biases with
+   ``include_biases=True``):
+
+   ``GN*_p = sum_l ||dL_p / dW_l||_2`` (Frobenius norm of each layer's gradient), and
+   ``SNIP*_p = sum_l sum |dL_p / dW_l * W_l|``.
+
+All P policies take part in ONE forward and ONE backward pass: the loss is ``sum_p L_p`` over the stacked bank and
+policy p's parameters only touch its own slice (:meth:`PolicyBank.parameters_for_grad`), so slice p of each
+gradient is exactly ``dL_p / dW``.
+
+Sign convention ("higher score = better policy" for all five methods). IPW, SNIPW and GK estimate a value in
+reward units (minus energy), so higher is better as they stand. GN* and SNIP* are nonnegative magnitudes and are
+used **as they are, higher = better**, as in the thesis (4.2: the selected policy is ``argmax`` of the proxy) and the
+zero-cost-proxy literature it builds on (Abdelfattah et al. 2021; Lee et al. 2019: networks with larger gradient
+norm / SNIP saliency on a task's data tend to be the better ones). Why it can work here: the loss only has gradient
+where the logged trajectory, re-weighted towards the policy, is informative for that policy (rows it would
+plausibly take, ``rho`` not clipped away, advantage not zero); a policy with no support on the logs gets
+``rho ~ 0`` and (nearly) zero gradient, hence a low score. The sign of ``L`` itself does not matter (norms and
+absolute values), so minimising ``-surrogate`` or maximising the surrogate gives the same scores. Negating the
+proxies would make the scores "lower = better" and contradict the thesis's reported positive rank correlations
+(GN* 0.65, SNIP* 0.66).
+
+On nearly deterministic logs ``q`` is the same on every row, so it only rescales rho: the returns (normalised) do
+not change, and the PPO clipping sees ratios far from 1 in one direction, which decides which rows give gradient.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from bsel.ope.base import BaseEstimator, check_1d, check_states
+from bsel.policies.bank import PolicyBank
+from bsel.policies.network import gaussian_log_prob, normalize_obs
+from bsel.spaces import log_abs_det_jacobian, unsquash
+
+__all__ = ["GradientProxy", "GradientScores", "normalised_returns"]
+
+#: Policies x rows per chunk of the fused pass (keeps the [chunk, 64, N] activations cache-sized).
+_CHUNK_ROWS = 8_000
+
+
+def normalised_returns(log_rho, rewards) -> np.ndarray:
+    """Returns-to-go of the re-weighted rewards, normalised per policy: ``[P, N]`` float64.
+
+    Parameters
+    ----------
+    log_rho : ``[P, N]`` (or ``[N]``) log importance ratios; ``-inf`` allowed (ratio 0).
+    rewards : ``[N]`` logged rewards in time order.
+
+    ``G[p, t] = sum_{k >= t} rho[p, k] r_k``, then ``(G - mean_t G) / std_t G`` (population std). The ratios are
+    rescaled per policy by ``exp(-max_t log rho)`` first (the normalised returns do not depend on a common
+    factor). Constant returns (spread at rounding level, e.g. all rewards 0) normalise to 0.
+    """
+    lr = torch.as_tensor(np.asarray(log_rho, dtype=np.float64))
+    if lr.dim() == 1:
+        lr = lr.unsqueeze(0)
+    return _normalised_returns(lr, torch.as_tensor(np.asarray(rewards, dtype=np.float64))).numpy()
+
+
+def _normalised_returns(lr: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+    """float64 ``[c, N]`` log-ratios and ``[N]`` rewards -> normalised returns ``[c, N]``."""
+    if lr.shape[1] == 0:
+        return lr.clone()
+    m = lr.max(1, keepdim=True).values
+    m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
+    rhat = torch.exp(lr - m) * rewards
+    g = rhat.flip(1).cumsum(1).flip(1)
+    mean = g.mean(1, keepdim=True)
+    sd = g.std(1, unbiased=False, keepdim=True)
+    scale = g.abs().max(1, keepdim=True).values
+    ok = sd > 1e-12 * scale.clamp_min(1e-300)
+    return torch.where(ok, (g - mean) / torch.where(ok, sd, torch.ones_like(sd)), torch.zeros_like(g))
+
+
+@dataclass
+class GradientScores:
+    """Output of :meth:`GradientProxy.score` for P policies.
+
+    Attributes
+    ----------
+    gn, snip : ``[P]`` GN* and SNIP* scores (>= 0, higher = better).
+    log_rho : ``[P, N]`` float64 log importance ratios of the logged actions.
+    mean_pre_action : ``[P, N]`` float64 the policies' pre-squash means at the logged states (reusable by the
+        value estimators: one actor pass serves all five methods).
+    coverage : ``[P]`` share of logged actions within 3 standard deviations of the policy's pre-squash mean.
+    loss : ``[P]`` the PPO surrogate loss of each policy.
+    """
+
+    gn: np.ndarray
+    snip: np.ndarray
+    log_rho: np.ndarray
+    mean_pre_action: np.ndarray
+    coverage: np.ndarray
+    loss: np.ndarray
+
+
+class GradientProxy(BaseEstimator):
+    """GN* and SNIP* for a whole bank from one backward pass (module docstring).
+
+    Parameters
+    ----------
+    clip_eps : float, default 0.2
+        PPO clipping epsilon.
+    include_biases : bool, default False
+        Also count the linear layers' biases (the thesis uses the weights).
+    max_log_ratio : float, default 20.0
+        The PPO ratio's value is clamped to ``[exp(-m), exp(m)]`` (straight-through).
+    max_ratio : float or None, default None
+        Optional cap on the importance ratios of the re-weighted rewards (none in the thesis).
+    backend : {"fused", "autograd"}, default "fused"
+        ``"fused"``: forward and analytic backward of the stacked actor MLPs in chunks of policies (cache-sized,
+        nothing but the per-policy scores is kept); ``"autograd"``: torch autograd through
+        :meth:`PolicyBank.mean_pre_action` after :meth:`PolicyBank.parameters_for_grad`, one backward pass for the
+        whole bank. Both give the same scores up to float32 rounding (checked in the tests against separate
+        per-policy autograd passes); "fused" is several times faster.
+    """
+
+    def __init__(
+        self,
+        *,
+        clip_eps: float = 0.2,
+        include_biases: bool = False,
+        max_log_ratio: float = 20.0,
+        max_ratio: float | None = None,
+        backend: str = "fused",
+    ):
+        self.clip_eps = clip_eps
+        self.include_biases = include_biases
+        self.max_log_ratio = max_log_ratio
+        self.max_ratio = max_ratio
+        self.backend = backend
+
+    def _validate(self) -> None:
+        if not (isinstance(self.clip_eps, int | float) and 0 < self.clip_eps < 1):
+            raise ValueError(f"clip_eps must be in (0, 1), got {self.clip_eps!r}")
+        if not (isinstance(self.max_log_ratio, int | float) and 0 < self.max_log_ratio <= 80):
+            raise ValueError(f"max_log_ratio must be in (0, 80], got {self.max_log_ratio!r}")
+        if self.max_ratio is not None and not (isinstance(self.max_ratio, int | float) and self.max_ratio > 0):
+            raise ValueError(f"max_ratio must be None or > 0, got {self.max_ratio!r}")
+        if self.backend not in ("fused", "autograd"):
+            raise ValueError(f"backend must be 'fused' or 'autograd', got {self.backend!r}")
+
+    def score(self, bank: PolicyBank, states, actions, rewards, log_behaviour_density) -> GradientScores:
+        """GN* and SNIP* of every policy of ``bank`` on one logged trajectory.
+
+        Parameters
+        ----------
+        bank : P policies (not modified).
+        states : ``[N, 6]`` logged states, time order.
+        actions : ``[N]`` logged actions.
+        rewards : ``[N]`` logged rewards.
+        log_behaviour_density : ``[N]`` ``log q(a_t | s_t)`` (zeros for ``q = 1``).
+        """
+        self._validate()
+        states = check_states(states)
+        actions = check_1d(actions, "actions")
+        rewards = check_1d(rewards, "rewards")
+        log_q = check_1d(log_behaviour_density, "log_behaviour_density")
+        n = len(actions)
+        if not (len(states) == len(rewards) == len(log_q) == n):
+            raise ValueError("states, actions, rewards and log_behaviour_density must have the same length N")
+        p = len(bank)
+        if n == 0 or p == 0:
+            z = np.zeros(p)
+            return GradientScores(z, z.copy(), np.zeros((p, n)), np.zeros((p, n)), z.copy(), z.copy())
+        if self.backend == "autograd":
+            return self._score_autograd(bank, states, actions, rewards, log_q)
+        return self._score_fused(bank, states, actions, rewards, log_q)
+
+    # -- shared pieces ---------------------------------------------------------------------------------------
+    def _returns_ratio_targets(self, log_rho64: torch.Tensor, rewards64: torch.Tensor) -> torch.Tensor:
+        """Normalised returns ``[c, N]`` float64 (ratios capped at ``max_ratio`` if set)."""
+        lr = log_rho64
+        if self.max_ratio is not None:
+            lr = lr.clamp(max=math.log(self.max_ratio))
+        return _normalised_returns(lr, rewards64)
+
+    def _coverage(self, x: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+        return ((x.unsqueeze(0) - mu).abs() <= 3.0 * std.unsqueeze(1)).double().mean(1)
+
+    # -- fused forward + analytic backward -------------------------------------------------------------------
+    def _score_fused(self, bank, states, actions, rewards, log_q) -> GradientScores:
+        t = bank.tensors
+        p, n = len(bank), len(actions)
+        obs = torch.tensor(states, dtype=torch.float32)
+        x = unsquash(torch.tensor(actions, dtype=torch.float32))  # [N]
+        jac = log_abs_det_jacobian(x)
+        lq = torch.as_tensor(log_q, dtype=torch.float32)
+        r64 = torch.as_tensor(rewards, dtype=torch.float64)
+        eps, mlr = float(self.clip_eps), float(self.max_log_ratio)
+        with_b = bool(self.include_biases)
+        out_gn = torch.zeros(p, dtype=torch.float64)
+        out_snip = torch.zeros(p, dtype=torch.float64)
+        out_lr = torch.empty(p, n, dtype=torch.float64)
+        out_mu = torch.empty(p, n, dtype=torch.float64)
+        out_loss = torch.empty(p, dtype=torch.float64)
+        chunk = max(1, _CHUNK_ROWS // n)
+        with torch.no_grad():
+            for lo in range(0, p, chunk):
+                hi = min(p, lo + chunk)
+                xn = normalize_obs(
+                    obs.unsqueeze(0), t["obs_mean"][lo:hi].unsqueeze(1), t["obs_var"][lo:hi].unsqueeze(1)
+                )
+                xt = xn.transpose(1, 2)  # [c, 6, N]
+                # actor forward, activations kept: [c, 64, N]
+                w1, w2, w3 = t["actor_w1"][lo:hi], t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
+                h1 = torch.baddbmm(t["actor_b1"][lo:hi].unsqueeze(2), w1, xt).tanh_()
+                h2 = torch.baddbmm(t["actor_b2"][lo:hi].unsqueeze(2), w2, h1).tanh_()
+                mu = torch.baddbmm(t["actor_b3"][lo:hi].unsqueeze(2), w3, h2).squeeze(1)  # [c, N]
+                # critic forward
+                v = torch.baddbmm(t["critic_b1"][lo:hi].unsqueeze(2), t["critic_w1"][lo:hi], xt).tanh_()
+                v = torch.baddbmm(t["critic_b2"][lo:hi].unsqueeze(2), t["critic_w2"][lo:hi], v).tanh_()
+                v = torch.baddbmm(t["critic_b3"][lo:hi].unsqueeze(2), t["critic_w3"][lo:hi], v).squeeze(1)
+                log_std = t["log_std"][lo:hi].unsqueeze(1)
+                log_rho = gaussian_log_prob(x, mu, log_std) - jac - lq  # [c, N]
+                lr64 = log_rho.double()
+                adv = (self._returns_ratio_targets(lr64, r64) - v.double()).float()
+                ratio = torch.exp(log_rho.clamp(-mlr, mlr))
+                unclipped = ratio * adv
+                clipped = ratio.clamp(1 - eps, 1 + eps) * adv
+                surr = torch.minimum(unclipped, clipped)
+                loss = -surr.mean(1)
+                # dL/dlog_rho: the unclipped branch is active where it is the minimum (ties: both branches have
+                # the same derivative inside the clip range, and A = 0 outside it); straight-through clamp.
+                g_lr = torch.where(unclipped <= clipped, unclipped, torch.zeros_like(unclipped)) * (-1.0 / n)
+                g_mu = g_lr * (x - mu) * torch.exp(-2.0 * log_std)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
+                g3 = g_mu.unsqueeze(1)  # [c, 1, N]
+                dw3 = torch.bmm(g3, h2.transpose(1, 2))  # [c, 1, 64]
+                gh2 = torch.bmm(w3.transpose(1, 2), g3).mul_(1 - h2 * h2)  # [c, 64, N]
+                dw2 = torch.bmm(gh2, h1.transpose(1, 2))  # [c, 64, 64]
+                gh1 = torch.bmm(w2.transpose(1, 2), gh2).mul_(1 - h1 * h1)
+                dw1 = torch.bmm(gh1, xn)  # [c, 64, 6]
+                pairs = [(dw1, w1), (dw2, w2), (dw3, w3)]
+                if with_b:
+                    pairs += [
+                        (gh1.sum(2), t["actor_b1"][lo:hi]),
+                        (gh2.sum(2), t["actor_b2"][lo:hi]),
+                        (g3.sum(2), t["actor_b3"][lo:hi]),
+                    ]
+                c = hi - lo
+                for gr, w in pairs:
+                    gr = gr.reshape(c, -1).double()
+                    out_gn[lo:hi] += gr.norm(dim=1)
+                    out_snip[lo:hi] += (gr * w.reshape(c, -1).double()).abs().sum(1)
+                out_lr[lo:hi] = lr64
+                out_mu[lo:hi] = mu.double()
+                out_loss[lo:hi] = loss.double()
+        std = torch.exp(t["log_std"].double())
+        return GradientScores(
+            gn=out_gn.numpy(),
+            snip=out_snip.numpy(),
+            log_rho=out_lr.numpy(),
+            mean_pre_action=out_mu.numpy(),
+            coverage=self._coverage(x.double(), out_mu, std).numpy(),
+            loss=out_loss.numpy(),
+        )
+
+    # -- reference: torch autograd over the stacked bank -----------------------------------------------------
+    def _score_autograd(self, bank, states, actions, rewards, log_q) -> GradientScores:
+        p = len(bank)
+        # A shallow copy: new tensor objects sharing storage, so parameters_for_grad leaves `bank` untouched
+        # (no data copied; for this read-only use the same guarantee as bank.clone()).
+        work = PolicyBank(dict(bank.tensors), list(bank.ids))
+        params = work.parameters_for_grad(include_biases=bool(self.include_biases))
+        obs = torch.tensor(states, dtype=torch.float32)
+        x = unsquash(torch.tensor(actions, dtype=torch.float32))
+        log_std = work.log_std.detach().unsqueeze(1)
+        r64 = torch.as_tensor(rewards, dtype=torch.float64)
+        eps, m = float(self.clip_eps), float(self.max_log_ratio)
+        with torch.enable_grad():
+            mu = work.mean_pre_action(obs)  # [P, N], graph to the actor weights
+            log_pi = gaussian_log_prob(x, mu, log_std) - log_abs_det_jacobian(x)
+            log_rho = log_pi - torch.as_tensor(log_q, dtype=torch.float32)
+            with torch.no_grad():
+                g = self._returns_ratio_targets(log_rho.detach().double(), r64)
+                values = work.value(obs).double()
+            adv = (g - values).float()
+            lr_c = log_rho + (log_rho.clamp(-m, m) - log_rho).detach()  # straight-through clamp
+            ratio = torch.exp(lr_c)
+            surr = torch.minimum(ratio * adv, ratio.clamp(1 - eps, 1 + eps) * adv)
+            loss = -surr.mean(1)  # [P]
+            grads = torch.autograd.grad(loss.sum(), params)
+        gn = torch.zeros(p, dtype=torch.float64)
+        snip = torch.zeros(p, dtype=torch.float64)
+        for gr, w in zip(grads, params, strict=True):
+            gr = gr.reshape(p, -1).double()
+            gn += gr.norm(dim=1)
+            snip += (gr * w.detach().reshape(p, -1).double()).abs().sum(1)
+        mu64 = mu.detach().double()
+        return GradientScores(
+            gn=gn.numpy(),
+            snip=snip.numpy(),
+            log_rho=log_rho.detach().double().numpy(),
+            mean_pre_action=mu64.numpy(),
+            coverage=self._coverage(x.double(), mu64, torch.exp(log_std.squeeze(1).double())).numpy(),
+            loss=loss.detach().double().numpy(),
+        )
