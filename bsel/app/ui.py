@@ -34,8 +34,14 @@ def page_guard(page: str) -> Iterator[None]:
     """Run a page body; an unexpected exception becomes an ``st.error`` instead of a traceback.
 
     Streamlit's own control flow (rerun, stop, page switch) derives from ``BaseException`` and passes through.
+    The session defaults are put in place first (idempotent; ``app.py`` normally did it already, but a page run
+    on its own, as ``AppTest.switch_page`` does, must not depend on that).
     """
     try:
+        from bsel.app.settings import AppSettings
+        from bsel.app.state import init_session
+
+        init_session(AppSettings.from_env())
         yield
     except Exception as exc:  # noqa: BLE001 - the page must never show a raw traceback
         show_error(exc, f"The {page} page hit an unexpected problem")

@@ -1,0 +1,366 @@
+"""Every page of the Streamlit app under AppTest: the default flow, an uploaded CSV, invalid uploads, the
+options form, the stored validation results, the export; plus the job runner and the upload helpers.
+
+The app runs on a tiny seeded library (30 random policies in the real format) and a temporary results store;
+Streamlit's caches are per process, so the default flow is computed once for the whole module.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from streamlit.testing.v1 import AppTest
+
+from bsel.app.jobs import list_jobs, read_job, start_job
+from bsel.app.tasks import PhaseProgress
+from bsel.app.uploads import UploadError, check_log_uploads, safe_name, save_upload
+from tests.app import ZONES, make_tiny_library
+
+ROOT = Path(__file__).resolve().parents[2]
+APP = str(ROOT / "app.py")
+SAMPLE = ROOT / "sample_logs" / "B_Denver_jan.csv"
+PAGES = ("building", "logs", "clusters", "rankings", "selection", "validation", "export")
+TIMEOUT = 240
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    root = tmp_path_factory.mktemp("app")
+    library = make_tiny_library(root / "library")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("BSEL_LIBRARY_DIR", str(library))
+        mp.setenv("BSEL_STORE", str(root / "results" / "bsel.duckdb"))
+        mp.setenv("BSEL_APP_TMP", str(root / "tmp"))
+        mp.delenv("BSEL_MAX_CSV_MB", raising=False)
+        yield root
+
+
+def _app() -> AppTest:
+    return AppTest.from_file(APP, default_timeout=TIMEOUT)
+
+
+def _clean(at: AppTest, where: str) -> None:
+    assert not at.exception, f"{where}: {[e.value for e in at.exception]}"
+    assert not at.error, f"{where}: {[e.value for e in at.error]}"
+
+
+def _subset_csv(zones: tuple[str, ...], days: int = 4) -> bytes:
+    frame = pd.read_csv(SAMPLE)
+    keep = frame["zone"].isin(zones) & (
+        pd.to_datetime(frame["timestamp"]) < pd.Timestamp("2017-01-01") + pd.Timedelta(days=days)
+    )
+    return frame[keep].to_csv(index=False).encode()
+
+
+def _texts(at: AppTest) -> str:
+    parts = [m.value for m in at.markdown] + [s.value for s in at.subheader] + [c.value for c in at.caption]
+    return "\n".join(str(p) for p in parts)
+
+
+# ---------------------------------------------------------------------------------------------------- defaults
+
+
+def test_default_flow_every_page(env):
+    at = _app()
+    at.run()
+    _clean(at, "overview")
+    side = "\n".join(m.value for m in at.sidebar.markdown)  # the frame of app.py: sidebar of a fresh session
+    assert "B_Denver" in side and "B_Denver_jan.csv" in side and "30 policies" in side
+    assert "Selected policy per zone" in _texts(at)
+    assert len(at.dataframe) >= 2  # assignment + best policy per method
+    assignment = at.dataframe[0].value
+    assert sorted(assignment["zone"]) == sorted(ZONES)
+    assert assignment["policy_id"].str.startswith("tiny_r").all()
+    for page in PAGES:
+        at.switch_page(f"pages/{page}.py").run()
+        _clean(at, page)
+
+
+def test_rankings_page_shows_methods_and_agreement(env):
+    at = _app()
+    at.switch_page("pages/rankings.py").run()
+    _clean(at, "rankings")
+    side_by_side = at.dataframe[0].value
+    for label in ("GK rank", "SNIP* rank", "IPW rank", "SNIPW rank", "GN* rank"):
+        assert label in side_by_side.columns
+    assert len(side_by_side) == 30
+    assert any("Diagnostics" in s.value for s in at.subheader)
+    assert any("ground truth" in i.value.lower() for i in at.info)
+
+
+def test_clusters_page(env):
+    at = _app()
+    at.switch_page("pages/clusters.py").run()
+    _clean(at, "clusters")
+    labels = [m.label for m in at.metric]
+    assert "Clusters k" in labels and "Kept cluster" in labels
+    at.selectbox(key="clusters_zone").set_value("Core_top").run()
+    _clean(at, "clusters, another zone")
+
+
+# ---------------------------------------------------------------------------------------------------- uploads
+
+
+def test_uploaded_csv_is_used_by_every_page(env):
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    _clean(at, "logs")
+    zones = ("Core_mid", "Perimeter_top_ZN_2")
+    at.file_uploader(key="log_upload").set_value(("my_bms_export.csv", _subset_csv(zones), "text/csv"))
+    at.run()
+    at.button[0].click().run()  # "Use these logs"
+    _clean(at, "after upload")
+    assert any("my_bms_export.csv" in s.value for s in at.success)
+    assert at.metric[0].value == "2"  # zones
+    assert at.session_state["bsel_logs"].label == "my_bms_export.csv"
+    for page in ("selection", "clusters", "rankings", "validation", "export", "overview"):
+        at.switch_page(f"pages/{page}.py").run()
+        _clean(at, f"{page} with uploaded logs")
+    at.switch_page("pages/selection.py").run()
+    assert sorted(at.dataframe[0].value["zone"]) == sorted(zones)
+
+
+def test_several_csvs_are_joined(env):
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    files = [
+        ("zone_a.csv", _subset_csv(("Core_bottom",), days=2), "text/csv"),
+        ("zone_b.csv", _subset_csv(("Core_top",), days=2), "text/csv"),
+    ]
+    at.file_uploader(key="log_upload").set_value(files).run()
+    at.button[0].click().run()
+    _clean(at, "two files")
+    assert at.metric[0].value == "2"
+
+
+def test_invalid_csv_shows_file_row_and_column(env):
+    text = _subset_csv(("Core_bottom",), days=1).decode().splitlines()
+    cells = text[4].split(",")
+    header = text[0].split(",")
+    cells[header.index("zone_rh_pct")] = "104.2"
+    text[4] = ",".join(cells)
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("broken.csv", "\n".join(text).encode(), "text/csv")).run()
+    at.button[0].click().run()
+    assert not at.exception
+    assert len(at.error) == 1
+    message = at.error[0].value
+    assert "broken.csv" in message and "line 5" in message and "zone_rh_pct" in message
+    issues = at.dataframe[0].value
+    assert list(issues.columns) == ["file", "row", "column", "message"]
+    assert issues.iloc[0][["file", "row", "column"]].tolist() == ["broken.csv", 5, "zone_rh_pct"]
+    # the session keeps its previous (valid) logs
+    assert at.session_state["bsel_logs"].label == "sample B_Denver_jan.csv"
+
+
+def test_logs_of_another_building_are_refused(env):
+    frame = pd.read_csv(ROOT / "sample_logs" / "C_jan.csv", nrows=200)
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("school.csv", frame.to_csv(index=False).encode(), "text/csv")).run()
+    at.button[0].click().run()
+    assert not at.exception
+    assert at.error and "school.csv" in at.error[0].value
+
+
+def test_oversized_csv_is_refused(env, monkeypatch):
+    monkeypatch.setenv("BSEL_MAX_CSV_MB", "0.001")
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("big.csv", _subset_csv(("Core_bottom",), days=1), "text/csv")).run()
+    at.button[0].click().run()
+    assert not at.exception
+    assert at.error and "big.csv" in at.error[0].value and "MB" in at.dataframe[0].value["message"].iloc[0]
+
+
+def test_invalid_model_upload_shows_error(env):
+    at = _app()
+    at.switch_page("pages/building.py").run()
+    at.radio(key="building_mode").set_value("Upload a model").run()
+    at.file_uploader(key="model_upload").set_value(("office.epJSON", b'{"Version": {}}', "application/json"))
+    at.file_uploader(key="weather_upload").set_value(("site.epw", b"LOCATION,x\n", "text/plain"))
+    at.run()
+    at.button[0].click().run()
+    assert not at.exception
+    assert at.error and "office.epJSON" in at.error[0].value
+    assert at.session_state["bsel_building"].ident == "B_Denver"  # building unchanged
+
+
+def test_bundled_building_switch(env):
+    at = _app()
+    at.switch_page("pages/building.py").run()
+    at.selectbox(key="building_key_select").set_value("B_SF").run()
+    _clean(at, "B_SF")
+    assert at.session_state["bsel_building"].ident == "B_SF"
+    assert at.session_state["bsel_logs"].label == "sample B_SF_jan.csv"
+    assert at.metric[0].value == "15"
+
+
+# ---------------------------------------------------------------------------------------------------- options
+
+
+def test_selection_options_form(env):
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("one.csv", _subset_csv(("Core_mid",), days=3), "text/csv")).run()
+    at.button[0].click().run()
+    at.switch_page("pages/selection.py").run()
+    _clean(at, "selection")
+    at.selectbox[0].set_value("ipw")  # method A
+    at.radio[0].set_value("heating+cooling")
+    at.number_input[1].set_value(7)  # seed
+    at.button[0].click().run()  # Run selection (form submit)
+    _clean(at, "selection with options")
+    caption = "\n".join(c.value for c in at.caption)
+    assert "IPW then SNIP*" in caption and "3.2" in caption and "seed 7" in caption
+    assert at.dataframe[0].value["zone"].tolist() == ["Core_mid"]
+    saves = [b for b in at.button if b.label == "Save to the results store"]
+    saves[0].click().run()
+    assert any("Saved as selection" in s.value for s in at.success)
+
+
+def test_export_builds_a_zip(env):
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("one.csv", _subset_csv(("Core_top",), days=3), "text/csv")).run()
+    at.button[0].click().run()
+    at.switch_page("pages/export.py").run()
+    _clean(at, "export")
+    [b for b in at.button if b.label == "Build the zip"][0].click().run()
+    _clean(at, "export zip")
+    assert at.get("download_button"), "no download button after building the zip"
+
+
+# ---------------------------------------------------------------------------------------------------- validation
+
+
+def _store_validation(store_path: Path) -> str:
+    from bsel.store import ResultsStore
+
+    store = ResultsStore(store_path)
+    group = "val-test"
+    ts = pd.date_range("2017-01-01", periods=96, freq="15min")
+    for controller, scale in (("default", 1.0), ("selected", 0.8)):
+        run = store.start_run("validation", "B_Denver", controller, {"start": "01-01", "days": 1}, group_id=group)
+        kpis = {
+            "total_kwh": 100 * scale,
+            "gas_kwh": 60 * scale,
+            "hvac_electricity_kwh": 40 * scale,
+            "discomfort_kh": 1.0,
+            "hours_outside_1k": 0.5,
+            "reheat_kwh": 50 * scale,
+            "cooling_kwh": 10,
+            "fan_kwh": 5,
+            "floor_area_m2": 1000.0,
+            "total_kwh_m2": 0.1 * scale,
+        }
+        zones = pd.DataFrame(
+            {"zone": list(ZONES[:2]), "reheat_kwh": [10 * scale, 12 * scale], "discomfort_kh": [0.5, 0.5]}
+        )
+        series = pd.DataFrame(
+            {
+                "timestamp": np.tile(ts, 2),
+                "zone": np.repeat(list(ZONES[:2]), 96),
+                "action": 0.3 * scale,
+                "zone_temp_c": 21.0,
+                "reheat_kwh": 0.1 * scale,
+                "cooling_kwh": 0.0,
+                "fan_kwh": 0.01,
+            }
+        )
+        store.finish_run(run, kpis, zones, series)
+    return group
+
+
+def test_validation_page_reads_the_store(env):
+    _store_validation(env / "results" / "bsel.duckdb")
+    at = _app()
+    at.switch_page("pages/validation.py").run()
+    _clean(at, "validation with a stored run")
+    assert any("Improvement" in s.value for s in at.success)
+    kpi = at.dataframe[1].value
+    assert {"kpi", "default", "selected", "change %"} <= set(kpi.columns)
+    row = kpi.set_index("kpi").loc["total_kwh"]
+    assert row["change %"] == pytest.approx(-20.0)
+
+
+def _fake_task(params, progress):  # run by the worker process in test_job_runner
+    for i in range(params["steps"]):
+        progress("default", i + 1, params["steps"])
+        time.sleep(0.01)
+    if params.get("fail"):
+        raise RuntimeError("simulated failure")
+    return {"answer": 42}
+
+
+def test_job_runner_reports_progress_and_result(tmp_path):
+    ok = start_job(tmp_path, "tests.app.test_pages:_fake_task", {"steps": 5})
+    bad = start_job(tmp_path, "tests.app.test_pages:_fake_task", {"steps": 2, "fail": True})
+    deadline = time.time() + 60
+    while time.time() < deadline and not (read_job(tmp_path, ok).finished and read_job(tmp_path, bad).finished):
+        time.sleep(0.1)
+    done, failed = read_job(tmp_path, ok), read_job(tmp_path, bad)
+    assert done.state == "done" and done.result == {"answer": 42} and done.fraction == 1.0
+    assert failed.state == "failed" and "simulated failure" in failed.error
+    assert {j.job_id for j in list_jobs(tmp_path)} == {ok, bad}
+    with pytest.raises(ValueError, match="unknown task"):
+        start_job(tmp_path, "nope", {})
+
+
+def test_phase_progress_is_monotone():
+    seen = []
+    cb = PhaseProgress(lambda done, total, msg: seen.append(done / total), n_phases=2)
+    for phase in ("default", "selected"):
+        for k in range(0, 11):
+            cb(phase, k, 10)
+    assert seen == sorted(seen) and seen[0] == 0 and seen[-1] == 1
+
+
+# ---------------------------------------------------------------------------------------------------- helpers
+
+
+def test_page_guard_turns_exceptions_into_errors():
+    def page():
+        from bsel.app.ui import page_guard
+
+        with page_guard("Test"):
+            raise RuntimeError("the model has no zones")
+
+    at = AppTest.from_function(page).run()
+    assert not at.exception
+    assert "the model has no zones" in at.error[0].value
+    assert at.expander and "RuntimeError" in at.expander[0].code[0].value
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "match"),
+    [
+        ("x.exe", b"MZ", "expected a .csv"),
+        ("empty.csv", b"", "empty"),
+        ("big.csv", b"x" * 2048, "more than"),
+    ],
+)
+def test_save_upload_refuses(tmp_path, name, data, match):
+    with pytest.raises(UploadError, match=match):
+        save_upload(name, data, tmp_path, allowed=("csv",), max_bytes=1024)
+
+
+def test_save_upload_sanitises_names(tmp_path):
+    path = save_upload("../../etc/pass wd.csv", b"a,b\n", tmp_path, allowed=("csv",), max_bytes=1024)
+    assert path.parent == tmp_path and path.name.endswith("_pass_wd.csv")
+    assert safe_name("..\\..\\x.csv") == "x.csv"
+
+
+def test_check_log_uploads_keeps_nothing_on_error(tmp_path):
+    good = _subset_csv(("Core_bottom",), days=1)
+    sources, issues = check_log_uploads([("a.csv", good), ("b.csv", good)], tmp_path, max_bytes=10**8, zones=ZONES)
+    assert not sources and issues  # the same steps twice: duplicated rows, located in both files
+    assert issues[0].file == "b.csv" and issues[0].row == 2 and "a.csv, line 2" in issues[0].message
+    assert not any(tmp_path.iterdir())
+    sources, issues = check_log_uploads([("a.csv", good)], tmp_path, max_bytes=10**8, zones=ZONES)
+    assert not issues and Path(sources[0].path).read_bytes() == good
