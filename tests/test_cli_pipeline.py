@@ -1,0 +1,63 @@
+"""The selection pipeline through the command line: rank -> select -> export -> validate (real OPE, real
+EnergyPlus for 1 day, a real DuckDB file), on a small library and a slice of the bundled sample logs."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+from typer.testing import CliRunner
+
+from bsel.cli import app
+from bsel.store import ResultsStore
+from tests.selection.test_two_step import build_library, build_logs
+
+runner = CliRunner()
+
+
+def test_rank_select_export_validate(tmp_path):
+    build_library(tmp_path / "lib")
+    logs = tmp_path / "logs.csv"
+    build_logs().to_csv(logs)
+    lib = ["--library", str(tmp_path / "lib")]
+
+    ranked = runner.invoke(app, ["rank", str(logs), "-b", "B_Denver", "--method", "snipw", "--out",
+                                 str(tmp_path / "rank.csv"), *lib])
+    assert ranked.exit_code == 0, ranked.output
+    assert "Core_mid" in ranked.output and (tmp_path / "rank.csv").exists()
+
+    sel_path = tmp_path / "selection.json"
+    selected = runner.invoke(app, ["select", str(logs), "-b", "B_Denver", "--step3", "gk", "--step5", "snip",
+                                   "--k", "3", "--seed", "1", "--out", str(sel_path), *lib])
+    assert selected.exit_code == 0, selected.output
+    selection = json.loads(sel_path.read_text())
+    assert selection["format"] == "bsel-selection/1"
+    assert set(selection["zones"]) == {"Core_mid", "Perimeter_bot_ZN_1"}
+    assert selection["options"]["step3_method"] == "gk" and selection["options"]["seed"] == 1
+
+    out_zip = tmp_path / "policies.zip"
+    exported = runner.invoke(app, ["export", str(sel_path), "--out", str(out_zip), *lib])
+    assert exported.exit_code == 0, exported.output
+    with zipfile.ZipFile(out_zip) as zf:
+        manifest = json.loads(zf.read("manifest.json"))
+    assert set(manifest["zones"]) == {"Core_mid", "Perimeter_bot_ZN_1"}
+
+    db = tmp_path / "bsel.duckdb"
+    validated = runner.invoke(app, ["validate", "--selection", str(sel_path), "-b", "B_Denver", "--start", "01-16",
+                                    "--days", "1", "--db", str(db), "--json", *lib])
+    assert validated.exit_code == 0, validated.output
+    report = json.loads(validated.output.strip().splitlines()[-1])
+    for side in ("default", "selected"):
+        assert report[side]["hvac_electricity_kwh"] > 0 and "discomfort_kh" in report[side]
+    runs = ResultsStore(db).list_runs(kind="validation")
+    assert len(runs) == 2 and set(runs["status"]) == {"done"}
+
+
+def test_select_with_bad_logs_fails_cleanly(tmp_path):
+    build_library(tmp_path / "lib")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("timestamp;zone;action\n2017-01-01 00:00;Core_mid;0.3\n")
+    result = runner.invoke(app, ["select", str(bad), "-b", "B_Denver", "--library", str(tmp_path / "lib")])
+    assert result.exit_code == 1
+    assert "bad.csv, line 1" in result.output and "separated by ';'" in result.output
+    assert "Traceback" not in result.output
