@@ -6,7 +6,9 @@ Two quantities are estimated from the logged ``(state, action)`` pairs of one zo
     Actions are binned with Freedman-Diaconis edges (:func:`freedman_diaconis_edges`, identical to
     ``np.histogram_bin_edges(actions, "fd")``). States are discretised per variable with Freedman-Diaconis edges too,
     at most ``max_state_bins`` bins per variable (FD is a 1-d rule; six uncapped FD-binned variables would give
-    almost one cell per logged row), and a *cell* is the combination of the six bin indices. The probability is the
+    almost one cell per logged row); a variable with at most ``max_state_bins`` distinct values (``occupied``) gets
+    one bin per value instead (its IQR is often 0, which FD turns into a single bin). A *cell* is the combination
+    of the bin indices. The probability is the
     **conditional** frequency of the action bin within the state cell (the published code used the joint
     frequency ``count[s][a] / total``, which is not a probability given ``s``), smoothed with ``smoothing``
     pseudo-counts spread like the zone's marginal action-bin frequencies::
@@ -104,6 +106,16 @@ def pre_squash_edges(edges: np.ndarray, open_ends: bool = True) -> np.ndarray:
     if open_ends:
         x[0], x[-1] = -np.inf, np.inf
     return x
+
+
+def _state_edges(x: np.ndarray, max_bins: int | None) -> np.ndarray:
+    """Edges of one state variable: one bin per value if it takes at most ``max_bins`` distinct values (e.g.
+    ``occupied``, where FD collapses to one bin when most rows share a value), else Freedman-Diaconis."""
+    u = np.unique(x)
+    if max_bins is not None and len(u) <= max_bins:
+        mid = (u[:-1] + u[1:]) / 2
+        return np.r_[u[0] - 0.5, mid, u[-1] + 0.5]
+    return freedman_diaconis_edges(x, max_bins)
 
 
 def _logsumexp(x: np.ndarray) -> np.ndarray:
@@ -219,7 +231,7 @@ class BehaviourModel:
         self.action_edges_ = freedman_diaconis_edges(actions, self.max_action_bins)
         k = len(self.action_edges_) - 1
         abin = bin_index(actions, self.action_edges_)
-        self.state_edges_ = [freedman_diaconis_edges(states[:, d], self.max_state_bins) for d in dims]
+        self.state_edges_ = [_state_edges(states[:, d], self.max_state_bins) for d in dims]
         sbins = self._state_bins(states)
         self.cells_, cell = np.unique(sbins, axis=0, return_inverse=True)
         cell = cell.reshape(-1)

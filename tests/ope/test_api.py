@@ -1,0 +1,150 @@
+"""score_policies / rank_zone on the sample logs: batched == per-policy loop, zone and HVAC filters, diagnostics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from bsel.logs import to_arrays
+from bsel.ope import DIAGNOSTIC_COLUMNS, METHODS, canonical_method, rank_zone, score_methods, score_policies
+
+from .conftest import make_bank
+
+ZONE = "Perimeter_bot_ZN_1"
+
+
+@pytest.fixture(scope="module")
+def explore_zone(explore_logs):
+    return to_arrays(explore_logs, ZONE)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_batched_scores_equal_per_policy_loop(bank, explore_zone, method):
+    res = score_policies(method, bank, explore_zone, n_bootstrap=50)
+    loop = [score_policies(method, bank.subset([i]), explore_zone, n_bootstrap=50) for i in range(len(bank))]
+    np.testing.assert_allclose(res.scores, [r.scores[0] for r in loop], rtol=1e-5, atol=1e-12)
+    for col in ("ess", "coverage", "ci_low", "ci_high"):
+        np.testing.assert_allclose(
+            res.diagnostics[col], [r.diagnostics[col].iat[0] for r in loop], rtol=1e-5, atol=1e-12, equal_nan=True
+        )
+    assert res.policy_ids == bank.ids
+
+
+def test_score_methods_share_work_and_match_score_policies(bank, explore_zone):
+    together = score_methods(METHODS, bank, explore_zone, n_bootstrap=50)
+    for m in METHODS:
+        alone = score_policies(m, bank, explore_zone, n_bootstrap=50)
+        np.testing.assert_allclose(together[m].scores, alone.scores, rtol=1e-5)
+        np.testing.assert_allclose(together[m].diagnostics["ci_low"], alone.diagnostics["ci_low"], rtol=1e-5)
+
+
+def test_result_record(bank, explore_zone):
+    res = score_policies("gk", bank, explore_zone, n_bootstrap=100, random_state=3)
+    assert res.method == "gk" and res.scores.shape == (len(bank),) and res.scores.dtype == np.float64
+    assert list(res.diagnostics.columns) == list(DIAGNOSTIC_COLUMNS)
+    d = res.diagnostics
+    assert (d["rows_used"] == len(explore_zone.actions)).all()
+    assert ((d["ess"] > 0) & (d["ess"] <= d["rows_used"])).all()
+    assert ((d["coverage"] >= 0) & (d["coverage"] <= 1)).all()
+    assert (d["ci_low"] <= res.scores).all() and (res.scores <= d["ci_high"]).all()
+    info = res.info
+    assert info["rows_used"] == len(explore_zone.actions)
+    assert info["rows_excluded_hvac_off"] == explore_zone.n_excluded > 0
+    assert info["bandwidth"] == 0.3 and info["bins"] > 1 and info["zone"] == ZONE and info["reward"] == "heating"
+    for m in ("gn", "snip"):
+        g = score_policies(m, bank, explore_zone)
+        assert g.diagnostics["ci_low"].isna().all() and np.all(g.scores > 0)
+
+
+def test_bootstrap_is_seeded_and_contains_estimates(bank, explore_zone):
+    for m in ("ipw", "snipw", "gk"):
+        a = score_policies(m, bank, explore_zone, random_state=11)
+        b = score_policies(m, bank, explore_zone, random_state=11)
+        c = score_policies(m, bank, explore_zone, random_state=12)
+        pd.testing.assert_frame_equal(a.diagnostics, b.diagnostics)
+        assert not np.allclose(a.diagnostics["ci_low"], c.diagnostics["ci_low"], rtol=1e-12, atol=0)
+        assert (a.diagnostics["ci_low"] <= a.scores).all() and (a.scores <= a.diagnostics["ci_high"]).all()
+    z = score_policies("ipw", bank, explore_zone, n_bootstrap=0)
+    assert z.diagnostics["ci_low"].isna().all() and np.all(np.isfinite(z.scores))
+
+
+def test_zone_filter_really_filters(bank, explore_logs):
+    a = to_arrays(explore_logs, "Perimeter_bot_ZN_1")
+    b = to_arrays(explore_logs, "Perimeter_top_ZN_3")
+    ra = score_methods(METHODS, bank, a, n_bootstrap=0)
+    rb = score_methods(METHODS, bank, b, n_bootstrap=0)
+    assert ra["gk"].info["zone"] != rb["gk"].info["zone"]
+    assert ra["gk"].info["rows_used"] != rb["gk"].info["rows_used"] or not np.array_equal(a.states, b.states)
+    for m in METHODS:
+        assert not np.allclose(ra[m].scores, rb[m].scores), m
+
+
+def test_hvac_off_rows_excluded_by_default(bank, explore_logs):
+    on = to_arrays(explore_logs, ZONE)
+    full = to_arrays(explore_logs, ZONE, include_hvac_off=True)
+    assert len(full.actions) == len(on.actions) + on.n_excluded
+    a = score_policies("gk", bank, on, n_bootstrap=0)
+    b = score_policies("gk", bank, full, n_bootstrap=0)  # the off rows in the data are dropped here
+    np.testing.assert_allclose(a.scores, b.scores)
+    assert b.info["rows_used"] == a.info["rows_used"] and b.info["rows_excluded_hvac_off"] == on.n_excluded
+    c = score_policies("gk", bank, full, n_bootstrap=0, include_hvac_off=True)
+    assert c.info["rows_used"] == len(full.actions) and c.info["rows_excluded_hvac_off"] == 0
+    assert not np.allclose(a.scores, c.scores)
+
+
+def test_deterministic_logs_give_finite_scores_and_say_so(bank, logs):
+    for zone in logs.zones:
+        d = to_arrays(logs, zone)
+        res = score_methods(METHODS, bank, d, n_bootstrap=20)
+        for m, r in res.items():
+            assert np.all(np.isfinite(r.scores)), (zone, m)
+            assert np.all(np.isfinite(r.diagnostics["ess"])), (zone, m)
+        assert res["ipw"].info["deterministic_logs"]
+        assert any("nearly) constant" in n for n in res["ipw"].info["notes"])
+        # one bin, open-ended: every policy puts mass 1 on it and pi_b = 1, so IPW = SNIPW = mean reward
+        r = -d.reheat_kwh
+        np.testing.assert_allclose(res["ipw"].scores, r.mean(), rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(res["snipw"].scores, r.mean(), rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(res["ipw"].diagnostics["ess"], len(r))
+
+
+def test_rank_zone_long_table(bank, explore_zone):
+    df = rank_zone(["GK", "snip*", "ipw"], bank, explore_zone, n_bootstrap=0)
+    assert list(df.columns[:6]) == ["zone", "policy_index", "policy_id", "method", "score", "rank"]
+    assert set(DIAGNOSTIC_COLUMNS) <= set(df.columns)
+    assert df["method"].tolist() == ["gk"] * 6 + ["snip"] * 6 + ["ipw"] * 6
+    for _, g in df.groupby("method"):
+        best = g.loc[g["score"].idxmax()]
+        assert best["rank"] == 1 and g["rank"].max() <= len(g)
+    assert len(rank_zone("all", bank, explore_zone, n_bootstrap=0)) == 5 * len(bank)
+
+
+def test_rewards_and_options(bank, explore_zone):
+    h = score_policies("ipw", bank, explore_zone, n_bootstrap=0)
+    hc = score_policies("ipw", bank, explore_zone, reward="heating+cooling", n_bootstrap=0)
+    assert hc.info["reward"] == "heating+cooling" and np.all(hc.scores < h.scores)
+    assert score_policies("snipw", bank, explore_zone, reward="3.2", n_bootstrap=0).info["reward"] == "heating+cooling"
+    t = score_policies("gk", bank, explore_zone, behaviour="thesis", bandwidth=0.1, n_bootstrap=0)
+    assert t.info["behaviour"] == "thesis" and t.info["bandwidth"] == 0.1
+    sn = score_policies("gk", bank, explore_zone, self_normalized=True, n_bootstrap=0)
+    r = -explore_zone.reheat_kwh
+    assert np.all((sn.scores >= r.min()) & (sn.scores <= r.max()))
+    with pytest.raises(TypeError, match="unknown OPE option"):
+        score_policies("gk", bank, explore_zone, bandwith=0.3)
+    with pytest.raises(ValueError, match="unknown OPE method"):
+        score_policies("dr", bank, explore_zone)
+    with pytest.raises(ValueError, match="unknown reward"):
+        score_policies("gk", bank, explore_zone, reward="cooling")
+    with pytest.raises(ValueError, match="bandwidth"):
+        score_policies("gk", bank, explore_zone, bandwidth=-1.0)
+    assert canonical_method("GN*") == "gn" and canonical_method("SNIP*") == "snip"
+
+
+def test_gradient_methods_leave_the_bank_untouched(explore_zone):
+    bank = make_bank(3)
+    before = {k: v.clone() for k, v in bank.tensors.items()}
+    score_methods(["gn", "snip"], bank, explore_zone)
+    for k, v in bank.tensors.items():
+        assert torch.equal(v, before[k]) and not v.requires_grad
