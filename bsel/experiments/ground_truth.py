@@ -46,6 +46,7 @@ __all__ = [
     "building_name",
     "compare_protocols",
     "ground_truth",
+    "library_subset",
     "metrics_table",
     "pick_policies",
     "summarize_metrics",
@@ -96,6 +97,20 @@ def pick_policies(library, policies: int | Sequence[int | str] | None = None, *,
                 raise IndexError(f"policy index {p} outside the library (0..{n - 1})")
             out.append(int(p))
     return np.array(sorted(set(out)), dtype=np.int64)
+
+
+def library_subset(library, idx: Sequence[int]):
+    """An in-memory :class:`~bsel.policies.PolicyLibrary` of the policies at ``idx`` (manifest rows, bank,
+    visited states), e.g. to select among the policies a budget evaluated. Its visited states are loaded now,
+    so the object can be sent to Ray workers as is."""
+    from bsel.policies import PolicyLibrary
+
+    idx = [int(i) for i in idx]
+    sub = PolicyLibrary(library.directory, library.manifest.iloc[idx].reset_index(drop=True),
+                        library.bank.subset(idx), library.info)
+    for run_id in dict.fromkeys(sub.manifest["run_id"]):
+        sub._states[run_id] = library._run_states(run_id)
+    return sub
 
 
 @dataclass

@@ -43,6 +43,8 @@ __all__ = [
 
 #: ``select_fn(logs, zones) -> selection``: a ``bsel-selection/1`` dict or a ``{zone: policy_id}`` mapping.
 Selector = Callable[[LogTable, Sequence[str]], Mapping[str, Any]]
+#: ``pick(selection, period_index) -> {zone: policy_id}``: the assignment deployed from a selection.
+Picker = Callable[..., Mapping[str, Any]]
 
 
 def month_periods(
@@ -116,15 +118,21 @@ def make_selector(library, config=None, reward: str | None = None) -> Selector:
     return selector
 
 
-def oracle_pick(truth: pd.DataFrame, k: int = 5) -> Callable[[Mapping[str, Any]], dict[str, str]]:
+def oracle_pick(truth: pd.DataFrame | Sequence[pd.DataFrame], k: int = 5) -> Picker:
     """An oracle over a selection's top-k (thesis 5.1): per zone, the policy of the top-k with the best true
     value in ``truth`` (columns ``policy_id, zone, value``). Zones whose top-k has no true value keep the
-    top-1. Needs ground truth, so it is a bound, not something deployable."""
-    values = {(r.zone, r.policy_id): float(r.value) for r in truth.itertuples(index=False)}
+    top-1. Needs ground truth, so it is a bound, not something deployable.
 
-    def pick(selection: Mapping[str, Any]) -> dict[str, str]:
+    ``truth`` may be one frame (used for every period) or one frame per period (the rotation oracle of the
+    thesis judges each month's pick by that month's ground truth).
+    """
+    frames = [truth] if isinstance(truth, pd.DataFrame) else list(truth)
+    tables = [{(r.zone, r.policy_id): float(r.value) for r in f.itertuples(index=False)} for f in frames]
+
+    def pick(selection: Mapping[str, Any], period: int | None = None) -> dict[str, str]:
         out = {}
         for zone, entry in selection.get("zones", {}).items():
+            values = tables[0] if len(tables) == 1 or period is None else tables[min(period, len(tables) - 1)]
             cands = [t["policy_id"] for t in entry.get("top_k", [])[:k]] or [entry["policy_id"]]
             known = [(values[(zone, p)], -i, p) for i, p in enumerate(cands) if (zone, p) in values]
             out[zone] = max(known)[2] if known else entry["policy_id"]
@@ -185,7 +193,7 @@ def rotate_policies(
     config=None,
     reward: str | None = None,
     select_fn: Selector | None = None,
-    pick: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
+    pick: Picker | None = None,
     rotate: bool = True,
     store=None,
     group_id: str | None = None,
@@ -211,8 +219,8 @@ def rotate_policies(
     config : :class:`bsel.selection.SelectionConfig` of the default selector.
     reward : overrides the config's reward (``"heating+cooling"``: NewReward).
     select_fn : injected selection step ``(logs, zones) -> selection`` (replaces the default selector).
-    pick : maps a selection dict to the assignment actually deployed (e.g. :func:`oracle_pick`); default: the
-        selection's top-1 per zone.
+    pick : ``pick(selection, period_index)`` maps a selection dict to the assignment deployed in that period
+        (e.g. :func:`oracle_pick`); default: the selection's top-1 per zone.
     rotate : ``False`` keeps the first assignment for every period (SimplePolicyTransfer over the periods).
     store, group_id, kind, controller_name, label : where and how each period's run is recorded (a fresh
         ``group_id`` when ``None``).
@@ -222,9 +230,11 @@ def rotate_policies(
     progress : ``progress(phase, step, n_steps)``, phase ``"rotation MM-DD"``.
     extra_config : merged into each stored run's config.
     """
-    from bsel.experiments.validation import result_to_store
+    from bsel.experiments.validation import as_selection_dict, result_to_store
 
     t0 = time.perf_counter()
+    if isinstance(initial, str) or hasattr(initial, "to_dict"):
+        initial = as_selection_dict(initial)
     if not periods:
         raise ValueError("rotate_policies needs at least one period")
     group_id = group_id or f"rot-{uuid.uuid4().hex[:12]}"
@@ -234,8 +244,8 @@ def rotate_policies(
         selector = make_selector(library, config, reward)
     ids = list(library.ids)
 
-    def to_indices(selection, zones) -> list[int | None]:
-        chosen = pick(selection) if pick is not None else selection
+    def to_indices(selection, zones, period: int) -> list[int | None]:
+        chosen = pick(selection, period) if pick is not None else selection
         return resolve_assignment(library, chosen, zones, strict=False)
 
     runners: dict[tuple[str, int], Any] = {}
@@ -253,9 +263,9 @@ def rotate_policies(
                 if logs is None:
                     raise ValueError("rotate_policies needs logs or an initial assignment")
                 current_selection = selector(logs, zones)
-                current = to_indices(current_selection, zones)
+                current = to_indices(current_selection, zones, p)
             elif isinstance(initial, Mapping):
-                current = to_indices(initial, zones)
+                current = to_indices(initial, zones, p)
                 current_selection = initial
             else:
                 current = [None if a is None else int(a) for a in initial]
@@ -295,7 +305,7 @@ def rotate_policies(
         if rotate and p + 1 < len(periods):
             month_logs = records_to_logs(result.records, source=f"simulated {start} +{days}d")
             current_selection = selector(month_logs, zones)
-            current = to_indices(current_selection, zones)
+            current = to_indices(current_selection, zones, p + 1)
         if not keep_records:
             result = dataclasses.replace(result, records=result.records.iloc[0:0])
         results.append(result)

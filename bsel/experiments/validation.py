@@ -47,6 +47,7 @@ __all__ = [
     "result_to_store",
     "timeseries_frame",
     "validate",
+    "validate_many",
     "verdict",
     "zone_frame",
     "zone_frame_from_kpis",
@@ -510,3 +511,117 @@ def _config_from_selection(selection: Mapping[str, Any]):
     options = selection.get("options") or {}
     names = {f.name for f in dataclasses.fields(SelectionConfig)}
     return SelectionConfig.from_dict({k: v for k, v in options.items() if k in names})
+
+
+def validate_many(
+    spec,
+    library,
+    assignments: Mapping[str, Mapping[str, Any]],
+    start: str = "01-01",
+    days: int = 31,
+    store=None,
+    *,
+    workers: int | None = 2,
+    ray_address: str | None = None,
+    tolerance: float = 0.05,
+    discomfort_abs_tol_kh: float = 0.1,
+    controllable: bool = True,
+    progress: bool = True,
+    label: str | None = None,
+) -> pd.DataFrame:
+    """Several assignments and the default controller over one period, simulated in parallel (Ray).
+
+    Parameters
+    ----------
+    assignments : label -> selection (``bsel-selection/1`` dict or ``{zone: policy_id}``), e.g.
+        ``{"GK-SNIP*": sel1, "Best GT": {...}}``.
+    Other parameters as in :func:`validate` and :func:`bsel.experiments.ground_truth.ground_truth`.
+
+    Returns
+    -------
+    DataFrame
+        One row per label, ``"Default"`` first: ``label``, the KPIs of :data:`REPORTED_KPIS`,
+        ``change_total_kwh``, ``change_discomfort_kh`` (relative to the default), ``improvement``,
+        ``verdict`` (the reason), ``run_id``. All runs share one ``group_id`` (in ``attrs["group_id"]``).
+    """
+    from bsel.experiments.sweeps import SimTask, execute, simulate_task, stack_policies
+
+    zones = list(spec.load().zone_names)
+    group_id = f"val-{uuid.uuid4().hex[:12]}"
+    tasks = [SimTask(key="Default", spec=spec, start=start, days=int(days), controllable=controllable)]
+    for name, sel in assignments.items():
+        idx = resolve_assignment(library, as_selection_dict(sel), zones)
+        used = sorted({i for i in idx if i is not None})
+        state, ids = stack_policies(library.bank, used) if used else (None, ())
+        local = {z: used.index(i) for z, i in zip(zones, idx, strict=True) if i is not None}
+        tasks.append(
+            SimTask(
+                key=str(name),
+                spec=spec,
+                start=start,
+                days=int(days),
+                assignment=local,
+                policies=state,
+                policy_ids=ids,
+                controllable=controllable,
+            )
+        )
+    outputs: dict[str, Any] = {}
+    run_ids: dict[str, str | None] = {}
+
+    def on_submit(task):
+        if store is None:
+            return None
+        assignment = {z: (task.policy_ids[i] if task.assignment else None) for z, i in (task.assignment or {}).items()}
+        config = {
+            "building": spec.key,
+            "start": start,
+            "days": int(days),
+            "assignment": assignment,
+            "controllable": controllable,
+            "label": task.key,
+        }
+        controller = "default" if task.key == "Default" else "selected"
+        return store.start_run("validation", spec.key, controller, config, label=label or task.key, group_id=group_id)
+
+    def on_done(task, out, run_id):
+        outputs[task.key] = out
+        run_ids[task.key] = run_id
+        if store is not None:
+            store.finish_run(run_id, out.kpis, zone_frame_from_kpis(out.zone_kpis), None)
+
+    def on_error(task, exc, run_id):
+        if store is not None and run_id is not None:
+            store.fail_run(run_id, f"{type(exc).__name__}: {exc}")
+
+    execute(
+        simulate_task,
+        tasks,
+        workers=workers,
+        ray_address=ray_address,
+        on_submit=on_submit,
+        on_done=on_done,
+        on_error=on_error,
+        progress=progress,
+        desc=f"validation {spec.key}",
+    )
+    default = outputs["Default"].kpis
+    rows = []
+    for task in tasks:
+        k = outputs[task.key].kpis
+        v = verdict(default, k, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh)
+        rel, _ = kpi_change(default, k)
+        rows.append(
+            {
+                "label": task.key,
+                **{c: k[c] for c in REPORTED_KPIS},
+                "change_total_kwh": rel["total_kwh"],
+                "change_discomfort_kh": rel["discomfort_kh"],
+                "improvement": v["improvement"] if task.key != "Default" else None,
+                "verdict": v["reason"] if task.key != "Default" else "",
+                "run_id": run_ids.get(task.key),
+            }
+        )
+    frame = pd.DataFrame(rows)
+    frame.attrs["group_id"] = group_id
+    return frame
