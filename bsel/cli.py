@@ -17,6 +17,8 @@ app.add_typer(logs_app, name="logs")
 library_app = typer.Typer(help="Train, inspect and report on the policy library.", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
 app.add_typer(library_app, name="library")
+experiments_app = typer.Typer(help="Regenerate the thesis experiments (docs/RESULTS.md).", no_args_is_help=True)
+app.add_typer(experiments_app, name="experiments")
 
 BUILDING_HELP = f"bundled building ({', '.join(BUILDING_KEYS)}) or a model path (.idf/.epJSON) with --weather"
 WEATHER_HELP = "EPW weather file (needed with a model path; overrides a bundled building's weather)"
@@ -303,6 +305,113 @@ def validate(
         typer.echo(json.dumps(report.to_dict(), allow_nan=False))
 
 
+@app.command("ground-truth")
+def ground_truth_cmd(
+    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    start: str = typer.Option("01-15", "--start", help="first day MM-DD"),
+    days: int = typer.Option(14, "--days", help="number of days"),
+    protocol: str = typer.Option("all-zones", "--protocol", help="all-zones (one run per policy) or one-zone"),
+    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    policies: int | None = typer.Option(None, "--policies", help="only N policies (first N, or --sample)"),
+    sample: bool = typer.Option(False, "--sample", help="draw the N policies at random (seeded)"),
+    seed: int = typer.Option(0, "--seed"),
+    workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="address of an existing Ray cluster"),
+    db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+) -> None:
+    """Simulate policies in the target building and store their true values (resumable sweep on Ray)."""
+    from bsel.experiments.ground_truth import run_ground_truth
+
+    resolve_building(building, weather)
+    try:
+        summary = run_ground_truth(
+            building,
+            start,
+            days,
+            protocol,
+            reward,
+            policies,
+            sample=sample,
+            seed=seed,
+            workers=workers,
+            ray_address=ray_address,
+            library_dir=str(library_dir),
+            store_path=str(db),
+            weather=str(weather) if weather else None,
+        )
+    except (KeyError, ValueError, FileNotFoundError) as exc:
+        _fail(str(exc).strip("'\""))
+    typer.echo(json.dumps(summary, default=str))
+
+
+@app.command()
+def metrics(
+    logs: Path = typer.Argument(..., help="log CSV the rankings are computed from"),
+    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    start: str = typer.Option("01-15", "--start", help="ground-truth period start MM-DD"),
+    days: int = typer.Option(14, "--days", help="ground-truth period length"),
+    protocol: str = typer.Option("all-zones", "--protocol"),
+    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    out: Path | None = typer.Option(None, "--out", help="write the per-zone table as CSV"),
+) -> None:
+    """Spearman and normalised Regret@k of every method against the stored ground truth, per zone."""
+    from bsel.experiments.ground_truth import run_metrics
+
+    resolve_building(building, weather)
+    try:
+        table = run_metrics(
+            building,
+            str(logs),
+            start,
+            days,
+            protocol,
+            reward,
+            library_dir=str(library_dir),
+            store_path=str(db),
+            weather=str(weather) if weather else None,
+            out=str(out) if out else None,
+        )
+    except (KeyError, ValueError, FileNotFoundError) as exc:
+        _fail(str(exc).strip("'\""))
+    summary = table.attrs.get("summary")
+    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if summary is not None:
+        typer.secho("\nmean over zones", bold=True)
+        typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+
+
+@experiments_app.command("thesis")
+def experiments_thesis(
+    budget: str = typer.Option("small", "--budget", help="tiny, small, medium or full"),
+    out_dir: Path = typer.Option(Path("docs"), "--out", help="folder for RESULTS.md and its plots"),
+    parts: str = typer.Option("ranking,transfer,seasonality", "--parts", help="comma-separated parts"),
+    workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
+    ray_address: str | None = typer.Option(None, "--ray-address"),
+    db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file (resumable)"),
+    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+) -> None:
+    """Re-measure the thesis's results on our buildings and library; writes docs/RESULTS.md with plots."""
+    from bsel.experiments.thesis import run_thesis_experiments
+
+    command = f"bsel experiments thesis --budget {budget} --parts {parts} --workers {workers}"
+    result = run_thesis_experiments(
+        out_dir,
+        budget,
+        library_dir=library_dir,
+        store_path=db,
+        workers=workers,
+        ray_address=ray_address,
+        parts=tuple(p.strip() for p in parts.split(",") if p.strip()),
+        command=command,
+    )
+    typer.echo(json.dumps({k: v for k, v in result.items() if k in ("results", "figures", "wall_s")}, default=str))
+
+
 @library_app.command("info")
 def library_info(
     library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
@@ -359,6 +468,33 @@ def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; 
     from benchmarks.train_episode import main
 
     main(repeats)
+
+
+@bench_app.command("ope")
+def bench_ope(library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder")) -> None:
+    """Rank the whole library for all zones of sample_logs/B_Denver_jan.csv with all five methods vs a loop."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.ope import main
+
+    main(library_dir)
+
+
+@bench_app.command("sweep")
+def bench_sweep(policies: int = typer.Option(8, help="policies in the ground-truth sweep")) -> None:
+    """A ground-truth sweep with 1 and then 2 Ray workers (speed-up)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.sweep import main
+
+    main(policies)
+
+
+@bench_app.command("app")
+def bench_app_cmd() -> None:
+    """Time from a fresh session to the Rankings page showing the default result, cold and warm."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.app import main
+
+    main()
 
 
 def main() -> None:  # pragma: no cover - console entry
