@@ -67,7 +67,7 @@ from scipy.special import log_ndtr
 from bsel.ope.base import OPEResult, bootstrap_counts, diagnostics_frame, effective_sample_size, percentile_interval
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
 from bsel.ope.gradient import GradientProxy, GradientScores
-from bsel.ope.ipw import InverseProbabilityWeighting, SelfNormalizedInverseProbabilityWeighting
+from bsel.ope.ipw import check_no_support, weighted_estimate
 from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
 from bsel.ope.rewards import canonical_reward, compute_rewards
 from bsel.policies.bank import PolicyBank
@@ -202,6 +202,7 @@ class _ZoneContext:
         self._mu: np.ndarray | None = None
         self._grad: GradientScores | None = None
         self._counts: np.ndarray | None = None
+        self._binned_lw: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- shared pieces ---------------------------------------------------------------------------------------
     @property
@@ -259,25 +260,40 @@ class _ZoneContext:
         return percentile_interval(boot, float(self.opts["ci_level"]))
 
     # -- methods ---------------------------------------------------------------------------------------------
-    def _binned(self, method: str):
-        beh = self.behaviour
-        est = (
-            InverseProbabilityWeighting()
-            if method == "ipw"
-            else SelfNormalizedInverseProbabilityWeighting(no_support=self.opts["no_support"])
+    @property
+    def binned_log_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(log w [P, N], log pi_e(bin) [P, N])`` of IPW/SNIPW, computed once per zone."""
+        if self._binned_lw is None:
+            beh = self.behaviour
+            xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]))
+            k = beh.action_bin_of_row_
+            sigma = self.bank.std.detach().double().numpy()
+            log_pe = bin_log_mass(self.mu, sigma, xe[k], xe[k + 1])
+            log_pb = np.log(beh.prob(self.states, self.actions))
+            self._binned_lw = (log_pe - log_pb[None, :], log_pe)
+        return self._binned_lw
+
+    def _weighted(self, log_w: np.ndarray, self_normalized: bool) -> tuple[np.ndarray, dict]:
+        est = weighted_estimate(
+            self.rewards,
+            log_w,
+            self_normalized=self_normalized,
+            no_support=self.opts["no_support"],
+            counts=self.counts if self.n_bootstrap > 0 else None,
         )
-        xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]))
-        k = beh.action_bin_of_row_
-        sigma = self.bank.std.detach().double().numpy()
-        log_pe = bin_log_mass(self.mu, sigma, xe[k], xe[k + 1])
-        log_pb = np.log(beh.prob(self.states, self.actions))
-        log_w = log_pe - log_pb[None, :]
-        scores = est.estimate_policy_value_from_log_weights(self.rewards, log_w)
-        lo, hi = self._interval(est._bootstrap(self.rewards, log_w, self.counts))
-        ess, share = effective_sample_size(log_w)
-        tol = float(self.opts["support_tol"])
-        coverage = (log_pe >= np.log(tol)).mean(1)
-        return scores, dict(ess=ess, coverage=coverage, max_weight_share=share, ci_low=lo, ci_high=hi)
+        if est["boot"] is None:
+            lo = hi = None
+        else:
+            lo, hi = self._interval(est["boot"])
+        return est["value"], dict(ess=est["ess"], max_weight_share=est["max_weight_share"], ci_low=lo, ci_high=hi)
+
+    def _binned(self, method: str):
+        if method == "snipw":
+            check_no_support(self.opts["no_support"])
+        log_w, log_pe = self.binned_log_weights
+        scores, diag = self._weighted(log_w, method == "snipw")
+        diag["coverage"] = (log_pe >= np.log(float(self.opts["support_tol"]))).mean(1)
+        return scores, diag
 
     def _kernel(self):
         est = KernelizedIPW(
@@ -290,11 +306,9 @@ class _ZoneContext:
         a_e = squash(self.mu)
         log_q = self.log_q if est.behaviour == "density" else None
         log_w = gaussian_kernel_log_weights(self.actions, a_e, float(est.bandwidth), log_q)
-        scores = est._value(self.rewards, log_w)
-        lo, hi = self._interval(est._bootstrap(self.rewards, log_w, self.counts))
-        ess, share = effective_sample_size(log_w)
-        coverage = est.coverage(self.actions, a_e)
-        return scores, dict(ess=ess, coverage=coverage, max_weight_share=share, ci_low=lo, ci_high=hi)
+        scores, diag = self._weighted(log_w, bool(est.self_normalized))
+        diag["coverage"] = (np.abs(a_e - self.actions[None, :]) <= float(est.bandwidth)).mean(1)
+        return scores, diag
 
     def _gradient(self, method: str):
         g = self.grad

@@ -61,6 +61,11 @@ __all__ = ["GradientProxy", "GradientScores", "normalised_returns"]
 _CHUNK_ROWS = 8_000
 
 
+def _tanh_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """``grad * (1 - out^2)`` for ``out = tanh(z)``, in one fused kernel."""
+    return torch.ops.aten.tanh_backward(grad, out)
+
+
 def normalised_returns(log_rho, rewards) -> np.ndarray:
     """Returns-to-go of the re-weighted rewards, normalised per policy: ``[P, N]`` float64.
 
@@ -248,9 +253,9 @@ class GradientProxy(BaseEstimator):
                 g_mu = g_lr * (x - mu) * torch.exp(-2.0 * log_std)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
                 g3 = g_mu.unsqueeze(1)  # [c, 1, N]
                 dw3 = torch.bmm(g3, h2.transpose(1, 2))  # [c, 1, 64]
-                gh2 = torch.bmm(w3.transpose(1, 2), g3).mul_(1 - h2 * h2)  # [c, 64, N]
+                gh2 = _tanh_backward(torch.bmm(w3.transpose(1, 2), g3), h2)  # [c, 64, N]
                 dw2 = torch.bmm(gh2, h1.transpose(1, 2))  # [c, 64, 64]
-                gh1 = torch.bmm(w2.transpose(1, 2), gh2).mul_(1 - h1 * h1)
+                gh1 = _tanh_backward(torch.bmm(w2.transpose(1, 2), gh2), h1)
                 dw1 = torch.bmm(gh1, xn)  # [c, 64, 6]
                 pairs = [(dw1, w1), (dw2, w2), (dw3, w3)]
                 if with_b:

@@ -20,6 +20,7 @@ reward, which ranks such a policy at or below every supported one) rather than N
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from bsel.ope.base import (
     BaseEstimator,
@@ -40,22 +41,39 @@ __all__ = [
     "no_support_value",
     "snipw_bootstrap",
     "snipw_value",
+    "weighted_estimate",
 ]
 
 
 # -- the arithmetic, from log-weights [P, N] ------------------------------------------------------------------
+def _gemm(counts: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``counts [B, N] @ x.T`` for ``x [P, N]``, float64, through torch (MKL, ``torch.get_num_threads()``).
+
+    numpy's OpenBLAS runs a GEMM of this size on its own thread pool, whose threads spin-wait on a loaded machine
+    (measured 3 ms to 300 ms for the same product while the library was training); torch honours the caller's
+    thread setting.
+    """
+    return (torch.from_numpy(np.ascontiguousarray(counts)) @ torch.from_numpy(np.ascontiguousarray(x)).T).numpy()
+
+
 def ipw_value(rewards: np.ndarray, log_w: np.ndarray) -> np.ndarray:
     """``mean_t w r`` per policy, ``[P]`` (exact: the per-policy scale is factored out and put back)."""
-    w, m = scaled_weights(log_w)
-    scale = np.exp(np.where(np.isfinite(m), m, -np.inf))
-    return scale * (w @ rewards) / max(len(rewards), 1)
+    return weighted_estimate(rewards, log_w, self_normalized=False)["value"]
 
 
 def ipw_bootstrap(rewards: np.ndarray, log_w: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Bootstrap IPW estimates ``[B, P]`` for resample counts ``[B, N]`` (:func:`bsel.ope.base.bootstrap_counts`)."""
-    w, m = scaled_weights(log_w)
-    scale = np.exp(np.where(np.isfinite(m), m, -np.inf))
-    return (counts @ (w * rewards[None, :]).T) * scale[None, :] / max(len(rewards), 1)
+    return weighted_estimate(rewards, log_w, self_normalized=False, counts=counts)["boot"]
+
+
+def snipw_value(rewards: np.ndarray, log_w: np.ndarray, no_support="min") -> np.ndarray:
+    """``sum w r / sum w`` per policy, ``[P]``; ``no_support`` where all weights are 0."""
+    return weighted_estimate(rewards, log_w, self_normalized=True, no_support=no_support)["value"]
+
+
+def snipw_bootstrap(rewards: np.ndarray, log_w: np.ndarray, counts: np.ndarray, no_support="min") -> np.ndarray:
+    """Bootstrap SNIPW estimates ``[B, P]`` (a resample without a supported row gets ``no_support``)."""
+    return weighted_estimate(rewards, log_w, self_normalized=True, no_support=no_support, counts=counts)["boot"]
 
 
 def no_support_value(rewards: np.ndarray, no_support) -> float:
@@ -70,7 +88,7 @@ def no_support_value(rewards: np.ndarray, no_support) -> float:
     return val
 
 
-def _check_no_support(no_support) -> None:
+def check_no_support(no_support) -> None:
     if isinstance(no_support, str):
         if no_support not in ("min", "mean"):
             raise ValueError(f"no_support must be 'min', 'mean' or a finite number, got {no_support!r}")
@@ -78,21 +96,41 @@ def _check_no_support(no_support) -> None:
         raise ValueError(f"no_support must be 'min', 'mean' or a finite number, got {no_support!r}")
 
 
-def snipw_value(rewards: np.ndarray, log_w: np.ndarray, no_support="min") -> np.ndarray:
-    """``sum w r / sum w`` per policy, ``[P]``; ``no_support`` where all weights are 0."""
-    w, _ = scaled_weights(log_w)
-    den = w.sum(1)
-    num = w @ rewards
-    return np.where(den > 0, num / np.where(den > 0, den, 1.0), no_support_value(rewards, no_support))
+def weighted_estimate(
+    rewards: np.ndarray,
+    log_w: np.ndarray,
+    *,
+    self_normalized: bool,
+    no_support="min",
+    counts: np.ndarray | None = None,
+) -> dict[str, np.ndarray | None]:
+    """Value, bootstrap values and weight diagnostics of P policies in one go (the bank path's fast route).
 
+    The weights are exponentiated once; the bootstrap is ``counts @ (w r).T`` (and ``counts @ w.T``).
 
-def snipw_bootstrap(rewards: np.ndarray, log_w: np.ndarray, counts: np.ndarray, no_support="min") -> np.ndarray:
-    """Bootstrap SNIPW estimates ``[B, P]`` (a resample without a supported row gets ``no_support``)."""
-    w, _ = scaled_weights(log_w)
-    num = counts @ (w * rewards[None, :]).T
-    den = counts @ w.T
-    ok = den > 0
-    return np.where(ok, num / np.where(ok, den, 1.0), no_support_value(rewards, no_support))
+    Returns
+    -------
+    dict with ``value [P]``, ``boot [B, P]`` (None without ``counts``), ``ess [P]``, ``max_weight_share [P]``.
+    """
+    w, m = scaled_weights(log_w)
+    n = max(len(rewards), 1)
+    wr = w * rewards[None, :]
+    s1, s2, swr = w.sum(1), (w * w).sum(1), wr.sum(1)
+    ess = np.divide(s1 * s1, s2, out=np.zeros_like(s1), where=s2 > 0)
+    share = np.divide(1.0, s1, out=np.full_like(s1, np.nan), where=s1 > 0)
+    boot = None
+    if self_normalized:
+        fallback = no_support_value(rewards, no_support)
+        value = np.where(s1 > 0, swr / np.where(s1 > 0, s1, 1.0), fallback)
+        if counts is not None:
+            num, den = _gemm(counts, wr), _gemm(counts, w)
+            boot = np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
+    else:
+        scale = np.exp(np.where(np.isfinite(m), m, -np.inf))
+        value = scale * swr / n
+        if counts is not None:
+            boot = _gemm(counts, wr) * (scale / n)[None, :]
+    return {"value": value, "boot": boot, "ess": ess, "max_weight_share": share}
 
 
 # -- estimators ----------------------------------------------------------------------------------------------
@@ -194,9 +232,9 @@ class SelfNormalizedInverseProbabilityWeighting(InverseProbabilityWeighting):
         self.no_support = no_support
 
     def _value(self, rewards, log_w):
-        _check_no_support(self.no_support)
+        check_no_support(self.no_support)
         return snipw_value(rewards, log_w, self.no_support)
 
     def _bootstrap(self, rewards, log_w, counts):
-        _check_no_support(self.no_support)
+        check_no_support(self.no_support)
         return snipw_bootstrap(rewards, log_w, counts, self.no_support)

@@ -37,7 +37,7 @@ from bsel.ope.base import (
     effective_sample_size,
     percentile_interval,
 )
-from bsel.ope.ipw import _check_no_support, ipw_bootstrap, ipw_value, snipw_bootstrap, snipw_value
+from bsel.ope.ipw import check_no_support, ipw_bootstrap, ipw_value, snipw_bootstrap, snipw_value
 
 __all__ = ["KernelizedIPW", "gaussian_kernel_log_weights"]
 
@@ -89,7 +89,7 @@ class KernelizedIPW(BaseEstimator):
             raise ValueError(f"behaviour must be one of {BEHAVIOURS}, got {self.behaviour!r}")
         if not isinstance(self.self_normalized, bool | np.bool_):
             raise ValueError(f"self_normalized must be a bool, got {self.self_normalized!r}")
-        _check_no_support(self.no_support)
+        check_no_support(self.no_support)
 
     def _arrays(self, rewards, logged_actions, eval_actions, behaviour_density=None, log_behaviour_density=None):
         self._validate()
