@@ -1,5 +1,58 @@
-"""Experiments: ground truth, sweeps and the thesis experiments, and the metrics that score a ranking."""
+"""Experiments: validation, ground truth, Ray sweeps, rotation, seasonality and the thesis experiments, and the
+metrics that score a ranking.
+
+The metrics are imported eagerly; the rest is imported on first use (``from bsel.experiments import validate``
+works, but ``import bsel.experiments.metrics`` does not pull in EnergyPlus, Ray or matplotlib).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 from bsel.experiments.metrics import ranking_metrics, regret_at_k, spearman
 
-__all__ = ["ranking_metrics", "regret_at_k", "spearman"]
+_LAZY = {
+    "ValidationReport": "validation",
+    "validate": "validation",
+    "validate_many": "validation",
+    "verdict": "validation",
+    "run_validate": "validation",
+    "GroundTruthResult": "ground_truth",
+    "best_assignment": "ground_truth",
+    "compare_protocols": "ground_truth",
+    "ground_truth": "ground_truth",
+    "metrics_table": "ground_truth",
+    "run_ground_truth": "ground_truth",
+    "run_metrics": "ground_truth",
+    "summarize_metrics": "ground_truth",
+    "SimTask": "sweeps",
+    "SweepError": "sweeps",
+    "ray_session": "sweeps",
+    "run_parallel": "sweeps",
+    "RotationResult": "rotation",
+    "month_periods": "rotation",
+    "oracle_pick": "rotation",
+    "rotate_policies": "rotation",
+    "SeasonalityBudget": "seasonality",
+    "SeasonalityResult": "seasonality",
+    "seasonality_study": "seasonality",
+    "BUDGETS": "thesis",
+    "ThesisBudget": "thesis",
+    "run_thesis_experiments": "thesis",
+}
+
+__all__ = ["ranking_metrics", "regret_at_k", "spearman", *sorted(_LAZY)]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'bsel.experiments' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"bsel.experiments.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -49,6 +49,8 @@ __all__ = [
     "library_subset",
     "metrics_table",
     "pick_policies",
+    "run_ground_truth",
+    "run_metrics",
     "summarize_metrics",
     "zone_values",
 ]
@@ -69,7 +71,7 @@ def zone_values(zone_kpis: pd.DataFrame, reward: str) -> pd.Series:
     energy = zone_kpis["reheat_kwh"].to_numpy(float)
     if reward == "heating+cooling":
         energy = energy + zone_kpis["cooling_kwh"].to_numpy(float)
-    return pd.Series(-energy, index=zone_kpis["zone"].to_numpy())
+    return pd.Series(0.0 - energy + 0.0, index=zone_kpis["zone"].to_numpy())  # no -0.0 for zero energy
 
 
 def pick_policies(library, policies: int | Sequence[int | str] | None = None, *, sample: bool = False, seed: int = 0):
@@ -106,8 +108,9 @@ def library_subset(library, idx: Sequence[int]):
     from bsel.policies import PolicyLibrary
 
     idx = [int(i) for i in idx]
-    sub = PolicyLibrary(library.directory, library.manifest.iloc[idx].reset_index(drop=True),
-                        library.bank.subset(idx), library.info)
+    sub = PolicyLibrary(
+        library.directory, library.manifest.iloc[idx].reset_index(drop=True), library.bank.subset(idx), library.info
+    )
     for run_id in dict.fromkeys(sub.manifest["run_id"]):
         sub._states[run_id] = library._run_states(run_id)
     return sub
@@ -388,3 +391,102 @@ def summarize_metrics(table: pd.DataFrame) -> pd.DataFrame:
     agg.columns = [f"{c}_{s}" for c, s in agg.columns]
     agg["n_zones"] = table.groupby("method").size()
     return agg.reset_index()
+
+
+def run_ground_truth(
+    building: str,
+    start: str = "01-01",
+    days: int = 31,
+    protocol: str = "all-zones",
+    reward: str = "heating",
+    policies: int | None = None,
+    *,
+    sample: bool = False,
+    seed: int = 0,
+    zones: Sequence[str] | None = None,
+    workers: int | None = 2,
+    ray_address: str | None = None,
+    library_dir: str | None = None,
+    store_path: str | None = "results/bsel.duckdb",
+    weather: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Plain-argument entry point (``bsel ground-truth``): :func:`ground_truth` into the store at
+    ``store_path``; returns :meth:`GroundTruthResult.summary` plus the setting."""
+    from bsel.buildings import get_building
+    from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
+    from bsel.store import ResultsStore
+
+    spec = get_building(building, weather)
+    library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
+    store = ResultsStore(store_path) if store_path else None
+    res = ground_truth(
+        spec,
+        library,
+        start,
+        int(days),
+        protocol,
+        reward,
+        policies,
+        zones,
+        workers,
+        store,
+        ray_address,
+        sample=sample,
+        seed=seed,
+        progress=progress,
+    )
+    return {
+        "building": building_name(spec),
+        "start": start,
+        "days": int(days),
+        "protocol": protocol,
+        "reward": reward,
+        **res.summary(),
+    }
+
+
+def run_metrics(
+    building: str,
+    logs: str,
+    start: str = "01-01",
+    days: int = 31,
+    protocol: str = "all-zones",
+    reward: str = "heating",
+    methods: Sequence[str] | None = None,
+    *,
+    library_dir: str | None = None,
+    store_path: str = "results/bsel.duckdb",
+    weather: str | None = None,
+    ks: Sequence[int] = (1, 5),
+    selection_options: dict[str, Any] | None = None,
+    out: str | None = None,
+) -> pd.DataFrame:
+    """Plain-argument entry point (``bsel metrics``): score the policies that have ground truth in the given
+    setting with each method on the logs (:func:`bsel.selection.rank_all`, reward ``reward``) and return
+    :func:`metrics_table` (also written as CSV to ``out``). ``attrs["summary"]`` holds
+    :func:`summarize_metrics`."""
+    from bsel.buildings import get_building
+    from bsel.logs import load_logs
+    from bsel.ope import METHODS
+    from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
+    from bsel.selection import SelectionConfig, rank_all
+    from bsel.store import ResultsStore
+
+    spec = get_building(building, weather)
+    name = building_name(spec)
+    store = ResultsStore(store_path)
+    truth = store.ground_truth(name, start, int(days), protocol, reward)
+    if truth.empty:
+        raise LookupError(f"no ground truth for {name} {start} +{days} d ({protocol}, {reward}): run ground_truth")
+    library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
+    lib = library_subset(library, pick_policies(library, sorted(set(truth["policy_id"]))))
+    table = load_logs(logs, zones=spec.load().zone_names)
+    wanted = [z for z in table.zones if z in set(truth["zone"])]
+    config = SelectionConfig.from_dict({**(selection_options or {}), "reward": reward})
+    scores = pd.concat([rank_all(lib, table, m, config, zones=wanted) for m in (methods or METHODS)], ignore_index=True)
+    result = metrics_table(store, name, start, int(days), protocol, reward, scores, ks=ks)
+    result.attrs["summary"] = summarize_metrics(result)
+    if out is not None:
+        result.to_csv(out, index=False)
+    return result

@@ -543,7 +543,8 @@ def run_thesis_experiments(
                 selections[(item[4], f"{METHOD_LABELS[o['step3_method']]}-{METHOD_LABELS[o['step5_method']]}")] = sel
             frames = []
             for b in budget.transfer_buildings:
-                assignments = {lbl: sel for (bb, lbl), sel in selections.items() if bb == b}
+                labels = [f"{METHOD_LABELS[a]}-{METHOD_LABELS[bb]}" for a, bb in PAIRS]
+                assignments = {lbl: selections[(b, lbl)] for lbl in labels}
                 assignments["Best GT"] = best_assignment(truths[b])
                 df = validate_many(
                     specs[b],

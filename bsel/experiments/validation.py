@@ -45,6 +45,7 @@ __all__ = [
     "as_selection_dict",
     "kpi_change",
     "result_to_store",
+    "run_validate",
     "timeseries_frame",
     "validate",
     "validate_many",
@@ -625,3 +626,34 @@ def validate_many(
     frame = pd.DataFrame(rows)
     frame.attrs["group_id"] = group_id
     return frame
+
+
+def run_validate(
+    building: str,
+    selection: str,
+    start: str = "01-01",
+    days: int = 31,
+    *,
+    library_dir: str | os.PathLike[str] | None = None,
+    store_path: str | os.PathLike[str] | None = "results/bsel.duckdb",
+    weather: str | os.PathLike[str] | None = None,
+    rotate: bool = False,
+    tolerance: float = 0.05,
+    out: str | os.PathLike[str] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Plain-argument entry point (``bsel validate``): load the building, the selection file (or JSON text) and
+    the library, run :func:`validate`, write the report JSON to ``out`` when given; returns the report dict."""
+    from bsel.buildings import get_building
+    from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
+    from bsel.store import ResultsStore
+
+    spec = get_building(building, weather)
+    library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
+    store = ResultsStore(store_path) if store_path else None
+    report = validate(
+        spec, selection, library, start, int(days), store, rotate=rotate, progress=progress, tolerance=tolerance
+    )
+    if out is not None:
+        report.to_json(out)
+    return report.to_dict()

@@ -172,7 +172,7 @@ KILL_SCRIPT = textwrap.dedent(
     def progress(phase, k, n):
         print(phase, k, n, flush=True)
 
-    validate(spec, sel, lib, "01-02", 5, ResultsStore(sys.argv[2]), progress=progress)
+    validate(spec, sel, lib, "01-03", 3, ResultsStore(sys.argv[2]), progress=progress)
     """
 )
 
@@ -188,7 +188,7 @@ def test_killed_validation_is_failed_never_done(tiny_library, tmp_path):
     )
     try:
         for line in proc.stdout:  # the default run is simulating: its row is 'running'
-            if line.startswith("default 192"):
+            if line.startswith("default 96"):
                 break
         else:
             pytest.fail("the validation ended before it could be killed")

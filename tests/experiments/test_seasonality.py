@@ -1,0 +1,83 @@
+"""The seasonality study and the thesis report under tiny budgets (real 1-day EnergyPlus runs)."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from bsel.buildings import get_building
+from bsel.experiments.seasonality import SeasonalityBudget, chains_frame, seasonality_study
+from bsel.experiments.thesis import BUDGETS, run_thesis_experiments
+from bsel.store import ResultsStore
+
+
+def test_budget_validation_and_reductions():
+    with pytest.raises(ValueError, match="unknown approaches"):
+        SeasonalityBudget(approaches=("Magic",))
+    b = SeasonalityBudget(log_months=(1, 7), log_days=7, eval_months=(1,), eval_days=2, n_policies=10)
+    text = " ".join(b.reductions())
+    assert "months [1, 7]" in text and "7 day(s)" in text and "10 library policies" in text
+    assert b.eval_periods() == [("01-01", 2)]
+    assert set(BUDGETS) == {"tiny", "small", "medium", "full"}
+
+
+def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
+    budget = SeasonalityBudget(
+        log_months=(1,),
+        log_days=1,
+        eval_months=(1,),
+        eval_days=1,
+        top_k=2,
+        approaches=("SimplePolicyTransfer",),
+        replacements=("Ensemble-median", "UCB"),
+        replacement_bases=("SimplePolicyTransfer",),
+        ucb_interval_steps=24,
+        selection={"n_bootstrap": 0, "k_clusters": 2, "n_representatives": 1},
+    )
+    store = ResultsStore(tmp_path / "bsel.duckdb")
+    res = seasonality_study(get_building("B_Denver"), tiny_library, budget, store=store, workers=0, progress=False)
+    got = set(zip(res.rows["approach"], res.rows["oracle"], strict=True))
+    assert got == {
+        ("Default", False),
+        ("Best GT", False),
+        ("SimplePolicyTransfer", False),
+        ("SimplePolicyTransfer", True),
+        ("Ensemble-median (SimplePolicyTransfer)", False),
+        ("UCB (SimplePolicyTransfer)", False),
+    }
+    assert res.rows["total_kwh"].gt(0).all()
+    default = res.summary.set_index(["approach", "oracle"]).loc[("Default", False)]
+    assert default["change_vs_default"] == 0
+    # Best GT deploys the per-zone best policy of the ground truth
+    gt = store.ground_truth("B_Denver", "01-01", 1, "all-zones", "heating")
+    best = gt.loc[gt.groupby("zone")["value"].idxmax()].set_index("zone")["policy_id"].to_dict()
+    chain = next(c for c in res.chains if c["key"] == "Best GT")
+    assert chain["assignments"][0] == best
+    ucb = next(c for c in res.chains if c["key"].startswith("UCB"))
+    assert set(ucb["extra"]["ucb_best"]) == set(best)
+    periods = chains_frame(res)
+    assert set(periods["key"]) == {c["key"] for c in res.chains} and (periods["days"] == 1).all()
+    runs = store.list_runs(kind="seasonality")
+    assert len(runs) == len(res.rows) and set(runs["status"]) == {"done"}
+
+
+def test_tiny_thesis_report(tiny_library, ray_local, tmp_path):
+    out = tmp_path / "docs"
+    summary = run_thesis_experiments(
+        out,
+        "tiny",
+        library=tiny_library,
+        store_path=tmp_path / "bsel.duckdb",
+        workers=2,
+        parts=("ranking", "transfer"),
+        progress=False,
+    )
+    text = (out / "RESULTS.md").read_text()
+    assert text.startswith("# Results") and "do not edit by hand" in text
+    assert "Figure 4.2" in text and "Figures 4.3-4.5" in text and "Figure 5.6" not in text
+    assert "| GK |" in text and "0.840" in text  # the thesis's GK Spearman next to ours
+    for name in ("results_ranking.png", "results_transfer.png", "results_ranking.csv", "results_transfer.csv"):
+        assert (out / name).stat().st_size > 0
+    transfer = pd.read_csv(out / "results_transfer.csv")
+    assert transfer["label"].tolist() == ["Default", "GK-SNIP*", "GK-GK", "SNIP*-SNIP*", "Best GT"]
+    assert summary["n_policies"] == 4 and set(summary["wall_s"]) >= {"ranking", "transfer", "total"}
