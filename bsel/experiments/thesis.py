@@ -153,10 +153,10 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
         )
     if name == "small":
         return SeasonalityBudget(
-            log_months=(1, 4, 7, 10),
+            log_months=(1, 7),
             log_days=7,
             eval_months=(1, 4, 7, 10),
-            eval_days=3,
+            eval_days=2,
             selection={"n_bootstrap": 0},
         )
     if name == "medium":
@@ -177,7 +177,7 @@ BUDGETS: dict[str, ThesisBudget] = {
         selection={"n_bootstrap": 0, "k_clusters": 2},
         seasonality=_seasonality("tiny"),
     ),
-    "small": ThesisBudget(name="small", n_policies=32, seasonality=_seasonality("small")),
+    "small": ThesisBudget(name="small", n_policies=24, seasonality=_seasonality("small")),
     "medium": ThesisBudget(name="medium", n_policies=120, seasonality=_seasonality("medium")),
     "full": ThesisBudget(name="full", n_policies=None, gt_protocol="one-zone", seasonality=_seasonality("full")),
 }
