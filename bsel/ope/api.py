@@ -180,6 +180,11 @@ class _ZoneContext:
         if unknown:
             raise TypeError(f"unknown OPE option(s) {unknown}; valid options: {sorted(DEFAULT_OPTIONS)}")
         self.opts = {**DEFAULT_OPTIONS, **options}
+        if isinstance(n_bootstrap, bool) or not isinstance(n_bootstrap, int | np.integer) or n_bootstrap < 0:
+            raise ValueError(f"n_bootstrap must be an int >= 0, got {n_bootstrap!r}")
+        level = self.opts["ci_level"]
+        if not (isinstance(level, int | float) and 0 < level < 1):
+            raise ValueError(f"ci_level must be in (0, 1), got {level!r}")
         self.bank = bank
         self.reward = canonical_reward(reward)
         self.random_state = random_state

@@ -22,9 +22,13 @@ For each policy p of a bank and the logged trajectory ``(s_t, a_t, r_t)``, ``t =
    ``GN*_p = sum_l ||dL_p / dW_l||_2`` (Frobenius norm of each layer's gradient), and
    ``SNIP*_p = sum_l sum |dL_p / dW_l * W_l|``.
 
-All P policies take part in ONE forward and ONE backward pass: the loss is ``sum_p L_p`` over the stacked bank and
-policy p's parameters only touch its own slice (:meth:`PolicyBank.parameters_for_grad`), so slice p of each
-gradient is exactly ``dL_p / dW``.
+All P policies take part in one batched forward and one batched backward pass over the stacked bank, never a
+per-policy loop. Default (``backend="fused"``): the stacked actor and critic MLPs are evaluated and the actor
+back-propagated analytically, chunk by chunk of policies (``[chunk, 64, N]`` activations, cache-sized; the
+gradient of ``L_p`` only touches policy p's slice, so nothing but the per-policy norms is kept). Reference
+(``backend="autograd"``): torch autograd of ``sum_p L_p`` through :meth:`PolicyBank.mean_pre_action` after
+:meth:`PolicyBank.parameters_for_grad`; slice p of each gradient is exactly ``dL_p / dW``. The tests check both
+against separate per-policy autograd passes through each :class:`~bsel.policies.network.ZonePolicy`.
 
 Sign convention ("higher score = better policy" for all five methods). IPW, SNIPW and GK estimate a value in
 reward units (minus energy), so higher is better as they stand. GN* and SNIP* are nonnegative magnitudes and are
@@ -61,9 +65,12 @@ __all__ = ["GradientProxy", "GradientScores", "normalised_returns"]
 _CHUNK_ROWS = 8_000
 
 
-def _tanh_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """``grad * (1 - out^2)`` for ``out = tanh(z)``, in one fused kernel."""
-    return torch.ops.aten.tanh_backward(grad, out)
+def _tanh_backward(grad: torch.Tensor, y: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """``grad * (1 - y^2)`` for ``y = tanh(z)``, in one fused kernel (written to ``out`` if given; elementwise, so
+    ``out`` may be ``grad`` or ``y``)."""
+    if out is None:
+        return torch.ops.aten.tanh_backward(grad, y)
+    return torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=out)
 
 
 def normalised_returns(log_rho, rewards) -> np.ndarray:
@@ -222,22 +229,27 @@ class GradientProxy(BaseEstimator):
         out_mu = torch.empty(p, n, dtype=torch.float64)
         out_loss = torch.empty(p, dtype=torch.float64)
         chunk = max(1, _CHUNK_ROWS // n)
+        hdim = t["actor_w2"].shape[1]
         with torch.no_grad():
+            # Actor and critic first layers side by side ([P, 128, 6]): one product and one tanh per chunk.
+            w1_both = torch.cat([t["actor_w1"], t["critic_w1"]], 1)
+            b1_both = torch.cat([t["actor_b1"], t["critic_b1"]], 1).unsqueeze(2)
+            # Activation buffers reused across chunks (no allocation per chunk).
+            buf_1 = torch.empty(chunk, 2 * hdim, n)
+            buf_a, buf_b, buf_c = (torch.empty(chunk, hdim, n) for _ in range(3))
             for lo in range(0, p, chunk):
                 hi = min(p, lo + chunk)
+                c = hi - lo
                 xn = normalize_obs(
                     obs.unsqueeze(0), t["obs_mean"][lo:hi].unsqueeze(1), t["obs_var"][lo:hi].unsqueeze(1)
-                )
-                xt = xn.transpose(1, 2)  # [c, 6, N]
-                # actor forward, activations kept: [c, 64, N]
+                )  # [c, N, 6]
+                hh = torch.baddbmm(b1_both[lo:hi], w1_both[lo:hi], xn.transpose(1, 2), out=buf_1[:c]).tanh_()
+                h1, v = hh[:, :hdim], hh[:, hdim:]  # actor / critic first hidden layers [c, 64, N]
                 w1, w2, w3 = t["actor_w1"][lo:hi], t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
-                h1 = torch.baddbmm(t["actor_b1"][lo:hi].unsqueeze(2), w1, xt).tanh_()
-                h2 = torch.baddbmm(t["actor_b2"][lo:hi].unsqueeze(2), w2, h1).tanh_()
+                h2 = torch.baddbmm(t["actor_b2"][lo:hi].unsqueeze(2), w2, h1, out=buf_a[:c]).tanh_()
                 mu = torch.baddbmm(t["actor_b3"][lo:hi].unsqueeze(2), w3, h2).squeeze(1)  # [c, N]
-                # critic forward
-                v = torch.baddbmm(t["critic_b1"][lo:hi].unsqueeze(2), t["critic_w1"][lo:hi], xt).tanh_()
-                v = torch.baddbmm(t["critic_b2"][lo:hi].unsqueeze(2), t["critic_w2"][lo:hi], v).tanh_()
-                v = torch.baddbmm(t["critic_b3"][lo:hi].unsqueeze(2), t["critic_w3"][lo:hi], v).squeeze(1)
+                v = torch.baddbmm(t["critic_b2"][lo:hi].unsqueeze(2), t["critic_w2"][lo:hi], v, out=buf_b[:c])
+                v = torch.baddbmm(t["critic_b3"][lo:hi].unsqueeze(2), t["critic_w3"][lo:hi], v.tanh_()).squeeze(1)
                 log_std = t["log_std"][lo:hi].unsqueeze(1)
                 log_rho = gaussian_log_prob(x, mu, log_std) - jac - lq  # [c, N]
                 lr64 = log_rho.double()
@@ -253,9 +265,10 @@ class GradientProxy(BaseEstimator):
                 g_mu = g_lr * (x - mu) * torch.exp(-2.0 * log_std)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
                 g3 = g_mu.unsqueeze(1)  # [c, 1, N]
                 dw3 = torch.bmm(g3, h2.transpose(1, 2))  # [c, 1, 64]
-                gh2 = _tanh_backward(torch.bmm(w3.transpose(1, 2), g3), h2)  # [c, 64, N]
+                # h2 is not needed after dw3: its buffer takes gh2 = (1 - h2^2) * (W3^T g3)  [c, 64, N]
+                gh2 = _tanh_backward(torch.bmm(w3.transpose(1, 2), g3, out=buf_b[:c]), h2, out=h2)
                 dw2 = torch.bmm(gh2, h1.transpose(1, 2))  # [c, 64, 64]
-                gh1 = _tanh_backward(torch.bmm(w2.transpose(1, 2), gh2), h1)
+                gh1 = _tanh_backward(torch.bmm(w2.transpose(1, 2), gh2, out=buf_c[:c]), h1, out=buf_c[:c])
                 dw1 = torch.bmm(gh1, xn)  # [c, 64, 6]
                 pairs = [(dw1, w1), (dw2, w2), (dw3, w3)]
                 if with_b:
