@@ -51,7 +51,10 @@ clip_eps [0.2], include_biases [False], max_log_ratio [20.0], max_ratio [None]
 ci_level [0.95], block_length [1]
                                 bootstrap (percentile interval; block_length > 1: circular block bootstrap).
 support_tol [1e-6]              IPW/SNIPW coverage: rows whose logged bin gets at least this mass.
-include_hvac_off [False]        keep rows of ``data`` whose air loop was off (excluded by default).
+include_hvac_off [None]         rows of ``data`` whose air loop was off: None uses ``data`` as given (``to_arrays``
+                                leaves them out unless asked to keep them, so they are excluded by default and a
+                                caller's ``to_arrays(..., include_hvac_off=True)`` is honoured); False drops any
+                                that are there; True keeps them.
 """
 
 from __future__ import annotations
@@ -111,7 +114,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "ci_level": 0.95,
     "block_length": 1,
     "support_tol": 1e-6,
-    "include_hvac_off": False,
+    "include_hvac_off": None,
 }
 _BEHAVIOUR_KEYS = (
     "smoothing",
@@ -159,14 +162,15 @@ def bin_log_mass(mu: np.ndarray, sigma: np.ndarray, x_lo: np.ndarray, x_hi: np.n
     return np.where(zero, -np.inf, out)
 
 
-def _filter_rows(data, include_hvac_off: bool):
-    """``(states, actions, keep_mask, rows_excluded)`` of a ZoneArrays-like ``data``."""
+def _filter_rows(data, include_hvac_off: bool | None):
+    """``(states, actions, keep_mask, rows_excluded)`` of a ZoneArrays-like ``data`` (see option
+    ``include_hvac_off``); ``rows_excluded`` counts those :func:`~bsel.logs.loader.to_arrays` left out too."""
     states = np.asarray(data.states, dtype=np.float64)
     actions = np.asarray(data.actions, dtype=np.float64)
     n = len(actions)
     hvac_on = np.asarray(getattr(data, "hvac_on", np.ones(n, bool)), dtype=bool)
     excluded_before = int(getattr(data, "n_excluded", 0) or 0)
-    keep = np.ones(n, bool) if include_hvac_off else hvac_on
+    keep = hvac_on if include_hvac_off is False else np.ones(n, bool)
     return states[keep], actions[keep], keep, excluded_before + int((~keep).sum())
 
 
@@ -190,7 +194,10 @@ class _ZoneContext:
         self.random_state = random_state
         self.n_bootstrap = n_bootstrap
         self.zone = str(getattr(data, "zone", ""))
-        states, actions, keep, n_excl = _filter_rows(data, bool(self.opts["include_hvac_off"]))
+        inc = self.opts["include_hvac_off"]
+        if inc is not None and not isinstance(inc, bool | np.bool_):
+            raise ValueError(f"include_hvac_off must be None, True or False, got {inc!r}")
+        states, actions, keep, n_excl = _filter_rows(data, inc)
         self.states, self.actions = states, actions
         self.rewards = compute_rewards(data, self.reward)[keep]
         self.rows_excluded = n_excl
@@ -397,8 +404,8 @@ def score_policies(
     ----------
     method : one of :data:`METHODS` or an alias (``"gn*"``, ``"snip*"``).
     bank : the P policies (not modified).
-    data : :class:`~bsel.logs.loader.ZoneArrays` of one zone (``to_arrays(table, zone)``); rows whose air loop
-        was off are excluded unless ``include_hvac_off=True``.
+    data : :class:`~bsel.logs.loader.ZoneArrays` of one zone (``to_arrays(table, zone)``, which leaves out the
+        rows whose air loop was off unless ``include_hvac_off=True``; see the option of the same name).
     reward : ``"heating"`` (3.1) or ``"heating+cooling"`` (3.2).
     random_state : seed of the bootstrap.
     n_bootstrap : bootstrap resamples for the intervals of IPW/SNIPW/GK (0: no interval).

@@ -82,16 +82,21 @@ def test_zone_filter_really_filters(bank, explore_logs):
 
 
 def test_hvac_off_rows_excluded_by_default(bank, explore_logs):
-    on = to_arrays(explore_logs, ZONE)
+    on = to_arrays(explore_logs, ZONE)  # to_arrays leaves the air-loop-off rows out by default
     full = to_arrays(explore_logs, ZONE, include_hvac_off=True)
-    assert len(full.actions) == len(on.actions) + on.n_excluded
+    assert len(full.actions) == len(on.actions) + on.n_excluded and on.n_excluded > 0
     a = score_policies("gk", bank, on, n_bootstrap=0)
-    b = score_policies("gk", bank, full, n_bootstrap=0)  # the off rows in the data are dropped here
-    np.testing.assert_allclose(a.scores, b.scores)
-    assert b.info["rows_used"] == a.info["rows_used"] and b.info["rows_excluded_hvac_off"] == on.n_excluded
-    c = score_policies("gk", bank, full, n_bootstrap=0, include_hvac_off=True)
-    assert c.info["rows_used"] == len(full.actions) and c.info["rows_excluded_hvac_off"] == 0
-    assert not np.allclose(a.scores, c.scores)
+    assert a.info["rows_used"] == len(on.actions) and a.info["rows_excluded_hvac_off"] == on.n_excluded
+    # a caller that asked to_arrays for the off rows gets them scored ...
+    b = score_policies("gk", bank, full, n_bootstrap=0)
+    assert b.info["rows_used"] == len(full.actions) and b.info["rows_excluded_hvac_off"] == 0
+    assert not np.allclose(a.scores, b.scores)
+    # ... unless include_hvac_off=False drops them here
+    c = score_policies("gk", bank, full, n_bootstrap=0, include_hvac_off=False)
+    np.testing.assert_allclose(a.scores, c.scores)
+    assert c.info["rows_used"] == a.info["rows_used"] and c.info["rows_excluded_hvac_off"] == on.n_excluded
+    with pytest.raises(ValueError, match="include_hvac_off"):
+        score_policies("gk", bank, on, include_hvac_off="yes")
 
 
 def test_deterministic_logs_give_finite_scores_and_say_so(bank, logs):
