@@ -15,10 +15,12 @@ from __future__ import annotations
 import calendar
 import dataclasses
 import datetime as dt
+import tempfile
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -248,6 +250,7 @@ def rotate_policies(
         chosen = pick(selection, period) if pick is not None else selection
         return resolve_assignment(library, chosen, zones, strict=False)
 
+    work = tempfile.TemporaryDirectory(prefix="bsel-model-")  # patched copies, removed at the end
     runners: dict[tuple[str, int], Any] = {}
     current: list[int | None] | None = None
     current_selection: Mapping[str, Any] | None = None
@@ -255,7 +258,9 @@ def rotate_policies(
     for p, (start, days) in enumerate(periods):
         runner = runners.get((start, days))
         if runner is None:
-            runner = build_runner(spec, PatchOptions(start=start, days=int(days), controllable=controllable))
+            folder = Path(work.name) / f"p{p}"
+            folder.mkdir()
+            runner = build_runner(spec, PatchOptions(start=start, days=int(days), controllable=controllable), folder)
             runners = {(start, days): runner}
         zones = list(runner.zones)
         if current is None:
@@ -309,6 +314,7 @@ def rotate_policies(
         if not keep_records:
             result = dataclasses.replace(result, records=result.records.iloc[0:0])
         results.append(result)
+    work.cleanup()
     period_kpis = pd.DataFrame(rows)
     return RotationResult(
         periods=[(s, int(d)) for s, d in periods],

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -213,8 +214,8 @@ def _simulate_periods(spec, controller, periods) -> list[Any]:
 
     results = []
     for start, days in periods:
-        runner = build_runner(spec, PatchOptions(start=start, days=int(days)))
-        res = runner.run(controller)
+        with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
+            res = build_runner(spec, PatchOptions(start=start, days=int(days)), work_dir).run(controller)
         results.append(dataclasses.replace(res, records=res.records.iloc[0:0]))
     return results
 

@@ -6,8 +6,7 @@
   down only what it started.
 - :class:`SimTask` is one simulation: building, period and a per-zone assignment of policies that travel with
   the task as a plain stacked state dict (:meth:`bsel.policies.PolicyBank.to_state_dict`), never as a pickled
-  library from disk. :func:`simulate_task` runs one in the current process; in Ray workers the patched model
-  and runner are cached per (building, period), since a worker process runs many tasks.
+  library from disk. :func:`simulate_task` runs one in the current process (a Ray worker runs many).
 - :func:`run_parallel` maps a module-level function over items as ``@ray.remote(num_cpus=1)`` tasks, keeps at
   most ``max_in_flight`` submitted (so the bookkeeping of "running" runs in the store matches what runs), shows
   a tqdm bar over finished tasks, and calls the driver-side ``on_submit`` / ``on_done`` / ``on_error``
@@ -21,6 +20,7 @@ import contextlib
 import logging
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -187,49 +187,38 @@ class TaskOutput:
     meta: Mapping[str, Any] = field(default_factory=dict)
 
 
-_RUNNERS: dict[tuple, Any] = {}
-_MAX_RUNNERS = 4
-
-
-def _runner(spec, start: str, days: int, controllable: bool):
-    from bsel.sim import PatchOptions, build_runner
-
-    key = (spec, start, int(days), bool(controllable))
-    runner = _RUNNERS.get(key)
-    if runner is None:
-        if len(_RUNNERS) >= _MAX_RUNNERS:
-            _RUNNERS.pop(next(iter(_RUNNERS)))
-        runner = build_runner(spec, PatchOptions(start=start, days=int(days), controllable=controllable))
-        _RUNNERS[key] = runner
-    return runner
-
-
 def simulate_task(task: SimTask) -> TaskOutput:
     """Run one :class:`SimTask` in this process."""
     import torch
 
     from bsel.policies.bank import PolicyBank
+    from bsel.sim import PatchOptions, build_runner
     from bsel.sim.controllers import AssignmentController
 
     torch.set_num_threads(1)
-    runner = _runner(task.spec, task.start, task.days, task.controllable)
-    zones = list(runner.zones)
-    controller = None
-    ids: dict[str, str | None] = {z: None for z in zones}
-    if task.assignment:
-        if task.policies is None:
-            raise ValueError(f"task {task.key}: an assignment needs policies")
-        bank = PolicyBank.from_state_dict(dict(task.policies), list(task.policy_ids) or None)
-        by_lower = {z.lower(): z for z in zones}
-        local: dict[str, int] = {}
-        for zone, idx in task.assignment.items():
-            name = by_lower.get(str(zone).lower())
-            if name is None:
-                raise KeyError(f"task {task.key}: zone {zone!r} is not a VAV zone of {task.spec.key}")
-            local[name] = int(idx)
-        controller = AssignmentController(bank, [local.get(z) for z in zones])
-        ids.update({z: bank.ids[i] for z, i in local.items()})
-    result = runner.run(controller)
+    # a fresh patched copy per task (patching takes well under 0.1 s) in a folder removed when the task ends:
+    # a runner is never garbage-collected (EnergyPlus keeps its callbacks), so a long-lived worker process would
+    # otherwise collect one patched model per task in /tmp
+    with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
+        options = PatchOptions(start=task.start, days=int(task.days), controllable=task.controllable)
+        runner = build_runner(task.spec, options, work_dir)
+        zones = list(runner.zones)
+        controller = None
+        ids: dict[str, str | None] = {z: None for z in zones}
+        if task.assignment:
+            if task.policies is None:
+                raise ValueError(f"task {task.key}: an assignment needs policies")
+            bank = PolicyBank.from_state_dict(dict(task.policies), list(task.policy_ids) or None)
+            by_lower = {z.lower(): z for z in zones}
+            local: dict[str, int] = {}
+            for zone, idx in task.assignment.items():
+                name = by_lower.get(str(zone).lower())
+                if name is None:
+                    raise KeyError(f"task {task.key}: zone {zone!r} is not a VAV zone of {task.spec.key}")
+                local[name] = int(idx)
+            controller = AssignmentController(bank, [local.get(z) for z in zones])
+            ids.update({z: bank.ids[i] for z, i in local.items()})
+        result = runner.run(controller)
     zk = result.zone_kpis.copy()
     zk["policy_id"] = zk["zone"].map(ids).astype(object)
     return TaskOutput(

@@ -24,6 +24,7 @@ import dataclasses
 import json
 import math
 import os
+import tempfile
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -407,7 +408,51 @@ def validate(
     selection = as_selection_dict(selection)
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
-    runner = build_runner(spec, options)
+    with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
+        return _validate(
+            spec,
+            selection,
+            library,
+            start,
+            days,
+            store,
+            rotate,
+            progress,
+            options,
+            work_dir,
+            t0,
+            tolerance=tolerance,
+            discomfort_abs_tol_kh=discomfort_abs_tol_kh,
+            selection_config=selection_config,
+            select_fn=select_fn,
+            store_timeseries=store_timeseries,
+            controllable=controllable,
+            label=label,
+        )
+
+
+def _validate(
+    spec,
+    selection,
+    library,
+    start,
+    days,
+    store,
+    rotate,
+    progress,
+    options,
+    work_dir,
+    t0,
+    *,
+    tolerance,
+    discomfort_abs_tol_kh,
+    selection_config,
+    select_fn,
+    store_timeseries,
+    controllable,
+    label,
+):
+    runner = build_runner(spec, options, work_dir)
     zones = list(runner.zones)
     indices = resolve_assignment(library, selection, zones)
     ids = list(library.ids)
