@@ -333,10 +333,13 @@ def run_parallel(
                         if on_done is not None:
                             on_done(item, result, token)
                     bar.update(1)
-        except BaseException:
-            for ref in pending:
+        except BaseException as exc:  # interrupted (Ctrl-C) or a callback failed: the runs in flight are failed
+            for ref, (item, token) in pending.items():
                 with contextlib.suppress(Exception):
                     ray.cancel(ref, force=True)
+                if on_error is not None:
+                    with contextlib.suppress(Exception):
+                        on_error(item, exc if isinstance(exc, Exception) else RuntimeError("interrupted"), token)
             raise
         finally:
             bar.close()
