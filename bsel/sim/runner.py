@@ -49,6 +49,24 @@ def energyplus_api():
     return _API
 
 
+def _callback_registry() -> list:
+    """pyenergyplus keeps every registered callback in a module-global list, forever (so that ctypes never frees a
+    callback EnergyPlus may still call); the runner removes its own once the state is deleted, or every closure and
+    the arrays it holds would leak for the life of the process."""
+    from pyenergyplus import runtime
+
+    return runtime.all_callbacks
+
+
+def _release_callbacks(callbacks: list) -> None:
+    if not callbacks:
+        return
+    with _API_LOCK:
+        registry = _callback_registry()
+        mine = {id(cb) for cb in callbacks}
+        registry[:] = [cb for cb in registry if id(cb) not in mine]
+
+
 class SimulationError(RuntimeError):
     """EnergyPlus failed, or a handle was invalid; ``severe_lines`` holds the severe/fatal lines of eplusout.err."""
 
@@ -361,13 +379,18 @@ class SimulationRunner:
                 api.runtime.stop_simulation(st)
 
         started = time.perf_counter()
+        own_callbacks: list = []
         try:
             api.runtime.set_console_output_status(state, False)
             for items in requests.values():
                 for name, key in items:
                     ex.request_variable(state, name, key)
-            api.runtime.callback_begin_zone_timestep_after_init_heat_balance(state, on_zone_step)
-            api.runtime.callback_end_system_timestep_after_hvac_reporting(state, on_system_step)
+            with _API_LOCK:
+                registry = _callback_registry()
+                n_before = len(registry)
+                api.runtime.callback_begin_zone_timestep_after_init_heat_balance(state, on_zone_step)
+                api.runtime.callback_end_system_timestep_after_hvac_reporting(state, on_system_step)
+                own_callbacks.extend(registry[n_before:])
             rc = api.runtime.run_energyplus(state, ["-w", str(self.weather), "-d", str(out_dir), str(patched.path)])
             wall = time.perf_counter() - started
             if ctx["error"] is not None:
@@ -383,6 +406,7 @@ class SimulationRunner:
             close_step(n_steps - 1)
         finally:
             api.state_manager.delete_state(state)
+            _release_callbacks(own_callbacks)
             if not self.keep_output:
                 shutil.rmtree(out_dir, ignore_errors=True)
         if progress is not None:

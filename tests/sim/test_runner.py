@@ -160,3 +160,27 @@ def test_bad_start_date():
         PatchOptions(start="January").period()
     with pytest.raises(ValueError, match="31 December"):
         PatchOptions(start="12-20", days=30).period()
+
+
+def test_runs_release_their_energyplus_callbacks():
+    """pyenergyplus keeps callbacks in a global list; the runner removes its own so nothing leaks per run."""
+    import gc
+    import weakref
+
+    from pyenergyplus import runtime
+
+    runner = build_runner(get_building("B_Denver"), PatchOptions(start="01-10", days=1))
+    runner.run()
+    n_after_first = len(runtime.all_callbacks)
+
+    class Probe:
+        def __call__(self, states, info):
+            return None
+
+    probe = Probe()
+    ref = weakref.ref(probe)
+    runner.run(probe)
+    del probe
+    gc.collect()
+    assert len(runtime.all_callbacks) == n_after_first
+    assert ref() is None  # the controller (and what it holds) is freed after the run
