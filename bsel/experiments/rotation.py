@@ -34,6 +34,7 @@ from bsel.sim.controllers import AssignmentController, resolve_assignment
 __all__ = [
     "RotationResult",
     "calendar_periods",
+    "first_day_of",
     "make_selector",
     "month_periods",
     "oracle_pick",
@@ -49,20 +50,32 @@ Selector = Callable[[LogTable, Sequence[str]], Mapping[str, Any]]
 Picker = Callable[..., Mapping[str, Any]]
 
 
+def first_day_of(month: int, first_day: int | str = 1) -> int:
+    """Day of the month a period starts on: ``first_day`` itself, or for ``"monday"`` the month's first Monday
+    (a short budgeted period that starts on a weekend would see the air loops off most of the time)."""
+    if isinstance(first_day, str):
+        if first_day.lower() != "monday":
+            raise ValueError(f"first_day must be a day number or 'monday', got {first_day!r}")
+        return 1 + (7 - dt.date(SIM_YEAR, int(month), 1).weekday()) % 7
+    return int(first_day)
+
+
 def month_periods(
-    months: Sequence[int] = tuple(range(1, 13)), days_per_month: int | None = None, first_day: int = 1
+    months: Sequence[int] = tuple(range(1, 13)), days_per_month: int | None = None, first_day: int | str = 1
 ) -> list[tuple[str, int]]:
     """``[("MM-DD", days)]`` for the given months: the whole month, or ``days_per_month`` days from
-    ``first_day`` (a budget: the first days of each month stand in for the month)."""
+    ``first_day`` (a day number, or ``"monday"`` for the month's first Monday): a budget where the first days
+    of each month stand in for the month."""
     out = []
     for m in months:
         if not 1 <= int(m) <= 12:
             raise ValueError(f"month {m} is not 1..12")
         n = calendar.monthrange(SIM_YEAR, int(m))[1]
-        days = n - first_day + 1 if days_per_month is None else min(int(days_per_month), n - first_day + 1)
+        day = first_day_of(int(m), first_day)
+        days = n - day + 1 if days_per_month is None else min(int(days_per_month), n - day + 1)
         if days < 1:
-            raise ValueError(f"month {m}: no days from day {first_day}")
-        out.append((f"{int(m):02d}-{first_day:02d}", days))
+            raise ValueError(f"month {m}: no days from day {day}")
+        out.append((f"{int(m):02d}-{day:02d}", days))
     return out
 
 

@@ -87,6 +87,8 @@ class SeasonalityBudget:
     gt_protocol : ground-truth protocol for the oracle and Best GT.
     selection : keyword options of :class:`bsel.selection.SelectionConfig` (reward and top-k are set here).
     seed : the one seed (policy sample, selection).
+    first_day : where the logs and each evaluated period start in their month: a day number, or ``"monday"``
+        (the first Monday; for short budgeted periods, which would otherwise often fall on a weekend).
     """
 
     log_months: tuple[int, ...] = tuple(range(1, 13))
@@ -105,6 +107,7 @@ class SeasonalityBudget:
     gt_protocol: str = "all-zones"
     selection: Mapping[str, Any] = field(default_factory=dict)
     seed: int = 0
+    first_day: int | str = 1
 
     def __post_init__(self) -> None:
         unknown = [a for a in self.approaches if a not in APPROACHES]
@@ -116,7 +119,10 @@ class SeasonalityBudget:
             raise ValueError("log_days, eval_days and top_k must be >= 1")
 
     def eval_periods(self) -> list[tuple[str, int]]:
-        return month_periods(self.eval_months, self.eval_days)
+        return month_periods(self.eval_months, self.eval_days, self.first_day)
+
+    def log_periods(self) -> list[tuple[str, int]]:
+        return month_periods(self.log_months, self.log_days, self.first_day)
 
     def reductions(self) -> list[str]:
         """What this budget reduces compared with the thesis's study, in words."""
@@ -126,7 +132,8 @@ class SeasonalityBudget:
         if self.log_days != 15:
             out.append(f"{self.log_days} day(s) of logs per month (thesis: 15)")
         if tuple(self.eval_months) != tuple(range(1, 13)) or self.eval_days is not None:
-            days = "whole months" if self.eval_days is None else f"the first {self.eval_days} day(s) of each"
+            start = "from the first Monday" if self.first_day == "monday" else f"from day {self.first_day}"
+            days = "whole months" if self.eval_days is None else f"{self.eval_days} day(s) of each {start}"
             out.append(f"'annual' energy over months {list(self.eval_months)}, {days} (thesis: the full year)")
         if self.n_policies is not None:
             how = "a seeded sample" if self.sample_policies else "the first"
@@ -393,8 +400,8 @@ def seasonality_study(
         annual = pd.concat(truths).groupby(["policy_id", "zone"], as_index=False)["value"].sum()
         # 2. logs of the default controller from each log month
         log_tasks = [
-            SimTask(key=f"logs-{m:02d}", spec=spec, start=f"{m:02d}-01", days=budget.log_days, keep_records=True)
-            for m in budget.log_months
+            SimTask(key=f"logs-{m:02d}", spec=spec, start=start, days=days, keep_records=True)
+            for m, (start, days) in zip(budget.log_months, budget.log_periods(), strict=True)
         ]
         logs = {}
         for task, out in execute(

@@ -144,6 +144,7 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
             log_days=1,
             eval_months=(1,),
             eval_days=1,
+            first_day="monday",
             top_k=2,
             approaches=("SimplePolicyTransfer",),
             replacements=("Ensemble-mean",),
@@ -157,10 +158,11 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
             log_days=7,
             eval_months=(1, 4, 7, 10),
             eval_days=2,
+            first_day="monday",
             selection={"n_bootstrap": 0},
         )
     if name == "medium":
-        return SeasonalityBudget(log_days=15, eval_days=7, selection={"n_bootstrap": 0})
+        return SeasonalityBudget(log_days=15, eval_days=7, first_day="monday", selection={"n_bootstrap": 0})
     return SeasonalityBudget(selection={"n_bootstrap": 0})
 
 
@@ -170,7 +172,9 @@ BUDGETS: dict[str, ThesisBudget] = {
     "tiny": ThesisBudget(
         name="tiny",
         n_policies=4,
+        log_start="01-02",
         log_days=2,
+        eval_start="01-03",
         eval_days=1,
         transfer_buildings=("B_Denver",),
         ranking_methods=("ipw", "gk", "snip"),
@@ -653,8 +657,8 @@ def run_thesis_experiments(
                     [
                         "## 3. Seasonality: annual energy per approach (Figure 5.6)",
                         "",
-                        f"B_Denver, {res.n_policies} policies. Log months {list(sb.log_months)} "
-                        f"({sb.log_days} day(s) of default-controller logs each); energy summed over the "
+                        f"B_Denver, {res.n_policies} policies. Default-controller logs "
+                        f"{', '.join(f'{p[0]} + {p[1]} d' for p in sb.log_periods())}; energy summed over the "
                         "evaluated periods "
                         f"{', '.join(f'{p[0]} + {p[1]} d' for p in res.periods)}. Oracle: per zone the best of the "
                         f"selection's top-{sb.top_k} by ground truth ({sb.gt_protocol}; the periods' sum for fixed "

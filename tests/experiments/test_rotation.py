@@ -29,6 +29,7 @@ PERIODS = [("01-03", 1), ("01-04", 1)]
 def test_period_helpers():
     assert month_periods([1, 2]) == [("01-01", 31), ("02-01", 28)]
     assert month_periods([4], days_per_month=3, first_day=2) == [("04-02", 3)]
+    assert month_periods([1, 4, 10], days_per_month=2, first_day="monday") == [("01-02", 2), ("04-03", 2), ("10-02", 2)]
     assert calendar_periods("01-30", 5) == [("01-30", 2), ("02-01", 3)]
     with pytest.raises(ValueError, match="month"):
         month_periods([13])

@@ -18,6 +18,10 @@ def test_budget_validation_and_reductions():
     text = " ".join(b.reductions())
     assert "months [1, 7]" in text and "7 day(s)" in text and "10 library policies" in text
     assert b.eval_periods() == [("01-01", 2)]
+    assert SeasonalityBudget(eval_months=(1, 4), eval_days=2, first_day="monday").eval_periods() == [
+        ("01-02", 2),
+        ("04-03", 2),
+    ]
     assert set(BUDGETS) == {"tiny", "small", "medium", "full"}
 
 
@@ -27,6 +31,7 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
         log_days=1,
         eval_months=(1,),
         eval_days=1,
+        first_day="monday",
         top_k=2,
         approaches=("SimplePolicyTransfer",),
         replacements=("Ensemble-median", "UCB"),
@@ -49,7 +54,7 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
     default = res.summary.set_index(["approach", "oracle"]).loc[("Default", False)]
     assert default["change_vs_default"] == 0
     # Best GT deploys the per-zone best policy of the ground truth
-    gt = store.ground_truth("B_Denver", "01-01", 1, "all-zones", "heating")
+    gt = store.ground_truth("B_Denver", "01-02", 1, "all-zones", "heating")  # the first Monday
     best = gt.loc[gt.groupby("zone")["value"].idxmax()].set_index("zone")["policy_id"].to_dict()
     chain = next(c for c in res.chains if c["key"] == "Best GT")
     assert chain["assignments"][0] == best
