@@ -56,7 +56,8 @@ def _render() -> None:
     inputs = load_inputs("model", "logs")
     zones = inputs.zones
 
-    with st.expander("Upload logs", expanded=not inputs.logs_choice.sources):
+    with st.container(border=True):
+        st.markdown("**Upload logs**")
         st.caption(
             f"One or more CSV files in the bsel log format (docs/LOG_FORMAT.md), up to {settings.max_csv_mb:g} MB "
             "each: e.g. one file per zone or per period. They are checked together against the building's zones."

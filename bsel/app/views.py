@@ -77,8 +77,6 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
 
 
 def show_assignment(selection, inputs: Inputs) -> None:
-    st.dataframe(
-        assignment_table(selection, inputs).drop(columns=["policy_index"], errors="ignore"),
-        hide_index=True,
-        width="stretch",
-    )
+    """The assignment table, tall enough to show every zone of a typical building without scrolling."""
+    table = assignment_table(selection, inputs).drop(columns=["policy_index"], errors="ignore")
+    st.dataframe(table, hide_index=True, width="stretch", height=min(38 + 35 * len(table), 1100))
