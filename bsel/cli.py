@@ -394,14 +394,20 @@ def experiments_thesis(
     ray_address: str | None = typer.Option(None, "--ray-address"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file (resumable)"),
     library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
 ) -> None:
     """Re-measure the thesis's results on our buildings and library; writes docs/RESULTS.md with plots."""
     from bsel.experiments.thesis import run_thesis_experiments
 
     command = f"bsel experiments thesis --budget {budget} --parts {parts} --workers {workers}"
+    overrides = None
+    if policies is not None:
+        command += f" --policies {policies}"
+        overrides = {"n_policies": policies}
     result = run_thesis_experiments(
         out_dir,
         budget,
+        overrides=overrides,
         library_dir=library_dir,
         store_path=db,
         workers=workers,
