@@ -34,12 +34,22 @@ def main(repeats: int = 2) -> dict:
         result = runner.run(controller)
         controller.finish(result.records, runner.zones)
         episode.append(time.perf_counter() - t0)
-        print(f"repeat {i + 1}: bare {bare[-1]:.2f} s, training episode {episode[-1]:.2f} s "
-              f"({agent.n_updates} updates so far)", flush=True)
+        print(
+            f"repeat {i + 1}: bare {bare[-1]:.2f} s, training episode {episode[-1]:.2f} s "
+            f"({agent.n_updates} updates so far)",
+            flush=True,
+        )
     b, e = statistics.median(bare), statistics.median(episode)
-    out = {"ratio": round(e / b, 3), "bare_s": round(b, 3), "episode_s": round(e, 3), "repeats": repeats,
-           "zones": len(runner.zones), "steps": runner.patched.n_steps, "n_steps": config.n_steps,
-           "n_epochs": config.n_epochs}
+    out = {
+        "ratio": round(e / b, 3),
+        "bare_s": round(b, 3),
+        "episode_s": round(e, 3),
+        "repeats": repeats,
+        "zones": len(runner.zones),
+        "steps": runner.patched.n_steps,
+        "n_steps": config.n_steps,
+        "n_epochs": config.n_epochs,
+    }
     print(json.dumps(out))
     return out
 

@@ -24,12 +24,27 @@ def test_buildings_lists_the_four_bundled_buildings():
 def test_generate_then_check_logs_with_exploration(tmp_path):
     out = tmp_path / "logs.csv"
     result = runner.invoke(
-        app, ["logs", "generate", "B_Denver", "--start", "01-10", "--days", "1", "--explore", "0.05",
-              "--seed", "3", "--out", str(out)]
+        app,
+        [
+            "logs",
+            "generate",
+            "B_Denver",
+            "--start",
+            "01-10",
+            "--days",
+            "1",
+            "--explore",
+            "0.05",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+        ],
     )
     assert result.exit_code == 0, result.output
     sidecar = json.loads(out.with_suffix(".json").read_text())
-    assert sidecar["command"] == f"bsel logs generate B_Denver --start 01-10 --days 1 --out {out} --explore 0.05 --seed 3"
+    expected = f"bsel logs generate B_Denver --start 01-10 --days 1 --out {out} --explore 0.05 --seed 3"
+    assert sidecar["command"] == expected
     assert sidecar["rows"] == 96 * 15 and sidecar["explore_band"] == 0.05
     table = load_logs(out, zones=None)
     on = table.frame[table.frame["hvac_on"] == 1]

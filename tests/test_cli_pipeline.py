@@ -21,14 +21,33 @@ def test_rank_select_export_validate(tmp_path):
     build_logs().to_csv(logs)
     lib = ["--library", str(tmp_path / "lib")]
 
-    ranked = runner.invoke(app, ["rank", str(logs), "-b", "B_Denver", "--method", "snipw", "--out",
-                                 str(tmp_path / "rank.csv"), *lib])
+    ranked = runner.invoke(
+        app, ["rank", str(logs), "-b", "B_Denver", "--method", "snipw", "--out", str(tmp_path / "rank.csv"), *lib]
+    )
     assert ranked.exit_code == 0, ranked.output
     assert "Core_mid" in ranked.output and (tmp_path / "rank.csv").exists()
 
     sel_path = tmp_path / "selection.json"
-    selected = runner.invoke(app, ["select", str(logs), "-b", "B_Denver", "--step3", "gk", "--step5", "snip",
-                                   "--k", "3", "--seed", "1", "--out", str(sel_path), *lib])
+    selected = runner.invoke(
+        app,
+        [
+            "select",
+            str(logs),
+            "-b",
+            "B_Denver",
+            "--step3",
+            "gk",
+            "--step5",
+            "snip",
+            "--k",
+            "3",
+            "--seed",
+            "1",
+            "--out",
+            str(sel_path),
+            *lib,
+        ],
+    )
     assert selected.exit_code == 0, selected.output
     selection = json.loads(sel_path.read_text())
     assert selection["format"] == "bsel-selection/1"
@@ -43,8 +62,24 @@ def test_rank_select_export_validate(tmp_path):
     assert set(manifest["zones"]) == {"Core_mid", "Perimeter_bot_ZN_1"}
 
     db = tmp_path / "bsel.duckdb"
-    validated = runner.invoke(app, ["validate", "--selection", str(sel_path), "-b", "B_Denver", "--start", "01-16",
-                                    "--days", "1", "--db", str(db), "--json", *lib])
+    validated = runner.invoke(
+        app,
+        [
+            "validate",
+            "--selection",
+            str(sel_path),
+            "-b",
+            "B_Denver",
+            "--start",
+            "01-16",
+            "--days",
+            "1",
+            "--db",
+            str(db),
+            "--json",
+            *lib,
+        ],
+    )
     assert validated.exit_code == 0, validated.output
     report = json.loads(validated.output.strip().splitlines()[-1])
     for side in ("default", "selected"):

@@ -90,9 +90,7 @@ def get_building(
     if key in _BUNDLED:
         model, epw, rotation, text = _BUNDLED[key]
         data = pyenergyplus_data_dir()
-        spec = BuildingSpec(
-            key, data / "model" / f"{model}.idf", data / "weather" / f"{epw}.epw", rotation, text
-        )
+        spec = BuildingSpec(key, data / "model" / f"{model}.idf", data / "weather" / f"{epw}.epw", rotation, text)
         if weather is not None:
             spec = BuildingSpec(key, spec.model_path, Path(weather), rotation, text)
         return spec

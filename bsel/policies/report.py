@@ -31,9 +31,7 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
     with torch.no_grad():
         actions = library.bank.deterministic_action(states).numpy()  # [P, n]
     m = library.manifest.reset_index(drop=True)
-    ref_index = {
-        (r.zone, r.variant, r.seed): i for i, r in m.iterrows() if float(r.diversity_weight) == 0.0
-    }
+    ref_index = {(r.zone, r.variant, r.seed): i for i, r in m.iterrows() if float(r.diversity_weight) == 0.0}
     rows = []
     for (zone, w), group in m.groupby(["zone", "diversity_weight"]):
         idx = group.index.to_numpy()
@@ -64,8 +62,14 @@ def learning_curves(library_dir: Path) -> pd.DataFrame:
 
 
 def _run_table(manifest: pd.DataFrame) -> pd.DataFrame:
-    cols = ["source_hvac_kwh", "default_hvac_kwh", "source_gas_kwh", "default_gas_kwh",
-            "source_mean_discomfort_kh", "default_mean_discomfort_kh"]
+    cols = [
+        "source_hvac_kwh",
+        "default_hvac_kwh",
+        "source_gas_kwh",
+        "default_gas_kwh",
+        "source_mean_discomfort_kh",
+        "default_mean_discomfort_kh",
+    ]
     cols = [c for c in cols if c in manifest.columns]
     runs = manifest.groupby(["run_id", "variant", "diversity_weight", "seed"], as_index=False)[cols].first()
     if "source_hvac_kwh" in runs:
@@ -102,8 +106,9 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             first, last = mean.iloc[:k].mean(), mean.iloc[-k:].mean()
             early = mean.iloc[k : 2 * k].mean() - first
             late = mean.iloc[-k:].mean() - mean.iloc[-2 * k : -k].mean()
-            flatten_rows.append({"run_id": run_id, "w": w, "first": first, "last": last,
-                                 "gain_early": early, "gain_late": late})
+            flatten_rows.append(
+                {"run_id": run_id, "w": w, "first": first, "last": last, "gain_early": early, "gain_late": late}
+            )
     for w in weights:
         ax.plot([], [], color=colours[w], label=f"w = {w:g}")
     ax.set_xlabel("episode (January month)")

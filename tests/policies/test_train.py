@@ -12,8 +12,16 @@ from bsel.policies import PolicyLibrary
 from bsel.policies.train import RunSpec, TrainConfig, plan_runs, train_library, train_run
 
 TINY = dict(
-    start="01-10", days=1, episodes=2, variants=("base",), weights=(0.0, 1.0), seeds=(0,), workers=1,
-    n_steps=48, batch_size=24, n_epochs=2,
+    start="01-10",
+    days=1,
+    episodes=2,
+    variants=("base",),
+    weights=(0.0, 1.0),
+    seeds=(0,),
+    workers=1,
+    n_steps=48,
+    batch_size=24,
+    n_epochs=2,
 )
 
 
