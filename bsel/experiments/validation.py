@@ -118,7 +118,8 @@ def verdict(
     -------
     dict
         ``improvement`` (bool), ``energy_saved``, ``comfort_ok``, ``energy_change`` (relative),
-        ``discomfort_change`` (relative, ``None`` for a zero default), ``discomfort_limit_kh`` and ``reason``.
+        ``discomfort_change`` (relative, ``None`` for a zero default), ``discomfort_limit_kh``, ``reason`` and
+        ``summary`` (one line: "improvement: ..." or "no improvement: ...").
     """
     if tolerance < 0 or discomfort_abs_tol_kh < 0:
         raise ValueError("tolerances must be >= 0")
@@ -147,6 +148,7 @@ def verdict(
         "tolerance": tolerance,
         "discomfort_abs_tol_kh": discomfort_abs_tol_kh,
         "reason": reason,
+        "summary": ("improvement: " if saved and comfort_ok else "no improvement: ") + reason,
     }
 
 
