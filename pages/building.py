@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pandas as pd
 import streamlit as st
 
@@ -80,8 +82,13 @@ def _render() -> None:
             f"{settings.max_model_mb:g} MB. Files stay in this session's private folder; they are read, never run."
         )
         c1, c2 = st.columns(2)
-        model_file = c1.file_uploader("EnergyPlus model", type=list(MODEL_TYPES), key="model_upload")
-        weather_file = c2.file_uploader("Weather file", type=list(WEATHER_TYPES), key="weather_upload")
+        limit = max(1, math.ceil(settings.max_model_mb))  # the browser refuses larger files
+        model_file = c1.file_uploader(
+            "EnergyPlus model", type=list(MODEL_TYPES), key="model_upload", max_upload_size=limit
+        )
+        weather_file = c2.file_uploader(
+            "Weather file", type=list(WEATHER_TYPES), key="weather_upload", max_upload_size=limit
+        )
         north = st.number_input("Extra rotation of the building (degrees)", value=0.0, step=15.0, key="north_axis")
         if st.button("Use this building", type="primary"):
             _use_upload(model_file, weather_file, north)

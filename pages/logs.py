@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pandas as pd
 import streamlit as st
 
@@ -62,7 +64,13 @@ def _render() -> None:
             f"One or more CSV files in the bsel log format (docs/LOG_FORMAT.md), up to {settings.max_csv_mb:g} MB "
             "each: e.g. one file per zone or per period. They are checked together against the building's zones."
         )
-        files = st.file_uploader("Log CSV files", type=list(LOG_TYPES), accept_multiple_files=True, key="log_upload")
+        files = st.file_uploader(
+            "Log CSV files",
+            type=list(LOG_TYPES),
+            accept_multiple_files=True,
+            key="log_upload",
+            max_upload_size=max(1, math.ceil(settings.max_csv_mb)),  # the browser refuses larger files
+        )
         c1, c2 = st.columns(2)
         if c1.button("Use these logs", type="primary", disabled=not files):
             if zones is None:

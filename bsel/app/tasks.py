@@ -3,6 +3,7 @@ parameters and calls bsel, reporting progress through the callback it is given."
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ class PhaseProgress:
         i = self.phases.index(phase)
         frac = min(1.0, step / n_steps) if n_steps else 0.0
         total = max(self.n_phases, len(self.phases))
-        self.progress(i + frac, total, f"{phase} controller: day {step} of {n_steps}")
+        self.progress(i + frac, total, f"simulating the {phase} controller ({100 * frac:.0f} %)")
 
 
 def _building(params: dict[str, Any]):
@@ -72,4 +73,7 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
         progress=PhaseProgress(progress, n_phases),
         label=params.get("label"),
     )
-    return report.to_json()
+    if hasattr(report, "to_dict"):
+        return report.to_dict()
+    out = report.to_json()
+    return json.loads(out) if isinstance(out, str) else out

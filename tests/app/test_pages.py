@@ -289,6 +289,33 @@ def test_validation_page_reads_the_store(env):
     assert row["change %"] == pytest.approx(-20.0)
 
 
+def test_validation_launch_runs_energyplus_in_the_background(env):
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("one.csv", _subset_csv(("Core_bottom",), days=3), "text/csv")).run()
+    at.button[0].click().run()
+    at.switch_page("pages/validation.py").run()
+    _clean(at, "validation form")
+    at.number_input[0].set_value(2)  # days: 1-2 January 2017 (the Monday has the air loops on)
+    [b for b in at.button if b.label == "Launch the validation"][0].click().run()
+    assert at.session_state["bsel_validation_job"]
+    deadline = time.time() + 240
+    fractions = []
+    while time.time() < deadline:
+        at.run()
+        assert not at.exception, [e.value for e in at.exception]
+        bars = at.get("progress")
+        fractions += [b.value for b in bars]
+        if any("Validation finished" in m.value for m in [*at.success, *at.warning]) or at.error:
+            break
+        time.sleep(0.5)
+    _clean(at, "validation finished")
+    assert fractions == sorted(fractions)
+    assert any(c == "default, selected" for c in at.dataframe[0].value["controllers"])  # run history
+    kpi = at.dataframe[1].value
+    assert {"total_kwh", "discomfort_kh"} <= set(kpi["kpi"])
+
+
 def _fake_task(params, progress):  # run by the worker process in test_job_runner
     for i in range(params["steps"]):
         progress("default", i + 1, params["steps"])
