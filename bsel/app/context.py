@@ -74,6 +74,12 @@ def load_inputs(*what: str) -> Inputs:
     return inputs
 
 
+def _no_library_yet(inputs: Inputs) -> bool:
+    from bsel.app.loaders import library_fingerprint
+
+    return library_fingerprint(inputs.settings.library_dir) is None
+
+
 def require(inputs: Inputs, *what: str) -> bool:
     """Show an error for each required input that is missing; True when all are there."""
     ok = True
@@ -83,8 +89,8 @@ def require(inputs: Inputs, *what: str) -> bool:
         ok = False
         exc = (inputs.errors or {}).get(name)
         message = error_message(exc) if exc is not None else "not loaded"
-        if name == "logs" and isinstance(exc, LookupError):
-            st.info(message)
+        if isinstance(exc, LookupError) or (name == "library" and _no_library_yet(inputs)):
+            st.info(message)  # nothing is wrong: an input is simply not there yet
         else:
             st.error(f"{_WHAT[name]}: {message}")
         page = _FIX_PAGE.get(name)

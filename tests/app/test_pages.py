@@ -102,6 +102,50 @@ def test_clusters_page(env):
     _clean(at, "clusters, another zone")
 
 
+def test_rankings_against_ground_truth(env):
+    from bsel.policies import PolicyLibrary
+    from bsel.store import ResultsStore
+
+    ids = PolicyLibrary.load(env / "library").ids
+    rows = [
+        {
+            "building": "B_Denver",
+            "period_start": "01-01",
+            "days": 14,
+            "protocol": "all-zones",
+            "reward": "heating",
+            "policy_id": pid,
+            "zone": zone,
+            "value": -float(i),
+        }
+        for zone in ZONES
+        for i, pid in enumerate(ids)
+    ]
+    ResultsStore(env / "results" / "bsel.duckdb").put_ground_truth(pd.DataFrame(rows))
+    from bsel.app.loaders import store_ground_truth_settings
+
+    store_ground_truth_settings.clear()  # store reads are cached for a few seconds
+    at = _app()
+    at.switch_page("pages/rankings.py").run()
+    _clean(at, "rankings with ground truth")
+    means = [d.value for d in at.dataframe if "spearman" in d.value.columns]
+    assert means and {"GK", "SNIP*", "IPW", "SNIPW", "GN*"} <= set(means[0]["method"])
+    assert {"regret@1", "regret@5"} <= set(means[0].columns)
+    finite = means[0]["spearman"].dropna()  # NaN: a method that ties every policy (IPW on constant logs)
+    assert len(finite) >= 2 and finite.between(-1, 1).all()
+
+
+def test_no_library_yet_is_a_notice(env, monkeypatch, tmp_path):
+    monkeypatch.setenv("BSEL_LIBRARY_DIR", str(tmp_path / "still_training"))
+    at = _app()
+    at.run()
+    assert not at.exception and not at.error
+    assert any("no policy library" in i.value for i in at.info)
+    for page in ("rankings", "selection", "export"):
+        at.switch_page(f"pages/{page}.py").run()
+        assert not at.exception and not at.error, page
+
+
 # ---------------------------------------------------------------------------------------------------- uploads
 
 
