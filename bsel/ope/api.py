@@ -41,7 +41,12 @@ Options (``**options``; each method ignores those it does not use; an unknown na
 -------------------------------------------------------------------------------------------------------
 bandwidth [0.3]                 GK kernel bandwidth h, action units.
 behaviour ["density"]           "density" or "thesis" (q = 1) for GK, GN*, SNIP*.
-self_normalized [False]         GK: self-normalised variant.
+self_normalized [True]          GK: self-normalised variant (the default; ``False`` is the thesis's plain form).
+                                All bsel rewards are <= 0, so the plain form gives a policy whose actions never come
+                                near the logged ones a weight ~0 and hence the *highest* score: it ranks by lack of
+                                overlap. Measured on B_Denver (96 policies, January ground truth, all-zones):
+                                mean Spearman -0.63 and Regret@5 0.60 for the plain form, +0.15 and 0.09
+                                self-normalised (``bsel metrics``).
 no_support ["min"]              SNIPW / self-normalised GK with all weights 0: "min", "mean" or a number.
 smoothing [1.0], prior ["marginal"], max_action_bins [100], max_state_bins [5], state_dims [None],
 density_bandwidth ["silverman"], min_density_bandwidth [0.01], open_ends [True]
@@ -97,7 +102,7 @@ _ALIASES = {"gn*": "gn", "snip*": "snip", "gradnorm": "gn", "sn-ipw": "snipw", "
 DEFAULT_OPTIONS: dict[str, Any] = {
     "bandwidth": 0.3,
     "behaviour": "density",
-    "self_normalized": False,
+    "self_normalized": True,
     "no_support": "min",
     "smoothing": 1.0,
     "prior": "marginal",

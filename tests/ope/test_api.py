@@ -136,6 +136,10 @@ def test_rewards_and_options(bank, explore_zone):
     sn = score_policies("gk", bank, explore_zone, self_normalized=True, n_bootstrap=0)
     r = -explore_zone.reheat_kwh
     assert np.all((sn.scores >= r.min()) & (sn.scores <= r.max()))
+    # the self-normalised form is the default; the thesis's plain form stays available
+    np.testing.assert_array_equal(score_policies("gk", bank, explore_zone, n_bootstrap=0).scores, sn.scores)
+    plain = score_policies("gk", bank, explore_zone, self_normalized=False, n_bootstrap=0)
+    assert not np.array_equal(plain.scores, sn.scores)
     with pytest.raises(TypeError, match="unknown OPE option"):
         score_policies("gk", bank, explore_zone, bandwith=0.3)
     with pytest.raises(ValueError, match="unknown OPE method"):
