@@ -26,7 +26,9 @@ def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str
             out[f"{label} rank"] = wide_rank[m].astype("Int64")
             out[f"{label} score"] = wide_score[m]
     out = out.reset_index().merge(meta, on="policy_id", how="left")
-    first = f"{METHOD_LABELS.get(methods[0], methods[0])} rank"
+    # sort by the first method (A, B, then the others) that does not tie every policy in this zone
+    informative = [m for m in methods if m in wide_score and wide_score[m].nunique() > 1] or methods
+    first = f"{METHOD_LABELS.get(informative[0], informative[0])} rank"
     return out.sort_values(first, kind="stable") if first in out else out
 
 
@@ -120,6 +122,7 @@ def _render() -> None:
     c1.plotly_chart(score_strip(zone_rank, METHOD_LABELS), width="stretch")
     agree = method_agreement(rankings, zone).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
     c2.plotly_chart(agreement_heatmap(agree, f"Agreement in {zone} (Spearman)"), width="stretch")
+    c2.caption("NaN: a method that gives every policy the same score here, so there is no ranking to compare.")
     with st.expander("Agreement between methods, mean over all zones"):
         mean_agree = method_agreement(rankings).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
         st.plotly_chart(agreement_heatmap(mean_agree, "Mean Spearman over zones"), width="stretch")

@@ -137,6 +137,7 @@ def agreement_heatmap(matrix: pd.DataFrame, title: str = "Spearman rank correlat
             texttemplate="%{text}",
         )
     )
+    fig.update_yaxes(autorange="reversed")  # diagonal from top left, rows in the order of the columns
     fig.update_layout(title=title, height=380, **_LAYOUT)
     return fig
 
