@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import pandas as pd
 import streamlit as st
@@ -223,8 +222,3 @@ def method_agreement(rankings: pd.DataFrame, zone: str | None = None) -> pd.Data
         return pd.DataFrame(index=ms, columns=ms, dtype=float)
     stacked = pd.concat(per_zone, keys=range(len(per_zone)))
     return stacked.groupby(level=1, sort=False).mean().reindex(index=ms, columns=ms)  # NaN-skipping mean
-
-
-def selection_record(selection) -> dict[str, Any]:
-    """The ``bsel-selection/1`` dict of a selection (what the store, the validation and the export take)."""
-    return selection.to_dict()

@@ -29,7 +29,6 @@ __all__ = [
     "store_ground_truth_settings",
     "store_ground_truth",
     "store_runs",
-    "store_run_detail",
     "validation_detail",
     "validation_groups",
 ]
@@ -78,13 +77,6 @@ def cached_logs(sources: tuple[tuple[str, str, str], ...], zones: tuple[str, ...
 def store_runs(store_path: str, kind: str | None = None, building: str | None = None) -> pd.DataFrame:
     """Runs in the store, newest first (cached a few seconds: running validations change it)."""
     return ResultsStore(store_path).list_runs(kind=kind, building=building)
-
-
-@st.cache_data(ttl=3, show_spinner=False)
-def store_run_detail(store_path: str, run_id: str) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
-    """One run: its record with KPIs, its zone results and its time series."""
-    store = ResultsStore(store_path)
-    return store.get_run(run_id), store.zone_results(run_id), store.timeseries(run_id)
 
 
 @st.cache_data(ttl=10, show_spinner=False)

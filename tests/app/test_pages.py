@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from bsel.app.jobs import list_jobs, read_job, start_job
+from bsel.app.jobs import cancel_job, list_jobs, read_job, start_job
 from bsel.app.tasks import PhaseProgress
 from bsel.app.uploads import UploadError, check_log_uploads, safe_name, save_upload
 from tests.app import ZONES, make_tiny_library
@@ -363,7 +363,7 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
 def _fake_task(params, progress):  # run by the worker process in test_job_runner
     for i in range(params["steps"]):
         progress("default", i + 1, params["steps"])
-        time.sleep(0.01)
+        time.sleep(params.get("sleep", 0.01))
     if params.get("fail"):
         raise RuntimeError("simulated failure")
     return {"answer": 42}
@@ -381,6 +381,18 @@ def test_job_runner_reports_progress_and_result(tmp_path):
     assert {j.job_id for j in list_jobs(tmp_path)} == {ok, bad}
     with pytest.raises(ValueError, match="unknown task"):
         start_job(tmp_path, "nope", {})
+
+
+def test_job_can_be_stopped(tmp_path):
+    job = start_job(tmp_path, "tests.app.test_pages:_fake_task", {"steps": 1000, "sleep": 0.05})
+    deadline = time.time() + 60
+    while read_job(tmp_path, job).done < 1 and time.time() < deadline:  # wait until the task runs
+        time.sleep(0.1)
+    assert cancel_job(tmp_path, job)
+    while not read_job(tmp_path, job).finished and time.time() < deadline:
+        time.sleep(0.1)
+    status = read_job(tmp_path, job)
+    assert status.state == "failed" and "signal" in status.error
 
 
 def test_phase_progress_is_monotone():
