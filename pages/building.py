@@ -98,7 +98,7 @@ def _render() -> None:
         return
     model = inputs.model
     spec = inputs.building.spec()
-    st.subheader(f"{inputs.building.ident}: {spec.description}")
+    st.subheader(f"{inputs.building.label}: {spec.description}")
     c = st.columns(4)
     c[0].metric("VAV zones", len(model.zones))
     c[1].metric("Air loops", len(model.air_loops))

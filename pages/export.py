@@ -9,6 +9,7 @@ import streamlit as st
 from bsel.app.context import load_inputs
 from bsel.app.state import get_options, session_dir
 from bsel.app.ui import feature_available, page_guard, show_error, unavailable_notice
+from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection
 
 
@@ -59,7 +60,7 @@ def _render() -> None:
         st.download_button(
             f"Download the policies zip ({len(data) / 1024:.0f} kB)",
             data,
-            file_name=f"bsel_policies_{inputs.building.ident.replace(':', '_')}.zip",
+            file_name=safe_name(f"bsel_policies_{inputs.building.label}.zip"),
             mime="application/zip",
             type="primary",
         )

@@ -23,19 +23,19 @@ def _render() -> None:
     inputs = load_inputs()
     options = get_options()
     c = st.columns(3)
-    c[0].metric(
-        "Building",
-        inputs.building.ident,
-        f"{len(inputs.model.zones)} VAV zones" if inputs.model else None,
-        delta_color="off",
-    )
-    c[1].metric(
-        "Logs",
-        f"{inputs.logs.days:.0f} days" if inputs.logs else "none",
-        inputs.logs_choice.label if inputs.logs else None,
-        delta_color="off",
-    )
+    c[0].metric("Building", inputs.building.label)
+    if inputs.model is not None:
+        c[0].caption(f"{len(inputs.model.zones)} VAV zones, {inputs.model.floor_area_m2:,.0f} m2 of floor area")
+    c[1].metric("Logs", f"{inputs.logs.days:.0f} days" if inputs.logs else "none")
+    if inputs.logs is not None:
+        c[1].caption(inputs.logs_choice.label)
     c[2].metric("Policy library", f"{len(inputs.library)} policies" if inputs.library else "not available")
+    if inputs.library is not None:
+        lib = inputs.library.summary()
+        c[2].caption(
+            f"{len(lib['variants'])} training variants, diversity weights "
+            f"{', '.join(f'{w:g}' for w in lib['diversity_weights'])}"
+        )
 
     selection = current_selection(inputs, options)
     if selection is None:

@@ -10,6 +10,7 @@ from bsel.app.context import load_inputs
 from bsel.app.engine import methods
 from bsel.app.state import METHOD_LABELS, REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
 from bsel.app.ui import page_guard, show_error
+from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection, show_assignment
 
 _SAVED = "bsel_saved_selection"
@@ -99,7 +100,10 @@ def _render() -> None:
     c1, c2 = st.columns(2)
     text = selection.to_json()
     c1.download_button(
-        "Download selection JSON", text, file_name=f"selection_{inputs.building.ident}.json", mime="application/json"
+        "Download selection JSON",
+        text,
+        file_name=safe_name(f"selection_{inputs.building.label}.json"),
+        mime="application/json",
     )
     if c2.button("Save to the results store"):
         try:

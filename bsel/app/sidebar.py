@@ -18,7 +18,7 @@ def render_sidebar() -> None:
     options = get_options()
     with st.sidebar:
         st.markdown("### Session")
-        st.markdown(f"**Building** `{building.ident}`")
+        st.markdown(f"**Building** `{building.label}`")
         st.markdown(f"**Logs** {logs.label}")
         if library_fingerprint(settings.library_dir) is None:
             st.markdown("**Library** none yet")

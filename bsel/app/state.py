@@ -80,6 +80,14 @@ class BuildingChoice:
         """The name used in caches and in the results store."""
         return f"custom:{Path(self.model_path).name}" if self.model_path else self.key
 
+    @property
+    def label(self) -> str:
+        """The name shown to the user (an upload without the digest prefix of its stored file)."""
+        if not self.model_path:
+            return self.key
+        name = Path(self.model_path).name
+        return "custom: " + (name.split("_", 1)[1] if "_" in name else name)
+
     def spec(self) -> BuildingSpec:
         if self.model_path:
             return get_building(self.model_path, self.weather_path, self.north_axis_deg)

@@ -235,6 +235,35 @@ def test_invalid_model_upload_shows_error(env):
     assert at.session_state["bsel_building"].ident == "B_Denver"  # building unchanged
 
 
+def test_custom_model_upload_then_logs(env):
+    from bsel.buildings import get_building
+
+    spec = get_building("B_Denver")
+    at = _app()
+    at.switch_page("pages/building.py").run()
+    at.radio(key="building_mode").set_value("Upload a model").run()
+    at.file_uploader(key="model_upload").set_value(("my_office.idf", spec.model_path.read_bytes(), "text/plain"))
+    at.file_uploader(key="weather_upload").set_value(("my_site.epw", spec.weather_path.read_bytes(), "text/plain"))
+    at.run()
+    [b for b in at.button if b.label == "Use this building"][0].click().run()
+    _clean(at, "custom building")
+    assert (
+        at.session_state["bsel_building"].ident
+        == "custom:" + at.session_state["bsel_building"].model_path.split("/")[-1]
+    )
+    assert at.metric[0].value == "15"
+    at.switch_page("pages/selection.py").run()  # no logs yet for a custom building: a notice, no error
+    _clean(at, "selection without logs")
+    assert any("no logs" in i.value for i in at.info)
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("mine.csv", _subset_csv(("Core_top",), days=2), "text/csv")).run()
+    at.button[0].click().run()
+    _clean(at, "logs of the custom building")
+    at.switch_page("pages/selection.py").run()
+    _clean(at, "selection on the custom building")
+    assert at.dataframe[0].value["zone"].tolist() == ["Core_top"]
+
+
 def test_bundled_building_switch(env):
     at = _app()
     at.switch_page("pages/building.py").run()
