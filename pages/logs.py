@@ -95,7 +95,7 @@ def _render() -> None:
     c[1].metric("Days", f"{s['days']:.1f}")
     c[2].metric("Rows", f"{s['rows']:,}")
     c[3].metric("HVAC on", f"{100 * s['hvac_on_share']:.0f} %")
-    c[4].metric("Period", f"{s['start'][:10]} to {s['end'][:10]}")
+    c[4].metric("First day", s["start"][:10], help=f"{s['start']} to {s['end']} (start of the last step)")
     missing = sorted(set(zones or ()) - set(s["zones"]))
     if missing:
         st.warning(f"No logs for {len(missing)} of the building's zones (they get no selection): {', '.join(missing)}")
