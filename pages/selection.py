@@ -109,7 +109,7 @@ def _render() -> None:
         try:
             from bsel.store import ResultsStore
 
-            sid = ResultsStore(get_settings().store_path).save_selection(
+            sid = ResultsStore(get_settings().store_path, lock_timeout=10).save_selection(
                 inputs.building.ident, selection.config.to_dict(), json.loads(text)
             )
             st.session_state[_SAVED] = sid

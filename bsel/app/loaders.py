@@ -34,6 +34,15 @@ __all__ = [
 ]
 
 
+#: How long a page waits for the results store when another process (a validation, a sweep) holds it: long
+#: enough for the store's short write transactions, short enough that a page never hangs (then an error is shown).
+STORE_LOCK_TIMEOUT_S = 10.0
+
+
+def _store(store_path: str) -> ResultsStore:
+    return ResultsStore(store_path, lock_timeout=STORE_LOCK_TIMEOUT_S)
+
+
 def library_fingerprint(directory: str | Path) -> tuple[int, int] | None:
     """``(mtime_ns, size)`` of the library's manifest, or None if there is none yet."""
     manifest = Path(directory) / "manifest.csv"
@@ -76,27 +85,27 @@ def cached_logs(sources: tuple[tuple[str, str, str], ...], zones: tuple[str, ...
 @st.cache_data(ttl=3, show_spinner=False)
 def store_runs(store_path: str, kind: str | None = None, building: str | None = None) -> pd.DataFrame:
     """Runs in the store, newest first (cached a few seconds: running validations change it)."""
-    return ResultsStore(store_path).list_runs(kind=kind, building=building)
+    return _store(store_path).list_runs(kind=kind, building=building)
 
 
 @st.cache_data(ttl=10, show_spinner=False)
 def store_ground_truth_settings(store_path: str, building: str) -> pd.DataFrame:
     """The ground-truth settings stored for a building (period, days, protocol, reward, sizes)."""
-    return ResultsStore(store_path).list_ground_truth(building)
+    return _store(store_path).list_ground_truth(building)
 
 
 @st.cache_data(ttl=10, show_spinner=False)
 def store_ground_truth(
     store_path: str, building: str, period_start: str, days: int, protocol: str, reward: str
 ) -> pd.DataFrame:
-    return ResultsStore(store_path).ground_truth(building, period_start, days, protocol, reward)
+    return _store(store_path).ground_truth(building, period_start, days, protocol, reward)
 
 
 @st.cache_data(ttl=3, show_spinner=False)
 def validation_groups(store_path: str, building: str | None = None) -> pd.DataFrame:
     """One row per validation (group of runs): ``group_id, created_at, status, controllers, n_runs, start, days,
     rotate, label``, newest first."""
-    runs = ResultsStore(store_path).list_runs(kind="validation", building=building)
+    runs = _store(store_path).list_runs(kind="validation", building=building)
     if runs.empty:
         return pd.DataFrame(
             columns=[
@@ -140,7 +149,7 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
 def validation_detail(store_path: str, group_id: str) -> dict:
     """The runs of one validation with their KPIs, zone results and time series, each with a ``controller``
     column (``default``, ``selected`` or ``rotation``)."""
-    store = ResultsStore(store_path)
+    store = _store(store_path)
     runs = store.list_runs(kind="validation", group_id=group_id)
     done = runs[runs["status"] == "done"]
     kpis = store.kpis(done["run_id"].tolist()) if len(done) else pd.DataFrame()
