@@ -500,7 +500,7 @@ def bench_app_cmd() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from benchmarks.app import main
 
-    main()
+    main([])
 
 
 def main() -> None:  # pragma: no cover - console entry
