@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.metrics import ranking_metrics, spearman
-from bsel.experiments.sweeps import SimTask, execute, simulate_task, stack_policies
+from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
 from bsel.sim import PatchOptions
 
 __all__ = [
@@ -286,11 +286,6 @@ def ground_truth(
             store.put_ground_truth(frame)
         collected.append(frame[frame["reward"] == reward])
 
-    def on_error(task: SimTask, exc: BaseException, run_id) -> None:
-        failures.append((task.key, f"{type(exc).__name__}: {exc}"))
-        if store is not None and run_id is not None:
-            store.fail_run(run_id, f"{type(exc).__name__}: {exc}")
-
     execute(
         simulate_task,
         tasks,
@@ -298,7 +293,7 @@ def ground_truth(
         ray_address=ray_address,
         on_submit=on_submit,
         on_done=on_done,
-        on_error=on_error,
+        on_error=fail_stored_run(store, failures),
         progress=progress,
         desc=f"ground truth {building} {protocol}",
         raise_errors=raise_errors,

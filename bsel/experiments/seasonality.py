@@ -42,7 +42,7 @@ import pandas as pd
 
 from bsel.experiments.ground_truth import best_assignment, building_name, ground_truth, library_subset, pick_policies
 from bsel.experiments.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
-from bsel.experiments.sweeps import SimTask, execute, ray_session, simulate_task
+from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
 
 __all__ = [
     "APPROACHES",
@@ -576,10 +576,6 @@ def _run_chains(chains, store, building, lib, workers, ray_address, progress) ->
             known = {k: v for k, v in out["kpis"].items() if k in _kpi_columns()}
             store.finish_run(run_id, known, zone_frame_from_kpis(out["zone_kpis"]), None)
 
-    def on_error(chain, exc, run_id):
-        if store is not None and run_id is not None:
-            store.fail_run(run_id, f"{type(exc).__name__}: {exc}")
-
     execute(
         run_chain,
         todo,
@@ -587,7 +583,7 @@ def _run_chains(chains, store, building, lib, workers, ray_address, progress) ->
         ray_address=ray_address,
         on_submit=on_submit,
         on_done=on_done,
-        on_error=on_error,
+        on_error=fail_stored_run(store),
         progress=progress,
         desc="seasonality chains",
     )

@@ -251,6 +251,30 @@ def _remote():
     return _REMOTE
 
 
+def _raise_failures(failures: list[tuple[Any, BaseException]], n_items: int) -> None:
+    """Raise one :class:`SweepError` for the failed tasks of a sweep (nothing when none failed)."""
+    if failures:
+        first = failures[0][1]
+        raise SweepError(
+            f"{len(failures)} of {n_items} task(s) failed; first: {type(first).__name__}: {first}", failures
+        )
+
+
+def fail_stored_run(store, failures: list | None = None):
+    """An ``on_error`` callback for :func:`execute` that marks the task's stored run failed with the error
+    (``run_id`` is what ``on_submit`` returned; nothing without a store) and, given ``failures``, appends
+    ``(task.key, message)`` to it."""
+
+    def on_error(task, exc: BaseException, run_id) -> None:
+        message = f"{type(exc).__name__}: {exc}"
+        if failures is not None:
+            failures.append((task.key, message))
+        if store is not None and run_id is not None:
+            store.fail_run(run_id, message)
+
+    return on_error
+
+
 def _progress_bar(total: int, desc: str, enabled: bool):
     from tqdm.auto import tqdm
 
@@ -343,11 +367,8 @@ def run_parallel(
             raise
         finally:
             bar.close()
-    if failures and raise_errors:
-        first_item, first = failures[0]
-        raise SweepError(
-            f"{len(failures)} of {len(items)} task(s) failed; first: {type(first).__name__}: {first}", failures
-        )
+    if raise_errors:
+        _raise_failures(failures, len(items))
     return out
 
 
@@ -383,11 +404,8 @@ def local_parallel(
             bar.update(1)
     finally:
         bar.close()
-    if failures and raise_errors:
-        first = failures[0][1]
-        raise SweepError(
-            f"{len(failures)} of {len(items)} task(s) failed; first: {type(first).__name__}: {first}", failures
-        )
+    if raise_errors:
+        _raise_failures(failures, len(items))
     return out
 
 

@@ -411,145 +411,102 @@ def validate(
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
     with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
-        return _validate(
-            spec,
-            selection,
-            library,
-            start,
-            days,
-            store,
-            rotate,
-            progress,
-            options,
-            work_dir,
-            t0,
-            tolerance=tolerance,
-            discomfort_abs_tol_kh=discomfort_abs_tol_kh,
-            selection_config=selection_config,
-            select_fn=select_fn,
-            store_timeseries=store_timeseries,
-            controllable=controllable,
-            label=label,
-        )
+        runner = build_runner(spec, options, work_dir)
+        zones = list(runner.zones)
+        indices = resolve_assignment(library, selection, zones)
+        ids = list(library.ids)
+        assignment = {z: (ids[i] if i is not None else None) for z, i in zip(zones, indices, strict=True)}
+        group_id = f"val-{uuid.uuid4().hex[:12]}"
+        building = spec.key
+        config = {
+            "building": building,
+            "model": spec.model_path.name,
+            "weather": spec.weather_path.name,
+            "start": start,
+            "days": int(days),
+            "controllable": controllable,
+            "rotate": rotate,
+            "assignment": assignment,
+            "library": str(getattr(library, "directory", "")),
+            "selection_options": selection.get("options") if isinstance(selection, Mapping) else None,
+        }
 
+        def cb(phase):
+            return (lambda k, n: progress(phase, k, n)) if progress is not None else None
 
-def _validate(
-    spec,
-    selection,
-    library,
-    start,
-    days,
-    store,
-    rotate,
-    progress,
-    options,
-    work_dir,
-    t0,
-    *,
-    tolerance,
-    discomfort_abs_tol_kh,
-    selection_config,
-    select_fn,
-    store_timeseries,
-    controllable,
-    label,
-):
-    runner = build_runner(spec, options, work_dir)
-    zones = list(runner.zones)
-    indices = resolve_assignment(library, selection, zones)
-    ids = list(library.ids)
-    assignment = {z: (ids[i] if i is not None else None) for z, i in zip(zones, indices, strict=True)}
-    group_id = f"val-{uuid.uuid4().hex[:12]}"
-    building = spec.key
-    config = {
-        "building": building,
-        "model": spec.model_path.name,
-        "weather": spec.weather_path.name,
-        "start": start,
-        "days": int(days),
-        "controllable": controllable,
-        "rotate": rotate,
-        "assignment": assignment,
-        "library": str(getattr(library, "directory", "")),
-        "selection_options": selection.get("options") if isinstance(selection, Mapping) else None,
-    }
-
-    def cb(phase):
-        return (lambda k, n: progress(phase, k, n)) if progress is not None else None
-
-    default_result, default_id = _run_stored(
-        store,
-        "validation",
-        building,
-        "default",
-        config,
-        group_id,
-        label,
-        lambda: runner.run(None, progress=cb("default")),
-        {z: None for z in zones},
-        store_timeseries,
-    )
-    monthly: list[dict[str, str | None]] = []
-    if not rotate:
-        controller = AssignmentController(library, indices)
-        selected_result, sel_id = _run_stored(
+        default_result, default_id = _run_stored(
             store,
             "validation",
             building,
-            "selected",
+            "default",
             config,
             group_id,
             label,
-            lambda: runner.run(controller, progress=cb("selected")),
-            assignment,
+            lambda: runner.run(None, progress=cb("default")),
+            {z: None for z in zones},
             store_timeseries,
         )
-        selected_results, selected_ids = [selected_result], [sel_id]
-    else:
-        from bsel.experiments.rotation import calendar_periods, rotate_policies
+        monthly: list[dict[str, str | None]] = []
+        if not rotate:
+            controller = AssignmentController(library, indices)
+            selected_result, sel_id = _run_stored(
+                store,
+                "validation",
+                building,
+                "selected",
+                config,
+                group_id,
+                label,
+                lambda: runner.run(controller, progress=cb("selected")),
+                assignment,
+                store_timeseries,
+            )
+            selected_results, selected_ids = [selected_result], [sel_id]
+        else:
+            from bsel.experiments.rotation import calendar_periods, rotate_policies
 
-        periods = calendar_periods(start, int(days))
-        rot = rotate_policies(
-            spec,
-            library,
-            initial=indices,
-            periods=periods,
-            config=None if select_fn is not None else (selection_config or _config_from_selection(selection)),
-            select_fn=select_fn,
-            store=store,
+            periods = calendar_periods(start, int(days))
+            rot = rotate_policies(
+                spec,
+                library,
+                initial=indices,
+                periods=periods,
+                config=None if select_fn is not None else (selection_config or _config_from_selection(selection)),
+                select_fn=select_fn,
+                store=store,
+                group_id=group_id,
+                kind="validation",
+                controller_name="rotation",
+                store_timeseries=store_timeseries,
+                controllable=controllable,
+                progress=progress,
+                label=label,
+            )
+            selected_results, selected_ids = rot.results, rot.run_ids
+            monthly = rot.assignments
+        default = default_result.kpis.to_dict()
+        selected = _sum_kpis(selected_results)
+        change, difference = kpi_change(default, selected)
+        report = ValidationReport(
+            building=building,
+            start=start,
+            days=int(days),
+            assignment=assignment,
+            default=default,
+            selected=selected,
+            change=change,
+            difference=difference,
+            verdict=verdict(default, selected, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh),
+            zones=_zone_comparison(default_result.zone_kpis, _sum_zones(selected_results), assignment),
             group_id=group_id,
-            kind="validation",
-            controller_name="rotation",
-            store_timeseries=store_timeseries,
-            controllable=controllable,
-            progress=progress,
-            label=label,
+            run_ids={"default": default_id, "selected": [r for r in selected_ids if r is not None]}
+            if store is not None
+            else {},
+            rotate=rotate,
+            monthly_assignments=monthly,
+            wall_s=time.perf_counter() - t0,
         )
-        selected_results, selected_ids = rot.results, rot.run_ids
-        monthly = rot.assignments
-    default = default_result.kpis.to_dict()
-    selected = _sum_kpis(selected_results)
-    change, difference = kpi_change(default, selected)
-    report = ValidationReport(
-        building=building,
-        start=start,
-        days=int(days),
-        assignment=assignment,
-        default=default,
-        selected=selected,
-        change=change,
-        difference=difference,
-        verdict=verdict(default, selected, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh),
-        zones=_zone_comparison(default_result.zone_kpis, _sum_zones(selected_results), assignment),
-        group_id=group_id,
-        run_ids={"default": default_id, "selected": [r for r in selected_ids if r is not None]}
-        if store is not None
-        else {},
-        rotate=rotate,
-        monthly_assignments=monthly,
-        wall_s=time.perf_counter() - t0,
-    )
-    return report
+        return report
 
 
 def _config_from_selection(selection: Mapping[str, Any]):
@@ -592,7 +549,7 @@ def validate_many(
         ``change_total_kwh``, ``change_discomfort_kh`` (relative to the default), ``improvement``,
         ``verdict`` (the reason), ``run_id``. All runs share one ``group_id`` (in ``attrs["group_id"]``).
     """
-    from bsel.experiments.sweeps import SimTask, execute, simulate_task, stack_policies
+    from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
 
     zones = list(spec.load().zone_names)
     group_id = f"val-{uuid.uuid4().hex[:12]}"
@@ -638,10 +595,6 @@ def validate_many(
         if store is not None:
             store.finish_run(run_id, out.kpis, zone_frame_from_kpis(out.zone_kpis), None)
 
-    def on_error(task, exc, run_id):
-        if store is not None and run_id is not None:
-            store.fail_run(run_id, f"{type(exc).__name__}: {exc}")
-
     execute(
         simulate_task,
         tasks,
@@ -649,7 +602,7 @@ def validate_many(
         ray_address=ray_address,
         on_submit=on_submit,
         on_done=on_done,
-        on_error=on_error,
+        on_error=fail_stored_run(store),
         progress=progress,
         desc=f"validation {spec.key}",
     )
