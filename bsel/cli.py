@@ -113,7 +113,7 @@ def logs_generate(
 
 @library_app.command("train")
 def library_train(
-    episodes: int = typer.Option(25, help="training episodes (months) per run"),
+    episodes: int = typer.Option(50, help="training episodes (months) per run"),
     seeds: int = typer.Option(2, help="number of seeds (0..N-1)"),
     variants: str = typer.Option("base,blinds,nolunch,both", help="comma-separated environment variants"),
     weights: str = typer.Option("0,0.1,1,10", help="comma-separated diversity weights"),
@@ -123,6 +123,9 @@ def library_train(
     start: str = typer.Option("01-01", help="episode start MM-DD"),
     days: int = typer.Option(31, help="episode length in days"),
     log: Path | None = typer.Option(None, help="append per-episode progress lines to this file"),
+    diversity_through_std: bool = typer.Option(
+        False, help="let the diversity term also narrow/widen the Gaussian (default: it moves the mean only)"
+    ),
 ) -> None:
     """Train the diverse library (resumes: runs already in the manifest are skipped)."""
     import os
@@ -140,6 +143,7 @@ def library_train(
             seeds=tuple(range(seeds)),
             workers=workers or max(1, os.cpu_count() or 1),
             library_dir=str(library_dir),
+            diversity_through_std=diversity_through_std,
         )
     except ValueError as exc:
         _fail(str(exc))

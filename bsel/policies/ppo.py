@@ -83,6 +83,11 @@ class PPOConfig:
     """Cap of the symmetric density ratio ``max(pi/p', p'/pi)`` in the diversity term."""
     diversity_eps: float = 1e-3
     """eps in the denominator ``|G(s) - V_p'(s)| + eps`` of the diversity term."""
+    diversity_through_std: bool = False
+    """Whether the diversity term may also act on the log-std. False (default): the log-std is detached inside
+    D, so D can only move the action mean. With True, the cheapest way to raise the density ratio is to narrow
+    the Gaussian, which changes no deterministic action: in the first library (25 episodes) the std fell from
+    0.44 (w = 0) to 0.10 (w = 10) and the spread of deterministic actions was lower at w = 10 than at w = 1."""
     normalize_advantage: bool = True
     """Normalise advantages to zero mean, unit variance per zone and minibatch."""
     normalize_obs: bool = True
@@ -232,34 +237,28 @@ class BatchedPPO:
 
     @torch.no_grad()
     def _refresh_inference(self) -> None:
-        """Fuse actor and critic into one 6->128->128->2 network per zone (block-diagonal weights, so the
-        same function) for the per-step forward of :meth:`act`: 3 small GEMMs instead of 6."""
+        """Copy the weights to numpy for the per-step forward of :meth:`act`: actor and critic stacked along
+        the batch axis (``[2Z, ...]``), three batched float32 matmuls (about 17 us for 15 zones, against
+        about 135 us for the same forward in torch, whose per-call overhead dominates at this size)."""
         p = {k: v.detach() for k, v in self.params.items()}
-        z, h = self.n_zones, p["actor_w1"].shape[1]
-        w2 = torch.zeros(z, 2 * h, 2 * h)
-        w2[:, :h, :h] = p["actor_w2"].transpose(1, 2)
-        w2[:, h:, h:] = p["critic_w2"].transpose(1, 2)
-        w3 = torch.zeros(z, 2 * h, 2)
-        w3[:, :h, 0] = p["actor_w3"][:, 0]
-        w3[:, h:, 1] = p["critic_w3"][:, 0]
-        self._fused = (
-            torch.cat([p["actor_b1"], p["critic_b1"]], 1).unsqueeze(1),
-            torch.cat([p["actor_w1"], p["critic_w1"]], 1).transpose(1, 2).contiguous(),
-            torch.cat([p["actor_b2"], p["critic_b2"]], 1).unsqueeze(1),
-            w2,
-            torch.cat([p["actor_b3"], p["critic_b3"]], 1).unsqueeze(1),
-            w3,
-        )
+
+        def stack(key: str, transpose: bool) -> np.ndarray:
+            t = torch.cat([p[f"actor_{key}"], p[f"critic_{key}"]], 0)
+            return np.ascontiguousarray((t.transpose(1, 2) if transpose else t.unsqueeze(1)).numpy())
+
+        self._fused = tuple(stack(k, k.startswith("w")) for k in ("w1", "b1", "w2", "b2", "w3", "b3"))
         self._log_std_np = p["log_std"].numpy().copy()
         self._std_np = np.exp(self._log_std_np)
 
-    @torch.no_grad()
     def _mean_value(self, obs_norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        b1, w1, b2, w2, b3, w3 = self._fused
-        h = torch.baddbmm(b1, torch.from_numpy(obs_norm).unsqueeze(1), w1).tanh_()
-        h = torch.baddbmm(b2, h, w2).tanh_()
-        out = torch.baddbmm(b3, h, w3)[:, 0].numpy()
-        return out[:, 0], out[:, 1]
+        """Actor means ``[Z]`` (pre-squash) and critic values ``[Z]`` for normalised observations ``[Z, 6]``."""
+        w1, b1, w2, b2, w3, b3 = self._fused
+        x = np.concatenate([obs_norm, obs_norm])[:, None, :]  # [2Z, 1, 6]
+        h = np.tanh(x @ w1 + b1)
+        h = np.tanh(h @ w2 + b2)
+        out = (h @ w3 + b3)[:, 0, 0]
+        z = self.n_zones
+        return out[:z], out[z:]
 
     def predict(self, obs, deterministic: bool = True) -> np.ndarray:
         """Actions ``[Z]`` for ``obs [Z, 6]`` without storing anything or updating statistics."""
@@ -367,6 +366,33 @@ class BatchedPPO:
         inv = 1.0 / ((returns[zone] - refs.value(obs)).abs() + self.config.diversity_eps)
         return ref_logp, inv
 
+    def diversity_term(
+        self,
+        x: torch.Tensor,
+        mean: torch.Tensor,
+        log_std: torch.Tensor,
+        ref_logp: torch.Tensor,
+        inv_gap: torch.Tensor,
+    ) -> torch.Tensor:
+        """D of method.md 2 per zone, ``[Z]``, for a minibatch of B stored pre-actions.
+
+        ``d = min(max(pi/p', p'/pi), rho_max) / (|G - V_p'| + eps)`` for every reference p' of the zone, averaged
+        over the minibatch and over the zone's references (0 for a zone without references).
+
+        Parameters
+        ----------
+        x : ``[Z, B]`` pre-squash actions; mean : ``[Z, B]`` the actor's means at those states (with gradient);
+        log_std : ``[Z]``; ref_logp : ``[R, B]`` references' log-densities of ``x``; inv_gap : ``[R, B]``
+        ``1 / (|G - V_p'| + eps)``.
+        """
+        cfg = self.config
+        zone = self._ref_zone
+        std = log_std if cfg.diversity_through_std else log_std.detach()
+        logp = gaussian_log_prob(x, mean, std.unsqueeze(1))
+        gap = (logp[zone] - ref_logp).abs().clamp(max=math.log(cfg.rho_max))
+        d_ref = (torch.exp(gap) * inv_gap).mean(1)  # [R]
+        return torch.zeros(self.n_zones).index_add(0, zone, d_ref) / self._ref_count.clamp(min=1)
+
     def update(self, last_values: np.ndarray | None = None) -> dict[str, Any]:
         """One PPO update on the collected transitions (normally called automatically); returns its record.
 
@@ -391,9 +417,6 @@ class BatchedPPO:
         use_div = w > 0 and self._refs is not None
         if use_div:
             ref_logp, inv = self._diversity_constants(ret)
-            log_rho_max = math.log(cfg.rho_max)
-            zone = self._ref_zone
-            count = self._ref_count.clamp(min=1)
         batch = min(cfg.batch_size, n)
         stats = {k: torch.zeros(z) for k in ("pl", "vl", "ent", "div", "kl", "clip")}
         n_mb = 0
@@ -418,9 +441,7 @@ class BatchedPPO:
                 entropy = log_std + _HALF_LOG_2PI_E
                 loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy
                 if use_div:
-                    gap = (logp[zone] - ref_logp[:, idx]).abs().clamp(max=log_rho_max)
-                    d_ref = (torch.exp(gap) * inv[:, idx]).mean(1)  # [R]
-                    div = torch.zeros(z).index_add(0, zone, d_ref) / count
+                    div = self.diversity_term(xb, mean, log_std, ref_logp[:, idx], inv[:, idx])
                     loss = loss - w * div
                 else:
                     div = torch.zeros(z)

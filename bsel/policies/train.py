@@ -49,6 +49,8 @@ class TrainConfig:
     workers : parallel runs (one EnergyPlus simulation per core).
     library_dir : where the library is written.
     learning_rate, n_steps, batch_size, n_epochs, gamma, log_std_init : PPO hyperparameters.
+    diversity_through_std : let the diversity term act on the log-std too (see
+        :attr:`bsel.policies.ppo.PPOConfig.diversity_through_std`; off by default).
     init_action : the actor's output bias is initialised so that the initial mean action is this fraction (the
         source building's own minimum, 0.3): training starts near the default controller instead of at 0.55.
     """
@@ -56,7 +58,7 @@ class TrainConfig:
     building: str = "A"
     start: str = "01-01"
     days: int = 31
-    episodes: int = 20
+    episodes: int = 50
     variants: tuple[str, ...] = tuple(VARIANTS)
     weights: tuple[float, ...] = (0.0, 0.1, 1.0, 10.0)
     seeds: tuple[int, ...] = (0, 1)
@@ -65,10 +67,11 @@ class TrainConfig:
     learning_rate: float = 1e-3
     n_steps: int = 1024
     batch_size: int = 256
-    n_epochs: int = 10
+    n_epochs: int = 5
     gamma: float = 0.99
     log_std_init: float = -0.5
     init_action: float = 0.3
+    diversity_through_std: bool = False
 
     def __post_init__(self):
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -114,6 +117,7 @@ def _ppo_config(config: TrainConfig, run: RunSpec) -> PPOConfig:
         gamma=config.gamma,
         log_std_init=config.log_std_init,
         diversity_weight=run.weight,
+        diversity_through_std=config.diversity_through_std,
         seed=run.ppo_seed(),
     )
 

@@ -239,7 +239,7 @@ class SimulationRunner:
         handles: dict[str, list[int]] = {}
         actuator_handles: list[int] = []
         meter_handles: list[int] = []
-        ctx = {"step": -1, "error": None, "ready": False}
+        ctx = {"step": -1, "error": None, "ready": False, "live": False}
         step_delta = dt.timedelta(minutes=STEP_MINUTES)
         t0 = dt.datetime.combine(patched.first_day, dt.time())
         prev_info = {
@@ -281,11 +281,16 @@ class SimulationRunner:
             ctx["ready"] = True
 
         def active(st) -> bool:
+            """True from the first step of the weather run period on (sizing and warm-up days come first and
+            never return; once true it stays true, so the check costs nothing in the run period)."""
+            if ctx["live"]:
+                return True
             if not ctx["ready"]:
                 if not ex.api_data_fully_ready(st):
                     return False
                 resolve(st)
-            return not ex.warmup_flag(st) and ex.kind_of_sim(st) == KIND_RUN_PERIOD_WEATHER
+            ctx["live"] = not ex.warmup_flag(st) and ex.kind_of_sim(st) == KIND_RUN_PERIOD_WEATHER
+            return ctx["live"]
 
         def close_step(k: int) -> None:
             """Store the energies accumulated during step k and the fraction in effect."""
@@ -312,7 +317,8 @@ class SimulationRunner:
                 acc_meter[0] += get_meter(st, meter_handles[0])
                 if meter_handles[1] >= 0:
                     acc_meter[1] += get_meter(st, meter_handles[1])
-                rec["frac"][ctx["step"]] = [get_var(st, h) for h in handles["frac"]]
+                if ctx["step"] == n_steps - 1:  # earlier steps: read once, at the start of the next step
+                    rec["frac"][ctx["step"]] = [get_var(st, h) for h in handles["frac"]]
             except BaseException as exc:  # noqa: BLE001 - re-raised after the run
                 ctx["error"] = exc
                 api.runtime.stop_simulation(st)
@@ -327,6 +333,9 @@ class SimulationRunner:
                 if k >= n_steps:
                     return
                 if k > 0:
+                    # the fraction in effect during step k - 1: still the value of its last system timestep,
+                    # since this step's HVAC has not been simulated yet
+                    rec["frac"][k - 1] = [get_var(st, h) for h in handles["frac"]]
                     close_step(k - 1)
                     prev = k - 1
                     prev_info["reheat"] = rec["reheat"][prev] / J_PER_KWH

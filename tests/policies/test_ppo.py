@@ -108,6 +108,29 @@ def test_diversity_pushes_away_from_reference():
     assert g1 > 3 * g0 and g1 > 0.1, (g0, g1)
 
 
+@pytest.mark.parametrize("through_std", [False, True])
+def test_diversity_gradient_reaches_the_std_only_when_asked(through_std):
+    """By default D moves the action mean only: the log-std gets no gradient from it (otherwise the cheapest
+    way to raise the density ratio is to narrow the Gaussian, which changes no deterministic action)."""
+    ref = BatchedPPO(Z, dataclasses.replace(CFG, seed=5)).export_bank()
+    cfg = dataclasses.replace(CFG, seed=2, diversity_weight=1.0, diversity_through_std=through_std)
+    ppo = BatchedPPO(Z, cfg)
+    ppo.set_diversity_references([ref.subset([i]) for i in range(Z)])
+    x = torch.randn(Z, 32, generator=torch.Generator().manual_seed(0))
+    mean = torch.full((Z, 32), 0.3, requires_grad=True)  # the reference (fresh weights) has mean 0 at obs 0
+    log_std = ppo.params["log_std"]
+    obs = torch.zeros(Z, 32, 6)
+    ref_logp = ref.log_prob_pre_action(obs, x)
+    d = ppo.diversity_term(x, mean, log_std, ref_logp, torch.ones(Z, 32))
+    assert d.shape == (Z,) and torch.all(d >= 1.0)
+    d.sum().backward()
+    assert mean.grad.abs().sum() > 0
+    if through_std:
+        assert log_std.grad.abs().sum() > 0
+    else:
+        assert log_std.grad is None or torch.all(log_std.grad == 0)
+
+
 def test_alternation_and_shapes_are_checked():
     ppo = BatchedPPO(Z, PPOConfig(n_steps=8, batch_size=4, n_epochs=1))
     with pytest.raises(RuntimeError, match="without a preceding act"):
