@@ -77,6 +77,13 @@ def _run_table(manifest: pd.DataFrame) -> pd.DataFrame:
     return runs.sort_values(["diversity_weight", "variant", "seed"])
 
 
+def _grows(values: pd.Series) -> str:
+    """``"yes"`` if the values (ordered by w) increase at every step, else ``"no"`` and where they do not."""
+    v = values.to_numpy()
+    drops = [f"{values.index[i]:g} -> {values.index[i + 1]:g}" for i in range(len(v) - 1) if not v[i + 1] > v[i]]
+    return "yes" if not drops else "no (not between w = " + ", ".join(drops) + ")"
+
+
 def write_report(library_dir: str | Path = "policy_library", n_states: int = 200) -> Path:
     """Write ``REPORT.md`` and its PNG plots into ``library_dir``; returns the report path."""
     import matplotlib
@@ -122,6 +129,8 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
     # 2. spread of behaviour against w
     fig, ax = plt.subplots(figsize=(6, 4))
     by_w = spread.groupby("diversity_weight")[["spread", "distance_to_w0"]].mean()
+    policy_std = pd.Series(np.exp(library.bank.tensors["log_std"].numpy()), index=manifest.index)
+    by_w["policy_std"] = policy_std.groupby(manifest["diversity_weight"]).mean()
     ax.plot(range(len(by_w)), by_w["spread"], "o-", label="std of actions across policies")
     ax.plot(range(len(by_w)), by_w["distance_to_w0"], "s-", label="mean |a - a(w=0)|")
     ax.set_xticks(range(len(by_w)), [f"{w:g}" for w in by_w.index])
@@ -188,7 +197,16 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "",
         "![behaviour spread](behaviour_spread.png)",
         "",
+        "Per w, means over zones: `spread` = standard deviation across that zone's policies (variants x seeds) of "
+        "the deterministic action, averaged over the states; `distance_to_w0` = mean |a - a(w = 0)| to the w = 0 "
+        "policy of the same zone, variant and seed; `policy_std` = standard deviation of the pre-squash Gaussian "
+        "(the diversity term acts on the action mean only unless `--diversity-through-std` is given: otherwise "
+        "it narrows the Gaussian instead of changing what the policy does).",
+        "",
         markdown_table(by_w.reset_index(), ".4f"),
+        "",
+        f"- spread grows with w at every step: {_grows(by_w['spread'])}; distance to the w = 0 policy grows with w "
+        f"at every step (w > 0): {_grows(by_w['distance_to_w0'].iloc[1:])}",
         "",
     ]
     out = library_dir / "REPORT.md"

@@ -51,6 +51,16 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     # resuming trains nothing new and keeps the finished runs
     assert train_library(config, show_progress=False) == []
     assert len(PolicyLibrary.load(tmp_path / "lib")) == 30
+    # the report of that library: sections, tables and plots from the files in the folder
+    from bsel.policies.report import write_report
+
+    report = write_report(tmp_path / "lib", n_states=20).read_text()
+    for part in ("## Learning curves", "## Energy of the w = 0 policies", "## Spread of policy behaviour against w"):
+        assert part in report
+    assert "policy_std" in report and "spread grows with w at every step: " in report
+    assert "w = 0 runs using less HVAC electricity than the default: " in report
+    assert (tmp_path / "lib" / "learning_curves.png").stat().st_size > 1000
+    assert (tmp_path / "lib" / "behaviour_spread.png").stat().st_size > 1000
 
 
 def test_same_seed_gives_the_same_weights(tmp_path):
