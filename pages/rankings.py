@@ -9,7 +9,7 @@ import streamlit as st
 from bsel.app.charts import agreement_heatmap, score_strip
 from bsel.app.context import load_inputs
 from bsel.app.engine import method_agreement
-from bsel.app.loaders import store_ground_truth, store_ground_truth_settings
+from bsel.app.loaders import library_digests, store_ground_truth, store_ground_truth_settings
 from bsel.app.state import METHOD_LABELS, REWARD_LABELS, get_options, get_settings
 from bsel.app.ui import page_guard, show_error
 from bsel.app.views import current_rankings, policy_metadata
@@ -46,20 +46,32 @@ def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _ground_truth(rankings: pd.DataFrame, building: str, reward: str, top_k: int) -> None:
+def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, top_k: int) -> None:
     settings = get_settings()
     st.subheader("Against the ground truth")
+    digests = library_digests(library)  # only values simulated with exactly these weights are used
     try:
-        gts = store_ground_truth_settings(str(settings.store_path), building)
+        gts = store_ground_truth_settings(str(settings.store_path), building, digests)
+        if gts.empty or not (gts["reward"] == reward).any():
+            stored = store_ground_truth_settings(str(settings.store_path), building)
+        else:
+            stored = gts
     except Exception as exc:  # noqa: BLE001
         show_error(exc, "The results store could not be read")
         return
     gts = gts[gts["reward"] == reward] if len(gts) else gts
     if gts.empty:
-        st.info(
-            f"No ground truth for {building} with reward {REWARD_LABELS.get(reward, reward)} in the results store yet "
-            "(`bsel ground-truth ...` simulates it); Spearman and Regret@k appear here once it exists."
-        )
+        if len(stored) and (stored["reward"] == reward).any():
+            st.info(
+                f"The ground truth stored for {building} with reward {REWARD_LABELS.get(reward, reward)} was "
+                "simulated with other weights than this library's (the library was retrained, or is another one "
+                "with the same policy ids), so it is not used; `bsel ground-truth ...` simulates this library's."
+            )
+        else:
+            st.info(
+                f"No ground truth for {building} with reward {REWARD_LABELS.get(reward, reward)} in the results store "
+                "yet (`bsel ground-truth ...` simulates it); Spearman and Regret@k appear here once it exists."
+            )
         return
     labels = [
         f"{r.period_start}, {r.days} days, {r.protocol} ({r.n_policies} policies, {r.n_zones} zones)"
@@ -68,7 +80,7 @@ def _ground_truth(rankings: pd.DataFrame, building: str, reward: str, top_k: int
     i = st.selectbox("Ground-truth setting", range(len(labels)), format_func=lambda j: labels[j])
     row = gts.iloc[int(i)]
     truth = store_ground_truth(
-        str(settings.store_path), building, row["period_start"], int(row["days"]), row["protocol"], reward
+        str(settings.store_path), building, row["period_start"], int(row["days"]), row["protocol"], reward, digests
     )
     from bsel.experiments.metrics import ranking_metrics
 
@@ -142,7 +154,7 @@ def _render() -> None:
         )
     with st.expander("Diagnostics of all zones"):
         st.dataframe(diag, hide_index=True, width="stretch")
-    _ground_truth(rankings, inputs.building.spec().key, options.reward, options.top_k)
+    _ground_truth(rankings, inputs.library, inputs.building.spec().key, options.reward, options.top_k)
 
 
 with page_guard("Rankings"):

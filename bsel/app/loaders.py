@@ -24,6 +24,7 @@ __all__ = [
     "cached_library",
     "cached_logs",
     "cached_model",
+    "library_digests",
     "library_fingerprint",
     "load_library",
     "store_ground_truth_settings",
@@ -88,17 +89,38 @@ def store_runs(store_path: str, kind: str | None = None, building: str | None = 
     return _store(store_path).list_runs(kind=kind, building=building)
 
 
+def library_digests(library: PolicyLibrary) -> tuple[tuple[str, str], ...]:
+    """``(policy_id, content digest)`` of every policy of a library: what the ground-truth loaders filter by (a
+    plain, hashable cache key; the digests themselves are computed once per loaded library)."""
+    return tuple(zip(library.ids, library.policy_digests, strict=True))
+
+
+def _digest_map(digests: tuple[tuple[str, str], ...] | None) -> dict[str, str] | None:
+    return None if digests is None else dict(digests)
+
+
 @st.cache_data(ttl=10, show_spinner=False)
-def store_ground_truth_settings(store_path: str, building: str) -> pd.DataFrame:
-    """The ground-truth settings stored for a building (period, days, protocol, reward, sizes)."""
-    return _store(store_path).list_ground_truth(building)
+def store_ground_truth_settings(
+    store_path: str, building: str, digests: tuple[tuple[str, str], ...] | None = None
+) -> pd.DataFrame:
+    """The ground-truth settings stored for a building (period, days, protocol, reward, sizes). With ``digests``
+    (:func:`library_digests`) only values of those weights count, and settings without any are left out."""
+    return _store(store_path).list_ground_truth(building, _digest_map(digests))
 
 
 @st.cache_data(ttl=10, show_spinner=False)
 def store_ground_truth(
-    store_path: str, building: str, period_start: str, days: int, protocol: str, reward: str
+    store_path: str,
+    building: str,
+    period_start: str,
+    days: int,
+    protocol: str,
+    reward: str,
+    digests: tuple[tuple[str, str], ...],
 ) -> pd.DataFrame:
-    return _store(store_path).ground_truth(building, period_start, days, protocol, reward)
+    """The stored values of one setting for exactly the weights in ``digests`` (:func:`library_digests`):
+    ``policy_id, zone, value, run_id, policy_digest``."""
+    return _store(store_path).ground_truth(building, period_start, days, protocol, reward, dict(digests))
 
 
 @st.cache_data(ttl=3, show_spinner=False)

@@ -25,6 +25,7 @@ _LAZY = {
     "metrics_table": "ground_truth",
     "run_ground_truth": "ground_truth",
     "run_metrics": "ground_truth",
+    "stored_truth": "ground_truth",
     "summarize_metrics": "ground_truth",
     "SimTask": "sweeps",
     "SweepError": "sweeps",

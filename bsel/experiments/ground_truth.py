@@ -20,8 +20,13 @@ measures how far apart their rankings are (Spearman per zone).
 
 Runs go through :func:`bsel.experiments.sweeps.run_parallel` (Ray, one CPU per simulation); each is a stored
 run (kind ``'ground_truth'``, controller ``'policy:<id>'`` or ``'policy:<id>@<zone>'``) with its KPIs and zone
-results, and the values go to the store's ``ground_truth`` table with the run's id. Tasks whose (policy, zone)
-values are all in the store already are skipped, so an interrupted sweep resumes where it stopped.
+results, and the values go to the store's ``ground_truth`` table with the run's id and the policy's content
+digest (:attr:`bsel.policies.PolicyLibrary.policy_digests`). Tasks whose (policy, zone) values are all in the
+store already *for the same weights* are skipped, so an interrupted sweep resumes where it stopped and a retrained
+library (same ids, new weights) is simulated again.
+
+Readers of stored ground truth (:func:`metrics_table`, :func:`compare_protocols`, :func:`run_metrics`, the app)
+pass the digests of the library they measure, so values of other weights are never used.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ __all__ = [
     "pick_policies",
     "run_ground_truth",
     "run_metrics",
+    "stored_truth",
     "summarize_metrics",
     "zone_values",
 ]
@@ -122,8 +128,8 @@ class GroundTruthResult:
 
     Attributes
     ----------
-    values : ``policy_id, zone, value, run_id`` of the requested reward (from the store when there is one:
-        earlier values of the setting included).
+    values : ``policy_id, zone, value, run_id, policy_digest`` of the requested reward, one row per evaluated
+        (policy, zone) (from the store when there is one: earlier values of the same weights included).
     n_tasks, n_skipped, n_run, n_failed : tasks of the sweep, skipped as already stored, run, failed.
     wall_s : wall-clock seconds of the sweep.
     failures : ``(task key, error text)`` of failed tasks.
@@ -208,9 +214,10 @@ def ground_truth(
             wanted.append(by_lower[z.lower()])
     idx = pick_policies(library, policies, sample=sample, seed=seed)
     bank = library.bank
+    digests = dict(zip(bank.ids, library.policy_digests, strict=True))
     done: set[tuple[str, str]] = set()
     if store is not None:
-        done = store.has_ground_truth(building, start, int(days), protocol, reward)
+        done = store.has_ground_truth(building, start, int(days), protocol, reward, digests)
 
     tasks: list[SimTask] = []
     n_total = 0
@@ -232,7 +239,7 @@ def ground_truth(
                     policies=state,
                     policy_ids=ids,
                     controllable=controllable,
-                    meta={"policy_id": pid, "zones": list(scored)},
+                    meta={"policy_id": pid, "policy_digest": digests[pid], "zones": list(scored)},
                 )
             )
 
@@ -248,6 +255,7 @@ def ground_truth(
             "days": int(days),
             "protocol": protocol,
             "policy_id": task.meta["policy_id"],
+            "policy_digest": task.meta["policy_digest"],
             "zones": task.meta["zones"],
             "controllable": controllable,
             "library": str(getattr(library, "directory", "")),
@@ -273,6 +281,7 @@ def ground_truth(
                         "protocol": protocol,
                         "reward": rw,
                         "policy_id": task.meta["policy_id"],
+                        "policy_digest": task.meta["policy_digest"],
                         "zone": z,
                         "value": float(vals[z]),
                         "run_id": run_id,
@@ -298,14 +307,15 @@ def ground_truth(
         desc=f"ground truth {building} {protocol}",
         raise_errors=raise_errors,
     )
+    columns = ["policy_id", "zone", "value", "run_id", "policy_digest"]
     if store is not None:
-        values = store.ground_truth(building, start, int(days), protocol, reward)
+        values = store.ground_truth(building, start, int(days), protocol, reward, digests)
         keep = {bank.ids[int(p)] for p in idx}
         values = values[values["policy_id"].isin(keep) & values["zone"].isin(wanted)].reset_index(drop=True)
     elif collected:
-        values = pd.concat(collected, ignore_index=True)[["policy_id", "zone", "value", "run_id"]]
+        values = pd.concat(collected, ignore_index=True)[columns]
     else:
-        values = pd.DataFrame(columns=["policy_id", "zone", "value", "run_id"])
+        values = pd.DataFrame(columns=columns)
     return GroundTruthResult(
         values=values,
         n_tasks=n_total,
@@ -317,13 +327,19 @@ def ground_truth(
     )
 
 
-def compare_protocols(store, building: str, period_start: str, days: int, reward: str = "heating") -> pd.DataFrame:
+def compare_protocols(
+    store, building: str, period_start: str, days: int, reward: str = "heating", *, digests
+) -> pd.DataFrame:
     """How far the one-zone and all-zones rankings are apart: per zone, the Spearman correlation of the two
     protocols' values over the policies both have, and ``n_policies``. ``attrs["mean_spearman"]`` holds the
-    mean over zones."""
-    one = store.ground_truth(building, period_start, int(days), "one-zone", reward)
-    allz = store.ground_truth(building, period_start, int(days), "all-zones", reward)
-    joined = one.merge(allz, on=["policy_id", "zone"], suffixes=("_one", "_all"))
+    mean over zones.
+
+    ``digests`` is the library compared (a :class:`~bsel.policies.PolicyLibrary` or a mapping ``policy_id ->``
+    :attr:`~bsel.policies.PolicyLibrary.policy_digests`): only stored values of exactly those weights are used.
+    """
+    one = store.ground_truth(building, period_start, int(days), "one-zone", reward, digests)
+    allz = store.ground_truth(building, period_start, int(days), "all-zones", reward, digests)
+    joined = one.merge(allz, on=["policy_id", "policy_digest", "zone"], suffixes=("_one", "_all"))
     rows = []
     for zone, g in joined.groupby("zone", sort=True):
         rows.append(
@@ -355,6 +371,8 @@ def metrics_table(
     reward: str,
     scores_df: pd.DataFrame,
     ks: Sequence[int] = (1, 5),
+    *,
+    digests,
 ) -> pd.DataFrame:
     """Spearman and normalised Regret@k per (zone, method) of scores against the stored ground truth.
 
@@ -365,18 +383,38 @@ def metrics_table(
     scores_df : ``policy_id, zone, method, score`` (e.g. :func:`bsel.selection.rank_all` frames of several
         methods concatenated).
     ks : the k of the Regret@k columns.
+    digests : the library that was scored (a :class:`~bsel.policies.PolicyLibrary` or a mapping ``policy_id ->``
+        :attr:`~bsel.policies.PolicyLibrary.policy_digests`): only stored values of exactly those weights are
+        used.
 
     Returns
     -------
     DataFrame ``zone, method, spearman, regret@<k>..., n_policies`` (see
     :func:`bsel.experiments.metrics.ranking_metrics`).
+
+    Raises
+    ------
+    LookupError
+        If the store has no value of these weights in the setting (saying so when it has values of other weights
+        of the same policy ids: the library was retrained).
     """
-    truth = store.ground_truth(building, period_start, int(days), protocol, reward)
-    if truth.empty:
-        raise LookupError(
-            f"no ground truth for {building} {period_start} +{days} d ({protocol}, {reward}): run ground_truth first"
-        )
+    truth = stored_truth(store, building, period_start, days, protocol, reward, digests)
     return ranking_metrics(scores_df[["policy_id", "zone", "method", "score"]], truth, ks=ks)
+
+
+def stored_truth(store, building: str, period_start: str, days: int, protocol: str, reward: str, digests):
+    """The stored values of one setting for the weights in ``digests`` (see :func:`metrics_table`); a
+    :class:`LookupError` that tells "never simulated" from "simulated with other weights" when there are none."""
+    truth = store.ground_truth(building, period_start, int(days), protocol, reward, digests)
+    if truth.empty:
+        setting = f"{building} {period_start} +{days} d ({protocol}, {reward})"
+        if store.ground_truth(building, period_start, int(days), protocol, reward).empty:
+            raise LookupError(f"no ground truth for {setting}: run ground_truth first")
+        raise LookupError(
+            f"no ground truth for {setting} of these policies' weights: the stored values were simulated with "
+            "other weights under the same policy ids (the library was retrained?); run ground_truth again"
+        )
+    return truth
 
 
 def summarize_metrics(table: pd.DataFrame) -> pd.DataFrame:
@@ -457,10 +495,10 @@ def run_metrics(
     selection_options: dict[str, Any] | None = None,
     out: str | None = None,
 ) -> pd.DataFrame:
-    """Plain-argument entry point (``bsel metrics``): score the policies that have ground truth in the given
-    setting with each method on the logs (:func:`bsel.selection.rank_all`, reward ``reward``) and return
-    :func:`metrics_table` (also written as CSV to ``out``). ``attrs["summary"]`` holds
-    :func:`summarize_metrics`."""
+    """Plain-argument entry point (``bsel metrics``): score the policies of the library in ``library_dir`` that
+    have ground truth of their current weights in the given setting with each method on the logs
+    (:func:`bsel.selection.rank_all`, reward ``reward``) and return :func:`metrics_table` (also written as CSV to
+    ``out``). ``attrs["summary"]`` holds :func:`summarize_metrics`."""
     from bsel.buildings import get_building
     from bsel.logs import load_logs
     from bsel.ope import METHODS
@@ -471,16 +509,14 @@ def run_metrics(
     spec = get_building(building, weather)
     name = building_name(spec)
     store = ResultsStore(store_path)
-    truth = store.ground_truth(name, start, int(days), protocol, reward)
-    if truth.empty:
-        raise LookupError(f"no ground truth for {name} {start} +{days} d ({protocol}, {reward}): run ground_truth")
     library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
+    truth = stored_truth(store, name, start, days, protocol, reward, library)
     lib = library_subset(library, pick_policies(library, sorted(set(truth["policy_id"]))))
     table = load_logs(logs, zones=spec.load().zone_names)
     wanted = [z for z in table.zones if z in set(truth["zone"])]
     config = SelectionConfig.from_dict({**(selection_options or {}), "reward": reward})
     scores = pd.concat([rank_all(lib, table, m, config, zones=wanted) for m in (methods or METHODS)], ignore_index=True)
-    result = metrics_table(store, name, start, int(days), protocol, reward, scores, ks=ks)
+    result = metrics_table(store, name, start, int(days), protocol, reward, scores, ks=ks, digests=lib)
     result.attrs["summary"] = summarize_metrics(result)
     if out is not None:
         result.to_csv(out, index=False)

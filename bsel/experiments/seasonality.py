@@ -531,8 +531,10 @@ class _nullcontext:
 
 
 def _chain_hash(chain: Chain, lib) -> str:
+    """What a stored chain is reused by: its config and the library's (policy id, content digest) pairs, so that
+    a retrained library (same ids, new weights) never reuses the old weights' chains."""
     cfg = chain.config()
-    cfg["policies"] = sorted(lib.ids)
+    cfg["policies"] = sorted(zip(lib.ids, lib.policy_digests, strict=True))
     return hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

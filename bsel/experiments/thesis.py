@@ -482,6 +482,7 @@ def run_thesis_experiments(
                     "heating",
                     scores,
                     ks=(1, 5),
+                    digests=lib,
                 )
             else:
                 from bsel.experiments.metrics import ranking_metrics

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
+import hashlib
 import json
 import math
 import os
@@ -406,6 +408,31 @@ class PolicyLibrary:
     def policy(self, i: int) -> ZonePolicy:
         """Policy ``i`` as a :class:`ZonePolicy`."""
         return self.bank.policy(i)
+
+    @functools.cached_property
+    def policy_digests(self) -> tuple[str, ...]:
+        """Content digest of each policy, in manifest order (one per :attr:`ids` entry).
+
+        The first 16 hex digits of the SHA-256 of the policy's tensors in the bank: for every key of
+        :data:`~bsel.policies.bank.STACKED_KEYS` in that order, the key, the shape of the policy's slice and its
+        little-endian float32 bytes. Ids name a training run, digests its weights: a retrained library keeps its
+        ids and changes its digests, so what is stored per digest (ground truth in the results store) is never
+        taken for another version's weights. The same weights give the same digest in any library, subset or
+        reload. Computed once per object (tens of milliseconds for 480 policies); the tuple is never mutated.
+        """
+        n = len(self.bank)
+        arrays = []
+        for key in STACKED_KEYS:
+            t = self.bank.tensors[key].detach().to(torch.float32).contiguous().cpu().numpy()
+            arrays.append((key, np.ascontiguousarray(t, dtype="<f4").reshape(n, -1), tuple(t.shape[1:])))
+        digests = []
+        for i in range(n):
+            h = hashlib.sha256()
+            for key, flat, shape in arrays:
+                h.update(f"{key}{list(shape)}".encode())
+                h.update(flat[i].tobytes())
+            digests.append(h.hexdigest()[:16])
+        return tuple(digests)
 
     # -- visited states --------------------------------------------------------------------------------------
     def _run_states(self, run_id: str) -> np.ndarray:

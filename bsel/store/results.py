@@ -243,6 +243,38 @@ def _insert_select(table: str, source: str, columns: Mapping[str, str], present:
     return f"INSERT INTO {table} (run_id, {names}) SELECT CAST(? AS VARCHAR), {', '.join(exprs)} FROM {source}"
 
 
+def _digest_pairs(digests: Any) -> tuple[list[str], list[str]]:
+    """The (policy ids, digests) of a ``policy_id -> digest`` mapping or of a policy library (anything with
+    ``ids`` and ``policy_digests``, e.g. :class:`bsel.policies.PolicyLibrary`)."""
+    if hasattr(digests, "ids") and hasattr(digests, "policy_digests"):
+        ids, values = list(digests.ids), list(digests.policy_digests)
+        if len(ids) != len(values):
+            raise StoreError(f"the library has {len(ids)} policy ids but {len(values)} digests")
+    elif isinstance(digests, Mapping):
+        ids, values = list(digests.keys()), list(digests.values())
+    else:
+        raise StoreError(
+            "digests must be a mapping policy_id -> digest or a policy library, got " + type(digests).__name__
+        )
+    for pid, digest in zip(ids, values, strict=True):
+        if not isinstance(pid, str) or not pid or not isinstance(digest, str) or not digest.strip():
+            raise StoreError(f"digests must map policy ids to non-empty digest strings, got {pid!r}: {digest!r}")
+    return ids, values
+
+
+def _digest_join(digests: Any) -> tuple[str, list[Any]]:
+    """SQL joining ``ground_truth`` to the (policy_id, policy_digest) pairs of ``digests`` (none for ``None``),
+    and its parameters (they come before those of the ``WHERE`` clause). ``NULL`` digests never match."""
+    if digests is None:
+        return "", []
+    ids, values = _digest_pairs(digests)
+    sql = (
+        " JOIN (SELECT unnest(CAST(? AS VARCHAR[])) AS policy_id, unnest(CAST(? AS VARCHAR[])) AS policy_digest) "
+        "AS wanted USING (policy_id, policy_digest)"
+    )
+    return sql, [ids, values]
+
+
 # ----------------------------------------
 
 
@@ -687,9 +719,12 @@ class ResultsStore:
     def put_ground_truth(self, rows: pd.DataFrame) -> int:
         """Insert or replace ground-truth values; returns the number of rows written.
 
-        ``rows`` has the columns of :data:`bsel.store.schema.GROUND_TRUTH_COLUMNS` (``run_id`` optional): a
-        row whose key (building, period_start, days, protocol, reward, policy_id, zone) exists replaces its
-        ``value`` and ``run_id``. Duplicate keys within ``rows`` are an error.
+        ``rows`` has the columns of :data:`bsel.store.schema.GROUND_TRUTH_COLUMNS` (``run_id`` optional):
+        ``value`` is minus the zone's energy (kWh) over the period, ``policy_digest`` the content digest of the
+        weights that produced it (:attr:`bsel.policies.PolicyLibrary.policy_digests`). A row whose key
+        (building, period_start, days, protocol, reward, policy_id, policy_digest, zone) exists replaces its
+        ``value`` and ``run_id``; a value of the same policy id under another digest (other weights) is kept
+        beside it. Duplicate keys within ``rows`` are an error.
         """
         if not isinstance(rows, pd.DataFrame):
             raise StoreError(f"rows must be a pandas DataFrame, got {type(rows).__name__}")
@@ -702,6 +737,10 @@ class ResultsStore:
             return 0
         if rows[required].isna().any().any():
             raise StoreError("ground truth rows have missing values (only run_id may be missing)")
+        bad = rows["policy_digest"].map(lambda d: not isinstance(d, str) or not d.strip())
+        if bad.any():
+            example = rows.loc[bad, "policy_digest"].iloc[0]
+            raise StoreError(f"ground truth rows: policy_digest must be a non-empty string, got {example!r}")
         for key, _ in rows.groupby(["period_start", "days", "protocol", "reward"], sort=False):
             self._check_period(*key)
         dup = rows.duplicated(list(_schema.GROUND_TRUTH_KEY))
@@ -731,34 +770,72 @@ class ResultsStore:
 
         return self._transaction("store ground truth", work)
 
-    def ground_truth(self, building: str, period_start: str, days: int, protocol: str, reward: str) -> pd.DataFrame:
-        """The true values of one evaluation setting: ``policy_id, zone, value, run_id``, sorted by zone then
-        policy."""
+    def ground_truth(
+        self,
+        building: str,
+        period_start: str,
+        days: int,
+        protocol: str,
+        reward: str,
+        digests: Mapping[str, str] | Any | None = None,
+    ) -> pd.DataFrame:
+        """The true values of one evaluation setting: ``policy_id, zone, value, run_id, policy_digest``, sorted
+        by zone, policy and digest.
+
+        Parameters
+        ----------
+        building, period_start, days, protocol, reward : the setting.
+        digests : a mapping ``policy_id -> digest`` or a policy library (its ids and
+            :attr:`~bsel.policies.PolicyLibrary.policy_digests`): only the values of those policies with exactly
+            those weights are returned, at most one row per (policy, zone). ``None`` returns every stored value,
+            of every version of the weights (several rows per (policy, zone) are then possible, and values from
+            before schema version 2 have a ``NULL`` digest): for inspection, not for metrics.
+        """
         self._check_period(period_start, days, protocol, reward)
+        join, params = _digest_join(digests)
         sql = (
-            "SELECT policy_id, zone, value, run_id FROM ground_truth WHERE building = ? AND period_start = ? "
-            "AND days = ? AND protocol = ? AND reward = ? ORDER BY zone, policy_id"
+            f"SELECT policy_id, zone, value, run_id, policy_digest FROM ground_truth{join} WHERE building = ? "
+            "AND period_start = ? AND days = ? AND protocol = ? AND reward = ? "
+            "ORDER BY zone, policy_id, policy_digest NULLS FIRST"
         )
-        params = [building, period_start, int(days), protocol, reward]
+        params += [building, period_start, int(days), protocol, reward]
         return self._transaction("read ground truth", lambda con: con.execute(sql, params).fetchdf())
 
     def has_ground_truth(
-        self, building: str, period_start: str, days: int, protocol: str, reward: str
+        self,
+        building: str,
+        period_start: str,
+        days: int,
+        protocol: str,
+        reward: str,
+        digests: Mapping[str, str] | Any | None = None,
     ) -> set[tuple[str, str]]:
-        """The (policy_id, zone) pairs that already have a value in this setting: what a sweep can skip."""
-        frame = self.ground_truth(building, period_start, days, protocol, reward)
+        """The (policy_id, zone) pairs that already have a value in this setting: what a sweep can skip.
+
+        With ``digests`` (as in :meth:`ground_truth`) only values of those weights count, so a sweep of a
+        retrained library skips nothing that the old weights produced.
+        """
+        frame = self.ground_truth(building, period_start, days, protocol, reward, digests)
         return set(zip(frame["policy_id"], frame["zone"], strict=True))
 
-    def list_ground_truth(self, building: str | None = None) -> pd.DataFrame:
+    def list_ground_truth(
+        self, building: str | None = None, digests: Mapping[str, str] | Any | None = None
+    ) -> pd.DataFrame:
         """The stored ground-truth settings with their sizes: ``building, period_start, days, protocol,
-        reward, n_policies, n_zones, n_values``."""
+        reward, n_policies, n_zones, n_values``.
+
+        With ``digests`` (as in :meth:`ground_truth`) only the values of those weights are counted, and settings
+        without any are left out: what a library at hand can be measured against. Without, every value counts
+        (``n_values`` then includes other versions of a policy's weights).
+        """
+        join, params = _digest_join(digests)
         sql = (
             "SELECT building, period_start, days, protocol, reward, count(DISTINCT policy_id) AS n_policies, "
-            "count(DISTINCT zone) AS n_zones, count(*) AS n_values FROM ground_truth"
+            f"count(DISTINCT zone) AS n_zones, count(*) AS n_values FROM ground_truth{join}"
             + (" WHERE building = ?" if building is not None else "")
             + " GROUP BY ALL ORDER BY ALL"
         )
-        params = [] if building is None else [building]
+        params += [] if building is None else [building]
         return self._transaction("list ground truth", lambda con: con.execute(sql, params).fetchdf())
 
     # ---------------------------------------- selections

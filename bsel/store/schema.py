@@ -15,17 +15,28 @@ Conventions
   per run, and an ART index on them would cost memory and insert time for no query we make (reads filter on
   ``run_id``, which DuckDB's zone maps serve because a run's rows are inserted together).
 
+- ``ground_truth.policy_digest`` is the content digest of the policy's weights
+  (:attr:`bsel.policies.PolicyLibrary.policy_digests`). Policy ids name training runs and survive retraining,
+  so a value belongs to an (id, digest) pair: readers ask for the digests of the library at hand and never see
+  values of other weights. Values of several versions of one policy may be kept side by side. ``NULL`` means
+  unknown (values written before version 2) and matches no digest.
+
 Migrations
 ----------
 :data:`SCHEMA_VERSION` is the version this code writes. ``MIGRATIONS[v]`` is a list of statements that take a
 version-``v`` store to version ``v + 1``; when the store opens an older file it applies every step up to
-:data:`SCHEMA_VERSION` in one transaction, so a file is either fully migrated or untouched. There is nothing
-to migrate yet (version 1 is the first).
+:data:`SCHEMA_VERSION` in one transaction, so a file is either fully migrated or untouched. The statements are
+frozen text: a later version changes the tables with a new step, never by editing an old one.
+
+- 1 -> 2: ``ground_truth`` gains ``policy_digest`` and the digest joins its key. DuckDB cannot change a primary
+  key in place, so the table is rebuilt (copied, dropped, renamed); the copied values get ``NULL`` digests.
+  A key column that may be ``NULL`` cannot be in a primary key, so the key is a ``UNIQUE`` constraint (``NULL``
+  digests never conflict; the store writes none).
 """
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 RUN_STATUSES = ("running", "done", "failed")
 GT_PROTOCOLS = ("one-zone", "all-zones")
@@ -84,11 +95,13 @@ GROUND_TRUTH_COLUMNS = {
     "protocol": "VARCHAR",
     "reward": "VARCHAR",
     "policy_id": "VARCHAR",
+    "policy_digest": "VARCHAR",  # content digest of the policy's weights (PolicyLibrary.policy_digests)
     "zone": "VARCHAR",
     "value": "DOUBLE",
     "run_id": "VARCHAR",
 }
-GROUND_TRUTH_KEY = ("building", "period_start", "days", "protocol", "reward", "policy_id", "zone")
+#: The unique key of a ground-truth value.
+GROUND_TRUTH_KEY = ("building", "period_start", "days", "protocol", "reward", "policy_id", "policy_digest", "zone")
 
 _statuses = ", ".join(f"'{s}'" for s in RUN_STATUSES)
 _protocols = ", ".join(f"'{s}'" for s in GT_PROTOCOLS)
@@ -155,11 +168,12 @@ CREATE_STATEMENTS: tuple[str, ...] = (
         days         INTEGER NOT NULL CHECK (days > 0),
         protocol     VARCHAR NOT NULL CHECK (protocol IN ({_protocols})),
         reward       VARCHAR NOT NULL CHECK (reward IN ({_rewards})),
-        policy_id    VARCHAR NOT NULL,
-        zone         VARCHAR NOT NULL,
-        value        DOUBLE NOT NULL,    -- minus the zone's energy (kWh) over the period, per the reward
-        run_id       VARCHAR,            -- the run that produced it (no foreign key: runs may be deleted)
-        PRIMARY KEY ({", ".join(GROUND_TRUTH_KEY)})
+        policy_id     VARCHAR NOT NULL,
+        policy_digest VARCHAR,           -- digest of the policy's weights; NULL: unknown (before version 2)
+        zone          VARCHAR NOT NULL,
+        value         DOUBLE NOT NULL,   -- minus the zone's energy (kWh) over the period, per the reward
+        run_id        VARCHAR,           -- the run that produced it (no foreign key: runs may be deleted)
+        UNIQUE ({", ".join(GROUND_TRUTH_KEY)})
     )
     """,
     """
@@ -173,5 +187,30 @@ CREATE_STATEMENTS: tuple[str, ...] = (
     """,
 )
 
-#: ``MIGRATIONS[v]``: statements taking a version-``v`` store to version ``v + 1``.
-MIGRATIONS: dict[int, tuple[str, ...]] = {}
+#: ``MIGRATIONS[v]``: statements taking a version-``v`` store to version ``v + 1`` (frozen text, see above).
+MIGRATIONS: dict[int, tuple[str, ...]] = {
+    1: (
+        """
+        CREATE TABLE ground_truth_v2 (
+            building      VARCHAR NOT NULL,
+            period_start  VARCHAR NOT NULL CHECK (regexp_full_match(period_start, '[0-1][0-9]-[0-3][0-9]')),
+            days          INTEGER NOT NULL CHECK (days > 0),
+            protocol      VARCHAR NOT NULL CHECK (protocol IN ('one-zone', 'all-zones')),
+            reward        VARCHAR NOT NULL CHECK (reward IN ('heating', 'heating+cooling')),
+            policy_id     VARCHAR NOT NULL,
+            policy_digest VARCHAR,
+            zone          VARCHAR NOT NULL,
+            value         DOUBLE NOT NULL,
+            run_id        VARCHAR,
+            UNIQUE (building, period_start, days, protocol, reward, policy_id, policy_digest, zone)
+        )
+        """,
+        """
+        INSERT INTO ground_truth_v2
+        SELECT building, period_start, days, protocol, reward, policy_id, CAST(NULL AS VARCHAR), zone, value, run_id
+        FROM ground_truth
+        """,
+        "DROP TABLE ground_truth",
+        "ALTER TABLE ground_truth_v2 RENAME TO ground_truth",
+    ),
+}

@@ -103,31 +103,47 @@ def test_clusters_page(env):
 
 
 def test_rankings_against_ground_truth(env):
+    """Ground truth of other weights under the library's ids (a retrained library) is not used, only a notice;
+    the values of the loaded library's own weights give the metrics."""
+    from bsel.app.loaders import store_ground_truth, store_ground_truth_settings
     from bsel.policies import PolicyLibrary
     from bsel.store import ResultsStore
 
-    ids = PolicyLibrary.load(env / "library").ids
-    rows = [
-        {
-            "building": "B_Denver",
-            "period_start": "01-01",
-            "days": 14,
-            "protocol": "all-zones",
-            "reward": "heating",
-            "policy_id": pid,
-            "zone": zone,
-            "value": -float(i),
-        }
-        for zone in ZONES
-        for i, pid in enumerate(ids)
-    ]
-    ResultsStore(env / "results" / "bsel.duckdb").put_ground_truth(pd.DataFrame(rows))
-    from bsel.app.loaders import store_ground_truth_settings
+    library = PolicyLibrary.load(env / "library")
 
+    def rows(digests) -> pd.DataFrame:
+        return pd.DataFrame(
+            {
+                "building": "B_Denver",
+                "period_start": "01-01",
+                "days": 14,
+                "protocol": "all-zones",
+                "reward": "heating",
+                "policy_id": pid,
+                "policy_digest": digest,
+                "zone": zone,
+                "value": -float(i),
+            }
+            for zone in ZONES
+            for i, (pid, digest) in enumerate(zip(library.ids, digests, strict=True))
+        )
+
+    store = ResultsStore(env / "results" / "bsel.duckdb")
+    store.put_ground_truth(rows([f"old-weights-{i}" for i in range(len(library))]))
     store_ground_truth_settings.clear()  # store reads are cached for a few seconds
     at = _app()
     at.switch_page("pages/rankings.py").run()
+    _clean(at, "rankings with ground truth of other weights")
+    assert any("other weights" in i.value for i in at.info)
+    assert not [d for d in at.dataframe if "spearman" in d.value.columns]
+
+    store.put_ground_truth(rows(library.policy_digests))
+    store_ground_truth_settings.clear()
+    store_ground_truth.clear()
+    at = _app()
+    at.switch_page("pages/rankings.py").run()
     _clean(at, "rankings with ground truth")
+    assert not any("other weights" in i.value for i in at.info)
     means = [d.value for d in at.dataframe if "spearman" in d.value.columns]
     assert means and {"GK", "SNIP*", "IPW", "SNIPW", "GN*"} <= set(means[0]["method"])
     assert {"regret@1", "regret@5"} <= set(means[0].columns)

@@ -13,11 +13,14 @@ OBS_MEAN = np.array([0.0, 100.0, 12.0, 30.0, 21.0, 0.5])
 OBS_VAR = np.array([100.0, 1.0e4, 50.0, 200.0, 4.0, 0.25])
 
 
-def make_library(path, n: int = 4) -> PolicyLibrary:
-    """``n`` seeded random policies (seeds 0..n-1) saved as one run and loaded back."""
+def make_library(path, n: int = 4, seed_offset: int = 0) -> PolicyLibrary:
+    """``n`` seeded random policies (seeds ``seed_offset + 0..n-1``) saved as one run ``rand`` and loaded back.
+
+    The ids (``rand/0``...) do not depend on ``seed_offset``: another offset is the same library retrained.
+    """
     policies = []
     for i in range(n):
-        pol = ZonePolicy(generator=torch.Generator().manual_seed(i))
+        pol = ZonePolicy(generator=torch.Generator().manual_seed(seed_offset + i))
         pol.set_obs_stats(OBS_MEAN, OBS_VAR)
         policies.append(pol)
     rows = [

@@ -1,7 +1,9 @@
 """Ground truth of a tiny library through Ray (2 workers, real 1-day EnergyPlus runs), resumed, both protocols,
-and the metrics table."""
+the metrics table, and a retrained library (same ids, new weights) that never uses the old weights' values."""
 
 from __future__ import annotations
+
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -9,14 +11,17 @@ import pytest
 
 from bsel.buildings import get_building
 from bsel.experiments.ground_truth import (
+    PROTOCOLS,
     best_assignment,
     compare_protocols,
     ground_truth,
+    library_subset,
     metrics_table,
     pick_policies,
     summarize_metrics,
 )
 from bsel.store import ResultsStore
+from tests.experiments.conftest import make_library
 
 START, DAYS = "01-03", 1
 
@@ -39,6 +44,8 @@ def test_all_zones_sweep_on_ray_then_resume_does_nothing(gt_store, tiny_library)
     assert (first.n_tasks, first.n_run, first.n_skipped, first.n_failed) == (4, 4, 0, 0)
     assert len(first.values) == 4 * n_zones
     assert (first.values["value"] <= 0).all()
+    digest_of = dict(zip(tiny_library.ids, tiny_library.policy_digests, strict=True))
+    assert (first.values["policy_digest"] == first.values["policy_id"].map(digest_of)).all()
 
     runs = store.list_runs(kind="ground_truth")
     assert len(runs) == 4 and set(runs["status"]) == {"done"}
@@ -84,7 +91,7 @@ def test_one_zone_protocol_and_comparison(gt_store, tiny_library):
     assert set(res.values["zone"]) == set(zones) and len(res.values) == 6
     zr = store.zone_results(res.values["run_id"].iloc[0])
     assert zr["policy_id"].notna().sum() == 1  # one zone controlled, the rest default
-    cmp = compare_protocols(store, "B_Denver", START, DAYS, "heating")
+    cmp = compare_protocols(store, "B_Denver", START, DAYS, "heating", digests=tiny_library)
     assert list(cmp["zone"]) == sorted(zones) and (cmp["n_policies"] == 3).all()
     assert np.isfinite(cmp.attrs["mean_spearman"]) or cmp["spearman"].isna().all()
 
@@ -100,7 +107,7 @@ def test_metrics_table_and_best_assignment(gt_store, tiny_library):
             truth.assign(method="noise", score=rng.normal(size=len(truth))),
         ]
     )
-    table = metrics_table(store, "B_Denver", START, DAYS, "all-zones", "heating", scores)
+    table = metrics_table(store, "B_Denver", START, DAYS, "all-zones", "heating", scores, digests=tiny_library)
     oracle = table[table["method"] == "oracle"]
     assert (oracle["regret@1"] == 0).all()
     assert ((oracle["spearman"] == 1) | oracle["spearman"].isna()).all()
@@ -113,7 +120,7 @@ def test_metrics_table_and_best_assignment(gt_store, tiny_library):
         z = truth[truth["zone"] == zone]
         assert z.loc[z["value"].idxmax(), "policy_id"] == pid
     with pytest.raises(LookupError, match="no ground truth"):
-        metrics_table(store, "B_SF", START, DAYS, "all-zones", "heating", scores)
+        metrics_table(store, "B_SF", START, DAYS, "all-zones", "heating", scores, digests=tiny_library)
 
 
 def test_pick_policies(tiny_library):
@@ -122,3 +129,64 @@ def test_pick_policies(tiny_library):
     s = pick_policies(tiny_library, 2, sample=True, seed=3)
     assert len(s) == 2 and s.tolist() == pick_policies(tiny_library, 2, sample=True, seed=3).tolist()
     assert pick_policies(tiny_library, [tiny_library.ids[3], 1]).tolist() == [1, 3]
+
+
+def test_retrained_library_is_simulated_again(gt_store, tiny_library, tmp_path):
+    """A store holding the tiny library's values neither skips nor returns them for a retrained library (same
+    ids, new weights): its policy is simulated again, and both versions' values are kept apart."""
+    stored, first = gt_store
+    shutil.copy(stored.path, tmp_path / "bsel.duckdb")  # leave the module's store alone
+    store = ResultsStore(tmp_path / "bsel.duckdb")
+    retrained = make_library(tmp_path / "retrained", n=4, seed_offset=10)
+    assert retrained.ids == tiny_library.ids
+    spec = get_building("B_Denver")
+    kwargs = dict(policies=[retrained.ids[0]], zones=["Core_mid"], workers=2, store=store, progress=False)
+    res = ground_truth(spec, retrained, START, DAYS, "all-zones", "heating", **kwargs)
+    assert (res.n_tasks, res.n_skipped, res.n_run) == (1, 0, 1)
+    assert list(res.values["policy_digest"]) == [retrained.policy_digests[0]]
+    old = first.values.set_index(["policy_id", "zone"]).loc[(retrained.ids[0], "Core_mid")]
+    assert res.values["run_id"].iloc[0] != old["run_id"]
+    # the old weights' values are untouched; the new ones resume
+    again = store.ground_truth("B_Denver", START, DAYS, "all-zones", "heating", tiny_library)
+    pd.testing.assert_frame_equal(again, first.values)
+    assert (ground_truth(spec, retrained, START, DAYS, "all-zones", "heating", **kwargs).n_skipped) == 1
+
+
+def test_stored_truth_of_other_weights_is_never_used(tiny_library, tmp_path):
+    """No simulation: values stored for the tiny library's weights are invisible to a retrained library with the
+    same ids in the metrics table and the protocol comparison; a subset keeps its policies' digests."""
+    retrained = make_library(tmp_path / "retrained", n=4, seed_offset=10)
+    assert retrained.ids == tiny_library.ids
+    assert not set(retrained.policy_digests) & set(tiny_library.policy_digests)
+    sub = library_subset(tiny_library, [1, 3])
+    assert sub.policy_digests == (tiny_library.policy_digests[1], tiny_library.policy_digests[3])
+
+    store = ResultsStore(tmp_path / "bsel.duckdb")
+    zones = ("Core_mid", "Core_top")
+    rows = [
+        {
+            "building": "B_Denver",
+            "period_start": START,
+            "days": DAYS,
+            "protocol": protocol,
+            "reward": "heating",
+            "policy_id": pid,
+            "policy_digest": digest,
+            "zone": zone,
+            "value": -float(i + j),
+        }
+        for protocol in PROTOCOLS
+        for i, (pid, digest) in enumerate(zip(tiny_library.ids, tiny_library.policy_digests, strict=True))
+        for j, zone in enumerate(zones)
+    ]
+    store.put_ground_truth(pd.DataFrame(rows))
+    setting = ("B_Denver", START, DAYS, "all-zones", "heating")
+    truth = store.ground_truth(*setting, tiny_library)
+    scores = truth.assign(method="oracle", score=truth["value"])
+    assert (metrics_table(store, *setting, scores, digests=tiny_library)["regret@1"] == 0).all()
+    with pytest.raises(LookupError, match="simulated with other weights"):
+        metrics_table(store, *setting, scores, digests=retrained)
+    assert list(compare_protocols(store, *setting[:3], digests=tiny_library)["n_policies"]) == [4, 4]
+    assert list(compare_protocols(store, *setting[:3], digests=sub)["n_policies"]) == [2, 2]
+    assert compare_protocols(store, *setting[:3], digests=retrained).empty
+    assert store.has_ground_truth(*setting, retrained) == set()

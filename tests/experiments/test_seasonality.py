@@ -25,6 +25,21 @@ def test_budget_validation_and_reductions():
     assert set(BUDGETS) == {"tiny", "small", "medium", "full"}
 
 
+def test_stored_chains_are_not_reused_for_retrained_weights(tiny_library, tmp_path):
+    """A chain's stored result is found by a hash of its config and the library's (id, digest) pairs: the same
+    ids with new weights (a retrained library) hash differently."""
+    from bsel.experiments.seasonality import Chain, _chain_hash
+    from tests.experiments.conftest import make_library
+
+    retrained = make_library(tmp_path / "retrained", n=4, seed_offset=10)
+    assert retrained.ids == tiny_library.ids
+    spec = get_building("B_Denver")
+    chain = Chain("Default", "Default", False, None, "default", spec, tiny_library, (("01-02", 1),))
+    same = Chain("Default", "Default", False, None, "default", spec, make_library(tmp_path / "copy"), (("01-02", 1),))
+    assert _chain_hash(chain, tiny_library) == _chain_hash(same, same.library)
+    assert _chain_hash(chain, tiny_library) != _chain_hash(chain, retrained)
+
+
 def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
     budget = SeasonalityBudget(
         log_months=(1,),
@@ -54,7 +69,7 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
     default = res.summary.set_index(["approach", "oracle"]).loc[("Default", False)]
     assert default["change_vs_default"] == 0
     # Best GT deploys the per-zone best policy of the ground truth
-    gt = store.ground_truth("B_Denver", "01-02", 1, "all-zones", "heating")  # the first Monday
+    gt = store.ground_truth("B_Denver", "01-02", 1, "all-zones", "heating", tiny_library)  # the first Monday
     best = gt.loc[gt.groupby("zone")["value"].idxmax()].set_index("zone")["policy_id"].to_dict()
     chain = next(c for c in res.chains if c["key"] == "Best GT")
     assert chain["assignments"][0] == best

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 
 import numpy as np
 import pandas as pd
@@ -200,3 +201,36 @@ def test_bad_version_and_json(library):
     (path / "library.json").write_text("{not json")
     with pytest.raises(LibraryError, match="library.json"):
         PolicyLibrary.load(path)
+
+
+def test_policy_digests_address_the_weights(library, tmp_path_factory):
+    """Digests: 16 hex digits per policy, stable across loads and pickling, equal for equal weights whatever the
+    id or position, different when the weights of an id change (a retrained library)."""
+    path, pols = library
+    lib = PolicyLibrary.load(path)
+    digests = lib.policy_digests
+    assert isinstance(digests, tuple) and len(digests) == len(lib) == len(set(digests))
+    assert all(len(d) == 16 and int(d, 16) >= 0 for d in digests)
+    assert lib.policy_digests is digests  # computed once
+    assert PolicyLibrary.load(path).policy_digests == digests
+    assert pickle.loads(pickle.dumps(lib)).policy_digests == digests
+
+    other = tmp_path_factory.mktemp("same_weights")  # the same weights under other ids, in another order
+    save_run(other, "copy", pols[::-1], _rows(0.5, 9) + _rows(0.5, 9), _states(0, n=6))
+    assert PolicyLibrary.load(other).policy_digests == digests[::-1]
+
+    # retrained: run w1_s0 rewritten with new weights keeps its ids and changes its digests
+    save_run(path, "w1_s0", _policies(7), _rows(1.0, 0), _states(1))
+    retrained = PolicyLibrary.load(path)
+    assert retrained.ids == lib.ids
+    assert retrained.policy_digests[:3] == digests[:3] and not set(retrained.policy_digests[3:]) & set(digests)
+
+    # one float of one policy changes that policy's digest only
+    nudged = _policies(0)
+    with torch.no_grad():
+        nudged[1].obs_var[0] += 1e-3
+    save_run(path, "w0_s0", nudged, _rows(0.0, 0), _states(0))  # the rewritten run's rows move to the end
+    after = PolicyLibrary.load(path)
+    before = dict(zip(retrained.ids, retrained.policy_digests, strict=True))
+    changed = sorted(i for i, d in zip(after.ids, after.policy_digests, strict=True) if before[i] != d)
+    assert changed == ["w0_s0/1"]

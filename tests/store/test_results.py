@@ -96,8 +96,8 @@ def test_open_creates_folder_and_schema(tmp_path):
     path = tmp_path / "a" / "b" / "bsel.duckdb"
     store = ResultsStore(path)
     assert path.exists()
-    assert store.schema_version() == SCHEMA_VERSION == 1
-    assert ResultsStore(path).schema_version() == 1  # reopening is a no-op
+    assert store.schema_version() == SCHEMA_VERSION == 2
+    assert ResultsStore(path).schema_version() == 2  # reopening is a no-op
     assert pickle.loads(pickle.dumps(store)).path == path
 
 
@@ -330,7 +330,7 @@ def test_finish_run_rejects_invalid_input(store, kpis, zones, series, match):
     assert store.get_run(run_id)["status"] == "running" and store.zone_results(run_id).empty
 
 
-def _gt(values, policies=("p0", "p1"), zones=ZONES, reward="heating") -> pd.DataFrame:
+def _gt(values, policies=("p0", "p1"), zones=ZONES, reward="heating", digest="d1") -> pd.DataFrame:
     rows = [
         {
             "building": "office",
@@ -339,6 +339,7 @@ def _gt(values, policies=("p0", "p1"), zones=ZONES, reward="heating") -> pd.Data
             "protocol": "one-zone",
             "reward": reward,
             "policy_id": p,
+            "policy_digest": f"{digest}-{p}",
             "zone": z,
             "value": v,
             "run_id": f"run-{p}-{z}",
@@ -358,7 +359,7 @@ def test_ground_truth_upsert_and_resume(store):
     update = pd.concat([update, _gt([-5.0, -6.0], policies=("p2",)).drop(columns="run_id")])
     assert store.put_ground_truth(update) == 4
     truth = store.ground_truth(*setting)
-    assert len(truth) == 6 and list(truth.columns) == ["policy_id", "zone", "value", "run_id"]
+    assert len(truth) == 6 and list(truth.columns) == ["policy_id", "zone", "value", "run_id", "policy_digest"]
     value = truth.set_index(["policy_id", "zone"])["value"]
     assert value[("p0", ZONES[0])] == -1.0 and value[("p1", ZONES[0])] == -10.0
     assert value[("p1", ZONES[1])] == -20.0 and value[("p2", ZONES[1])] == -6.0
@@ -386,6 +387,10 @@ def test_ground_truth_upsert_and_resume(store):
         (lambda f: f.drop(columns="value"), r"missing columns \['value'\]"),
         (lambda f: f.assign(extra=1), r"unknown columns \['extra'\]"),
         (lambda f: f.assign(value=np.nan), "missing values"),
+        (lambda f: f.drop(columns="policy_digest"), r"missing columns \['policy_digest'\]"),
+        (lambda f: f.assign(policy_digest=None), "missing values"),
+        (lambda f: f.assign(policy_digest=" "), "policy_digest must be a non-empty string"),
+        (lambda f: f.assign(policy_digest=7), "policy_digest must be a non-empty string"),
     ],
 )
 def test_put_ground_truth_rejects_invalid_rows(store, change, match):
@@ -420,10 +425,170 @@ def test_selections_and_delete_run(store):
     assert store.list_runs().empty
 
 
+def test_ground_truth_is_keyed_by_the_weights_digest(store):
+    """A policy id retrained (same id, new weights, digest d2) never sees the values of its old weights (d1)."""
+    setting = ("office", "01-01", 31, "one-zone", "heating")
+    old = {"p0": "d1-p0", "p1": "d1-p1"}
+    new = {"p0": "d2-p0", "p1": "d2-p1"}
+    store.put_ground_truth(_gt([-1.0, -2.0, -3.0, -4.0]))
+    assert store.has_ground_truth(*setting, old) == {(p, z) for p in old for z in ZONES}
+    assert store.has_ground_truth(*setting, new) == set()  # what a sweep of the retrained library skips: nothing
+    assert store.ground_truth(*setting, new).empty
+    assert store.list_ground_truth(digests=new).empty
+    assert store.has_ground_truth(*setting, {"p0": "d1-p0"}) == {("p0", z) for z in ZONES}  # only the ids asked
+    assert store.ground_truth(*setting, {}).empty
+
+    store.put_ground_truth(_gt([-10.0, -20.0, -30.0, -40.0], digest="d2"))  # the retrained weights' values
+    both = store.ground_truth(*setting)  # no digests: every version, for inspection
+    assert len(both) == 8 and set(both["policy_digest"]) == set(old.values()) | set(new.values())
+    for digests, values in ((old, [-1.0, -2.0, -3.0, -4.0]), (new, [-10.0, -20.0, -30.0, -40.0])):
+        truth = store.ground_truth(*setting, digests)
+        assert not truth.duplicated(["policy_id", "zone"]).any()
+        assert sorted(truth["value"]) == sorted(values)
+        assert set(truth["policy_digest"]) == set(digests.values())
+    listing = store.list_ground_truth("office", new)
+    assert list(listing[["n_policies", "n_zones", "n_values"]].iloc[0]) == [2, 2, 4]
+    assert int(store.list_ground_truth("office")["n_values"].iloc[0]) == 8
+    # an upsert under d2 replaces d2's value only
+    store.put_ground_truth(_gt([-99.0, -20.0, -30.0, -40.0], digest="d2"))
+    assert store.ground_truth(*setting, old)["value"].min() == -4.0
+    assert store.ground_truth(*setting, new)["value"].min() == -99.0
+
+
+class _Library:
+    """What the store reads of a policy library: ``ids`` and ``policy_digests``."""
+
+    ids = ["p0", "p1"]
+    policy_digests = ("d1-p0", "d2-p1")
+
+
+def test_ground_truth_digests_of_a_library_and_invalid_digests(store):
+    setting = ("office", "01-01", 31, "one-zone", "heating")
+    store.put_ground_truth(pd.concat([_gt([-1.0, -2.0], policies=("p0",)), _gt([-3.0, -4.0], ("p1",), digest="d2")]))
+    truth = store.ground_truth(*setting, _Library())
+    assert set(zip(truth["policy_id"], truth["policy_digest"], strict=True)) == {("p0", "d1-p0"), ("p1", "d2-p1")}
+    for bad, match in (
+        (["d1"], "must be a mapping policy_id -> digest or a policy library"),
+        ({"p0": ""}, "non-empty digest strings"),
+        ({"p0": None}, "non-empty digest strings"),
+        ({0: "d1"}, "non-empty digest strings"),
+    ):
+        with pytest.raises(StoreError, match=match):
+            store.ground_truth(*setting, bad)
+        with pytest.raises(StoreError, match=match):
+            store.has_ground_truth(*setting, bad)
+        with pytest.raises(StoreError, match=match):
+            store.list_ground_truth(digests=bad)
+
+
+#: The ground_truth table of schema version 1, frozen (what a version-1 bsel created).
+_V1_GROUND_TRUTH = """
+    CREATE TABLE ground_truth (
+        building     VARCHAR NOT NULL,
+        period_start VARCHAR NOT NULL CHECK (regexp_full_match(period_start, '[0-1][0-9]-[0-3][0-9]')),
+        days         INTEGER NOT NULL CHECK (days > 0),
+        protocol     VARCHAR NOT NULL CHECK (protocol IN ('one-zone', 'all-zones')),
+        reward       VARCHAR NOT NULL CHECK (reward IN ('heating', 'heating+cooling')),
+        policy_id    VARCHAR NOT NULL,
+        zone         VARCHAR NOT NULL,
+        value        DOUBLE NOT NULL,
+        run_id       VARCHAR,
+        PRIMARY KEY (building, period_start, days, protocol, reward, policy_id, zone)
+    )
+"""
+
+
+def _make_v1_store(path: Path) -> str:
+    """A version-1 file with a run, a selection and two ground-truth values; returns the run's id. The other
+    tables are the same in versions 1 and 2, so they are made by the current code."""
+    store = ResultsStore(path)
+    run_id = store.start_run("ground_truth", "office", "policy:p0", {"days": 31})
+    store.finish_run(run_id, KPIS, make_zone_results(), make_timeseries(4))
+    store.save_selection("office", {"seed": 1}, {"Core_ZN": "p0"}, selection_id="sel-1")
+    with duckdb.connect(str(path)) as con:
+        con.execute("DROP TABLE ground_truth")
+        con.execute(_V1_GROUND_TRUTH)
+        con.execute(
+            "INSERT INTO ground_truth VALUES ('office', '01-01', 31, 'one-zone', 'heating', 'p0', ?, -1.5, ?), "
+            "('office', '01-01', 31, 'one-zone', 'heating', 'p0', ?, -2.5, NULL)",
+            [ZONES[0], run_id, ZONES[1]],
+        )
+        con.execute("UPDATE schema_version SET version = 1")  # a fresh store records only its own version
+    return run_id
+
+
+def _table_shape(path: Path) -> list[tuple]:
+    """Columns (name, type, nullable) and constraints of every table: what a migrated file must share with a
+    fresh one."""
+    with duckdb.connect(str(path)) as con:
+        columns = con.execute(
+            "SELECT table_name, column_index, column_name, data_type, is_nullable FROM duckdb_columns() "
+            "WHERE database_name = current_database() ORDER BY ALL"
+        ).fetchall()
+        constraints = con.execute(
+            "SELECT table_name, constraint_type, constraint_column_names, expression FROM duckdb_constraints() "
+            "WHERE database_name = current_database() ORDER BY ALL"
+        ).fetchall()
+    return columns + constraints
+
+
+def test_version_1_store_is_migrated_keeping_its_data(tmp_path):
+    path = tmp_path / "v1.duckdb"
+    run_id = _make_v1_store(path)
+    with duckdb.connect(str(path)) as con:
+        assert con.execute("SELECT max(version) FROM schema_version").fetchone()[0] == 1
+
+    store = ResultsStore(path)  # migrates 1 -> 2
+    assert store.schema_version() == 2
+    assert _table_shape(path) == _table_shape(ResultsStore(tmp_path / "fresh.duckdb").path)
+    run = store.get_run(run_id)
+    assert run["status"] == "done" and run["kpis"]["total_kwh"] == KPIS["total_kwh"]
+    assert len(store.zone_results(run_id)) == 2 and len(store.timeseries(run_id)) == 8
+    assert store.get_selection("sel-1")["result"] == {"Core_ZN": "p0"}
+    setting = ("office", "01-01", 31, "one-zone", "heating")
+    legacy = store.ground_truth(*setting)  # kept, with an unknown digest ...
+    assert sorted(legacy["value"]) == [-2.5, -1.5] and legacy["policy_digest"].isna().all()
+    assert list(legacy["run_id"].isna()) == [False, True]
+    assert store.has_ground_truth(*setting, {"p0": "d1"}) == set()  # ... that no digest matches
+    assert store.list_ground_truth(digests={"p0": "d1"}).empty
+    assert int(store.list_ground_truth()["n_values"].iloc[0]) == 2
+
+    # new values of p0 sit beside the legacy ones; delete_run still removes the values a run produced
+    store.put_ground_truth(_gt([-7.0, -8.0], policies=("p0",)))
+    assert sorted(store.ground_truth(*setting, {"p0": "d1-p0"})["value"]) == [-8.0, -7.0]
+    assert len(store.ground_truth(*setting)) == 4
+    store.delete_run(run_id)
+    assert len(store.ground_truth(*setting)) == 3
+    assert ResultsStore(path).schema_version() == 2  # reopening is a no-op
+
+
+def test_failed_migration_leaves_a_version_1_file_untouched(tmp_path, monkeypatch):
+    path = tmp_path / "v1.duckdb"
+    _make_v1_store(path)
+    broken = (*store_schema.MIGRATIONS[1], "SELECT no_such_column FROM ground_truth")
+    monkeypatch.setitem(store_schema.MIGRATIONS, 1, broken)
+    with pytest.raises(StoreError, match="no_such_column"):
+        ResultsStore(path)
+    with duckdb.connect(str(path)) as con:
+        assert con.execute("SELECT max(version) FROM schema_version").fetchone()[0] == 1
+        columns = [
+            r[0]
+            for r in con.execute(
+                "SELECT column_name FROM duckdb_columns() WHERE table_name = 'ground_truth'"
+            ).fetchall()
+        ]
+        assert "policy_digest" not in columns
+        assert con.execute("SELECT count(*) FROM ground_truth").fetchone()[0] == 2
+        tables = {r[0] for r in con.execute("SELECT table_name FROM duckdb_tables()").fetchall()}
+        assert "ground_truth_v2" not in tables
+    monkeypatch.undo()
+    assert ResultsStore(path).schema_version() == 2
+
+
 def test_newer_schema_version_is_refused(store):
     with duckdb.connect(str(store.path)) as con:
         con.execute("INSERT INTO schema_version VALUES (99, now())")
-    with pytest.raises(StoreError, match="schema version 99, newer than this bsel's 1"):
+    with pytest.raises(StoreError, match="schema version 99, newer than this bsel's 2"):
         ResultsStore(store.path)
 
 
@@ -439,17 +604,20 @@ def test_unknown_files_are_refused(tmp_path):
 
 
 def test_older_schema_is_migrated(store, monkeypatch):
+    """The migration machinery with a made-up next version (3): missing steps are refused, the file untouched."""
     run_id = store.start_run("validation", "office", "default", {})
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 3)
-    monkeypatch.setattr(store_schema, "MIGRATIONS", {1: ("ALTER TABLE runs ADD COLUMN note VARCHAR",)})
-    with pytest.raises(StoreError, match="no migration from schema version 2 to 3"):
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 4)
+    monkeypatch.setattr(
+        store_schema, "MIGRATIONS", {**store_schema.MIGRATIONS, 2: ("ALTER TABLE runs ADD COLUMN note VARCHAR",)}
+    )
+    with pytest.raises(StoreError, match="no migration from schema version 3 to 4"):
         ResultsStore(store.path)
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 1)
-    assert ResultsStore(store.path).schema_version() == 1  # the failed migration left the file untouched
-
     monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 2)
+    assert ResultsStore(store.path).schema_version() == 2  # the failed migration left the file untouched
+
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 3)
     migrated = ResultsStore(store.path)
-    assert migrated.schema_version() == 2
+    assert migrated.schema_version() == 3
     assert migrated.get_run(run_id)["status"] == "running"
     with duckdb.connect(str(store.path)) as con:
         assert con.execute("SELECT note FROM runs").fetchall() == [(None,)]
