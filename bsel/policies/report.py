@@ -143,6 +143,8 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
     plt.close(fig)
 
     flatten = pd.DataFrame(flatten_rows)
+    if len(flatten):
+        flatten["flattened"] = flatten["gain_late"].abs() < 0.5 * flatten["gain_early"].abs()
     w0 = runs[runs["diversity_weight"] == 0]
     lines = [
         "# Policy library report",
@@ -166,7 +168,24 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             "",
             f"- runs: {len(flatten)}; mean early gain {flatten['gain_early'].mean():.1f} kWh, mean late gain "
             f"{flatten['gain_late'].mean():.1f} kWh; runs whose late gain is below half the early gain: "
-            f"{int((flatten['gain_late'].abs() < 0.5 * flatten['gain_early'].abs()).sum())} of {len(flatten)}",
+            f"{int(flatten['flattened'].sum())} of {len(flatten)}",
+            "",
+            "Per diversity weight (for w > 0 the episode return is not the whole objective: the diversity term first "
+            "pushes the policy away from the w = 0 one, which costs return, and PPO then recovers part of it):",
+            "",
+            markdown_table(
+                flatten.groupby("w")
+                .agg(
+                    runs=("run_id", "size"),
+                    first_fifth_return=("first", "mean"),
+                    last_fifth_return=("last", "mean"),
+                    gain_early=("gain_early", "mean"),
+                    gain_late=("gain_late", "mean"),
+                    flattened=("flattened", "sum"),
+                )
+                .reset_index(),
+                ".1f",
+            ),
             "",
         ]
     lines += [
