@@ -7,7 +7,8 @@ Building A, January, all 15 zones in one simulation, in the same process:
   of all zones every ``n_steps``);
 - ``same_actions``: the episode's own actions replayed by a controller that costs nothing. It separates what the
   simulation itself costs under control (EnergyPlus sub-steps the HVAC more often when the minimum flow changes
-  every step) from what PPO costs (``agent_s``: time inside act/observe, updates included).
+  every step: ``hvac_timesteps_training`` against ``hvac_timesteps_default`` under the default controller) from
+  what PPO costs (``agent_s``: time inside act/observe, updates included).
 
 Prints the figures, then one JSON line ``{"ratio": R, ...}``.
 """
@@ -48,7 +49,8 @@ def main(repeats: int = 2) -> dict:
     runner = build_runner(get_building(config.building), PatchOptions(start=config.start, days=config.days))
     agent = BatchedPPO(len(runner.zones), _ppo_config(config, RunSpec("base", 0.0, 0)), zone_names=runner.zones)
     controller = TrainingController(agent)
-    bare, episode, same, agent_s = [], [], [], []
+    default_steps = runner.run(None).hvac_timesteps
+    bare, episode, same, agent_s, hvac_steps = [], [], [], [], []
     for i in range(repeats):
         bare.append(bare_run(runner))
         timed = _TimedController(controller)
@@ -57,6 +59,7 @@ def main(repeats: int = 2) -> dict:
         controller.finish(result.records, runner.zones)
         episode.append(time.perf_counter() - t0)
         agent_s.append(timed.seconds)
+        hvac_steps.append(result.hvac_timesteps)
         actions = result.records["commanded_action"].to_numpy().reshape(-1, len(runner.zones))
         t0 = time.perf_counter()
         runner.run(lambda states, info, actions=actions: actions[info.step])
@@ -75,6 +78,8 @@ def main(repeats: int = 2) -> dict:
         "same_actions_s": round(s, 3),
         "same_actions_ratio": round(s / b, 3),
         "ratio_vs_same_actions": round(e / s, 3),
+        "hvac_timesteps_default": default_steps,
+        "hvac_timesteps_training": int(statistics.median(hvac_steps)),
         "repeats": repeats,
         "zones": len(runner.zones),
         "steps": runner.patched.n_steps,

@@ -126,8 +126,11 @@ def library_train(
     diversity_through_std: bool = typer.Option(
         False, help="let the diversity term also narrow/widen the Gaussian (default: it moves the mean only)"
     ),
+    extend: bool = typer.Option(
+        False, help="train runs already in the library with fewer episodes on, from their saved policies"
+    ),
 ) -> None:
-    """Train the diverse library (resumes: runs already in the manifest are skipped)."""
+    """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend)."""
     import os
 
     from bsel.policies.train import TrainConfig, train_library
@@ -144,6 +147,7 @@ def library_train(
             workers=workers or max(1, os.cpu_count() or 1),
             library_dir=str(library_dir),
             diversity_through_std=diversity_through_std,
+            extend=extend,
         )
     except ValueError as exc:
         _fail(str(exc))

@@ -489,6 +489,37 @@ class BatchedPPO:
         for g in grads:
             g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
 
+    # -- continuing a trained run -------------------------------------------------------------------------
+    @torch.no_grad()
+    def load_policies(self, bank: PolicyBank, steps_seen: int, visited_states: np.ndarray | None = None) -> None:
+        """Start from already trained policies (one per zone, in zone order) to train them on.
+
+        Copies the weights and log-std, takes the observation statistics as if ``steps_seen`` observations had
+        produced them, and refills the visited-state sample (``[Z, K, 6]``) so that the reservoir stays a uniform
+        sample over all ``steps_seen`` + new steps. The optimizer starts afresh (Adam's moments are not stored
+        with a policy), so a continued run is not bit-identical to one run of the total length.
+        """
+        if len(bank) != self.n_zones:
+            raise ValueError(f"{len(bank)} policies for {self.n_zones} zones")
+        if steps_seen < 1:
+            raise ValueError("steps_seen must be >= 1")
+        for key, param in self.params.items():
+            src = bank.tensors[key]
+            if src.shape != param.shape:
+                raise ValueError(f"policy tensor {key} has shape {tuple(src.shape)}, expected {tuple(param.shape)}")
+            param.copy_(src)
+        self.obs_rms.mean = bank.tensors["obs_mean"].double().numpy().copy()
+        self.obs_rms.var = bank.tensors["obs_var"].double().numpy().copy()
+        self.obs_rms.count = float(steps_seen)
+        if visited_states is not None and self._reservoir.shape[1] > 0:
+            states = np.asarray(visited_states, np.float32)
+            k = min(states.shape[1], self._reservoir.shape[1])
+            if states.shape[0] != self.n_zones or states.shape[2] != STATE_DIM:
+                raise ValueError(f"visited_states must be [{self.n_zones}, K, {STATE_DIM}], got {states.shape}")
+            self._reservoir[:, :k] = states[:, :k]
+            self._n_seen = max(int(steps_seen), k) if k == self._reservoir.shape[1] else k
+        self._refresh_inference()
+
     # -- export ------------------------------------------------------------------------------------------
     def export_bank(self) -> PolicyBank:
         """The current policies as a :class:`PolicyBank` (ids = zone names), statistics frozen."""

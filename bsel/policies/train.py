@@ -49,6 +49,8 @@ class TrainConfig:
     workers : parallel runs (one EnergyPlus simulation per core).
     library_dir : where the library is written.
     learning_rate, n_steps, batch_size, n_epochs, gamma, log_std_init : PPO hyperparameters.
+    extend : runs already in the library with fewer than ``episodes`` episodes are trained on from their saved
+        policies up to ``episodes`` (without it they count as finished and are skipped).
     diversity_through_std : let the diversity term act on the log-std too (see
         :attr:`bsel.policies.ppo.PPOConfig.diversity_through_std`; off by default).
     init_action : the actor's output bias is initialised so that the initial mean action is this fraction (the
@@ -72,6 +74,7 @@ class TrainConfig:
     log_std_init: float = -0.5
     init_action: float = 0.3
     diversity_through_std: bool = False
+    extend: bool = False
 
     def __post_init__(self):
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -108,7 +111,8 @@ def plan_runs(config: TrainConfig) -> list[RunSpec]:
     return sorted(runs, key=lambda r: r.weight > 0)
 
 
-def _ppo_config(config: TrainConfig, run: RunSpec) -> PPOConfig:
+def _ppo_config(config: TrainConfig, run: RunSpec, start_episode: int = 0) -> PPOConfig:
+    """PPO settings of a run; a continued run (``start_episode > 0``) gets its own deterministic seed."""
     return PPOConfig(
         learning_rate=config.learning_rate,
         n_steps=config.n_steps,
@@ -118,7 +122,7 @@ def _ppo_config(config: TrainConfig, run: RunSpec) -> PPOConfig:
         log_std_init=config.log_std_init,
         diversity_weight=run.weight,
         diversity_through_std=config.diversity_through_std,
-        seed=run.ppo_seed(),
+        seed=run.ppo_seed() + 1_000_003 * start_episode,
     )
 
 
@@ -153,10 +157,15 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     options = PatchOptions(start=config.start, days=config.days, **VARIANTS[run.variant])
     runner = build_runner(spec, options)
     zones = runner.zones
-    agent = BatchedPPO(len(zones), _ppo_config(config, run), zone_names=zones)
-    with torch.no_grad():
-        agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
-    agent._refresh_inference()
+    prior = _prior_run(config, run, zones)
+    start_episode = prior["episodes"] if prior else 0
+    agent = BatchedPPO(len(zones), _ppo_config(config, run, start_episode), zone_names=zones)
+    if prior:
+        agent.load_policies(prior["bank"], prior["episodes"] * runner.patched.n_steps, prior["states"])
+    else:
+        with torch.no_grad():
+            agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
+        agent._refresh_inference()
     if run.weight > 0:
         library = PolicyLibrary.load(config.library_dir)
         ref_idx = library.filter(run_id=run.reference_id)
@@ -166,10 +175,10 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
         by_zone = dict(zip(manifest["zone"], ref_idx, strict=True))
         agent.set_diversity_references([library.bank.subset([by_zone[z]]) for z in zones])
     controller = TrainingController(agent)
-    curve_rows = []
+    curve_rows = prior["curve"] if prior else []
     log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed below
     try:
-        for episode in range(1, config.episodes + 1):
+        for episode in range(start_episode + 1, config.episodes + 1):
             t0 = time.perf_counter()
             result = runner.run(controller)
             controller.finish(result.records, zones)
@@ -216,6 +225,9 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
         for i, zone in enumerate(zones)
     ]
     library_dir = Path(config.library_dir)
+    run_config = {"train": dataclasses.asdict(config), "ppo": agent.config_dict(), "run": dataclasses.asdict(run)}
+    if prior:
+        run_config["continued_from"] = prior["info"]
     save_run(
         library_dir,
         run.run_id,
@@ -224,12 +236,12 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
         agent.visited_states(),
         command=command_line(),
         git_commit=code_version(),
-        config={"train": dataclasses.asdict(config), "ppo": agent.config_dict(), "run": dataclasses.asdict(run)},
+        config=run_config,
     )
     curves_dir = library_dir / "curves"
     curves_dir.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(curve_rows).to_csv(curves_dir / f"{run.run_id}.csv", index=False)
-    history = [{k: v for k, v in h.items()} for h in agent.history]
+    history = (prior["updates"] if prior else []) + [dict(h) for h in agent.history]
     (curves_dir / f"{run.run_id}.updates.json").write_text(json.dumps(history, default=float))
     return {
         "run_id": run.run_id,
@@ -239,15 +251,51 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     }
 
 
+def _prior_run(config: TrainConfig, run: RunSpec, zones: Sequence[str]) -> dict | None:
+    """What a continued run starts from (``config.extend`` and the run in the library), else None.
+
+    Returns ``episodes`` trained so far, the run's policies in zone order (``bank``), their visited states
+    ``[Z, K, 6]``, the learning-curve rows and update records so far and the run's ``library.json`` entry.
+    """
+    if not config.extend or run.run_id not in finished_runs(config.library_dir):
+        return None
+    library = PolicyLibrary.load(config.library_dir)
+    idx = library.filter(run_id=run.run_id)
+    manifest = library.manifest.iloc[idx]
+    episodes = int(manifest["episodes"].max())
+    if episodes >= config.episodes:
+        raise ValueError(f"run {run.run_id} already has {episodes} episodes; extend asks for {config.episodes}")
+    by_zone = dict(zip(manifest["zone"], idx, strict=True))
+    missing = [z for z in zones if z not in by_zone]
+    if missing:
+        raise ValueError(f"run {run.run_id} in {config.library_dir} has no policy for zones {missing}")
+    order = [int(by_zone[z]) for z in zones]
+    curves = Path(config.library_dir) / "curves"
+    curve_file, updates_file = curves / f"{run.run_id}.csv", curves / f"{run.run_id}.updates.json"
+    curve = pd.read_csv(curve_file).to_dict("records") if curve_file.exists() else []
+    updates = json.loads(updates_file.read_text()) if updates_file.exists() else []
+    return {
+        "episodes": episodes,
+        "bank": library.bank.subset(order),
+        "states": library.visited_states(order),
+        "curve": [r for r in curve if int(r["episode"]) <= episodes],
+        "updates": updates,
+        "info": {k: v for k, v in library.info.get("runs", {}).get(run.run_id, {}).items() if k != "config"}
+        | {"episodes": episodes},
+    }
+
+
 def _train_run_star(args):
     return train_run(*args)
 
 
-def finished_runs(library_dir: str | Path) -> set[str]:
+def finished_runs(library_dir: str | Path) -> dict[str, int]:
+    """Runs in the library's manifest and the episodes each was trained for."""
     manifest = Path(library_dir) / "manifest.csv"
     if not manifest.exists():
-        return set()
-    return set(pd.read_csv(manifest, usecols=["run_id"])["run_id"].astype(str))
+        return {}
+    frame = pd.read_csv(manifest, usecols=["run_id", "episodes"])
+    return {str(k): int(v) for k, v in frame.groupby("run_id")["episodes"].max().items()}
 
 
 def train_library(config: TrainConfig, *, log_path: str | None = None, show_progress: bool = True) -> list[dict]:
@@ -256,7 +304,7 @@ def train_library(config: TrainConfig, *, log_path: str | None = None, show_prog
 
     runs = plan_runs(config)
     done = finished_runs(config.library_dir)
-    todo = [r for r in runs if r.run_id not in done]
+    todo = [r for r in runs if r.run_id not in done or (config.extend and done[r.run_id] < config.episodes)]
     summaries: list[dict] = []
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc="library runs", disable=not show_progress)
     ctx = mp.get_context("spawn")

@@ -117,6 +117,8 @@ class SimulationResult:
     meters : run totals of EnergyPlus meters, kWh (``Electricity:HVAC``, ``NaturalGas:HVAC``).
     wall_s : wall-clock seconds of the simulation.
     warnings : number of warnings EnergyPlus reported.
+    hvac_timesteps : HVAC system timesteps EnergyPlus took in the run period (at least one per 15-minute step;
+        more when it shortens the system timestep, which it does more often when the actions vary).
     """
 
     records: pd.DataFrame
@@ -127,6 +129,7 @@ class SimulationResult:
     warnings: int = 0
     out_dir: Path | None = None
     extra: dict = field(default_factory=dict)
+    hvac_timesteps: int = 0
 
 
 def read_err_lines(err_path: Path) -> tuple[list[str], int]:
@@ -239,7 +242,7 @@ class SimulationRunner:
         handles: dict[str, list[int]] = {}
         actuator_handles: list[int] = []
         meter_handles: list[int] = []
-        ctx = {"step": -1, "error": None, "ready": False, "live": False}
+        ctx = {"step": -1, "error": None, "ready": False, "live": False, "hvac_steps": 0}
         step_delta = dt.timedelta(minutes=STEP_MINUTES)
         t0 = dt.datetime.combine(patched.first_day, dt.time())
         prev_info = {
@@ -309,6 +312,7 @@ class SimulationRunner:
             try:
                 if not active(st) or ctx["step"] < 0:
                     return
+                ctx["hvac_steps"] += 1
                 np.add(acc_reheat, [get_var(st, h) for h in handles["reheat"]], out=acc_reheat)
                 for i, h in enumerate(handles["cooling"]):
                     acc_cool[self._cooling_loop[i]] += get_var(st, h)
@@ -444,6 +448,7 @@ class SimulationRunner:
             wall_s=wall,
             warnings=warnings,
             out_dir=out_dir if self.keep_output else None,
+            hvac_timesteps=ctx["hvac_steps"],
         )
 
     def _records(self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool) -> pd.DataFrame:

@@ -131,6 +131,21 @@ def test_diversity_gradient_reaches_the_std_only_when_asked(through_std):
         assert log_std.grad is None or torch.all(log_std.grad == 0)
 
 
+def test_load_policies_continues_from_exported_ones():
+    trained = _run(PPOConfig(n_steps=64, batch_size=32, n_epochs=1, seed=1), 200)
+    bank = trained.export_bank()
+    fresh = BatchedPPO(Z, PPOConfig(n_steps=64, batch_size=32, n_epochs=1, seed=9))
+    fresh.load_policies(bank, steps_seen=200, visited_states=trained.visited_states())
+    _, obs = _test_states(8)
+    for o in obs:
+        np.testing.assert_allclose(fresh.predict(o), trained.predict(o), atol=1e-6)
+    np.testing.assert_allclose(fresh.obs_rms.mean, trained.obs_rms.mean, rtol=1e-6)
+    assert fresh.obs_rms.count == 200
+    np.testing.assert_array_equal(fresh.visited_states(), trained.visited_states())
+    with pytest.raises(ValueError, match="policies for 3 zones"):
+        fresh.load_policies(bank.subset([0]), steps_seen=10)
+
+
 def test_alternation_and_shapes_are_checked():
     ppo = BatchedPPO(Z, PPOConfig(n_steps=8, batch_size=4, n_epochs=1))
     with pytest.raises(RuntimeError, match="without a preceding act"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pandas as pd
 import pytest
 from safetensors.numpy import load_file
 
@@ -73,6 +74,36 @@ def test_same_seed_gives_the_same_weights(tmp_path):
     assert weights[0].keys() == weights[1].keys()
     for key in weights[0]:
         np.testing.assert_array_equal(weights[0][key], weights[1][key], err_msg=key)
+
+
+def test_extend_trains_a_finished_run_on_from_its_saved_policies(tmp_path):
+    lib = tmp_path / "lib"
+    config = TrainConfig(library_dir=str(lib), **TINY)
+    train_library(config, show_progress=False)
+    before = PolicyLibrary.load(lib)
+    w1_before = load_file(str(lib / "weights" / "base_w1_s0.safetensors"))
+    w0_before = load_file(str(lib / "weights" / "base_w0_s0.safetensors"))
+    # without --extend more episodes change nothing; with it only the asked-for weight is trained on
+    longer = dataclasses.replace(config, episodes=3)
+    assert train_library(longer, show_progress=False) == []
+    summaries = train_library(dataclasses.replace(longer, extend=True, weights=(1.0,)), show_progress=False)
+    assert [s["run_id"] for s in summaries] == ["base_w1_s0"]
+    after = PolicyLibrary.load(lib)
+    m = after.manifest.set_index("policy_id")
+    assert set(m.loc[m["run_id"] == "base_w1_s0", "episodes"]) == {3}
+    assert set(m.loc[m["run_id"] == "base_w0_s0", "episodes"]) == {2}
+    assert after.ids == before.ids
+    w1_after = load_file(str(lib / "weights" / "base_w1_s0.safetensors"))
+    assert not np.array_equal(w1_after["actor_w1"], w1_before["actor_w1"])  # trained on
+    w0_after = load_file(str(lib / "weights" / "base_w0_s0.safetensors"))
+    for key in w0_before:
+        np.testing.assert_array_equal(w0_after[key], w0_before[key], err_msg=key)
+    curve = pd.read_csv(lib / "curves" / "base_w1_s0.csv")
+    assert sorted(curve["episode"].unique()) == [1, 2, 3] and len(curve) == 3 * 15
+    info = after.info["runs"]["base_w1_s0"]
+    assert info["config"]["continued_from"]["episodes"] == 2
+    assert info["config"]["train"]["episodes"] == 3
+    assert after.visited_states(after.filter(run_id="base_w1_s0")).shape[0] == 15
 
 
 def test_unknown_variant_is_refused():

@@ -111,6 +111,7 @@ def test_records_follow_the_log_format_and_actions_take_effect():
     assert (rec.loc[~on, "action"] == 0).all()
     assert high_run.kpis.reheat_kwh > 2 * low_run.kpis.reheat_kwh
     assert set(low_run.zone_kpis["zone"]) == set(runner.zones)
+    assert low_run.hvac_timesteps >= 96 and high_run.hvac_timesteps >= 96  # at least one per 15-minute step
 
 
 def test_default_controller_of_controllable_patch_follows_model_values():
