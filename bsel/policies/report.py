@@ -145,6 +145,9 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
     flatten = pd.DataFrame(flatten_rows)
     if len(flatten):
         flatten["flattened"] = flatten["gain_late"].abs() < 0.5 * flatten["gain_early"].abs()
+        # for curves that first fall (w > 0): the last fifth's gain as a share of the whole gain, first to last fifth
+        total = (flatten["last"] - flatten["first"]).where(lambda t: t.abs() > 1e-9)
+        flatten["late_share"] = flatten["gain_late"] / total
     w0 = runs[runs["diversity_weight"] == 0]
     lines = [
         "# Policy library report",
@@ -171,7 +174,9 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             f"{int(flatten['flattened'].sum())} of {len(flatten)}",
             "",
             "Per diversity weight (for w > 0 the episode return is not the whole objective: the diversity term first "
-            "pushes the policy away from the w = 0 one, which costs return, and PPO then recovers part of it):",
+            "pushes the policy away from the w = 0 one, which costs return, and PPO then recovers part of it, so "
+            "the early gain can be negative; `late_share_of_total_gain` = last fifth's gain / (last fifth - first "
+            "fifth) measures flattening for such curves too):",
             "",
             markdown_table(
                 flatten.groupby("w")
@@ -182,6 +187,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
                     gain_early=("gain_early", "mean"),
                     gain_late=("gain_late", "mean"),
                     flattened=("flattened", "sum"),
+                    late_share_of_total_gain=("late_share", "mean"),
                 )
                 .reset_index(),
                 ".1f",
