@@ -517,7 +517,8 @@ class BatchedPPO:
             if states.shape[0] != self.n_zones or states.shape[2] != STATE_DIM:
                 raise ValueError(f"visited_states must be [{self.n_zones}, K, {STATE_DIM}], got {states.shape}")
             self._reservoir[:, :k] = states[:, :k]
-            self._n_seen = max(int(steps_seen), k) if k == self._reservoir.shape[1] else k
+            # a full sample stands for all steps seen; a partial one holds every step the run saw
+            self._n_seen = int(steps_seen) if k == self._reservoir.shape[1] else k
         self._refresh_inference()
 
     # -- export ------------------------------------------------------------------------------------------

@@ -157,7 +157,9 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     options = PatchOptions(start=config.start, days=config.days, **VARIANTS[run.variant])
     runner = build_runner(spec, options)
     zones = runner.zones
-    prior = _prior_run(config, run, zones)
+    continuing = config.extend and run.run_id in finished_runs(config.library_dir)
+    library = PolicyLibrary.load(config.library_dir) if continuing or run.weight > 0 else None
+    prior = _prior_run(config, run, zones, library) if continuing else None
     start_episode = prior["episodes"] if prior else 0
     agent = BatchedPPO(len(zones), _ppo_config(config, run, start_episode), zone_names=zones)
     if prior:
@@ -167,13 +169,8 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
             agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
         agent._refresh_inference()
     if run.weight > 0:
-        library = PolicyLibrary.load(config.library_dir)
-        ref_idx = library.filter(run_id=run.reference_id)
-        if len(ref_idx) == 0:
-            raise RuntimeError(f"run {run.run_id}: reference run {run.reference_id} is not in the library")
-        manifest = library.manifest.iloc[ref_idx]
-        by_zone = dict(zip(manifest["zone"], ref_idx, strict=True))
-        agent.set_diversity_references([library.bank.subset([by_zone[z]]) for z in zones])
+        refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")
+        agent.set_diversity_references([library.bank.subset([i]) for i in refs])
     controller = TrainingController(agent)
     curve_rows = prior["curve"] if prior else []
     log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed below
@@ -251,25 +248,29 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     }
 
 
-def _prior_run(config: TrainConfig, run: RunSpec, zones: Sequence[str]) -> dict | None:
-    """What a continued run starts from (``config.extend`` and the run in the library), else None.
+def _run_indices_by_zone(library: PolicyLibrary, run_id: str, zones: Sequence[str], what: str) -> list[int]:
+    """Library indices of run ``run_id``'s policies, one per zone in ``zones`` order (``what`` names the run in
+    errors)."""
+    idx = library.filter(run_id=run_id)
+    if len(idx) == 0:
+        raise RuntimeError(f"{what} {run_id} is not in the library {library.directory}")
+    by_zone = dict(zip(library.manifest["zone"].iloc[idx], idx, strict=True))
+    missing = [z for z in zones if z not in by_zone]
+    if missing:
+        raise RuntimeError(f"{what} {run_id} in {library.directory} has no policy for zones {missing}")
+    return [int(by_zone[z]) for z in zones]
+
+
+def _prior_run(config: TrainConfig, run: RunSpec, zones: Sequence[str], library: PolicyLibrary) -> dict:
+    """What a continued run starts from (the run as it is in ``library``).
 
     Returns ``episodes`` trained so far, the run's policies in zone order (``bank``), their visited states
     ``[Z, K, 6]``, the learning-curve rows and update records so far and the run's ``library.json`` entry.
     """
-    if not config.extend or run.run_id not in finished_runs(config.library_dir):
-        return None
-    library = PolicyLibrary.load(config.library_dir)
-    idx = library.filter(run_id=run.run_id)
-    manifest = library.manifest.iloc[idx]
-    episodes = int(manifest["episodes"].max())
+    order = _run_indices_by_zone(library, run.run_id, zones, "continued run")
+    episodes = int(library.manifest["episodes"].iloc[order].max())
     if episodes >= config.episodes:
         raise ValueError(f"run {run.run_id} already has {episodes} episodes; extend asks for {config.episodes}")
-    by_zone = dict(zip(manifest["zone"], idx, strict=True))
-    missing = [z for z in zones if z not in by_zone]
-    if missing:
-        raise ValueError(f"run {run.run_id} in {config.library_dir} has no policy for zones {missing}")
-    order = [int(by_zone[z]) for z in zones]
     curves = Path(config.library_dir) / "curves"
     curve_file, updates_file = curves / f"{run.run_id}.csv", curves / f"{run.run_id}.updates.json"
     curve = pd.read_csv(curve_file).to_dict("records") if curve_file.exists() else []
