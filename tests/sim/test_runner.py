@@ -185,3 +185,53 @@ def test_runs_release_their_energyplus_callbacks():
     gc.collect()
     assert len(runtime.all_callbacks) == n_after_first
     assert ref() is None  # the controller (and what it holds) is freed after the run
+
+
+def test_run_many_repeats_the_period_in_one_energyplus_run():
+    """The first repeat is exactly a fresh run; each result is handed over before the next repeat starts;
+    later repeats (warm-up from where the previous one ended) are deterministic and close to a fresh run."""
+    runner = build_runner(get_building("A"), PatchOptions(start="01-10", days=1))
+    events = []
+
+    def controller(name, value):
+        def act(states, info):
+            events.append((name, info.step))
+            return np.full(len(states), value)
+
+        return act
+
+    fresh = runner.run(controller("fresh", 0.4))
+    events.clear()
+    results = runner.run_many(
+        [controller("a", 0.4), controller("b", 0.4), None],
+        on_result=lambda i, result: events.append(("result", i, len(result.records))),
+    )
+    assert len(results) == 3
+    assert results[0].records.equals(fresh.records)
+    # every step of repeat i, then its result, then repeat i + 1 (the default controller is not called)
+    assert events == (
+        [("a", k) for k in range(96)]
+        + [("result", 0, 96 * 15)]
+        + [("b", k) for k in range(96)]
+        + [("result", 1, 96 * 15), ("result", 2, 96 * 15)]
+    )
+    assert "commanded_action" in results[1].records and "commanded_action" not in results[2].records
+    # repeat b's warm-up starts where repeat a ended, not from EnergyPlus's initial state, and stops within
+    # EnergyPlus's convergence tolerance of another state: on this one day reheat is 15 % higher (over a January
+    # month on A, -0.9 % HVAC electricity; the runner's docstring), so it is the same day, not the same bits
+    assert results[1].kpis.reheat_kwh == pytest.approx(fresh.kpis.reheat_kwh, rel=0.25)
+    assert not results[1].records.equals(fresh.records)
+    again = runner.run_many([controller("a", 0.4), controller("b", 0.4)])
+    assert again[1].records.equals(results[1].records)
+
+
+def test_run_many_reraises_a_controller_error_in_a_later_repeat():
+    runner = build_runner(get_building("B_Denver"), PatchOptions(start="01-10", days=1))
+
+    def broken(states, info):
+        raise KeyError("bad zone in repeat 2")
+
+    with pytest.raises(KeyError, match="repeat 2"):
+        runner.run_many([lambda s, i: None, broken])
+    with pytest.raises(ValueError, match="at least one"):
+        runner.run_many([])
