@@ -129,9 +129,6 @@ def library_train(
     extend: bool = typer.Option(
         False, help="train runs already in the library with fewer episodes on, from their saved policies"
     ),
-    episodes_per_simulation: int = typer.Option(
-        10, help="episodes per EnergyPlus run (sizing once, a warm-up per episode); 1: a fresh run per episode"
-    ),
 ) -> None:
     """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend)."""
     import os
@@ -151,7 +148,6 @@ def library_train(
             library_dir=str(library_dir),
             diversity_through_std=diversity_through_std,
             extend=extend,
-            episodes_per_simulation=episodes_per_simulation,
         )
     except ValueError as exc:
         _fail(str(exc))
@@ -480,15 +476,12 @@ def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; t
 
 
 @bench_app.command("train-episode")
-def bench_train_episode(
-    repeats: int = typer.Option(2, help="runs of each kind; the median is reported"),
-    episodes_per_simulation: int = typer.Option(0, help="training episodes per EnergyPlus run (0: the library's)"),
-) -> None:
+def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; the median is reported")) -> None:
     """One PPO training episode (January, building A, 15 zones) versus the bare simulation (ratio)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from benchmarks.train_episode import main
 
-    main(repeats, episodes_per_simulation or None)
+    main(repeats)
 
 
 @bench_app.command("ope")

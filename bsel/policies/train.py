@@ -53,12 +53,6 @@ class TrainConfig:
         policies up to ``episodes`` (without it they count as finished and are skipped).
     diversity_through_std : let the diversity term act on the log-std too (see
         :attr:`bsel.policies.ppo.PPOConfig.diversity_through_std`; off by default).
-    episodes_per_simulation : training episodes simulated in one EnergyPlus run
-        (:meth:`~bsel.sim.runner.SimulationRunner.run_many`: input, sizing and initialisation once, a warm-up per
-        episode). 1 gives every episode a fresh EnergyPlus run; with more, episodes after the first of a run start
-        from a warm-up that began where the previous episode ended (on building A in January: up to 0.5 C apart
-        at the first step, gone within 1.3 days, -0.9 % HVAC electricity under the default controller) and
-        cost about 0.4 s less each.
     init_action : the actor's output bias is initialised so that the initial mean action is this fraction (the
         source building's own minimum, 0.3): training starts near the default controller instead of at 0.55.
     """
@@ -81,7 +75,6 @@ class TrainConfig:
     init_action: float = 0.3
     diversity_through_std: bool = False
     extend: bool = False
-    episodes_per_simulation: int = 10
 
     def __post_init__(self):
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -89,8 +82,6 @@ class TrainConfig:
             raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
-        if self.episodes_per_simulation < 1:
-            raise ValueError("episodes_per_simulation must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -184,32 +175,21 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     curve_rows = prior["curve"] if prior else []
     log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed below
     try:
-        clock = {"t": time.perf_counter()}
-
-        def end_of_episode(episode: int, result) -> None:
+        for episode in range(start_episode + 1, config.episodes + 1):
+            t0 = time.perf_counter()
+            result = runner.run(controller)
             controller.finish(result.records, zones)
             returns = agent.episode_returns[-1]
             last = agent.history[-1] if agent.history else {}
             for zone, ret in zip(zones, returns, strict=True):
                 curve_rows.append({"run_id": run.run_id, "episode": episode, "zone": zone, "return": float(ret)})
             if log:
-                now = time.perf_counter()
                 log.write(
                     f"{run.run_id} episode {episode}/{config.episodes}: mean return {returns.mean():.2f} kWh-, "
                     f"diversity {np.nanmean(last.get('diversity', [np.nan])):.3g}, "
-                    f"HVAC {result.kpis.hvac_electricity_kwh:.0f} kWh, {now - clock['t']:.1f} s\n"
+                    f"HVAC {result.kpis.hvac_electricity_kwh:.0f} kWh, {time.perf_counter() - t0:.1f} s\n"
                 )
                 log.flush()
-                clock["t"] = now
-
-        done = start_episode
-        while done < config.episodes:
-            repeats = min(config.episodes_per_simulation, config.episodes - done)
-            first = done + 1
-            runner.run_many(
-                [controller] * repeats, on_result=lambda i, res, first=first: end_of_episode(first + i, res)
-            )
-            done += repeats
         # deterministic evaluation of the trained policies and of the default controller, same variant
         policies = agent.export_policies()
         evaluation = runner.run(lambda s, i: agent.predict(s, deterministic=True))

@@ -15,12 +15,11 @@ fraction in effect during step ``k`` and the energy used during step ``k``; the 
 from __future__ import annotations
 
 import datetime as dt
-import json
 import shutil
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -222,34 +221,6 @@ class SimulationRunner:
 
         ``progress(step, n_steps)`` is called about every simulated day.
         """
-        return self.run_many([controller], progress=progress)[0]
-
-    def run_many(
-        self,
-        controllers: Sequence[Controller | None],
-        *,
-        on_result: Callable[[int, SimulationResult], None] | None = None,
-        progress: Callable[[int, int], None] | None = None,
-    ) -> list[SimulationResult]:
-        """Simulate the period once per controller, all in one EnergyPlus run.
-
-        The model gets one run period per controller (same dates), so EnergyPlus reads the input, sizes the
-        HVAC and initialises once instead of once per repeat (on building A in January a repeat costs about
-        1.5 s against 1.8-2.1 s for a fresh bare run). Each repeat still has its own warm-up, but it starts from
-        the state the previous repeat ended in, and EnergyPlus stops it within its convergence tolerance of
-        another state than a fresh run reaches: the first repeat is exactly :meth:`run`, later ones are the
-        same period, not the same bits (A, January, default controller: zone temperatures up to 0.5 C apart at
-        the first step, closer than 0.05 C after 1.3 days, HVAC electricity -0.9 %; on a single day the
-        difference is larger, reheat +15 % on A on 10 January). Use it where that is acceptable (training
-        episodes), not for results that are compared with fresh runs.
-
-        ``on_result(i, result)`` is called as soon as repeat ``i`` has ended, before the next repeat's warm-up:
-        a learner can use repeat ``i`` (e.g. deliver its last reward and update) before it acts in repeat
-        ``i + 1``. ``progress(step, n_steps)`` is called about every simulated day of each repeat. ``warnings``
-        of every result counts the warnings of the whole EnergyPlus run.
-        """
-        if not controllers:
-            raise ValueError("run_many needs at least one controller")
         api = energyplus_api()
         ex = api.exchange
         raw = ex.api  # direct ctypes entry points, for the per-step hot path
@@ -257,8 +228,13 @@ class SimulationRunner:
         patched = self.patched
         n_steps, n_zones, n_loops = patched.n_steps, len(self.zones), len(self.loops)
         requests = self._requests()
-        model_path = self._model_with_repeats(len(controllers))
         out_dir = Path(tempfile.mkdtemp(prefix="bsel-eplus-"))
+        # -- per-step record arrays [n_steps, Z]
+        rec = {k: np.zeros((n_steps, n_zones)) for k in ("temp", "rh", "occ", "hsp", "csp", "frac", "reheat", "action")}
+        loop_cool = np.zeros((n_steps, n_loops))
+        loop_fan = np.zeros((n_steps, n_loops))
+        env = np.zeros((n_steps, 2))
+        meters = np.zeros((n_steps, 2))
         n_cool, n_fan = len(self._cooling_loop), len(self._fan_loop)
         # what the end-of-system-timestep callback adds up, in this order: reheat [Z], cooling coils [n_cool],
         # fans [n_fan] (variables), then the two meters; one flat accumulator keeps the hot path to one numpy op
@@ -274,38 +250,21 @@ class SimulationRunner:
         sum_vars: list[int] = []
         actuator_handles: list[int] = []
         meter_handles: list[int] = []
-        ctx = {"step": -1, "error": None, "ready": False, "live": False, "hvac_steps": 0, "episode": 0}
+        ctx = {"step": -1, "error": None, "ready": False, "live": False, "hvac_steps": 0}
         step_delta = dt.timedelta(minutes=STEP_MINUTES)
         t0 = dt.datetime.combine(patched.first_day, dt.time())
+        prev_info = {
+            "reheat": np.zeros(n_zones),
+            "cool": np.zeros(n_zones),
+            "on": np.zeros(n_zones, dtype=bool),
+        }
         report_every = max(1, 24 * patched.options.timesteps_per_hour)
+        actuate_default = controller is None and patched.options.controllable
         default_values = np.array(
             [v if isinstance(v, float) else np.nan for v in (patched.defaults[z] for z in self.zones)]
         )
         sched_zones = list(self._default_schedules)
-        results: list[SimulationResult] = []
-        # -- the repeat in progress: its controller and per-step record arrays [n_steps, Z] (bound in new_episode)
-        controller = None
-        actuate_default = False
-        rec: dict[str, np.ndarray] = {}
-        loop_cool = loop_fan = env = meters = np.zeros(0)
-        prev_info: dict[str, np.ndarray] = {}
 
-        def new_episode() -> None:
-            nonlocal controller, actuate_default, rec, loop_cool, loop_fan, env, meters, prev_info
-            controller = controllers[ctx["episode"]]
-            actuate_default = controller is None and patched.options.controllable
-            rec = {
-                k: np.zeros((n_steps, n_zones)) for k in ("temp", "rh", "occ", "hsp", "csp", "frac", "reheat", "action")
-            }
-            loop_cool = np.zeros((n_steps, n_loops))
-            loop_fan = np.zeros((n_steps, n_loops))
-            env = np.zeros((n_steps, 2))
-            meters = np.zeros((n_steps, 2))
-            prev_info = {"reheat": np.zeros(n_zones), "cool": np.zeros(n_zones), "on": np.zeros(n_zones, dtype=bool)}
-            acc[:] = 0.0
-            ctx.update(step=-1, live=False, hvac_steps=0, started=time.perf_counter())
-
-        new_episode()
         state = api.state_manager.new_state()
 
         def resolve(st) -> None:
@@ -339,9 +298,8 @@ class SimulationRunner:
             ctx["ready"] = True
 
         def active(st) -> bool:
-            """True from the first step of a weather run period on (sizing and warm-up days come first and
-            never return within a repeat; once true it stays true until the repeat ends, so the check costs
-            nothing in the run period)."""
+            """True from the first step of the weather run period on (sizing and warm-up days come first and
+            never return; once true it stays true, so the check costs nothing in the run period)."""
             if ctx["live"]:
                 return True
             if not ctx["ready"]:
@@ -358,47 +316,6 @@ class SimulationRunner:
             loop_fan[k] = np.bincount(self._fan_loop, acc[fan_slice], minlength=n_loops)
             meters[k] = acc[-2:]
             acc[:] = 0.0
-
-        def finish_episode() -> None:
-            """Close the repeat in progress, hand its result over and get the next one ready."""
-            if ctx["step"] != n_steps - 1:
-                raise SimulationError(
-                    f"EnergyPlus simulated {ctx['step'] + 1} of {n_steps} steps of {self.model.source.name}"
-                    f" (repeat {ctx['episode'] + 1} of {len(controllers)})"
-                )
-            close_step(n_steps - 1)
-            if progress is not None:
-                progress(n_steps, n_steps)
-            result = self._result(
-                t0,
-                step_delta,
-                env,
-                rec,
-                loop_cool,
-                loop_fan,
-                meters,
-                controller is not None,
-                wall=time.perf_counter() - ctx["started"],
-                hvac_timesteps=ctx["hvac_steps"],
-                out_dir=out_dir if self.keep_output else None,
-            )
-            results.append(result)
-            if on_result is not None:
-                on_result(ctx["episode"], result)
-            ctx["episode"] += 1
-            if ctx["episode"] < len(controllers):
-                new_episode()
-
-        def on_new_environment(st) -> None:
-            if ctx["error"] is not None or not ctx["live"]:
-                return
-            try:
-                if ctx["episode"] >= len(controllers):
-                    raise SimulationError(f"{model_path.name}: more run periods than the {len(controllers)} expected")
-                finish_episode()
-            except BaseException as exc:  # noqa: BLE001 - re-raised after the run
-                ctx["error"] = exc
-                api.runtime.stop_simulation(st)
 
         def on_system_step(st) -> None:
             if ctx["error"] is not None:
@@ -480,6 +397,7 @@ class SimulationRunner:
                 ctx["error"] = exc
                 api.runtime.stop_simulation(st)
 
+        started = time.perf_counter()
         own_callbacks: list = []
         try:
             api.runtime.set_console_output_status(state, False)
@@ -489,55 +407,31 @@ class SimulationRunner:
             with _API_LOCK:
                 registry = _callback_registry()
                 n_before = len(registry)
-                api.runtime.callback_begin_new_environment(state, on_new_environment)
                 api.runtime.callback_begin_zone_timestep_after_init_heat_balance(state, on_zone_step)
                 api.runtime.callback_end_system_timestep_after_hvac_reporting(state, on_system_step)
                 own_callbacks.extend(registry[n_before:])
-            rc = api.runtime.run_energyplus(state, ["-w", str(self.weather), "-d", str(out_dir), str(model_path)])
+            rc = api.runtime.run_energyplus(state, ["-w", str(self.weather), "-d", str(out_dir), str(patched.path)])
+            wall = time.perf_counter() - started
             if ctx["error"] is not None:
                 raise ctx["error"]
             severe, warnings = read_err_lines(out_dir / "eplusout.err")
             if rc != 0:
                 raise SimulationError(f"EnergyPlus failed on {self.model.source.name} (exit code {rc})", severe)
-            try:
-                finish_episode()
-            except SimulationError as exc:
-                raise SimulationError(str(exc), severe) from None
-            if len(results) != len(controllers):
+            if ctx["step"] != n_steps - 1:
                 raise SimulationError(
-                    f"EnergyPlus simulated {len(results)} of {len(controllers)} repeats of {self.model.source.name}",
+                    f"EnergyPlus simulated {ctx['step'] + 1} of {n_steps} steps of {self.model.source.name}",
                     severe,
                 )
+            close_step(n_steps - 1)
         finally:
             api.state_manager.delete_state(state)
             _release_callbacks(own_callbacks)
             if not self.keep_output:
                 shutil.rmtree(out_dir, ignore_errors=True)
-        for result in results:
-            result.warnings = warnings
-        return results
+        if progress is not None:
+            progress(n_steps, n_steps)
 
-    def _model_with_repeats(self, repeats: int) -> Path:
-        """The patched model, or a copy of it with ``repeats`` identical run periods (written once, next to it)."""
-        path = Path(self.patched.path)
-        if repeats == 1:
-            return path
-        copy = path.with_name(f"{path.stem}.x{repeats}{path.suffix}")
-        if not copy.exists():
-            epjson = json.loads(path.read_text())
-            (name, period), *others = epjson["RunPeriod"].items()
-            if others:
-                raise SimulationError(f"{path}: expected one run period, found {len(others) + 1}")
-            epjson["RunPeriod"] = {f"{name} {i + 1}": dict(period) for i in range(repeats)}
-            tmp = copy.with_suffix(".tmp")
-            tmp.write_text(json.dumps(epjson))
-            tmp.replace(copy)
-        return copy
-
-    def _result(
-        self, t0, step_delta, env, rec, loop_cool, loop_fan, meters, actuated: bool, *, wall, hvac_timesteps, out_dir
-    ) -> SimulationResult:
-        records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, actuated)
+        records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None)
         meter_totals = {
             "Electricity:HVAC": float(meters[:, 0].sum() / J_PER_KWH),
             "NaturalGas:HVAC": float(meters[:, 1].sum() / J_PER_KWH),
@@ -558,8 +452,9 @@ class SimulationRunner:
             zone_kpis=zone_kpis,
             meters=meter_totals,
             wall_s=wall,
-            out_dir=out_dir,
-            hvac_timesteps=hvac_timesteps,
+            warnings=warnings,
+            out_dir=out_dir if self.keep_output else None,
+            hvac_timesteps=ctx["hvac_steps"],
         )
 
     def _records(self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool) -> pd.DataFrame:
