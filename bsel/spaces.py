@@ -1,4 +1,4 @@
-"""The control problem's state and action spaces (method.md section 1), shared by every layer.
+"""The control problem's state and action spaces (METHOD.md section 1), shared by every layer.
 
 State of one VAV zone, in this order (shape ``(6,)``):
 
@@ -46,7 +46,7 @@ ACTION_LOW = 0.1
 ACTION_HIGH = 1.0
 ACTION_SPAN = ACTION_HIGH - ACTION_LOW
 #: Actions are clipped this far inside the open interval before taking log-odds, so that a logged action of exactly
-#: 0.1 or 1.0 never gives an infinite pre-squash value (a defect of the published code, method.md 9).
+#: 0.1 or 1.0 never gives an infinite pre-squash value (a defect of the published code, METHOD.md 9).
 ACTION_EPS = 1e-6
 
 __all__ = [

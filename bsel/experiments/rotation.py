@@ -1,4 +1,4 @@
-"""Policy rotation (thesis Algorithm 1, method.md 7): re-select every month from the month just simulated.
+"""Policy rotation (thesis Algorithm 1, METHOD.md 7): re-select every month from the month just simulated.
 
 Select from the given logs; then for each period (a calendar month, or a shorter slice of one under a budget)
 simulate the current per-zone assignment, turn that period's simulated records (they are in the log format)

@@ -1,4 +1,4 @@
-"""The seasonality study (thesis 5.2, Figure 5.6; method.md 7), budget-controlled.
+"""The seasonality study (thesis 5.2, Figure 5.6; METHOD.md 7), budget-controlled.
 
 For each *log month* m: logs of the default controller from the first ``log_days`` days of m; from them, the
 per-zone selection of each approach is deployed over the *evaluation year* (the ``eval_months``, each cut to

@@ -56,7 +56,7 @@ __all__ = [
 METHOD_LABELS = {"ipw": "IPW", "snipw": "SNIPW", "gk": "GK", "gn": "GN*", "snip": "SNIP*"}
 PAIRS: tuple[tuple[str, str], ...] = (("gk", "snip"), ("gk", "gk"), ("snip", "snip"))
 
-# --- numbers stated in the thesis text (seed/thesis-policy-selection-building-control.txt); nothing else -----
+# --- numbers stated in the thesis text; nothing else ----------------------------------------------------
 #: Section 4.3.3, Figure 4.2: mean Spearman per method and mean Regret@5 where the text gives it.
 THESIS_RANKING = {
     "spearman": {"IPW": 0.71, "SNIPW": 0.12, "GK": 0.84, "GN*": 0.65, "SNIP*": 0.66},
@@ -80,7 +80,8 @@ THESIS_SEASONALITY_MWH = {
     ("NewReward", True): (98.39, 2.43),
     ("PolicyRotation+NewReward", True): (98.82, 9.03),
 }
-THESIS_FILE = "seed/thesis-policy-selection-building-control.txt"
+#: The publication the quoted numbers come from.
+THESIS_SOURCE = "the thesis *Policy Selection for Transfer Learning in the Building Control Domain*"
 
 
 @dataclass(frozen=True)
@@ -601,7 +602,7 @@ def run_thesis_experiments(
                         f"over {budget.eval_start} + {budget.eval_days} d next to the building's own controller. "
                         f"Best GT: per zone the policy with the best {budget.gt_protocol} ground-truth value of the "
                         "same period. Total = HVAC electricity + HVAC gas (EnergyPlus meters); *improvement* applies "
-                        "the method.md 8 rule (energy saved, discomfort within 5 %). The thesis's numbers are its "
+                        "the METHOD.md 8 rule (energy saved, discomfort within 5 %). The thesis's numbers are its "
                         "episode-0 (before retraining) monthly HVAC energies; its models and energy accounting "
                         "differ from ours, so compare the relative changes, not the MWh.",
                         "",
@@ -700,7 +701,7 @@ def run_thesis_experiments(
         f"{len(lib.ids)} used); parts: {', '.join(parts)}",
         f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} Ray worker(s); wall time "
         + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items()),
-        f"- thesis numbers are quoted from `{THESIS_FILE}` (sections 4.3.3, 4.3.4, 5.2.4) and only where its text "
+        f"- thesis numbers are quoted from {THESIS_SOURCE} (sections 4.3.3, 4.3.4, 5.2.4) and only where its text "
         "states them",
         *(["- library trained with: " + "; ".join(f"`{c}`" for c in train_cmds)] if train_cmds else []),
         "",

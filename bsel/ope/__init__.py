@@ -1,4 +1,4 @@
-"""Offline policy evaluation of a policy bank on one zone's logs (method.md 3-4).
+"""Offline policy evaluation of a policy bank on one zone's logs (METHOD.md 3-4).
 
 Five methods, all "higher score = better policy": IPW and SNIPW on Freedman-Diaconis-binned actions
 (:mod:`~bsel.ope.ipw`), kernelized IPW "GK" (:mod:`~bsel.ope.kernel`), and the gradient proxies GN* and SNIP*

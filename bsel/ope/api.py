@@ -1,4 +1,4 @@
-"""Score and rank a whole policy bank on one zone's logs with the five OPE methods (method.md 3-4).
+"""Score and rank a whole policy bank on one zone's logs with the five OPE methods (METHOD.md 3-4).
 
 Entry points::
 

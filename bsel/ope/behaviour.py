@@ -1,4 +1,4 @@
-"""The behaviour policy estimated from the logs (method.md 3): binned probabilities and a density.
+"""The behaviour policy estimated from the logs (METHOD.md 3): binned probabilities and a density.
 
 Two quantities are estimated from the logged ``(state, action)`` pairs of one zone:
 

@@ -1,4 +1,4 @@
-"""Gradient-based zero-cost proxies on a re-weighted logged trajectory: GN* and SNIP* (thesis 4.2; method.md 4).
+"""Gradient-based zero-cost proxies on a re-weighted logged trajectory: GN* and SNIP* (thesis 4.2; METHOD.md 4).
 
 For each policy p of a bank and the logged trajectory ``(s_t, a_t, r_t)``, ``t = 1..N`` in time order:
 

@@ -1,4 +1,4 @@
-"""Inverse probability weighting on binned actions: IPW and self-normalised IPW (method.md 4).
+"""Inverse probability weighting on binned actions: IPW and self-normalised IPW (METHOD.md 4).
 
 For logged rows ``(s_t, a_t, r_t)``, ``t = 1..N``, and P evaluation policies::
 

@@ -1,4 +1,4 @@
-"""Kernelized IPW for continuous actions, "GK" (Kallus & Zhou 2018; method.md 4).
+"""Kernelized IPW for continuous actions, "GK" (Kallus & Zhou 2018; METHOD.md 4).
 
 For P deterministic evaluation policies with actions ``a_e[p, t] = squash(mu_p(s_t))`` and logged ``(s_t, a_t, r_t)``::
 

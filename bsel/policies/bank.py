@@ -7,7 +7,7 @@ actor pass is a few batched GEMMs (``torch.baddbmm``), well under a second on on
 Per-policy gradients in one backward pass: :meth:`PolicyBank.parameters_for_grad` turns the stacked actor
 weights into leaf tensors that require grad; because policy ``p`` only ever touches slice ``p`` of each
 stacked tensor, the gradient of ``loss.sum()`` (a sum of independent per-policy losses) sliced at ``p`` is
-exactly the gradient of policy ``p``'s own loss. GN*/SNIP* (method.md 4) use this.
+exactly the gradient of policy ``p``'s own loss. GN*/SNIP* (METHOD.md 4) use this.
 """
 
 from __future__ import annotations

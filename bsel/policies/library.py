@@ -1,4 +1,4 @@
-"""The on-disk policy library (method.md 2): safetensors + CSV + JSON, never pickle.
+"""The on-disk policy library (METHOD.md 2): safetensors + CSV + JSON, never pickle.
 
 Layout of a library directory (default ``policy_library/`` at the repository root)::
 
@@ -473,7 +473,7 @@ class PolicyLibrary:
         return np.stack(parts) if parts else np.zeros((0, 0, STATE_DIM), np.float32)
 
     def pooled_states(self, n: int, seed: int = 0) -> np.ndarray:
-        """A fixed, seeded sample ``[n, 6]`` of the visited states pooled over all policies (method.md 5.1).
+        """A fixed, seeded sample ``[n, 6]`` of the visited states pooled over all policies (METHOD.md 5.1).
 
         Sampled without replacement (with replacement only if the pool is smaller than ``n``); the same
         library and seed give the same sample.

@@ -1,4 +1,4 @@
-"""One zone's actor-critic network (method.md 2) and the stacked-MLP math shared with batched PPO.
+"""One zone's actor-critic network (METHOD.md 2) and the stacked-MLP math shared with batched PPO.
 
 A policy maps the zone state (``bsel.spaces.STATE_NAMES`` order, shape ``(6,)``) to a Gaussian over the
 pre-squash action ``x`` with a state-independent standard deviation; the action is ``bsel.spaces.squash(x)``

@@ -1,4 +1,4 @@
-"""Batched, independent PPO for the Z zones of one building, with the diversity term of method.md 2.
+"""Batched, independent PPO for the Z zones of one building, with the diversity term of METHOD.md 2.
 
 Each zone has its own actor-critic (a :class:`~bsel.policies.network.ZonePolicy`), its own rollout buffer,
 advantage normalisation, observation statistics and gradient-norm clipping; the Z networks are only *stored*
@@ -65,7 +65,7 @@ class PPOConfig:
     n_epochs: int = 10
     """Passes over the rollout per update."""
     gamma: float = 0.99
-    """Discount for GAE and the value targets. method.md's episode objective is undiscounted (one month,
+    """Discount for GAE and the value targets. The episode objective of METHOD.md 1 is undiscounted (one month,
     discount 1); a discount below 1 is kept here as a variance-reducing training hyperparameter."""
     gae_lambda: float = 0.95
     """GAE(lambda) trade-off between bias and variance of the advantages."""
@@ -78,7 +78,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     """Gradient-norm clipping, applied to each zone's gradient separately (keeps zones independent)."""
     diversity_weight: float = 0.0
-    """w of method.md 2: loss = L_PPO - w * D; 0 switches the diversity term off."""
+    """w of METHOD.md 2: loss = L_PPO - w * D; 0 switches the diversity term off."""
     rho_max: float = 10.0
     """Cap of the symmetric density ratio ``max(pi/p', p'/pi)`` in the diversity term."""
     diversity_eps: float = 1e-3
@@ -197,7 +197,7 @@ class BatchedPPO:
 
     # -- diversity references ----------------------------------------------------------------------------
     def set_diversity_references(self, per_zone: Sequence[PolicyBank | None]) -> None:
-        """Set, per zone, the already learned policies to push away from (method.md 2).
+        """Set, per zone, the already learned policies to push away from (METHOD.md 2).
 
         ``per_zone[z]`` is a :class:`PolicyBank` (e.g. the w = 0 policy of the same zone, variant and seed)
         or None. The references are evaluated on the raw observations with their own normalisation and critic.
@@ -374,7 +374,7 @@ class BatchedPPO:
         ref_logp: torch.Tensor,
         inv_gap: torch.Tensor,
     ) -> torch.Tensor:
-        """D of method.md 2 per zone, ``[Z]``, for a minibatch of B stored pre-actions.
+        """D of METHOD.md 2 per zone, ``[Z]``, for a minibatch of B stored pre-actions.
 
         ``d = min(max(pi/p', p'/pi), rho_max) / (|G - V_p'| + eps)`` for every reference p' of the zone, averaged
         over the minibatch and over the zone's references (0 for a zone without references).

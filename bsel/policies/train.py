@@ -2,7 +2,7 @@
 
 One training *run* = one environment variant x one diversity weight x one seed: the 15 zones of the source building
 advance in one EnergyPlus simulation per episode (a month) and are updated together by :class:`BatchedPPO`.
-Runs with ``w > 0`` are pushed away from the ``w = 0`` policies of the same variant and seed (method.md 2), so the
+Runs with ``w > 0`` are pushed away from the ``w = 0`` policies of the same variant and seed (METHOD.md 2), so the
 ``w = 0`` runs are trained first. Each finished run is written atomically to the library; an interrupted training
 resumes with the runs that are not in the manifest yet. Runs go to a process pool, one simulation per core.
 """
@@ -25,7 +25,7 @@ from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
 from bsel.spaces import unsquash
 
-#: Environment variants of the source building (method.md 2): patch options of each.
+#: Environment variants of the source building (METHOD.md 2): patch options of each.
 VARIANTS: dict[str, dict[str, bool]] = {
     "base": {},
     "blinds": {"blinds": True},

@@ -1,4 +1,4 @@
-"""Clustering and two-step policy selection (method.md 5) and the deployment export.
+"""Clustering and two-step policy selection (METHOD.md 5) and the deployment export.
 
 ``select(library, logs, config)`` picks a policy per zone and returns a :class:`Selection` (``to_json`` writes
 the ``bsel-selection/1`` file); ``rank_all`` ranks the whole library with one estimator; ``export_selection``

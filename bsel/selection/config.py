@@ -1,4 +1,4 @@
-"""Options of the clustering + two-step selection (method.md 5), as one frozen dataclass.
+"""Options of the clustering + two-step selection (METHOD.md 5), as one frozen dataclass.
 
 The CLI and the Streamlit pages build a :class:`SelectionConfig` and pass it to :func:`bsel.selection.select`;
 nothing in :mod:`bsel.selection` reads argv or the environment. Every field is written to the selection JSON
@@ -17,7 +17,7 @@ __all__ = ["KNOWN_METHODS", "REWARDS", "SelectionConfig"]
 
 #: Estimator names accepted when :mod:`bsel.ope` cannot be imported (its ``METHODS`` is used when it can).
 KNOWN_METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
-#: Rewards of method.md 1: 3.1 (``"heating"``) and 3.2 (``"heating+cooling"``).
+#: Rewards of METHOD.md 1: 3.1 (``"heating"``) and 3.2 (``"heating+cooling"``).
 REWARDS: tuple[str, ...] = ("heating", "heating+cooling")
 
 

@@ -1,4 +1,4 @@
-"""Behaviour features of the library's policies for one target zone (method.md 5.1, thesis 4.3.1).
+"""Behaviour features of the library's policies for one target zone (METHOD.md 5.1, thesis 4.3.1).
 
 A policy's feature vector is its deterministic action (VAV minimum air-flow fraction, in [0.1, 1]) at m states:
 m-1 states sampled once, with the selection seed, from the visited states pooled over the whole library, and

@@ -1,4 +1,4 @@
-"""Two-step policy selection per target zone (method.md 5, thesis Figure 4.1) and the selection record.
+"""Two-step policy selection per target zone (METHOD.md 5, thesis Figure 4.1) and the selection record.
 
 For each target zone, independently:
 
@@ -66,7 +66,7 @@ Progress = Callable[[int, int, str], None]
 #: Per-policy diagnostics carried from the estimators into the ranked lists.
 DIAGNOSTIC_COLUMNS: tuple[str, ...] = ("rows_used", "ess", "coverage", "ci_low", "ci_high")
 #: Logged actions with fewer distinct values than this (or a spread below ``_CONSTANT_STD``) are flagged as
-#: nearly deterministic (method.md 3: the default controller holds one constant per zone).
+#: nearly deterministic (METHOD.md 3: the default controller holds one constant per zone).
 _FEW_DISTINCT = 3
 _CONSTANT_STD = 1e-3
 #: A selected policy whose estimate rests on fewer effective samples than this is flagged in the warnings.

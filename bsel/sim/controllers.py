@@ -7,7 +7,7 @@ A controller is called at the start of every 15-minute step with the per-zone st
   ``squash(mean)``, all zones in one batched forward pass per step (per-policy observations ``[Z, 1, 6]``).
   Zones without a policy keep the model's own minimum (``info.default_action``).
 - :class:`EnsembleController`: several policies per zone (e.g. the top-k of a selection) whose deterministic
-  actions are combined by their mean, their median, or a vote over action bins (method.md 7, beyond the thesis).
+  actions are combined by their mean, their median, or a vote over action bins (METHOD.md 7, beyond the thesis).
 - :class:`UCB1` and :class:`UCBController`: a per-zone UCB1 bandit over k arms (the top-k policies), switching
   arms every ``interval_steps`` steps (a day by default) in the running building and scoring each arm by the
   zone's energy per HVAC-on step while it was active. The bandit's state persists across runs, so one object

@@ -42,7 +42,7 @@ RUN_STATUSES = ("running", "done", "failed")
 GT_PROTOCOLS = ("one-zone", "all-zones")
 GT_REWARDS = ("heating", "heating+cooling")
 
-#: KPI names accepted by ``finish_run(kpis=...)``, in table order (method.md section 8). All DOUBLE.
+#: KPI names accepted by ``finish_run(kpis=...)``, in table order (METHOD.md section 8). All DOUBLE.
 KPI_COLUMNS = (
     "hvac_electricity_kwh",
     "gas_kwh",
