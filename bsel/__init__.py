@@ -1,8 +1,16 @@
 """bsel: policy selection for transfer learning in building control.
 
-The pipeline, one subpackage per stage: ``buildings`` -> ``logs`` -> ``policies`` (the library) -> ``ope`` ->
-``selection`` (clustering, two-step selection, rotation) -> ``sim`` (EnergyPlus runner, validation) -> ``store``
-(DuckDB) -> ``experiments`` (ground truth, sweeps, thesis experiments); ``cli`` and the Streamlit app on top.
+The pipeline, stage by stage:
+
+``buildings`` -> ``logs`` -> ``policies`` (the diverse policy library) -> ``ope`` (the five estimators) ->
+``selection`` (clustering, two-step selection, export) -> ``validation`` (``validate`` and its ``verdict``, policy
+rotation, the controllers that run library policies in a building) -> ``store`` (DuckDB) -> the Streamlit app and
+the ``bsel`` CLI on top.
+
+``sim`` is the EnergyPlus layer under all of them (model discovery, patching, the runner, KPIs, Gymnasium
+environments). ``experiments`` stands apart: the reproduction of the research experiments (ground truth, ranking
+metrics, Ray sweeps, seasonality, the thesis runs). The method is described in ``docs/METHOD.md``, the EnergyPlus
+facts behind ``sim`` in ``docs/ENERGYPLUS.md``.
 """
 
 __version__ = "0.1.0"
