@@ -17,13 +17,14 @@ import difflib
 import io
 import os
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 import pandas as pd
 
+from bsel.comfort import zone_discomfort
 from bsel.logs.errors import MAX_ISSUES_PER_CHECK, LogIssue, LogValidationError, UnknownZoneError
 from bsel.logs.schema import (
     ALL_COLUMNS,
@@ -95,6 +96,9 @@ class ZoneArrays:
         the steps are no longer contiguous: consecutive entries may be more than 15 minutes apart.
     zone : the zone the rows belong to.
     n_excluded : how many of the zone's logged steps were left out because the air loop was off.
+    columns : further per-step arrays ``(N,)`` an objective may need: the zone's share of the building's HVAC
+        energy per carrier group (``zone_<group>_kwh``, when the logs have them) and ``discomfort_kh`` (when the
+        logs have setpoints). A column the logs lack is absent, never zero.
     """
 
     states: np.ndarray
@@ -105,6 +109,11 @@ class ZoneArrays:
     timestamps: np.ndarray
     zone: str = ""
     n_excluded: int = 0
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def reward_columns(self) -> dict[str, np.ndarray]:
+        """Every per-step array an objective can use, by log column name."""
+        return {"reheat_kwh": self.reheat_kwh, "cooling_kwh": self.cooling_kwh, **self.columns}
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
@@ -365,6 +374,11 @@ def to_arrays(table: LogTable, zone: str, *, include_hvac_off: bool = False) -> 
     on = zf["hvac_on"].to_numpy(dtype=np.int64) == 1
     keep = np.ones(len(zf), dtype=bool) if include_hvac_off else on
     zf = zf.loc[keep]
+    columns = {
+        c: zf[c].to_numpy(dtype=np.float64) for c in zf.columns if c.startswith("zone_") and c.endswith("_kwh")
+    }
+    if {"heating_setpoint_c", "cooling_setpoint_c"} <= set(zf.columns):
+        columns["discomfort_kh"] = zone_discomfort(zf, STEP_MINUTES / 60).to_numpy(dtype=np.float64)
     return ZoneArrays(
         states=zf[list(STATE_NAMES)].to_numpy(dtype=np.float64),
         actions=zf["action"].to_numpy(dtype=np.float64),
@@ -374,6 +388,7 @@ def to_arrays(table: LogTable, zone: str, *, include_hvac_off: bool = False) -> 
         timestamps=zf["timestamp"].to_numpy(dtype="datetime64[ns]"),
         zone=zone,
         n_excluded=int((~keep).sum()),
+        columns=columns,
     )
 
 

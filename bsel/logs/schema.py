@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from bsel.energy import CARRIER_GROUPS, group_column
 from bsel.spaces import STATE_NAMES
 
 SIM_YEAR = 2017  # 1 January 2017 is a Sunday, the EnergyPlus default start day; not a leap year
@@ -75,6 +76,19 @@ COLUMNS: tuple[Column, ...] = (
     Column("fan_kwh", "kWh", "float", 0.0, None, False, "fan energy of the zone's air loop in the step"),
     Column("heating_setpoint_c", "degC", "float", -30.0, 60.0, False, "zone thermostat heating setpoint"),
     Column("cooling_setpoint_c", "degC", "float", -30.0, 70.0, False, "zone thermostat cooling setpoint"),
+    *(
+        Column(
+            group_column(group),
+            "kWh",
+            "float",
+            0.0,
+            None,
+            False,
+            f"the zone's share of the building's HVAC energy in {label.split(' (')[0].lower()} in the step "
+            "(own reheat plus a supply-air share of the shared air-loop and plant energy)",
+        )
+        for group, label in CARRIER_GROUPS.items()
+    ),
 )
 COLUMN_BY_NAME: dict[str, Column] = {c.name: c for c in COLUMNS}
 REQUIRED_COLUMNS: tuple[str, ...] = tuple(c.name for c in COLUMNS if c.required)

@@ -1,43 +1,40 @@
-"""Rewards of the logged steps (method.md 1), per 15-minute step, in minus kWh: higher is better.
+"""Rewards of the logged steps, per 15-minute step, higher is better: the zone rewards of an objective.
 
-``"heating"`` (thesis reward 3.1, also ``"3.1"``): ``-reheat_kwh``, the zone's VAV reheat energy.
-``"heating+cooling"`` (reward 3.2, also ``"3.2"``): ``-(reheat_kwh + cooling_kwh)``, adding the cooling energy of the
-zone's air loop (shared by the zones on that loop, so it shifts all of a loop's zones alike).
+The objective (:mod:`bsel.objective`) is the one definition used everywhere; this module only applies it to a
+zone's logged arrays. ``"site"`` (the default) needs the zone's energy shares per carrier (``zone_<group>_kwh``)
+and the setpoints; the thesis rewards ``"heating"`` (3.1) and ``"heating+cooling"`` (3.2) need only
+``reheat_kwh`` / ``cooling_kwh``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from bsel.objective import OBJECTIVES, Objective, canonical_objective_name, get_objective
+
 __all__ = ["REWARDS", "canonical_reward", "compute_rewards"]
 
-#: Reward names and what they sum (each term enters with a minus sign).
-REWARDS: dict[str, tuple[str, ...]] = {
-    "heating": ("reheat_kwh",),
-    "heating+cooling": ("reheat_kwh", "cooling_kwh"),
-}
-_ALIASES = {"3.1": "heating", "3.2": "heating+cooling", "heating_cooling": "heating+cooling"}
+#: Every objective name a reward can be computed for (one home: :data:`bsel.objective.OBJECTIVES`).
+REWARDS: tuple[str, ...] = OBJECTIVES
 
 
-def canonical_reward(reward: str) -> str:
-    """The canonical name of ``reward`` (``"heating"`` or ``"heating+cooling"``); ``ValueError`` otherwise."""
-    key = str(reward).strip().lower()
-    key = _ALIASES.get(key, key)
-    if key not in REWARDS:
-        raise ValueError(f"unknown reward {reward!r}; choose one of {sorted(REWARDS) + sorted(_ALIASES)}")
-    return key
+def canonical_reward(reward: str | Objective) -> str:
+    """The canonical objective name of ``reward`` (``"3.1"`` -> ``"heating"``); ``ValueError`` otherwise."""
+    if isinstance(reward, Objective):
+        return reward.name
+    return canonical_objective_name(reward)
 
 
-def compute_rewards(data, reward: str = "heating") -> np.ndarray:
-    """Per-step rewards ``[N]`` (minus kWh) of a :class:`~bsel.logs.loader.ZoneArrays` (or anything with
-    ``reheat_kwh`` / ``cooling_kwh`` arrays)."""
-    terms = REWARDS[canonical_reward(reward)]
-    out = np.zeros(len(np.asarray(data.reheat_kwh)), dtype=np.float64)
-    for name in terms:
-        vals = np.asarray(getattr(data, name), dtype=np.float64)
-        if vals.shape != out.shape:
-            raise ValueError(f"{name} has shape {vals.shape}, expected {out.shape}")
-        out -= vals
-    if not np.all(np.isfinite(out)):
-        raise ValueError("rewards contain non-finite values (check reheat_kwh / cooling_kwh in the logs)")
-    return out
+def compute_rewards(data, reward: str | Objective = "heating") -> np.ndarray:
+    """Per-step rewards ``[N]`` of a :class:`~bsel.logs.loader.ZoneArrays` under an objective (name or
+    :class:`~bsel.objective.Objective`); an :class:`~bsel.objective.ObjectiveError` names a missing column."""
+    objective = get_objective(reward)
+    if hasattr(data, "reward_columns"):
+        columns = data.reward_columns()
+    else:
+        columns = {"reheat_kwh": data.reheat_kwh, "cooling_kwh": data.cooling_kwh}
+    n = len(np.asarray(data.reheat_kwh))
+    for name, vals in columns.items():
+        if np.asarray(vals).shape != (n,):
+            raise ValueError(f"{name} has shape {np.asarray(vals).shape}, expected {(n,)}")
+    return objective.zone_rewards(columns)

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bsel.energy import heating_coil_carrier
+
 VAV_REHEAT = "AirTerminal:SingleDuct:VAV:Reheat"
 
 
@@ -39,6 +41,9 @@ class ZoneInfo:
     min_flow_schedule : the model's minimum-fraction schedule (``None`` when constant).
     floor_area_m2 : floor area times zone multiplier, m2.
     has_people : whether a ``People`` object covers the zone (occupancy is 0 otherwise).
+    terminal_outlet_node : the terminal's air outlet node (the zone's supply air; its mass flow weighs the zone's
+        share of the air loop's energy).
+    reheat_fuel_type : the fuel of a fuel-fired reheat coil (``None`` otherwise).
     """
 
     name: str
@@ -51,10 +56,17 @@ class ZoneInfo:
     min_flow_schedule: str | None
     floor_area_m2: float
     has_people: bool
+    terminal_outlet_node: str = ""
+    reheat_fuel_type: str | None = None
 
     @property
     def electric_reheat(self) -> bool:
         return self.reheat_coil_type == "Coil:Heating:Electric"
+
+    @property
+    def reheat_carrier(self) -> str | None:
+        """The carrier the reheat coil consumes (``None``: a hot-water or steam coil, paid for by its plant)."""
+        return heating_coil_carrier(self.reheat_coil_type, self.reheat_fuel_type)
 
 
 @dataclass(frozen=True)
@@ -100,6 +112,15 @@ class BuildingModel:
             if z.name == name:
                 return z
         raise KeyError(f"zone {name!r} is not a VAV zone of {self.source.name}; zones: {', '.join(self.zone_names)}")
+
+    @property
+    def water_heating_coils(self) -> list[str]:
+        """Every ``Coil:Heating:Water`` of the model (zone reheat and air-loop coils alike)."""
+        return list(self.epjson.get("Coil:Heating:Water", {}))
+
+    def coil_fuel_type(self, coil_type: str, coil_name: str) -> str | None:
+        """The ``fuel_type`` of a fuel-fired coil (``None`` for other coils or when not given)."""
+        return _coil_fuel(self.epjson, coil_type, coil_name)
 
     def copy_epjson(self) -> dict:
         return copy.deepcopy(self.epjson)
@@ -334,6 +355,8 @@ def discover(source: Path, epjson: dict) -> BuildingModel:
                 else None,
                 floor_area_m2=areas.get(zone, 0.0),
                 has_people=zone in people_zones,
+                terminal_outlet_node=term.get("air_outlet_node_name", ""),
+                reheat_fuel_type=_coil_fuel(epjson, term["reheat_coil_object_type"], term["reheat_coil_name"]),
             )
         )
         loop_zones.setdefault(loop, []).append(zone)
@@ -350,6 +373,13 @@ def discover(source: Path, epjson: dict) -> BuildingModel:
         )
     boilers = list(epjson.get("Boiler:HotWater", {}).keys())
     return BuildingModel(source=source, epjson=epjson, zones=zones, air_loops=air_loops, boilers=boilers)
+
+
+def _coil_fuel(epjson: dict, coil_type: str, coil_name: str) -> str | None:
+    for name, obj in epjson.get(coil_type, {}).items():
+        if name.lower() == coil_name.lower():
+            return obj.get("fuel_type")
+    return None
 
 
 def load_model(path: str | Path) -> BuildingModel:

@@ -64,6 +64,9 @@ class PatchOptions:
         runner's default controller actuates the model's own values every step (within about 0.5 % of the
         unpatched model's energy: the reheat coils are sized for the lower minimum).
     meter_report : keep an ``Output:SQLite`` with run-period meters and reheat-coil totals (for checks).
+    end_use_report : write EnergyPlus's own end-use table (``eplustbl.csv``, the Annual Building Utility
+        Performance Summary over the run period), the independent reference for bsel's energy accounting
+        (:func:`bsel.sim.reports.read_end_use_table`).
     """
 
     start: str = "01-01"
@@ -75,6 +78,7 @@ class PatchOptions:
     max_warmup_days: int = 50
     controllable: bool = True
     meter_report: bool = False
+    end_use_report: bool = False
 
     def period(self) -> tuple[dt.date, dt.date]:
         """First and last simulated day (inclusive)."""
@@ -249,7 +253,7 @@ def _remove_lunch_dip(epjson: dict) -> int:
     return changed
 
 
-def _trim_reporting(epjson: dict, meter_report: bool) -> None:
+def _trim_reporting(epjson: dict, meter_report: bool, end_use_report: bool = False) -> None:
     for key in REPORTING_OBJECTS:
         epjson.pop(key, None)
     epjson["OutputControl:Files"] = {
@@ -258,7 +262,7 @@ def _trim_reporting(epjson: dict, meter_report: bool) -> None:
             "output_mtr": "No",
             "output_eso": "No",
             "output_eio": "No",
-            "output_tabular": "No",
+            "output_tabular": "Yes" if end_use_report else "No",
             "output_sqlite": "Yes" if meter_report else "No",
             "output_json": "No",
             "output_audit": "No",
@@ -285,6 +289,11 @@ def _trim_reporting(epjson: dict, meter_report: bool) -> None:
             "output_plant_component_sizing": "No",
         }
     }
+    if end_use_report:
+        epjson["Output:Table:SummaryReports"] = {
+            "Output:Table:SummaryReports 1": {"reports": [{"report_name": "AnnualBuildingUtilityPerformanceSummary"}]}
+        }
+        epjson["OutputControl:Table:Style"] = {"OutputControl:Table:Style 1": {"column_separator": "Comma"}}
     if meter_report:
         epjson["Output:SQLite"] = {"Output:SQLite 1": {"option_type": "Simple"}}
         epjson["Output:Meter"] = {
@@ -338,7 +347,7 @@ def patch_model(model: BuildingModel, options: PatchOptions, out_dir: str | Path
         _add_blinds(epjson)
     if options.no_lunch_dip:
         _remove_lunch_dip(epjson)
-    _trim_reporting(epjson, options.meter_report)
+    _trim_reporting(epjson, options.meter_report, options.end_use_report)
     path = out_dir / "model.epJSON"
     path.write_text(json.dumps(epjson))
     return PatchedModel(

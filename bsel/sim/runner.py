@@ -26,7 +26,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bsel.energy import (
+    CARRIER_GROUPS,
+    CARRIERS,
+    END_USES,
+    group_column,
+    heating_coil_carrier,
+    heating_coil_variable,
+    meter_name,
+)
 from bsel.logs.schema import STEP_MINUTES
+from bsel.sim.attribution import split_zone_energy
 from bsel.sim.kpis import RunKPIs, compute_kpis
 from bsel.sim.patch import PatchedModel
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM
@@ -112,9 +122,11 @@ class SimulationResult:
     Attributes
     ----------
     records : per-step, per-zone rows in the log format (:mod:`bsel.logs.schema`) plus ``fan_kwh`` and setpoints.
-    kpis : run KPIs (method.md 8).
-    zone_kpis : per-zone reheat, cooling, discomfort and mean action.
-    meters : run totals of EnergyPlus meters, kWh (``Electricity:HVAC``, ``NaturalGas:HVAC``).
+    kpis : run KPIs (HVAC energy per carrier group and end use, discomfort).
+    zone_kpis : per-zone reheat, its carrier, the zone's share of the HVAC energy per carrier group, discomfort
+        and mean action.
+    meters : run totals (kWh) of every HVAC end-use meter the model has (``Heating:NaturalGas``, ...); a meter the
+        model lacks is not a key (the model has nothing metered there).
     wall_s : wall-clock seconds of the simulation.
     warnings : number of warnings EnergyPlus reported.
     hvac_timesteps : HVAC system timesteps EnergyPlus took in the run period (at least one per 15-minute step;
@@ -130,6 +142,7 @@ class SimulationResult:
     out_dir: Path | None = None
     extra: dict = field(default_factory=dict)
     hvac_timesteps: int = 0
+    meters_present: list[str] = field(default_factory=list)
 
 
 def read_err_lines(err_path: Path) -> tuple[list[str], int]:
@@ -173,6 +186,10 @@ class SimulationRunner:
         loops = list(self.model.air_loops)
         self.loop_index = np.array([loops.index(z.air_loop) for z in self.model.zones])
         self.loops = loops
+        self.groups = list(CARRIER_GROUPS)
+        self._group_index = {g: i for i, g in enumerate(self.groups)}
+        #: (end use, carrier, meter name) of every HVAC end-use meter bsel looks for
+        self.meter_candidates = [(e, c, meter_name(e, c)) for e in END_USES for c in CARRIERS]
 
     # -- variables ----------------------------------------------------------------------------------------------
     def _requests(self) -> dict[str, list[tuple[str, str]]]:
@@ -183,7 +200,10 @@ class SimulationRunner:
             "hsp": [("Zone Thermostat Heating Setpoint Temperature", z.name) for z in self.model.zones],
             "csp": [("Zone Thermostat Cooling Setpoint Temperature", z.name) for z in self.model.zones],
             "frac": [("Zone Air Terminal Minimum Air Flow Fraction", z.terminal) for z in self.model.zones],
-            "reheat": [(_reheat_variable(z.reheat_coil_type), z.reheat_coil) for z in self.model.zones],
+            "reheat": [
+                (heating_coil_variable(z.reheat_coil_type, z.reheat_fuel_type), z.reheat_coil) for z in self.model.zones
+            ],
+            "flow": [("System Node Mass Flow Rate", z.terminal_outlet_node) for z in self.model.zones],
         }
         # the model's own scheduled minima, followed by the default controller of a controllable patch
         self._default_schedules = {
@@ -201,10 +221,33 @@ class SimulationRunner:
                 fans.append((li, ("Fan Electricity Energy", fname)))
         self._cooling_loop = np.array([li for li, _ in cooling], dtype=int)
         self._fan_loop = np.array([li for li, _ in fans], dtype=int)
+        # air-loop heating coils: those with their own carrier (consumption) and the plant-fed ones (heat)
+        reheat_coils = {z.reheat_coil.lower() for z in self.model.zones}
+        own_coils, water_coils = [], []
+        for info in self.model.air_loops.values():
+            for ctype, cname in info.heating_coils:
+                if cname.lower() in reheat_coils:
+                    continue
+                fuel = self.model.coil_fuel_type(ctype, cname)
+                carrier = heating_coil_carrier(ctype, fuel)
+                variable = (heating_coil_variable(ctype, fuel), cname)
+                if carrier is None:
+                    water_coils.append(variable)
+                else:
+                    own_coils.append((self._group_index[_carrier_group(carrier)], variable))
+        listed = {n.lower() for _, n in water_coils}
+        water_coils += [
+            ("Heating Coil Heating Energy", n)
+            for n in self.model.water_heating_coils
+            if n.lower() not in reheat_coils and n.lower() not in listed
+        ]
+        self._own_coil_group = np.array([g for g, _ in own_coils], dtype=int)
         return {
             **zone_vars,
             "cooling": [v for _, v in cooling],
             "fan": [v for _, v in fans],
+            "own_coil": [v for _, v in own_coils],
+            "water_coil": water_coils,
             "env": [
                 ("Site Outdoor Air Drybulb Temperature", "Environment"),
                 ("Site Direct Solar Radiation Rate per Area", "Environment"),
@@ -225,6 +268,7 @@ class SimulationRunner:
         ex = api.exchange
         raw = ex.api  # direct ctypes entry points, for the per-step hot path
         get_var, get_meter, set_act = raw.getVariableValue, raw.getMeterValue, raw.setActuatorValue
+        system_step = ex.system_time_step
         patched = self.patched
         n_steps, n_zones, n_loops = patched.n_steps, len(self.zones), len(self.loops)
         requests = self._requests()
@@ -234,13 +278,22 @@ class SimulationRunner:
         loop_cool = np.zeros((n_steps, n_loops))
         loop_fan = np.zeros((n_steps, n_loops))
         env = np.zeros((n_steps, 2))
-        meters = np.zeros((n_steps, 2))
         n_cool, n_fan = len(self._cooling_loop), len(self._fan_loop)
+        n_own, n_water = len(requests["own_coil"]), len(requests["water_coil"])
+        meter_plan: list[tuple] = []  # (end use, carrier, name) of the meters the model has, in read order
         # what the end-of-system-timestep callback adds up, in this order: reheat [Z], cooling coils [n_cool],
-        # fans [n_fan] (variables), then the two meters; one flat accumulator keeps the hot path to one numpy op
-        acc = np.zeros(n_zones + n_cool + n_fan + 2)
-        cool_slice = slice(n_zones, n_zones + n_cool)
-        fan_slice = slice(n_zones + n_cool, n_zones + n_cool + n_fan)
+        # fans [n_fan], air-loop heating coils with their own carrier [n_own], other hot-water coils [n_water]
+        # (variables), supply air flow [Z] (times the system timestep), all summed over the system timesteps of
+        # a step, then the end-use meters (their last value in the step); one flat accumulator keeps the hot path
+        # to two numpy ops. The arrays are sized once the meters are resolved.
+        bounds = np.cumsum([0, n_zones, n_cool, n_fan, n_own, n_water, n_zones])
+        n_summed = int(bounds[-1])
+        cool_slice = slice(bounds[1], bounds[2])
+        fan_slice = slice(bounds[2], bounds[3])
+        own_slice = slice(bounds[3], bounds[4])
+        water_slice = slice(bounds[4], bounds[5])
+        flow_slice = slice(bounds[5], bounds[6])
+        buf: dict[str, np.ndarray] = {}
         handles: dict[str, list[int]] = {}
         # what the zone-timestep callback reads, in one pass: the fraction in effect [Z], outdoor temperature and
         # solar, temperature, humidity, setpoints [Z each], occupancy where the zone has people, default schedules
@@ -283,13 +336,20 @@ class SimulationRunner:
                 if h < 0:
                     bad.append(f"actuator {ctype} Schedule Value [{key}]")
                 actuator_handles.append(h)
-            for name in ("Electricity:HVAC", "NaturalGas:HVAC"):
-                meter_handles.append(ex.get_meter_handle(st, name))
-            if meter_handles[0] < 0:
-                bad.append("meter Electricity:HVAC")
+            for end_use, carrier, name in self.meter_candidates:
+                h = ex.get_meter_handle(st, name)
+                if h >= 0:  # EnergyPlus makes an end-use meter only where something uses that carrier
+                    meter_handles.append(h)
+                    meter_plan.append((end_use, carrier, name))
+            if not meter_plan:
+                bad.append("every HVAC end-use meter (Heating/Cooling/Fans/...:<carrier>)")
             if bad:
                 raise SimulationError(f"{self.model.source.name}: invalid EnergyPlus handles: " + "; ".join(bad))
-            sum_vars.extend(handles["reheat"] + handles["cooling"] + handles["fan"])
+            sum_vars.extend(
+                handles["reheat"] + handles["cooling"] + handles["fan"] + handles["own_coil"] + handles["water_coil"]
+            )
+            buf["acc"] = np.zeros(bounds[-1] + len(meter_handles))
+            buf["sums"] = np.zeros((n_steps, bounds[-1] + len(meter_handles)))
             occ_zones.extend(i for i, h in enumerate(handles["occ"]) if h >= 0)
             for key in ("frac", "env", "temp", "rh", "hsp", "csp", "occ", "default_sched"):
                 valid = [h for h in handles[key] if h >= 0]  # only occupancy may lack a handle (no People)
@@ -311,10 +371,11 @@ class SimulationRunner:
 
         def close_step(k: int) -> None:
             """Store the energies accumulated during step k."""
+            acc = buf["acc"]
+            buf["sums"][k] = acc
             rec["reheat"][k] = acc[:n_zones]
             loop_cool[k] = np.bincount(self._cooling_loop, acc[cool_slice], minlength=n_loops)
             loop_fan[k] = np.bincount(self._fan_loop, acc[fan_slice], minlength=n_loops)
-            meters[k] = acc[-2:]
             acc[:] = 0.0
 
         def on_system_step(st) -> None:
@@ -325,9 +386,13 @@ class SimulationRunner:
                     return
                 ctx["hvac_steps"] += 1
                 values = [get_var(st, h) for h in sum_vars]
-                values.append(get_meter(st, meter_handles[0]))
-                values.append(get_meter(st, meter_handles[1]) if meter_handles[1] >= 0 else 0.0)
-                np.add(acc, values, out=acc)
+                dt_h = system_step(st)
+                values.extend(get_var(st, h) * dt_h for h in handles["flow"])
+                acc = buf["acc"]
+                np.add(acc[:n_summed], values, out=acc[:n_summed])
+                # a meter's current value is its running total over the zone timestep so far (it adds every
+                # system timestep itself): the value at the last system timestep of a step is the step's total
+                acc[n_summed:] = [get_meter(st, h) for h in meter_handles]
                 if ctx["step"] == n_steps - 1:  # earlier steps: read once, at the start of the next step
                     rec["frac"][ctx["step"]] = [get_var(st, h) for h in handles["frac"]]
             except BaseException as exc:  # noqa: BLE001 - re-raised after the run
@@ -431,33 +496,62 @@ class SimulationRunner:
         if progress is not None:
             progress(n_steps, n_steps)
 
-        records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None)
-        meter_totals = {
-            "Electricity:HVAC": float(meters[:, 0].sum() / J_PER_KWH),
-            "NaturalGas:HVAC": float(meters[:, 1].sum() / J_PER_KWH),
-        }
+        sums = buf["sums"] / J_PER_KWH
+        meter_steps = sums[:, bounds[-1] :]  # [K, n_meters] kWh
+        n_groups = len(self.groups)
+        building = np.zeros((n_steps, n_groups))
+        heating = np.zeros((n_steps, n_groups))
+        by_end_use: dict[str, float] = {e.key: 0.0 for e in END_USES}
+        for j, (end_use, carrier, _name) in enumerate(meter_plan):
+            g = self._group_index[carrier.group]
+            building[:, g] += meter_steps[:, j]
+            if end_use.key == "heating":
+                heating[:, g] += meter_steps[:, j]
+            by_end_use[end_use.key] += float(meter_steps[:, j].sum())
+        coil_consumption = np.zeros((n_steps, n_groups))
+        for i, g in enumerate(self._own_coil_group):
+            coil_consumption[:, g] += sums[:, own_slice][:, i]
+        zone_reheat = np.maximum(sums[:, :n_zones], 0.0)
+        reheat_group = [
+            None if z.reheat_carrier is None else self._group_index[_carrier_group(z.reheat_carrier)]
+            for z in self.model.zones
+        ]
+        zone_energy, own_energy = split_zone_energy(
+            building,
+            heating,
+            zone_reheat,
+            reheat_group,
+            coil_consumption,
+            sums[:, water_slice].sum(axis=1),
+            sums[:, flow_slice] * J_PER_KWH,
+            np.array([z.floor_area_m2 for z in self.model.zones]),
+        )
+        records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None, zone_energy)
+        meter_totals = {name: float(meter_steps[:, j].sum()) for j, (_e, _c, name) in enumerate(meter_plan)}
         kpis, zone_kpis = compute_kpis(
             records,
             floor_area_m2=self.model.floor_area_m2,
-            hvac_electricity_kwh=meter_totals["Electricity:HVAC"],
-            gas_kwh=meter_totals["NaturalGas:HVAC"],
-            loop_cooling_kwh=float(loop_cool.sum() / J_PER_KWH),
-            loop_fan_kwh=float(loop_fan.sum() / J_PER_KWH),
+            by_group={g: float(building[:, i].sum()) for i, g in enumerate(self.groups)},
+            by_end_use=by_end_use,
             step_hours=STEP_MINUTES / 60,
             sim_seconds=wall,
         )
+        zone_kpis["reheat_coil_type"] = [z.reheat_coil_type for z in self.model.zones]
+        zone_kpis["reheat_carrier"] = [z.reheat_carrier or "plant (hot water)" for z in self.model.zones]
+        zone_kpis["reheat_paid_kwh"] = own_energy.sum(axis=(0, 2))
         return SimulationResult(
             records=records,
             kpis=kpis,
             zone_kpis=zone_kpis,
             meters=meter_totals,
             wall_s=wall,
+            meters_present=[name for _e, _c, name in meter_plan],
             warnings=warnings,
             out_dir=out_dir if self.keep_output else None,
             hvac_timesteps=ctx["hvac_steps"],
         )
 
-    def _records(self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool) -> pd.DataFrame:
+    def _records(self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool, zone_energy) -> pd.DataFrame:
         n_steps, n_zones = rec["temp"].shape
         stamps = pd.date_range(t0, periods=n_steps, freq=step_delta)
         cool = loop_cool[:, self.loop_index] / J_PER_KWH
@@ -482,17 +576,15 @@ class SimulationRunner:
                 "cooling_setpoint_c": rec["csp"].ravel(),
             }
         )
+        for g, group in enumerate(self.groups):
+            frame[group_column(group)] = zone_energy[:, :, g].ravel()
         if actuated:
             frame["commanded_action"] = rec["action"].ravel()
         return frame
 
 
-def _reheat_variable(coil_type: str) -> str:
-    if coil_type == "Coil:Heating:Electric":
-        return "Heating Coil Electricity Energy"
-    if coil_type in ("Coil:Heating:Fuel", "Coil:Heating:Gas"):
-        return "Heating Coil NaturalGas Energy"
-    return "Heating Coil Heating Energy"  # hot water / steam: thermal energy delivered
+def _carrier_group(carrier_key: str) -> str:
+    return next(c.group for c in CARRIERS if c.key == carrier_key)
 
 
 def _cooling_variable(coil_type: str) -> str:

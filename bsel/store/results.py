@@ -501,6 +501,8 @@ class ResultsStore:
         NotFoundError
             If there is no such run.
         """
+        if "heating_kwh" in kpis and "energy_accounting" not in kpis:
+            kpis = {**kpis, "energy_accounting": _schema.ENERGY_ACCOUNTING}
         unknown = sorted(set(kpis) - set(_schema.KPI_COLUMNS))
         if unknown:
             raise StoreError(f"unknown KPI names {unknown}; allowed: {list(_schema.KPI_COLUMNS)}")

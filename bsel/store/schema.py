@@ -32,15 +32,24 @@ frozen text: a later version changes the tables with a new step, never by editin
   key in place, so the table is rebuilt (copied, dropped, renamed); the copied values get ``NULL`` digests.
   A key column that may be ``NULL`` cannot be in a primary key, so the key is a ``UNIQUE`` constraint (``NULL``
   digests never conflict; the store writes none).
+- 2 -> 3: HVAC energy is every HVAC end use in every carrier, plant included (:mod:`bsel.energy`). ``run_kpis``
+  gains the carrier groups and end uses (``district_heating_kwh`` ... ``heat_recovery_kwh``,
+  ``discomfort_total_kh``) and ``energy_accounting``: 2 for runs recorded with end-use meters, ``NULL`` for older
+  runs, whose ``total_kwh`` was the ``Electricity:HVAC`` + ``NaturalGas:HVAC`` meters only (no plant, no boiler)
+  and must not be compared with newer ones. ``zone_results`` gains ``hvac_kwh`` (the zone's share of the
+  building's HVAC energy) and ``reheat_carrier``. ``ground_truth.reward`` may name any objective.
 """
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 RUN_STATUSES = ("running", "done", "failed")
 GT_PROTOCOLS = ("one-zone", "all-zones")
-GT_REWARDS = ("heating", "heating+cooling")
+#: Objectives a ground-truth value may be stored for (:data:`bsel.objective.OBJECTIVES`, frozen here as text).
+GT_REWARDS = ("site", "source", "cost", "carbon", "heating", "heating+cooling")
+#: ``run_kpis.energy_accounting`` of runs this code writes (see the 2 -> 3 migration).
+ENERGY_ACCOUNTING = 2
 
 #: KPI names accepted by ``finish_run(kpis=...)``, in table order (METHOD.md section 8). All DOUBLE.
 KPI_COLUMNS = (
@@ -57,6 +66,16 @@ KPI_COLUMNS = (
     "fan_kwh",
     "floor_area_m2",
     "sim_seconds",
+    "district_heating_kwh",
+    "district_cooling_kwh",
+    "other_fuels_kwh",
+    "heating_kwh",
+    "pumps_kwh",
+    "heat_rejection_kwh",
+    "humidification_kwh",
+    "heat_recovery_kwh",
+    "discomfort_total_kh",
+    "energy_accounting",
 )
 
 #: Columns of a zone-results frame: name -> SQL type. ``zone`` is required, the rest may be absent (NULL).
@@ -68,6 +87,8 @@ ZONE_RESULT_COLUMNS = {
     "discomfort_kh": "DOUBLE",
     "hours_outside_1k": "DOUBLE",
     "mean_action": "DOUBLE",  # mean minimum air-flow fraction while the air loop ran
+    "hvac_kwh": "DOUBLE",  # the zone's share of the building's HVAC energy (bsel.sim.attribution)
+    "reheat_carrier": "VARCHAR",  # what pays for the reheat: a carrier, or the plant for hot-water coils
 }
 ZONE_RESULT_REQUIRED = ("zone",)
 
@@ -212,5 +233,43 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
         """,
         "DROP TABLE ground_truth",
         "ALTER TABLE ground_truth_v2 RENAME TO ground_truth",
+    ),
+    2: (
+        *(
+            f"ALTER TABLE run_kpis ADD COLUMN {c} DOUBLE"
+            for c in (
+                "district_heating_kwh",
+                "district_cooling_kwh",
+                "other_fuels_kwh",
+                "heating_kwh",
+                "pumps_kwh",
+                "heat_rejection_kwh",
+                "humidification_kwh",
+                "heat_recovery_kwh",
+                "discomfort_total_kh",
+                "energy_accounting",
+            )
+        ),
+        'ALTER TABLE zone_results ADD COLUMN "hvac_kwh" DOUBLE',
+        'ALTER TABLE zone_results ADD COLUMN "reheat_carrier" VARCHAR',
+        """
+        CREATE TABLE ground_truth_v3 (
+            building      VARCHAR NOT NULL,
+            period_start  VARCHAR NOT NULL CHECK (regexp_full_match(period_start, '[0-1][0-9]-[0-3][0-9]')),
+            days          INTEGER NOT NULL CHECK (days > 0),
+            protocol      VARCHAR NOT NULL CHECK (protocol IN ('one-zone', 'all-zones')),
+            reward        VARCHAR NOT NULL
+                CHECK (reward IN ('site', 'source', 'cost', 'carbon', 'heating', 'heating+cooling')),
+            policy_id     VARCHAR NOT NULL,
+            policy_digest VARCHAR,
+            zone          VARCHAR NOT NULL,
+            value         DOUBLE NOT NULL,
+            run_id        VARCHAR,
+            UNIQUE (building, period_start, days, protocol, reward, policy_id, policy_digest, zone)
+        )
+        """,
+        "INSERT INTO ground_truth_v3 SELECT * FROM ground_truth",
+        "DROP TABLE ground_truth",
+        "ALTER TABLE ground_truth_v3 RENAME TO ground_truth",
     ),
 }

@@ -144,7 +144,7 @@ def test_rewards_and_options(bank, explore_zone):
         score_policies("gk", bank, explore_zone, bandwith=0.3)
     with pytest.raises(ValueError, match="unknown OPE method"):
         score_policies("dr", bank, explore_zone)
-    with pytest.raises(ValueError, match="unknown reward"):
+    with pytest.raises(ValueError, match="unknown objective"):
         score_policies("gk", bank, explore_zone, reward="cooling")
     with pytest.raises(ValueError, match="bandwidth"):
         score_policies("gk", bank, explore_zone, bandwidth=-1.0)

@@ -38,6 +38,15 @@ KPIS = {
     "fan_kwh": 50.0,
     "floor_area_m2": 500.0,
     "sim_seconds": 12.0,
+    "district_heating_kwh": 0.0,
+    "district_cooling_kwh": 0.0,
+    "other_fuels_kwh": 0.0,
+    "heating_kwh": 380.0,
+    "pumps_kwh": 5.0,
+    "heat_rejection_kwh": 0.75,
+    "humidification_kwh": 0.0,
+    "heat_recovery_kwh": 0.0,
+    "discomfort_total_kh": 7.0,
 }
 
 
@@ -58,6 +67,8 @@ def make_zone_results(zones=ZONES) -> pd.DataFrame:
             "discomfort_kh": 0.5,
             "hours_outside_1k": 0.25,
             "mean_action": 0.4,
+            "hvac_kwh": 9.0,
+            "reheat_carrier": "electricity",
         }
     )
 
@@ -96,8 +107,8 @@ def test_open_creates_folder_and_schema(tmp_path):
     path = tmp_path / "a" / "b" / "bsel.duckdb"
     store = ResultsStore(path)
     assert path.exists()
-    assert store.schema_version() == SCHEMA_VERSION == 2
-    assert ResultsStore(path).schema_version() == 2  # reopening is a no-op
+    assert store.schema_version() == SCHEMA_VERSION == 3
+    assert ResultsStore(path).schema_version() == 3  # reopening is a no-op
     assert pickle.loads(pickle.dumps(store)).path == path
 
 
@@ -115,7 +126,7 @@ def test_run_round_trip(store):
 
     run = store.get_run(run_id)
     assert run["status"] == "done" and run["error"] is None and run["finished_at"] >= run["created_at"]
-    assert run["kpis"] == pytest.approx(KPIS)
+    assert run["kpis"] == pytest.approx({**KPIS, "energy_accounting": store_schema.ENERGY_ACCOUNTING})
     assert run["label"] == "Jan" and run["group_id"] == "g1" and run["controller"] == "default"
 
     zones = store.zone_results(run_id)
@@ -498,6 +509,21 @@ _V1_GROUND_TRUTH = """
 """
 
 
+#: The KPI columns version 3 added (the 2 -> 3 migration), frozen.
+_V3_KPI_COLUMNS = (
+    "district_heating_kwh",
+    "district_cooling_kwh",
+    "other_fuels_kwh",
+    "heating_kwh",
+    "pumps_kwh",
+    "heat_rejection_kwh",
+    "humidification_kwh",
+    "heat_recovery_kwh",
+    "discomfort_total_kh",
+    "energy_accounting",
+)
+
+
 def _make_v1_store(path: Path) -> str:
     """A version-1 file with a run, a selection and two ground-truth values; returns the run's id. The other
     tables are the same in versions 1 and 2, so they are made by the current code."""
@@ -513,6 +539,10 @@ def _make_v1_store(path: Path) -> str:
             "('office', '01-01', 31, 'one-zone', 'heating', 'p0', ?, -2.5, NULL)",
             [ZONES[0], run_id, ZONES[1]],
         )
+        for column in _V3_KPI_COLUMNS:  # run_kpis and zone_results as versions 1 and 2 had them
+            con.execute(f"ALTER TABLE run_kpis DROP COLUMN {column}")
+        for column in ("hvac_kwh", "reheat_carrier"):
+            con.execute(f'ALTER TABLE zone_results DROP COLUMN "{column}"')
         con.execute("UPDATE schema_version SET version = 1")  # a fresh store records only its own version
     return run_id
 
@@ -538,11 +568,12 @@ def test_version_1_store_is_migrated_keeping_its_data(tmp_path):
     with duckdb.connect(str(path)) as con:
         assert con.execute("SELECT max(version) FROM schema_version").fetchone()[0] == 1
 
-    store = ResultsStore(path)  # migrates 1 -> 2
-    assert store.schema_version() == 2
+    store = ResultsStore(path)  # migrates 1 -> 2 -> 3
+    assert store.schema_version() == 3
     assert _table_shape(path) == _table_shape(ResultsStore(tmp_path / "fresh.duckdb").path)
     run = store.get_run(run_id)
     assert run["status"] == "done" and run["kpis"]["total_kwh"] == KPIS["total_kwh"]
+    assert run["kpis"]["energy_accounting"] is None  # recorded before end-use accounting: not comparable
     assert len(store.zone_results(run_id)) == 2 and len(store.timeseries(run_id)) == 8
     assert store.get_selection("sel-1")["result"] == {"Core_ZN": "p0"}
     setting = ("office", "01-01", 31, "one-zone", "heating")
@@ -559,7 +590,7 @@ def test_version_1_store_is_migrated_keeping_its_data(tmp_path):
     assert len(store.ground_truth(*setting)) == 4
     store.delete_run(run_id)
     assert len(store.ground_truth(*setting)) == 3
-    assert ResultsStore(path).schema_version() == 2  # reopening is a no-op
+    assert ResultsStore(path).schema_version() == 3  # reopening is a no-op
 
 
 def test_failed_migration_leaves_a_version_1_file_untouched(tmp_path, monkeypatch):
@@ -582,13 +613,13 @@ def test_failed_migration_leaves_a_version_1_file_untouched(tmp_path, monkeypatc
         tables = {r[0] for r in con.execute("SELECT table_name FROM duckdb_tables()").fetchall()}
         assert "ground_truth_v2" not in tables
     monkeypatch.undo()
-    assert ResultsStore(path).schema_version() == 2
+    assert ResultsStore(path).schema_version() == 3
 
 
 def test_newer_schema_version_is_refused(store):
     with duckdb.connect(str(store.path)) as con:
         con.execute("INSERT INTO schema_version VALUES (99, now())")
-    with pytest.raises(StoreError, match="schema version 99, newer than this bsel's 2"):
+    with pytest.raises(StoreError, match="schema version 99, newer than this bsel's 3"):
         ResultsStore(store.path)
 
 
@@ -604,20 +635,20 @@ def test_unknown_files_are_refused(tmp_path):
 
 
 def test_older_schema_is_migrated(store, monkeypatch):
-    """The migration machinery with a made-up next version (3): missing steps are refused, the file untouched."""
+    """The migration machinery with a made-up next version (4): missing steps are refused, the file untouched."""
     run_id = store.start_run("validation", "office", "default", {})
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 4)
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 5)
     monkeypatch.setattr(
-        store_schema, "MIGRATIONS", {**store_schema.MIGRATIONS, 2: ("ALTER TABLE runs ADD COLUMN note VARCHAR",)}
+        store_schema, "MIGRATIONS", {**store_schema.MIGRATIONS, 3: ("ALTER TABLE runs ADD COLUMN note VARCHAR",)}
     )
-    with pytest.raises(StoreError, match="no migration from schema version 3 to 4"):
+    with pytest.raises(StoreError, match="no migration from schema version 4 to 5"):
         ResultsStore(store.path)
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 2)
-    assert ResultsStore(store.path).schema_version() == 2  # the failed migration left the file untouched
-
     monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 3)
+    assert ResultsStore(store.path).schema_version() == 3  # the failed migration left the file untouched
+
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 4)
     migrated = ResultsStore(store.path)
-    assert migrated.schema_version() == 3
+    assert migrated.schema_version() == 4
     assert migrated.get_run(run_id)["status"] == "running"
     with duckdb.connect(str(store.path)) as con:
         assert con.execute("SELECT note FROM runs").fetchall() == [(None,)]
