@@ -287,7 +287,7 @@ def validate(
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
 ) -> None:
     """Simulate the selected assignment and the default controller; print energy and comfort side by side."""
-    from bsel.experiments.validation import validate as run_validate
+    from bsel.validation import validate as run_validate
     from bsel.store import ResultsStore, StoreError
 
     spec = resolve_building(building, weather)

@@ -166,6 +166,35 @@ class Objective:
             raise ObjectiveError(f"objective {self.name!r}: the logs hold non-finite energies or discomfort")
         return out
 
+    def step_rewards(
+        self,
+        *,
+        zone_energy: np.ndarray,
+        discomfort_kh: np.ndarray,
+        reheat_kwh: np.ndarray,
+        cooling_kwh: np.ndarray,
+    ) -> np.ndarray:
+        """Zone rewards ``[Z]`` of one simulated step (what training sees; the runner's
+        :class:`~bsel.sim.StepInfo` carries these arrays for the previous step).
+
+        ``zone_energy`` is ``[Z, G]`` (kWh per carrier group, :data:`bsel.energy.CARRIER_GROUPS` order),
+        ``discomfort_kh``, ``reheat_kwh`` and ``cooling_kwh`` are ``[Z]``.
+        """
+        if self.is_thesis:
+            out = -np.asarray(reheat_kwh, dtype=float)
+            return out - np.asarray(cooling_kwh, dtype=float) if self.name == "heating+cooling" else out
+        w = np.array([self.weights[g] for g in CARRIER_GROUPS])
+        return -(np.asarray(zone_energy, dtype=float) @ w + self.comfort_weight * np.asarray(discomfort_kh, dtype=float))
+
+    def step_rewards_from_info(self, info) -> np.ndarray:
+        """:meth:`step_rewards` of a runner :class:`~bsel.sim.StepInfo` (the previous step)."""
+        return self.step_rewards(
+            zone_energy=info.zone_energy,
+            discomfort_kh=info.discomfort_kh,
+            reheat_kwh=info.reheat_kwh,
+            cooling_kwh=info.cooling_kwh,
+        )
+
     # -- edges ------------------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "weights": dict(self.weights), "comfort_weight": self.comfort_weight, "unit": self.unit}

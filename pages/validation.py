@@ -104,7 +104,7 @@ def _kpi_table(kpis: pd.DataFrame) -> pd.DataFrame | None:
     cols = [c for c in (*_ENERGY, "total_kwh_m2", *_COMFORT) if c in kpis.columns]
     d = default[cols].iloc[0]
     if len(selected) > 1:
-        from bsel.experiments.rotation import sum_kpis
+        from bsel.validation.rotation import sum_kpis
 
         s = pd.Series(sum_kpis(selected[cols + ["floor_area_m2"]].to_dict("records")))[cols]
     else:
@@ -123,7 +123,7 @@ def _show_group(group_id: str) -> None:
         return
     table = _kpi_table(kpis)
     if table is not None:
-        from bsel.experiments.validation import verdict
+        from bsel.validation import verdict
 
         d = dict(zip(table["kpi"], table["default"], strict=True))
         s = dict(zip(table["kpi"], table["selected"], strict=True))
@@ -190,8 +190,8 @@ def _history(building: str, preferred: str | None) -> None:
 def _render() -> None:
     st.title("Validation")
     inputs = load_inputs()
-    if not feature_available("bsel.experiments.validation", "validate"):
-        unavailable_notice("The validation", "bsel.experiments.validation")
+    if not feature_available("bsel.validation", "validate"):
+        unavailable_notice("The validation", "bsel.validation")
     else:
         selection = current_selection(inputs, get_options())
         if selection is not None:

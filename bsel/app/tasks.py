@@ -45,9 +45,9 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     ``params``: ``building`` (registry key) or ``model_path`` + ``weather_path``; ``selection`` (the
     ``bsel-selection/1`` dict); ``library_dir``; ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
     optional ``label``. The runs with their KPIs, zone results and time series are written to the store by
-    :func:`bsel.experiments.validation.validate`; the report is returned as JSON.
+    :func:`bsel.validation.validate`; the report is returned as JSON.
     """
-    from bsel.experiments.validation import validate
+    from bsel.validation import validate
     from bsel.policies import PolicyLibrary
     from bsel.store import ResultsStore
 
@@ -58,7 +58,7 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     start, days, rotate = str(params["start"]), int(params["days"]), bool(params.get("rotate", False))
     n_phases = 2
     if rotate:
-        from bsel.experiments.rotation import calendar_periods
+        from bsel.validation.rotation import calendar_periods
 
         n_phases = 1 + len(calendar_periods(start, days))
     progress(0, n_phases, "preparing the EnergyPlus model")

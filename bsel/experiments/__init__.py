@@ -1,8 +1,9 @@
-"""Experiments: validation, ground truth, Ray sweeps, rotation, seasonality and the thesis experiments, and the
-metrics that score a ranking.
+"""Research reproduction: ground truth, Ray sweeps, the seasonality study and the thesis experiments, and the
+metrics that score a ranking. (Validation, the verdict, the guard and rotation are product stages:
+:mod:`bsel.validation`.)
 
-The metrics are imported eagerly; the rest is imported on first use (``from bsel.experiments import validate``
-works, but ``import bsel.experiments.metrics`` does not pull in EnergyPlus, Ray or matplotlib).
+The metrics are imported eagerly; the rest is imported on first use (``from bsel.experiments import
+ground_truth`` works, but ``import bsel.experiments.metrics`` does not pull in EnergyPlus, Ray or matplotlib).
 """
 
 from __future__ import annotations
@@ -13,11 +14,6 @@ from typing import Any
 from bsel.experiments.metrics import ranking_metrics, regret_at_k, spearman
 
 _LAZY = {
-    "ValidationReport": "validation",
-    "validate": "validation",
-    "validate_many": "validation",
-    "verdict": "validation",
-    "run_validate": "validation",
     "GroundTruthResult": "ground_truth",
     "best_assignment": "ground_truth",
     "compare_protocols": "ground_truth",
@@ -31,10 +27,6 @@ _LAZY = {
     "SweepError": "sweeps",
     "ray_session": "sweeps",
     "run_parallel": "sweeps",
-    "RotationResult": "rotation",
-    "month_periods": "rotation",
-    "oracle_pick": "rotation",
-    "rotate_policies": "rotation",
     "SeasonalityBudget": "seasonality",
     "SeasonalityResult": "seasonality",
     "seasonality_study": "seasonality",

@@ -289,7 +289,7 @@ def ground_truth(
                 )
         frame = pd.DataFrame(rows)
         if store is not None:
-            from bsel.experiments.validation import zone_frame_from_kpis
+            from bsel.validation import zone_frame_from_kpis
 
             store.finish_run(run_id, out.kpis, zone_frame_from_kpis(out.zone_kpis), None)
             store.put_ground_truth(frame)

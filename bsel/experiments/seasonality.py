@@ -8,7 +8,7 @@ periods. Approaches:
 - ``SimplePolicyTransfer``: select once (reward 3.1) and keep the assignment all year.
 - ``NewReward``: the same with reward 3.2 (heating + the air loop's cooling).
 - ``PolicyRotation``: Algorithm 1, re-selecting before each evaluated period from the previous one's simulated
-  logs (:func:`bsel.experiments.rotation.rotate_policies`); ``PolicyRotation+NewReward`` with reward 3.2.
+  logs (:func:`bsel.validation.rotation.rotate_policies`); ``PolicyRotation+NewReward`` with reward 3.2.
 - each of these ``+oracle``: per zone, the truly best of the selection's top-k (k = 5) by ground truth: the
   annual (budgeted) ground truth for the fixed approaches, the period's own ground truth for rotation (as the
   thesis judged each month by its own brute-force ranking).
@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import best_assignment, building_name, ground_truth, library_subset, pick_policies
-from bsel.experiments.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
+from bsel.validation.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
 from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
 
 __all__ = [
@@ -573,7 +573,7 @@ def _run_chains(chains, store, building, lib, workers, ray_address, progress) ->
     def on_done(chain, out, run_id):
         outputs[chain.key] = out
         if store is not None:
-            from bsel.experiments.validation import zone_frame_from_kpis
+            from bsel.validation import zone_frame_from_kpis
 
             known = {k: v for k, v in out["kpis"].items() if k in _kpi_columns()}
             store.finish_run(run_id, known, zone_frame_from_kpis(out["zone_kpis"]), None)

@@ -158,6 +158,7 @@ class SimTask:
     controllable : :class:`bsel.sim.PatchOptions` ``controllable``.
     keep_records : return the per-step records too (large: 96 rows per zone and day).
     meta : anything the driver wants back with the result.
+    fixed_fraction : run this minimum fraction in every zone, every step (instead of an assignment).
     """
 
     key: str
@@ -170,6 +171,7 @@ class SimTask:
     controllable: bool = True
     keep_records: bool = False
     meta: Mapping[str, Any] = field(default_factory=dict)
+    fixed_fraction: float | None = None
 
 
 @dataclass
@@ -205,7 +207,13 @@ def simulate_task(task: SimTask) -> TaskOutput:
         zones = list(runner.zones)
         controller = None
         ids: dict[str, str | None] = {z: None for z in zones}
-        if task.assignment:
+        if task.fixed_fraction is not None:
+            fraction = float(task.fixed_fraction)
+
+            def controller(states, info):
+                return np.full(len(states), fraction)
+
+        elif task.assignment:
             if task.policies is None:
                 raise ValueError(f"task {task.key}: an assignment needs policies")
             bank = PolicyBank.from_state_dict(dict(task.policies), list(task.policy_ids) or None)

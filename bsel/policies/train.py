@@ -21,6 +21,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bsel.comfort import zone_discomfort
+from bsel.logs.schema import STEP_MINUTES
+from bsel.objective import Objective, get_objective
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
 from bsel.spaces import unsquash
@@ -127,20 +130,26 @@ def _ppo_config(config: TrainConfig, run: RunSpec, start_episode: int = 0) -> PP
 
 
 class TrainingController:
-    """Drives :class:`BatchedPPO` from the runner: reward of step k (minus zone reheat, kWh) arrives at step k+1."""
+    """Drives :class:`BatchedPPO` from the runner: the zone rewards of step k under the objective
+    (:mod:`bsel.objective`; the thesis reward ``heating`` by default: minus the zone's reheat, kWh) arrive at
+    step k+1."""
 
-    def __init__(self, agent: BatchedPPO):
+    def __init__(self, agent: BatchedPPO, objective: str | Objective = "heating"):
         self.agent = agent
+        self.objective = get_objective(objective)
 
     def __call__(self, states: np.ndarray, info) -> np.ndarray:
         if info.step > 0:
-            self.agent.observe(-info.reheat_kwh, done=False)
+            self.agent.observe(self.objective.step_rewards_from_info(info), done=False)
         return self.agent.act(states)
 
     def finish(self, records: pd.DataFrame, zones: Sequence[str]) -> None:
         """Deliver the last step's reward (read from the run's records) and end the episode."""
-        last = records[records["timestamp"] == records["timestamp"].max()].set_index("zone")
-        self.agent.observe(-last.loc[list(zones), "reheat_kwh"].to_numpy(), done=True)
+        last = records[records["timestamp"] == records["timestamp"].max()].set_index("zone").loc[list(zones)]
+        columns = {c: last[c].to_numpy() for c in last.columns if c.endswith("_kwh")}
+        if {"heating_setpoint_c", "cooling_setpoint_c"} <= set(last.columns):
+            columns["discomfort_kh"] = zone_discomfort(last, STEP_MINUTES / 60).to_numpy()
+        self.agent.observe(self.objective.zone_rewards(columns), done=True)
 
 
 def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) -> dict:

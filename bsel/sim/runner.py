@@ -99,6 +99,9 @@ class StepInfo:
     hvac_on : ``[Z]`` whether each zone's air loop ran in the previous step.
     last : whether this is the final step of the run.
     default_action : ``[Z]`` the model's own minimum fraction for this step (what the default controller sets).
+    zone_energy : ``[Z, G]`` each zone's share of the building's HVAC energy in the previous step, per carrier
+        group (kWh, :data:`bsel.energy.CARRIER_GROUPS` order; :mod:`bsel.sim.attribution`; zeros at step 0).
+    discomfort_kh : ``[Z]`` each zone's discomfort in the previous step (K*h; zeros at step 0).
     """
 
     step: int
@@ -108,6 +111,8 @@ class StepInfo:
     hvac_on: np.ndarray
     last: bool
     default_action: np.ndarray
+    zone_energy: np.ndarray | None = None
+    discomfort_kh: np.ndarray | None = None
 
 
 #: A controller maps per-zone states ``[Z, 6]`` (bsel.spaces order) to per-zone minimum fractions ``[Z]`` in
@@ -310,13 +315,50 @@ class SimulationRunner:
             "reheat": np.zeros(n_zones),
             "cool": np.zeros(n_zones),
             "on": np.zeros(n_zones, dtype=bool),
+            "energy": np.zeros((n_zones, len(self.groups))),
+            "discomfort": np.zeros(n_zones),
         }
+        step_h = STEP_MINUTES / 60
         report_every = max(1, 24 * patched.options.timesteps_per_hour)
         actuate_default = controller is None and patched.options.controllable
         default_values = np.array(
             [v if isinstance(v, float) else np.nan for v in (patched.defaults[z] for z in self.zones)]
         )
         sched_zones = list(self._default_schedules)
+
+        n_groups = len(self.groups)
+        floor_areas = np.array([z.floor_area_m2 for z in self.model.zones])
+        reheat_group = [
+            None if z.reheat_carrier is None else self._group_index[_carrier_group(z.reheat_carrier)]
+            for z in self.model.zones
+        ]
+
+        def split(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            """Zone shares ``[K, Z, G]``, own reheat parts and building totals ``[K, G]`` (kWh) of accumulated
+            step rows ``[K, ...]`` (already in kWh)."""
+            k = len(sums)
+            meter_steps = sums[:, n_summed:]
+            building = np.zeros((k, n_groups))
+            heating = np.zeros((k, n_groups))
+            for j, (end_use, carrier, _name) in enumerate(meter_plan):
+                g = self._group_index[carrier.group]
+                building[:, g] += meter_steps[:, j]
+                if end_use.key == "heating":
+                    heating[:, g] += meter_steps[:, j]
+            coil_consumption = np.zeros((k, n_groups))
+            for i, g in enumerate(self._own_coil_group):
+                coil_consumption[:, g] += sums[:, own_slice][:, i]
+            zone, own = split_zone_energy(
+                building,
+                heating,
+                np.maximum(sums[:, :n_zones], 0.0),
+                reheat_group,
+                coil_consumption,
+                sums[:, water_slice].sum(axis=1),
+                sums[:, flow_slice],
+                floor_areas,
+            )
+            return zone, own, building
 
         state = api.state_manager.new_state()
 
@@ -418,6 +460,11 @@ class SimulationRunner:
                     prev_info["reheat"] = rec["reheat"][prev] / J_PER_KWH
                     prev_info["cool"] = loop_cool[prev][self.loop_index] / J_PER_KWH
                     prev_info["on"] = loop_fan[prev][self.loop_index] > 0
+                    if controller is not None:
+                        prev_info["energy"] = split(buf["sums"][prev : prev + 1] / J_PER_KWH)[0][0]
+                        t = rec["temp"][prev]
+                        off = np.maximum(rec["hsp"][prev] - t, 0.0) + np.maximum(t - rec["csp"][prev], 0.0)
+                        prev_info["discomfort"] = off * (rec["occ"][prev] > 0) * step_h
                 elif (ex.month(st), ex.day_of_month(st)) != (patched.first_day.month, patched.first_day.day):
                     raise SimulationError(
                         f"run period starts on {ex.month(st)}-{ex.day_of_month(st)}, expected {patched.options.start}"
@@ -449,6 +496,8 @@ class SimulationRunner:
                         prev_info["on"],
                         k == n_steps - 1,
                         default_values.copy(),
+                        prev_info["energy"],
+                        prev_info["discomfort"],
                     )
                     actions = controller(states, info)
                     if actions is not None:
@@ -497,35 +546,11 @@ class SimulationRunner:
             progress(n_steps, n_steps)
 
         sums = buf["sums"] / J_PER_KWH
-        meter_steps = sums[:, bounds[-1] :]  # [K, n_meters] kWh
-        n_groups = len(self.groups)
-        building = np.zeros((n_steps, n_groups))
-        heating = np.zeros((n_steps, n_groups))
+        meter_steps = sums[:, n_summed:]  # [K, n_meters] kWh
         by_end_use: dict[str, float] = {e.key: 0.0 for e in END_USES}
-        for j, (end_use, carrier, _name) in enumerate(meter_plan):
-            g = self._group_index[carrier.group]
-            building[:, g] += meter_steps[:, j]
-            if end_use.key == "heating":
-                heating[:, g] += meter_steps[:, j]
+        for j, (end_use, _carrier, _name) in enumerate(meter_plan):
             by_end_use[end_use.key] += float(meter_steps[:, j].sum())
-        coil_consumption = np.zeros((n_steps, n_groups))
-        for i, g in enumerate(self._own_coil_group):
-            coil_consumption[:, g] += sums[:, own_slice][:, i]
-        zone_reheat = np.maximum(sums[:, :n_zones], 0.0)
-        reheat_group = [
-            None if z.reheat_carrier is None else self._group_index[_carrier_group(z.reheat_carrier)]
-            for z in self.model.zones
-        ]
-        zone_energy, own_energy = split_zone_energy(
-            building,
-            heating,
-            zone_reheat,
-            reheat_group,
-            coil_consumption,
-            sums[:, water_slice].sum(axis=1),
-            sums[:, flow_slice] * J_PER_KWH,
-            np.array([z.floor_area_m2 for z in self.model.zones]),
-        )
+        zone_energy, own_energy, building = split(sums)
         records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None, zone_energy)
         meter_totals = {name: float(meter_steps[:, j].sum()) for j, (_e, _c, name) in enumerate(meter_plan)}
         kpis, zone_kpis = compute_kpis(

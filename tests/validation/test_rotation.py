@@ -10,7 +10,7 @@ import pytest
 
 import bsel
 from bsel.buildings import get_building
-from bsel.experiments.rotation import (
+from bsel.validation.rotation import (
     calendar_periods,
     make_selector,
     month_periods,

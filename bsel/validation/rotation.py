@@ -30,6 +30,7 @@ from bsel.logs.loader import LogTable
 from bsel.logs.schema import SIM_YEAR
 from bsel.sim import PatchOptions, SimulationResult, build_runner
 from bsel.sim.controllers import AssignmentController, resolve_assignment
+from bsel.validation.records import as_selection_dict, result_to_store
 
 __all__ = [
     "RotationResult",
@@ -245,7 +246,6 @@ def rotate_policies(
     progress : ``progress(phase, step, n_steps)``, phase ``"rotation MM-DD"``.
     extra_config : merged into each stored run's config.
     """
-    from bsel.experiments.validation import as_selection_dict, result_to_store
 
     t0 = time.perf_counter()
     if isinstance(initial, str) or hasattr(initial, "to_dict"):

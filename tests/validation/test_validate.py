@@ -17,7 +17,7 @@ import torch
 
 import bsel
 from bsel.buildings import get_building
-from bsel.experiments.validation import kpi_change, validate, verdict
+from bsel.validation import kpi_change, validate, verdict
 from bsel.sim import PatchOptions, build_runner
 from bsel.sim.controllers import (
     UCB1,
@@ -161,7 +161,7 @@ KILL_SCRIPT = textwrap.dedent(
     """
     import sys
     from bsel.buildings import get_building
-    from bsel.experiments.validation import validate
+    from bsel.validation import validate
     from bsel.policies import PolicyLibrary
     from bsel.store import ResultsStore
 

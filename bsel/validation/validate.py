@@ -12,7 +12,7 @@ with its KPIs, per-zone results and time series once finished, ``'failed'`` if i
 died stays ``'running'`` until :meth:`~bsel.store.ResultsStore.mark_stale_runs` (called by every listing) fails
 it. A crashed run is never ``'done'``.
 
-With ``rotate=True`` the selected side runs policy rotation (Algorithm 1, :mod:`bsel.experiments.rotation`):
+With ``rotate=True`` the selected side runs policy rotation (Algorithm 1, :mod:`bsel.validation.rotation`):
 the period is cut into calendar months, the selection controls the first, and each later month is controlled by
 a selection made from the previous month's simulated logs. Each month is one stored run (controller
 ``'rotation'``) in the same group.
@@ -35,24 +35,19 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bsel.sim import PatchOptions, SimulationResult, build_runner
+from bsel.sim import PatchOptions, build_runner
 from bsel.sim.controllers import AssignmentController, resolve_assignment
-from bsel.store import schema as store_schema
+from bsel.validation.records import as_selection_dict, result_to_store, zone_frame_from_kpis
+from bsel.validation.rotation import calendar_periods, rotate_policies, sum_kpis
 
 __all__ = [
     "ENERGY_KPIS",
     "COMFORT_KPIS",
     "ValidationReport",
-    "as_selection_dict",
     "kpi_change",
-    "result_to_store",
-    "run_validate",
-    "timeseries_frame",
     "validate",
     "validate_many",
     "verdict",
-    "zone_frame",
-    "zone_frame_from_kpis",
 ]
 
 #: KPIs reported side by side (all of RunKPIs but the bookkeeping ones).
@@ -152,79 +147,16 @@ def verdict(
     }
 
 
-def as_selection_dict(selection) -> dict[str, Any]:
-    """A selection as its ``bsel-selection/1`` dict: a :class:`bsel.selection.Selection` (``to_dict()``), JSON
-    text, a path to a selection file, or a mapping (returned as is: a selection dict or ``{zone: policy_id}``)."""
-    if hasattr(selection, "to_dict") and not isinstance(selection, Mapping):
-        return selection.to_dict()
-    if isinstance(selection, str | os.PathLike):
-        text = str(selection)
-        if not text.lstrip().startswith("{"):
-            text = Path(selection).read_text(encoding="utf-8")
-        return json.loads(text)
-    if isinstance(selection, Mapping):
-        return dict(selection)
-    raise TypeError(f"cannot read a selection from {type(selection).__name__}")
 
 
-def timeseries_frame(records: pd.DataFrame) -> pd.DataFrame:
-    """The runner's records reduced to the store's time-series columns."""
-    cols = [c for c in store_schema.TIMESERIES_COLUMNS if c in records.columns]
-    frame = records.loc[:, cols].copy()
-    for c in ("occupied", "hvac_on"):
-        if c in frame:
-            frame[c] = frame[c].astype(bool)
-    return frame
 
 
-def zone_frame_from_kpis(zone_kpis: pd.DataFrame) -> pd.DataFrame:
-    """A per-zone KPI frame (with a ``policy_id`` column, NaN/None for default zones) in the store's columns."""
-    zk = zone_kpis.copy()
-    if "policy_id" not in zk:
-        zk["policy_id"] = None
-    zk["policy_id"] = zk["policy_id"].astype(object).where(zk["policy_id"].notna(), None)
-    return zk[[c for c in store_schema.ZONE_RESULT_COLUMNS if c in zk.columns]]
 
 
-def zone_frame(result: SimulationResult, policy_ids: Sequence[str | None] | Mapping[str, str | None]) -> pd.DataFrame:
-    """Per-zone results in the store's columns, with the policy each zone ran (``None``: default)."""
-    zk = result.zone_kpis.copy()
-    if isinstance(policy_ids, Mapping):
-        zk["policy_id"] = zk["zone"].map(lambda z: policy_ids.get(z))
-    else:
-        by_zone = dict(zip(result.records["zone"].unique(), policy_ids, strict=False))
-        zk["policy_id"] = zk["zone"].map(by_zone)
-    return zone_frame_from_kpis(zk)
 
 
-def result_to_store(
-    store,
-    run_id: str,
-    result: SimulationResult,
-    policy_ids: Sequence[str | None] | Mapping[str, str | None],
-    *,
-    timeseries: bool = True,
-) -> None:
-    """``finish_run`` with a simulation result: its KPIs, per-zone results and (optionally) its time series."""
-    store.finish_run(
-        run_id,
-        result.kpis.to_dict(),
-        zone_frame(result, policy_ids),
-        timeseries_frame(result.records) if timeseries else None,
-    )
 
 
-def _sum_kpis(results: Sequence[SimulationResult]) -> dict[str, float]:
-    """KPIs of consecutive runs: energies, discomfort and hours add up; per-m2 figures from the sums."""
-    if len(results) == 1:
-        return results[0].kpis.to_dict()
-    dicts = [r.kpis.to_dict() for r in results]
-    out = {k: float(sum(d[k] for d in dicts)) for k in dicts[0]}
-    area = dicts[0]["floor_area_m2"]
-    out["floor_area_m2"] = area
-    for k in ("hvac_electricity_kwh", "gas_kwh", "total_kwh"):
-        out[f"{k}_m2"] = out[k] / max(area, 1e-9)
-    return out
 
 
 def _sum_zones(results: Sequence[SimulationResult]) -> pd.DataFrame:
@@ -396,7 +328,7 @@ def validate(
     selection_config : the :class:`bsel.selection.SelectionConfig` used to re-select with ``rotate=True``
         (default: rebuilt from ``selection["options"]``).
     select_fn : with ``rotate=True``, an injected selection step ``(logs, zones) -> selection`` instead of
-        :func:`bsel.selection.select` (see :func:`bsel.experiments.rotation.rotate_policies`).
+        :func:`bsel.selection.select` (see :func:`bsel.validation.rotation.rotate_policies`).
     store_timeseries : store the per-step time series of both runs.
     controllable : :class:`~bsel.sim.PatchOptions` ``controllable`` (the default keeps the whole action range
         effective; the default controller then actuates the model's own values).
@@ -463,8 +395,6 @@ def validate(
             )
             selected_results, selected_ids = [selected_result], [sel_id]
         else:
-            from bsel.experiments.rotation import calendar_periods, rotate_policies
-
             periods = calendar_periods(start, int(days))
             rot = rotate_policies(
                 spec,
@@ -485,7 +415,7 @@ def validate(
             selected_results, selected_ids = rot.results, rot.run_ids
             monthly = rot.assignments
         default = default_result.kpis.to_dict()
-        selected = _sum_kpis(selected_results)
+        selected = sum_kpis([r.kpis.to_dict() for r in selected_results])
         change, difference = kpi_change(default, selected)
         report = ValidationReport(
             building=building,
@@ -627,33 +557,3 @@ def validate_many(
     frame.attrs["group_id"] = group_id
     return frame
 
-
-def run_validate(
-    building: str,
-    selection: str,
-    start: str = "01-01",
-    days: int = 31,
-    *,
-    library_dir: str | os.PathLike[str] | None = None,
-    store_path: str | os.PathLike[str] | None = "results/bsel.duckdb",
-    weather: str | os.PathLike[str] | None = None,
-    rotate: bool = False,
-    tolerance: float = 0.05,
-    out: str | os.PathLike[str] | None = None,
-    progress: Callable[[str, int, int], None] | None = None,
-) -> dict[str, Any]:
-    """Plain-argument entry point (``bsel validate``): load the building, the selection file (or JSON text) and
-    the library, run :func:`validate`, write the report JSON to ``out`` when given; returns the report dict."""
-    from bsel.buildings import get_building
-    from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
-    from bsel.store import ResultsStore
-
-    spec = get_building(building, weather)
-    library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
-    store = ResultsStore(store_path) if store_path else None
-    report = validate(
-        spec, selection, library, start, int(days), store, rotate=rotate, progress=progress, tolerance=tolerance
-    )
-    if out is not None:
-        report.to_json(out)
-    return report.to_dict()
