@@ -68,7 +68,6 @@ def selection_config(options: SelectionOptions):
         "k_clusters": int(options.k_clusters) if options.k_clusters else None,
         "n_representatives": int(options.n_representatives),
         "n_states": int(options.n_states),
-        **dict(options.extra),
     }
     return SelectionConfig(**{k: v for k, v in values.items() if k in names})
 

@@ -29,7 +29,6 @@ __all__ = [
     "load_library",
     "store_ground_truth_settings",
     "store_ground_truth",
-    "store_runs",
     "validation_detail",
     "validation_groups",
 ]
@@ -81,12 +80,6 @@ def cached_model(model_path: str) -> BuildingModel:
 def cached_logs(sources: tuple[tuple[str, str, str], ...], zones: tuple[str, ...] | None) -> LogTable:
     """The session's logs, validated against the building's zones (``sources``: name, path, digest)."""
     return load_log_sources([LogSource(*s) for s in sources], zones)
-
-
-@st.cache_data(ttl=3, show_spinner=False)
-def store_runs(store_path: str, kind: str | None = None, building: str | None = None) -> pd.DataFrame:
-    """Runs in the store, newest first (cached a few seconds: running validations change it)."""
-    return _store(store_path).list_runs(kind=kind, building=building)
 
 
 def library_digests(library: PolicyLibrary) -> tuple[tuple[str, str], ...]:

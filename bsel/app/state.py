@@ -9,10 +9,9 @@ the accessors below and replace them whole.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -138,13 +137,6 @@ class SelectionOptions:
     k_clusters: int = 0  # 0: elbow of the inertia curve
     n_representatives: int = 5
     n_states: int = 10
-    extra: tuple[tuple[str, Any], ...] = field(default=())
-
-    def as_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        out.pop("extra")
-        out.update(dict(self.extra))
-        return out
 
 
 def _sample_digest(path: Path) -> str:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import re
-import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -30,7 +29,6 @@ __all__ = [
     "issues_frame",
     "load_log_sources",
     "new_session_dir",
-    "remove_session_dir",
     "safe_name",
     "save_upload",
 ]
@@ -75,13 +73,6 @@ def safe_name(name: str, default: str = "upload") -> str:
 def new_session_dir(root: str | Path | None = None) -> Path:
     """A fresh private folder for one browser session's uploads (mode 0700)."""
     return Path(tempfile.mkdtemp(prefix=_SESSION_PREFIX, dir=None if root is None else str(root)))
-
-
-def remove_session_dir(folder: str | Path) -> None:
-    """Delete a session folder made by :func:`new_session_dir` (refuses any other folder)."""
-    folder = Path(folder)
-    if folder.name.startswith(_SESSION_PREFIX) and folder.is_dir():
-        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _check(name: str, data: bytes, allowed: Sequence[str], max_bytes: int) -> str:
