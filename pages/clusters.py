@@ -9,9 +9,10 @@ import streamlit as st
 
 from bsel.app.charts import cluster_scatter, cluster_sizes_bar, elbow_figure
 from bsel.app.context import load_inputs
-from bsel.app.state import METHOD_LABELS, get_options
+from bsel.app.state import get_options
 from bsel.app.ui import page_guard
 from bsel.app.views import current_selection, policy_metadata
+from bsel.ope import method_label
 
 
 def _render() -> None:
@@ -24,7 +25,7 @@ def _render() -> None:
     zone = st.selectbox("Zone", list(selection.zones), key="clusters_zone")
     zs = selection.zones[zone]
     summary = zs.clustering_summary or {}
-    label_a = METHOD_LABELS.get(options.method_a, options.method_a)
+    label_a = method_label(options.method_a)
     c = st.columns(4)
     c[0].metric("Clusters k", zs.n_clusters)
     c[1].metric("k chosen by", summary.get("k_source", "?"))

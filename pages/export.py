@@ -8,7 +8,7 @@ import streamlit as st
 
 from bsel.app.context import load_inputs
 from bsel.app.state import get_options, session_dir
-from bsel.app.ui import feature_available, page_guard, show_error, unavailable_notice
+from bsel.app.ui import page_guard, show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection
 
@@ -32,9 +32,6 @@ def _render() -> None:
     inputs = load_inputs()
     selection = current_selection(inputs, get_options())
     if selection is None:
-        return
-    if not feature_available("bsel.selection", "export_selection"):
-        unavailable_notice("The export", "bsel.selection.export_selection")
         return
     st.markdown(
         "One ONNX model per zone maps the six raw state values to the zone's VAV minimum air-flow fraction "

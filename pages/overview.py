@@ -7,9 +7,10 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import load_inputs
-from bsel.app.state import METHOD_LABELS, REWARD_LABELS, get_options
+from bsel.app.state import REWARD_LABELS, get_options
 from bsel.app.ui import page_guard
 from bsel.app.views import current_rankings, current_selection, show_assignment
+from bsel.ope import METHOD_LABELS, method_label
 
 
 def _render() -> None:
@@ -42,7 +43,7 @@ def _render() -> None:
         return
     st.subheader("Selected policy per zone")
     st.caption(
-        f"{METHOD_LABELS.get(options.method_a)} ranks the clusters, {METHOD_LABELS.get(options.method_b)} the best "
+        f"{method_label(options.method_a)} ranks the clusters, {method_label(options.method_b)} the best "
         f"cluster's policies; reward {REWARD_LABELS[options.reward]}; seed {options.seed}."
     )
     show_assignment(selection, inputs)

@@ -10,9 +10,10 @@ from bsel.app.charts import agreement_heatmap, score_strip
 from bsel.app.context import load_inputs
 from bsel.app.engine import method_agreement
 from bsel.app.loaders import library_digests, store_ground_truth, store_ground_truth_settings
-from bsel.app.state import METHOD_LABELS, REWARD_LABELS, get_options, get_settings
+from bsel.app.state import REWARD_LABELS, get_options, get_settings
 from bsel.app.ui import page_guard, show_error
 from bsel.app.views import current_rankings, policy_metadata
+from bsel.ope import METHOD_LABELS, method_label
 
 
 def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
@@ -22,13 +23,13 @@ def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str
     out = pd.DataFrame(index=wide_rank.index)
     for m in methods:
         if m in wide_rank:
-            label = METHOD_LABELS.get(m, m)
+            label = method_label(m)
             out[f"{label} rank"] = wide_rank[m].astype("Int64")
             out[f"{label} score"] = wide_score[m]
     out = out.reset_index().merge(meta, on="policy_id", how="left")
     # sort by the first method (A, B, then the others) that does not tie every policy in this zone
     informative = [m for m in methods if m in wide_score and wide_score[m].nunique() > 1] or methods
-    first = f"{METHOD_LABELS.get(informative[0], informative[0])} rank"
+    first = f"{method_label(informative[0])} rank"
     return out.sort_values(first, kind="stable") if first in out else out
 
 
@@ -42,7 +43,7 @@ def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
         median_coverage=("coverage", "median"),
         distinct_scores=("score", "nunique"),
     ).reset_index()
-    out["method"] = out["method"].map(lambda m: METHOD_LABELS.get(m, m))
+    out["method"] = out["method"].map(method_label)
     return out
 
 
@@ -89,7 +90,7 @@ def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, t
     if metrics.empty:
         st.info("The ground truth shares no (policy, zone) with these rankings (another library?).")
         return
-    metrics["method"] = metrics["method"].map(lambda m: METHOD_LABELS.get(m, m))
+    metrics["method"] = metrics["method"].map(method_label)
     mean = metrics.groupby("method")[["spearman", *(f"regret@{k}" for k in ks)]].mean().reset_index()
     c1, c2 = st.columns(2)
     c1.markdown("**Mean over zones**")
@@ -120,7 +121,7 @@ def _render() -> None:
     order = [options.method_a, options.method_b] + [m for m in methods if m not in (options.method_a, options.method_b)]
     methods = [m for m in dict.fromkeys(order) if m in methods]
     st.caption(
-        f"{len(inputs.library)} policies scored by {', '.join(METHOD_LABELS.get(m, m) for m in methods)} in "
+        f"{len(inputs.library)} policies scored by {', '.join(method_label(m) for m in methods)} in "
         f"{rankings['zone'].nunique()} zones; reward {REWARD_LABELS[options.reward]}; higher score = better."
     )
     zones = sorted(rankings["zone"].unique())

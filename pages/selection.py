@@ -8,10 +8,11 @@ import streamlit as st
 
 from bsel.app.context import load_inputs
 from bsel.app.engine import methods
-from bsel.app.state import METHOD_LABELS, REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
+from bsel.app.state import REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
 from bsel.app.ui import page_guard, show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection, show_assignment
+from bsel.ope import method_label
 
 _SAVED = "bsel_saved_selection"
 
@@ -28,13 +29,13 @@ def _options_form(current: SelectionOptions) -> None:
             "Method A (rank the clusters)",
             ms,
             index=ms.index(current.method_a) if current.method_a in ms else 0,
-            format_func=lambda m: METHOD_LABELS.get(m, m),
+            format_func=method_label,
         )
         b = c[1].selectbox(
             "Method B (rank the best cluster)",
             ms,
             index=ms.index(current.method_b) if current.method_b in ms else 0,
-            format_func=lambda m: METHOD_LABELS.get(m, m),
+            format_func=method_label,
         )
         rewards = list(REWARD_LABELS)
         reward = c[2].radio(
@@ -82,8 +83,8 @@ def _render() -> None:
         return
     if selection is None:
         return
-    label_a = METHOD_LABELS.get(options.method_a, options.method_a)
-    label_b = METHOD_LABELS.get(options.method_b, options.method_b)
+    label_a = method_label(options.method_a)
+    label_b = method_label(options.method_b)
     st.subheader(f"Assignment: {len(selection.zones)} zones")
     st.caption(
         f"{label_a} then {label_b}, reward {REWARD_LABELS[options.reward]}, seed {options.seed}, "

@@ -13,7 +13,7 @@ from bsel.app.context import load_inputs
 from bsel.app.jobs import cancel_job, read_job, start_job
 from bsel.app.loaders import validation_detail, validation_groups
 from bsel.app.state import K_JOB, get_options, get_settings
-from bsel.app.ui import feature_available, page_guard, show_error, unavailable_notice
+from bsel.app.ui import page_guard, show_error
 from bsel.app.views import current_selection
 
 _ENERGY = ("total_kwh", "hvac_electricity_kwh", "gas_kwh", "reheat_kwh", "cooling_kwh", "fan_kwh")
@@ -190,16 +190,13 @@ def _history(building: str, preferred: str | None) -> None:
 def _render() -> None:
     st.title("Validation")
     inputs = load_inputs()
-    if not feature_available("bsel.experiments.validation", "validate"):
-        unavailable_notice("The validation", "bsel.experiments.validation")
-    else:
-        selection = current_selection(inputs, get_options())
-        if selection is not None:
-            st.caption(
-                "Simulates the building twice over the period (default controller, then the selected policy per "
-                "zone) in a background process; the results go to the results store. You can leave the page."
-            )
-            _launch_form(inputs, selection)
+    selection = current_selection(inputs, get_options())
+    if selection is not None:
+        st.caption(
+            "Simulates the building twice over the period (default controller, then the selected policy per "
+            "zone) in a background process; the results go to the results store. You can leave the page."
+        )
+        _launch_form(inputs, selection)
     finished_group = _job_status()
     try:
         _history(inputs.building.spec().key, finished_group)

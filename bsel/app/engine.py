@@ -17,59 +17,34 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import Inputs
-from bsel.app.state import OPE_METHODS, SelectionOptions
+from bsel.app.state import SelectionOptions
+from bsel.ope import METHODS
+from bsel.selection import SelectionConfig
 
-__all__ = [
-    "ENGINE_MODULES",
-    "compute_rankings",
-    "compute_selection",
-    "engine_available",
-    "method_agreement",
-    "methods",
-    "selection_config",
-]
+__all__ = ["compute_rankings", "compute_selection", "method_agreement", "methods", "selection_config"]
 
-#: What the rankings and selections need: module -> names it must provide.
-ENGINE_MODULES = {"bsel.ope": ("score_policies", "METHODS"), "bsel.selection": ("select", "rank_all")}
 Progress = Callable[[int, int, str], None]
 
 
-def engine_available() -> tuple[bool, str | None]:
-    """Whether :mod:`bsel.ope` and :mod:`bsel.selection` are installed; else the first missing module."""
-    from bsel.app.ui import feature_available
-
-    for module, names in ENGINE_MODULES.items():
-        if not feature_available(module, *names):
-            return False, module
-    return True, None
-
-
 def methods() -> tuple[str, ...]:
-    """The OPE methods in display order (those of ``bsel.ope.METHODS``, GK and SNIP* first)."""
-    try:
-        from bsel.ope import METHODS
-    except ImportError:
-        return OPE_METHODS
-    known = [m for m in OPE_METHODS if m in METHODS]
-    return tuple(known + [m for m in METHODS if m not in known])
+    """The OPE methods in display order: the default methods A and B first, then the others of
+    :data:`bsel.ope.METHODS`."""
+    defaults = SelectionOptions()
+    return tuple(dict.fromkeys((defaults.method_a, defaults.method_b, *METHODS)))
 
 
-def selection_config(options: SelectionOptions):
+def selection_config(options: SelectionOptions) -> SelectionConfig:
     """The :class:`bsel.selection.SelectionConfig` of the page's options."""
-    from bsel.selection import SelectionConfig
-
-    names = {f.name for f in dataclasses.fields(SelectionConfig)}
-    values = {
-        "step3_method": options.method_a,
-        "step5_method": options.method_b,
-        "reward": options.reward,
-        "top_k": int(options.top_k),
-        "seed": int(options.seed),
-        "k_clusters": int(options.k_clusters) if options.k_clusters else None,
-        "n_representatives": int(options.n_representatives),
-        "n_states": int(options.n_states),
-    }
-    return SelectionConfig(**{k: v for k, v in values.items() if k in names})
+    return SelectionConfig(
+        step3_method=options.method_a,
+        step5_method=options.method_b,
+        reward=options.reward,
+        top_k=int(options.top_k),
+        seed=int(options.seed),
+        k_clusters=int(options.k_clusters) if options.k_clusters else None,
+        n_representatives=int(options.n_representatives),
+        n_states=int(options.n_states),
+    )
 
 
 def _config_json(config) -> str:

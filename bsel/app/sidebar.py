@@ -5,8 +5,9 @@ from __future__ import annotations
 import streamlit as st
 
 from bsel.app.loaders import library_fingerprint, load_library
-from bsel.app.state import METHOD_LABELS, get_building_choice, get_logs_choice, get_options, get_settings
+from bsel.app.state import get_building_choice, get_logs_choice, get_options, get_settings
 from bsel.app.ui import error_message
+from bsel.ope import method_label
 
 __all__ = ["render_sidebar"]
 
@@ -29,8 +30,8 @@ def render_sidebar() -> None:
             except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")
         st.markdown(
-            f"**Selection** {METHOD_LABELS.get(options.method_a, options.method_a)} then "
-            f"{METHOD_LABELS.get(options.method_b, options.method_b)}, reward "
+            f"**Selection** {method_label(options.method_a)} then "
+            f"{method_label(options.method_b)}, reward "
             f"{'3.1' if options.reward == 'heating' else '3.2'}, seed {options.seed}"
         )
         st.caption(f"Results store: `{settings.store_path}`")

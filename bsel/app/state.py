@@ -28,8 +28,6 @@ __all__ = [
     "K_OPTIONS",
     "K_SESSION_DIR",
     "K_SETTINGS",
-    "METHOD_LABELS",
-    "OPE_METHODS",
     "REWARD_LABELS",
     "BuildingChoice",
     "LogsChoice",
@@ -53,9 +51,6 @@ K_OPTIONS = "bsel_options"
 K_SESSION_DIR = "bsel_session_dir"
 K_JOB = "bsel_validation_job"
 
-#: The OPE methods, in display order (names of ``bsel.ope.METHODS``).
-OPE_METHODS: tuple[str, ...] = ("gk", "snip", "ipw", "snipw", "gn")
-METHOD_LABELS = {"gk": "GK", "snip": "SNIP*", "ipw": "IPW", "snipw": "SNIPW", "gn": "GN*"}
 #: Reward names as stored (``bsel.store`` ground truth) -> label.
 REWARD_LABELS = {"heating": "3.1 heating (reheat energy)", "heating+cooling": "3.2 heating + cooling"}
 _SESSION_MAX_AGE_S = 24 * 3600

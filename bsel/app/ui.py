@@ -1,15 +1,14 @@
-"""Small UI pieces shared by the pages: friendly errors, notices for parts of bsel not installed yet."""
+"""Small UI pieces shared by the pages: friendly errors and a progress bar."""
 
 from __future__ import annotations
 
 import contextlib
-import importlib
 import traceback
 from collections.abc import Iterator
 
 import streamlit as st
 
-__all__ = ["ProgressBar", "error_message", "feature_available", "page_guard", "show_error", "unavailable_notice"]
+__all__ = ["ProgressBar", "error_message", "page_guard", "show_error"]
 
 
 def error_message(exc: BaseException) -> str:
@@ -72,31 +71,6 @@ def page_guard(page: str) -> Iterator[None]:
         yield
     except Exception as exc:  # noqa: BLE001 - the page must never show a raw traceback
         show_error(exc, f"The {page} page hit an unexpected problem")
-
-
-def feature_available(module: str, *names: str) -> bool:
-    """Whether a part of bsel (e.g. ``bsel.selection``) is installed and provides ``names``.
-
-    A module that is missing (or an empty folder, which Python imports as a namespace package) is
-    unavailable; a module that exists but fails to import raises, so that the page shows the real error.
-    """
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and (module == exc.name or module.startswith(exc.name + ".")):
-            return False
-        raise
-    if getattr(mod, "__file__", None) is None:  # namespace package: the folder exists, the code not yet
-        return False
-    return all(hasattr(mod, n) for n in names)
-
-
-def unavailable_notice(feature: str, module: str) -> None:
-    """Explain that a page needs a part of bsel that this installation does not have yet."""
-    st.info(
-        f"{feature} needs `{module}`, which this installation of bsel does not provide yet. "
-        "The page will work as soon as it is installed; the other pages work meanwhile."
-    )
 
 
 class ProgressBar:

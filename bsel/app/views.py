@@ -7,31 +7,23 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import Inputs, require
-from bsel.app.engine import compute_rankings, compute_selection, engine_available
-from bsel.app.state import METHOD_LABELS, SelectionOptions, get_options
-from bsel.app.ui import ProgressBar, unavailable_notice
+from bsel.app.engine import compute_rankings, compute_selection
+from bsel.app.state import SelectionOptions, get_options
+from bsel.app.ui import ProgressBar
+from bsel.ope import method_label
 
 __all__ = [
     "assignment_table",
     "current_rankings",
     "current_selection",
-    "engine_ready",
     "policy_metadata",
     "show_assignment",
 ]
 
 
-def engine_ready(feature: str) -> bool:
-    """True when the selection code is installed; else an informative notice and False."""
-    ok, missing = engine_available()
-    if not ok:
-        unavailable_notice(feature, missing or "bsel.selection")
-    return ok
-
-
 def current_selection(inputs: Inputs, options: SelectionOptions | None = None):
     """The selection for the session's inputs and options (None, with the reason shown, if it cannot be made)."""
-    if not require(inputs, "model", "logs", "library") or not engine_ready("The selection"):
+    if not require(inputs, "model", "logs", "library"):
         return None
     bar = ProgressBar("Selecting a policy per zone")
     try:
@@ -42,7 +34,7 @@ def current_selection(inputs: Inputs, options: SelectionOptions | None = None):
 
 def current_rankings(inputs: Inputs, options: SelectionOptions | None = None, methods=None) -> pd.DataFrame | None:
     """Every method's ranking of the library in every zone (None, with the reason shown, if unavailable)."""
-    if not require(inputs, "model", "logs", "library") or not engine_ready("The rankings"):
+    if not require(inputs, "model", "logs", "library"):
         return None
     bar = ProgressBar("Scoring the library with each method")
     try:
@@ -65,7 +57,7 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     opts = selection.config
     table = table.rename(
         columns={
-            "score": f"score ({METHOD_LABELS.get(opts.step5_method, opts.step5_method)})",
+            "score": f"score ({method_label(opts.step5_method)})",
             "n_clusters": "k",
             "rows_used": "rows used",
         }

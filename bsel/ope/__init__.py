@@ -6,26 +6,20 @@ Five methods, all "higher score = better policy": IPW and SNIPW on Freedman-Diac
 :class:`~bsel.policies.bank.PolicyBank` at once; the estimator classes also work on plain arrays.
 """
 
-from bsel.ope.api import (
-    DEFAULT_OPTIONS,
-    METHODS,
-    bin_log_mass,
-    canonical_method,
-    rank_zone,
-    score_methods,
-    score_policies,
-)
+from bsel.ope.api import DEFAULT_OPTIONS, bin_log_mass, rank_zone, score_methods, score_policies
 from bsel.ope.base import DIAGNOSTIC_COLUMNS, OPEResult, bootstrap_counts, effective_sample_size
 from bsel.ope.behaviour import BehaviourModel, freedman_diaconis_edges
 from bsel.ope.gradient import GradientProxy, GradientScores, normalised_returns
 from bsel.ope.ipw import InverseProbabilityWeighting, SelfNormalizedInverseProbabilityWeighting
 from bsel.ope.kernel import KernelizedIPW
+from bsel.ope.methods import METHOD_LABELS, METHODS, canonical_method, method_label
 from bsel.ope.rewards import REWARDS, compute_rewards
 
 __all__ = [
     "DEFAULT_OPTIONS",
     "DIAGNOSTIC_COLUMNS",
     "METHODS",
+    "METHOD_LABELS",
     "REWARDS",
     "BehaviourModel",
     "GradientProxy",
@@ -40,6 +34,7 @@ __all__ = [
     "compute_rewards",
     "effective_sample_size",
     "freedman_diaconis_edges",
+    "method_label",
     "normalised_returns",
     "rank_zone",
     "score_methods",

@@ -77,6 +77,7 @@ from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
 from bsel.ope.gradient import GradientProxy, GradientScores
 from bsel.ope.ipw import check_no_support, weighted_estimate
 from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
+from bsel.ope.methods import METHODS, canonical_method
 from bsel.ope.rewards import canonical_reward, compute_rewards
 from bsel.policies.bank import PolicyBank
 from bsel.spaces import squash
@@ -92,11 +93,8 @@ __all__ = [
     "score_policies",
 ]
 
-#: Method names, in the thesis's order.
-METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
 VALUE_METHODS = ("ipw", "snipw", "gk")
 GRADIENT_METHODS = ("gn", "snip")
-_ALIASES = {"gn*": "gn", "snip*": "snip", "gradnorm": "gn", "sn-ipw": "snipw", "sipw": "snipw", "kernel": "gk"}
 
 #: Every option of :func:`score_policies` and its default.
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -131,15 +129,6 @@ _BEHAVIOUR_KEYS = (
     "min_density_bandwidth",
     "open_ends",
 )
-
-
-def canonical_method(method: str) -> str:
-    """``"ipw" | "snipw" | "gk" | "gn" | "snip"`` for a method name or alias (case-insensitive)."""
-    key = str(method).strip().lower()
-    key = _ALIASES.get(key, key)
-    if key not in METHODS:
-        raise ValueError(f"unknown OPE method {method!r}; choose one of {METHODS} (or 'gn*', 'snip*')")
-    return key
 
 
 def bin_log_mass(mu: np.ndarray, sigma: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> np.ndarray:

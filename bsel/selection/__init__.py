@@ -14,7 +14,7 @@ from bsel.selection.clustering import (
     nearest_to_own_centroid,
     pick_representatives,
 )
-from bsel.selection.config import KNOWN_METHODS, REWARDS, SelectionConfig
+from bsel.selection.config import REWARDS, SelectionConfig
 from bsel.selection.export import EXPORT_FORMAT, DeployedPolicy, export_selection, policy_to_onnx
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
 from bsel.selection.two_step import (
@@ -33,7 +33,6 @@ from bsel.selection.two_step import (
 __all__ = [
     "ELBOW_CURVES",
     "EXPORT_FORMAT",
-    "KNOWN_METHODS",
     "REWARDS",
     "SELECTION_FORMAT",
     "ClusteringResult",

@@ -13,20 +13,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["KNOWN_METHODS", "REWARDS", "SelectionConfig"]
+from bsel.ope.methods import METHODS
 
-#: Estimator names accepted when :mod:`bsel.ope` cannot be imported (its ``METHODS`` is used when it can).
-KNOWN_METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
+__all__ = ["REWARDS", "SelectionConfig"]
+
 #: Rewards of method.md 1: 3.1 (``"heating"``) and 3.2 (``"heating+cooling"``).
 REWARDS: tuple[str, ...] = ("heating", "heating+cooling")
-
-
-def _methods() -> tuple[str, ...]:
-    try:
-        from bsel.ope import METHODS
-    except ImportError:  # bsel.ope not there yet (or broken): fall back to the documented names
-        return KNOWN_METHODS
-    return tuple(METHODS)
 
 
 @dataclass(frozen=True)
@@ -92,11 +84,10 @@ class SelectionConfig:
     """Further keyword options for method B, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
 
     def __post_init__(self) -> None:
-        methods = _methods()
         for name in ("step3_method", "step5_method"):
             value = getattr(self, name)
-            if value not in methods:
-                raise ValueError(f"{name} must be one of {', '.join(methods)}; got {value!r}")
+            if value not in METHODS:
+                raise ValueError(f"{name} must be one of {', '.join(METHODS)}; got {value!r}")
         if self.elbow_on not in ("inertia", "log_inertia"):
             raise ValueError(f"elbow_on must be 'inertia' or 'log_inertia'; got {self.elbow_on!r}")
         if self.reward not in REWARDS:

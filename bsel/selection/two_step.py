@@ -36,6 +36,7 @@ import pandas as pd
 
 from bsel.logs.errors import UnknownZoneError
 from bsel.logs.loader import TIMESTAMP_FORMAT, LogTable, ZoneArrays, to_arrays
+from bsel.ope import score_policies
 from bsel.policies.bank import PolicyBank
 from bsel.policies.library import PolicyLibrary
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
@@ -78,14 +79,6 @@ _MAX_INFO_LIST = 64
 # ------------------------------------------------------------------------------------------------------------
 # Helpers
 # ------------------------------------------------------------------------------------------------------------
-
-
-def _default_scorer() -> Scorer:
-    try:
-        from bsel.ope import score_policies
-    except ImportError as exc:
-        raise ImportError(f"bsel.ope.score_policies is not available ({exc}); pass scorer=... explicitly") from exc
-    return score_policies
 
 
 def zone_rng(seed: int, zone: str) -> np.random.Generator:
@@ -493,7 +486,7 @@ def select_zone(
     ValueError
         If no logged step of the zone is left to score.
     """
-    scorer = _default_scorer() if scorer is None else scorer
+    scorer = score_policies if scorer is None else scorer
     data = _zone_data(logs, zone, config.include_hvac_off)
     if pooled_states is None:
         pooled_states = pooled_feature_states(library, config.n_states, config.seed)
@@ -644,7 +637,7 @@ def select(
         Same library, logs, config and zones give the same selection (up to ``created_utc``).
     """
     config = SelectionConfig() if config is None else config
-    scorer = _default_scorer() if scorer is None else scorer
+    scorer = score_policies if scorer is None else scorer
     wanted = _zone_list(logs, zones)
     if created_utc is None:
         created_utc = dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
@@ -714,7 +707,7 @@ def rank_all(
         diversity_weight`` from the manifest.
     """
     config = SelectionConfig() if config is None else config
-    scorer = _default_scorer() if scorer is None else scorer
+    scorer = score_policies if scorer is None else scorer
     opts = _method_options(method, config) if options is None else dict(options)
     wanted = _zone_list(logs, zones)
     bank = library.bank

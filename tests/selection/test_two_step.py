@@ -286,9 +286,6 @@ def test_config_is_frozen_and_hashable():
 
 
 def test_with_real_estimators(library, logs):
-    ope = pytest.importorskip("bsel.ope")
-    if not hasattr(ope, "score_policies"):
-        pytest.skip("bsel.ope.score_policies not available yet")
     config = SelectionConfig(n_bootstrap=20, n_representatives=2, seed=3)
     a = select(library, logs, config, **STAMP)
     b = select(library, logs, config, **STAMP)
