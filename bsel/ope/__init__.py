@@ -7,7 +7,7 @@ Five methods, all "higher score = better policy": IPW and SNIPW on Freedman-Diac
 """
 
 from bsel.ope.api import DEFAULT_OPTIONS, bin_log_mass, rank_zone, score_methods, score_policies
-from bsel.ope.base import DIAGNOSTIC_COLUMNS, OPEResult, bootstrap_counts, effective_sample_size
+from bsel.ope.base import DIAGNOSTIC_COLUMNS, OPEResult, bootstrap_counts, effective_sample_size, rank_order, ranks
 from bsel.ope.behaviour import BehaviourModel, freedman_diaconis_edges
 from bsel.ope.gradient import GradientProxy, GradientScores, normalised_returns
 from bsel.ope.ipw import InverseProbabilityWeighting, SelfNormalizedInverseProbabilityWeighting
@@ -36,7 +36,9 @@ __all__ = [
     "freedman_diaconis_edges",
     "method_label",
     "normalised_returns",
+    "rank_order",
     "rank_zone",
+    "ranks",
     "score_methods",
     "score_policies",
 ]

@@ -9,10 +9,11 @@ Entry points::
 ``method`` is one of :data:`METHODS` (``"gn*"`` and ``"snip*"`` are accepted too). A higher score means a better
 policy for every method (value estimators in reward units, minus kWh per step; the gradient proxies by the
 thesis's convention, :mod:`bsel.ope.gradient`). Everything is batched over the P policies of the bank: one actor
-pass gives the pre-squash means for all methods, one critic pass and one backward pass give GN* and SNIP* (both
-from the same gradients), the behaviour model is fitted once per zone and one bootstrap resampling ``[B, N]`` serves
-every value estimator and policy (so their intervals are paired). :func:`score_methods` / :func:`rank_zone` share
-all of that across methods; :func:`score_policies` computes what its one method needs.
+pass gives the pre-squash means of the value estimators, one critic pass and one backward pass give GN* and SNIP*
+(both from the same gradients), the behaviour model is fitted once per zone and one bootstrap resampling ``[B, N]``
+serves every value estimator and policy (so their intervals are paired). :func:`score_methods` / :func:`rank_zone`
+share all of that across methods; :func:`score_policies` computes what its one method needs, and gives each method
+exactly the scores it gets next to the others.
 
 What each method uses
 ---------------------
@@ -72,7 +73,14 @@ import pandas as pd
 import torch
 from scipy.special import log_ndtr
 
-from bsel.ope.base import OPEResult, bootstrap_counts, diagnostics_frame, effective_sample_size, percentile_interval
+from bsel.ope.base import (
+    OPEResult,
+    bootstrap_counts,
+    diagnostics_frame,
+    effective_sample_size,
+    percentile_interval,
+    ranks,
+)
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
 from bsel.ope.gradient import GradientProxy, GradientScores
 from bsel.ope.ipw import check_no_support, weighted_estimate
@@ -94,7 +102,6 @@ __all__ = [
 ]
 
 VALUE_METHODS = ("ipw", "snipw", "gk")
-GRADIENT_METHODS = ("gn", "snip")
 
 #: Every option of :func:`score_policies` and its default.
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -171,7 +178,7 @@ def _filter_rows(data, include_hvac_off: bool | None):
 class _ZoneContext:
     """Shared, lazily computed pieces for scoring one bank on one zone's rows."""
 
-    def __init__(self, bank: PolicyBank, data, reward: str, random_state, n_bootstrap: int, options, methods):
+    def __init__(self, bank: PolicyBank, data, reward: str, random_state, n_bootstrap: int, options):
         if not isinstance(bank, PolicyBank):
             raise TypeError(f"bank must be a PolicyBank, got {type(bank).__name__}")
         unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
@@ -202,7 +209,6 @@ class _ZoneContext:
             )
         if states.ndim != 2 or states.shape[1] != 6:
             raise ValueError(f"data.states must be [N, 6], got {states.shape}")
-        self.methods = methods
         self._behaviour: BehaviourModel | None = None
         self._log_q: np.ndarray | None = None
         self._mu: np.ndarray | None = None
@@ -241,19 +247,18 @@ class _ZoneContext:
                 max_ratio=self.opts["max_ratio"],
             )
             self._grad = proxy.score(self.bank, self.states, self.actions, self.rewards, self.log_q)
-            self._mu = self._grad.mean_pre_action
         return self._grad
 
     @property
     def mu(self) -> np.ndarray:
-        """Pre-squash means ``[P, N]`` float64 (from the gradient pass when one is needed anyway)."""
+        """Pre-squash means ``[P, N]`` float64 of the value estimators, from one plain actor pass.
+
+        Not taken from the gradient pass (its fused kernels round differently in the last bits), so that a method
+        scores the same alone (:func:`score_policies`) as next to others (:func:`score_methods`)."""
         if self._mu is None:
-            if any(m in GRADIENT_METHODS for m in self.methods):
-                _ = self.grad
-            else:
-                with torch.no_grad():
-                    self._mu = self.bank.mean_pre_action(torch.as_tensor(self.states, dtype=torch.float32)).double()
-                    self._mu = self._mu.numpy()
+            with torch.no_grad():
+                mu = self.bank.mean_pre_action(torch.as_tensor(self.states, dtype=torch.float32))
+            self._mu = mu.double().numpy()
         return self._mu
 
     @property
@@ -410,7 +415,7 @@ def score_policies(
     OPEResult with ``scores [P]`` (finite), per-policy ``diagnostics`` and zone-level ``info``.
     """
     m = canonical_method(method)
-    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m])
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options)
     return ctx.result(m)
 
 
@@ -427,16 +432,17 @@ def score_methods(
     """:func:`score_policies` for several methods at once, sharing the actor pass, the behaviour model, the
     gradients (GN* and SNIP*) and the bootstrap resamples. Keys are the canonical method names."""
     ms = _methods_list(methods)
-    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms)
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options)
     return {m: ctx.result(m) for m in ms}
 
 
 def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.DataFrame:
     """Scores and ranks of every policy by every method on one zone, as a long table.
 
-    Columns: ``zone, policy_index, policy_id, method, score, rank`` (1 = best; ties share the best rank), then the
-    diagnostics (``rows_used, ess, ess_fraction, coverage, max_weight_share, ci_low, ci_high``). ``methods`` is a
-    sequence of names, one name, or ``"all"``; ``kw`` as for :func:`score_methods`.
+    Columns: ``zone, policy_index, policy_id, method, score, rank`` (1 = best, unique: tied scores keep the bank's
+    order, :func:`~bsel.ope.base.rank_order`), then the diagnostics (``rows_used, ess, ess_fraction, coverage,
+    max_weight_share, ci_low, ci_high``). ``methods`` is a sequence of names, one name, or ``"all"``; ``kw`` as for
+    :func:`score_methods`.
     """
     results = score_methods(methods, bank, data, **kw)
     frames = []
@@ -445,6 +451,6 @@ def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.
         d.insert(0, "zone", res.info["zone"])
         d.insert(3, "method", m)
         d.insert(4, "score", res.scores)
-        d.insert(5, "rank", pd.Series(res.scores).rank(ascending=False, method="min").astype(np.int64).to_numpy())
+        d.insert(5, "rank", ranks(res.scores))
         frames.append(d)
     return pd.concat(frames, ignore_index=True)

@@ -23,8 +23,8 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
-    "DIAGNOSTIC_COLUMNS",
     "BaseEstimator",
+    "DIAGNOSTIC_COLUMNS",
     "OPEResult",
     "bootstrap_counts",
     "check_1d",
@@ -32,6 +32,8 @@ __all__ = [
     "effective_sample_size",
     "log_weights_from_probs",
     "percentile_interval",
+    "rank_order",
+    "ranks",
     "scaled_weights",
 ]
 
@@ -239,3 +241,23 @@ def diagnostics_frame(
             "ci_high": col(ci_high),
         }
     )
+
+
+def rank_order(scores) -> np.ndarray:
+    """Indices that sort ``scores`` best first: higher score first, NaN last, ties by lower index.
+
+    The one tie rule of bsel's rankings (:func:`ranks`, :func:`bsel.ope.rank_zone`, :func:`bsel.selection.rank_all`,
+    the two-step selection): tied policies keep their library order, so every rank is unique.
+    """
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    nan = np.isnan(s)
+    key = np.where(nan, 0.0, -s)
+    return np.lexsort((np.arange(s.size), key, nan))
+
+
+def ranks(scores) -> np.ndarray:
+    """1-based ranks (1 = best), unique, in the order of :func:`rank_order`."""
+    order = rank_order(scores)
+    out = np.empty(order.size, dtype=np.int64)
+    out[order] = np.arange(1, order.size + 1)
+    return out

@@ -36,7 +36,7 @@ import pandas as pd
 
 from bsel.logs.errors import UnknownZoneError
 from bsel.logs.loader import TIMESTAMP_FORMAT, LogTable, ZoneArrays, to_arrays
-from bsel.ope import score_policies
+from bsel.ope import rank_order, ranks, score_policies
 from bsel.policies.bank import PolicyBank
 from bsel.policies.library import PolicyLibrary
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
@@ -84,22 +84,6 @@ _MAX_INFO_LIST = 64
 def zone_rng(seed: int, zone: str) -> np.random.Generator:
     """The generator of a zone's random representatives: ``default_rng([seed, crc32(zone)])``."""
     return np.random.default_rng([int(seed), zlib.crc32(zone.encode("utf-8"))])
-
-
-def rank_order(scores) -> np.ndarray:
-    """Indices that sort ``scores`` best first: higher score first, NaN last, ties by lower index."""
-    s = np.asarray(scores, dtype=np.float64).reshape(-1)
-    nan = np.isnan(s)
-    key = np.where(nan, 0.0, -s)
-    return np.lexsort((np.arange(s.size), key, nan))
-
-
-def _ranks(scores) -> np.ndarray:
-    """1-based ranks (1 = best) in the order of :func:`rank_order`."""
-    order = rank_order(scores)
-    ranks = np.empty(order.size, dtype=np.int64)
-    ranks[order] = np.arange(1, order.size + 1)
-    return ranks
 
 
 def _float(v) -> float:
@@ -725,7 +709,7 @@ def rank_all(
                 "policy_index": all_idx,
                 "policy_id": bank.ids,
                 "score": s.scores,
-                "rank": _ranks(s.scores),
+                "rank": ranks(s.scores),
             }
         )
         for col in DIAGNOSTIC_COLUMNS:

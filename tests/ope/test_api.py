@@ -36,8 +36,9 @@ def test_score_methods_share_work_and_match_score_policies(bank, explore_zone):
     together = score_methods(METHODS, bank, explore_zone, n_bootstrap=50)
     for m in METHODS:
         alone = score_policies(m, bank, explore_zone, n_bootstrap=50)
-        np.testing.assert_allclose(together[m].scores, alone.scores, rtol=1e-5)
-        np.testing.assert_allclose(together[m].diagnostics["ci_low"], alone.diagnostics["ci_low"], rtol=1e-5)
+        # exactly equal: a method ranks the same alone as next to the others
+        np.testing.assert_array_equal(together[m].scores, alone.scores)
+        pd.testing.assert_frame_equal(together[m].diagnostics, alone.diagnostics)
 
 
 def test_result_record(bank, explore_zone):
@@ -124,6 +125,15 @@ def test_rank_zone_long_table(bank, explore_zone):
         best = g.loc[g["score"].idxmax()]
         assert best["rank"] == 1 and g["rank"].max() <= len(g)
     assert len(rank_zone("all", bank, explore_zone, n_bootstrap=0)) == 5 * len(bank)
+
+
+def test_rank_zone_ties_keep_bank_order(bank, logs):
+    """On constant logs IPW gives every policy the same score: the ranks are 1..P in bank order (the tie rule of
+    bsel.selection.rank_all), not all 1."""
+    d = to_arrays(logs, logs.zones[0])
+    df = rank_zone("ipw", bank, d, n_bootstrap=0)
+    assert df["score"].nunique() == 1
+    assert df["rank"].tolist() == list(range(1, len(bank) + 1))
 
 
 def test_rewards_and_options(bank, explore_zone):
