@@ -1,8 +1,8 @@
 """Clustering and two-step policy selection (method.md 5) and the deployment export.
 
 ``select(library, logs, config)`` picks a policy per zone and returns a :class:`Selection` (``to_json`` writes
-the ``bsel-selection/1`` file); ``rank_all`` ranks the whole library with one estimator; ``export_selection``
-writes the chosen policies as ONNX models in a zip.
+the ``bsel-selection/1`` file); ``rank_all`` ranks the whole library with one estimator or several;
+``export_selection`` writes the chosen policies as ONNX models in a zip.
 """
 
 from bsel.selection.clustering import (

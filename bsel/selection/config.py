@@ -125,17 +125,27 @@ class SelectionConfig:
         return hash(json.dumps(self.to_dict(), sort_keys=True, default=str))
 
     # -- OPE keyword options -----------------------------------------------------------------------------------
+    def _estimator_options(self, method: str, steps: tuple[int, ...]) -> dict[str, Any]:
+        """The one place the estimators' keyword options are built: ``bandwidth`` for ``gk``, then the options of
+        each step in ``steps`` whose method is ``method``."""
+        opts: dict[str, Any] = {}
+        if method == "gk":
+            opts["bandwidth"] = float(self.bandwidth)
+        for step in steps:
+            if method == (self.step3_method if step == 3 else self.step5_method):
+                opts.update(self.step3_options if step == 3 else self.step5_options)
+        return opts
+
     def options_for(self, step: int) -> dict[str, Any]:
         """Keyword options for :func:`bsel.ope.score_policies` in step 3 (method A) or step 5 (method B)."""
         if step not in (3, 5):
             raise ValueError(f"step must be 3 or 5; got {step!r}")
-        method = self.step3_method if step == 3 else self.step5_method
-        extra = self.step3_options if step == 3 else self.step5_options
-        opts: dict[str, Any] = {}
-        if method == "gk":
-            opts["bandwidth"] = float(self.bandwidth)
-        opts.update(extra)
-        return opts
+        return self._estimator_options(self.step3_method if step == 3 else self.step5_method, (step,))
+
+    def method_options(self, method: str) -> dict[str, Any]:
+        """Keyword options for ``method`` outside the two steps (:func:`bsel.selection.rank_all`): ``bandwidth``
+        for ``gk``, plus ``step3_options`` if it is method A and ``step5_options`` if it is method B."""
+        return self._estimator_options(method, (3, 5))
 
     # -- JSON form ---------------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

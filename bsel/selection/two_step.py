@@ -10,8 +10,8 @@ For each target zone, independently:
 5. its members are scored with method B [SNIP*]; the selection is the top-1, and the top-k list is kept.
 
 Entry points: :func:`select` (all or some zones -> :class:`Selection`, written as ``bsel-selection/1`` JSON by
-:meth:`Selection.to_json`), :func:`select_zone` (one zone), :func:`rank_all` (one method over the whole
-library, for ``bsel rank``). Every OPE call goes through a *scorer* with the signature of
+:meth:`Selection.to_json`), :func:`select_zone` (one zone), :func:`rank_all` (one or several methods over the
+whole library: ``bsel rank`` and the app's rankings). Every OPE call goes through a *scorer* with the signature of
 :func:`bsel.ope.score_policies` (the default), so tests and studies can inject their own.
 
 Seeding: one seed (:attr:`SelectionConfig.seed`) drives everything. The pooled-state sample, K-Means and the
@@ -26,7 +26,7 @@ import json
 import math
 import os
 import zlib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,7 +36,7 @@ import pandas as pd
 
 from bsel.logs.errors import UnknownZoneError
 from bsel.logs.loader import TIMESTAMP_FORMAT, LogTable, ZoneArrays, to_arrays
-from bsel.ope import rank_order, ranks, score_policies
+from bsel.ope import canonical_method, rank_order, ranks, score_methods, score_policies
 from bsel.policies.bank import PolicyBank
 from bsel.policies.library import PolicyLibrary
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
@@ -174,6 +174,11 @@ def _score(
         n_bootstrap=config.n_bootstrap,
         **dict(options),
     )
+    return _scored(result, indices, method)
+
+
+def _scored(result: Any, indices: np.ndarray, method: str) -> _Scored:
+    """The scores and diagnostics of an estimator's result on the policies ``indices`` of the library."""
     scores = np.asarray(result.scores, dtype=np.float64).reshape(-1)
     if scores.size != indices.size:
         raise ValueError(f"scorer returned {scores.size} scores for {indices.size} policies ({method})")
@@ -648,21 +653,43 @@ def select(
     )
 
 
-def _method_options(method: str, config: SelectionConfig) -> dict[str, Any]:
-    opts: dict[str, Any] = {}
-    if method == "gk":
-        opts["bandwidth"] = float(config.bandwidth)
-    if method == config.step3_method:
-        opts.update(config.step3_options)
-    if method == config.step5_method:
-        opts.update(config.step5_options)
-    return opts
+def _score_methods(
+    scorer: Scorer | None,
+    methods: list[str],
+    bank: PolicyBank,
+    data: ZoneArrays,
+    config: SelectionConfig,
+    options: Mapping[str, Mapping[str, Any]],
+) -> dict[str, _Scored]:
+    """Every method of ``methods`` on the whole bank. With the default scorer, the methods that take the same
+    options are scored together (:func:`bsel.ope.score_methods`: one behaviour model, actor and gradient pass and
+    bootstrap for all of them), which gives exactly the scores of scoring each alone."""
+    all_idx = np.arange(len(bank))
+    if scorer is not None:
+        return {m: _score(scorer, m, bank, all_idx, data, config, options[m]) for m in methods}
+    groups: dict[str, list[str]] = {}
+    for m in methods:
+        groups.setdefault(json.dumps(dict(options[m]), sort_keys=True, default=str), []).append(m)
+    out: dict[str, _Scored] = {}
+    for group in groups.values():
+        results = score_methods(
+            group,
+            bank,
+            data,
+            reward=config.reward,
+            random_state=config.seed,
+            n_bootstrap=config.n_bootstrap,
+            **dict(options[group[0]]),
+        )
+        for m in group:
+            out[m] = _scored(results[m], all_idx, m)
+    return out
 
 
 def rank_all(
     library: PolicyLibrary,
     logs: LogTable,
-    method: str,
+    method: str | Sequence[str],
     config: SelectionConfig | None = None,
     zones: str | Iterable[str] | None = None,
     *,
@@ -670,29 +697,36 @@ def rank_all(
     scorer: Scorer | None = None,
     progress: Progress | None = None,
 ) -> pd.DataFrame:
-    """Score and rank every library policy in every (or each given) zone with one method (``bsel rank``).
+    """Score and rank every library policy in every (or each given) zone with one method or several (``bsel rank``,
+    the app's Rankings page).
 
     Parameters
     ----------
     library, logs, zones, progress : as in :func:`select`.
-    method : OPE method name (:data:`bsel.ope.METHODS`).
+    method : an OPE method name or alias (:func:`bsel.ope.canonical_method`; the ``method`` column holds the
+        canonical name), or a sequence of them; several methods share the estimators' work on each zone and give
+        the same rows as one call per method.
     config : reward, seed, bootstrap, HVAC-off filter and estimator options are taken from it.
-    options : keyword options for the estimator; default: ``bandwidth`` for ``gk``, plus
-        ``config.step3_options`` if ``method`` is the step-3 method and ``config.step5_options`` if it is the
-        step-5 method.
-    scorer : OPE scorer (default :func:`bsel.ope.score_policies`).
+    options : keyword options for the estimator(s); default: :meth:`SelectionConfig.method_options` of each method
+        (``bandwidth`` for ``gk``, plus ``config.step3_options`` if it is the step-3 method and
+        ``config.step5_options`` if it is the step-5 method).
+    scorer : OPE scorer with the signature of :func:`bsel.ope.score_policies` (default: the estimators of
+        :mod:`bsel.ope`).
 
     Returns
     -------
     DataFrame
-        One row per (zone, policy), zones in order and policies best first: ``zone, policy_index, policy_id,
-        score, rank`` (1 = best; NaN scores last), ``rows_used, ess, coverage, ci_low, ci_high``,
+        One row per (zone, method, policy), zones in order, then methods in the given order, and policies best
+        first: ``zone, policy_index, policy_id, score, rank`` (1 = best, unique: NaN scores last, tied scores in
+        library order, :func:`bsel.ope.rank_order`), ``rows_used, ess, coverage, ci_low, ci_high``,
         ``rows_excluded_hvac_off``, ``method, reward``, and the policy's ``source_zone, variant,
         diversity_weight`` from the manifest.
     """
     config = SelectionConfig() if config is None else config
-    scorer = score_policies if scorer is None else scorer
-    opts = _method_options(method, config) if options is None else dict(options)
+    methods = list(dict.fromkeys(canonical_method(m) for m in ([method] if isinstance(method, str) else method)))
+    if not methods:
+        raise ValueError("no OPE method given")
+    opts = {m: config.method_options(m) if options is None else dict(options) for m in methods}
     wanted = _zone_list(logs, zones)
     bank = library.bank
     all_idx = np.arange(len(bank))
@@ -702,24 +736,26 @@ def rank_all(
         if progress is not None:
             progress(i, len(wanted), f"zone {zone}")
         data = _zone_data(logs, zone, config.include_hvac_off)
-        s = _score(scorer, method, bank, all_idx, data, config, opts)
-        df = pd.DataFrame(
-            {
-                "zone": zone,
-                "policy_index": all_idx,
-                "policy_id": bank.ids,
-                "score": s.scores,
-                "rank": ranks(s.scores),
-            }
-        )
-        for col in DIAGNOSTIC_COLUMNS:
-            df[col] = s.diagnostics[col].to_numpy()
-        df["rows_excluded_hvac_off"] = int(data.n_excluded)
-        df["method"] = method
-        df["reward"] = config.reward
-        for src, dst in (("zone", "source_zone"), ("variant", "variant"), ("diversity_weight", "diversity_weight")):
-            df[dst] = man[src].to_numpy() if src in man.columns else None
-        frames.append(df.sort_values("rank", kind="stable"))
+        scored = _score_methods(scorer, methods, bank, data, config, opts)
+        for m in methods:
+            s = scored[m]
+            df = pd.DataFrame(
+                {
+                    "zone": zone,
+                    "policy_index": all_idx,
+                    "policy_id": bank.ids,
+                    "score": s.scores,
+                    "rank": ranks(s.scores),
+                }
+            )
+            for col in DIAGNOSTIC_COLUMNS:
+                df[col] = s.diagnostics[col].to_numpy()
+            df["rows_excluded_hvac_off"] = int(data.n_excluded)
+            df["method"] = m
+            df["reward"] = config.reward
+            for src, dst in (("zone", "source_zone"), ("variant", "variant"), ("diversity_weight", "diversity_weight")):
+                df[dst] = man[src].to_numpy() if src in man.columns else None
+            frames.append(df.sort_values("rank", kind="stable"))
     if progress is not None:
         progress(len(wanted), len(wanted), "done")
     columns = ["zone", "policy_index", "policy_id", "score", "rank", *DIAGNOSTIC_COLUMNS]

@@ -295,3 +295,30 @@ def test_with_real_estimators(library, logs):
         assert zs.top_k[0].score == max(r.score for r in zs.top_k)
     df = rank_all(library, logs, "gk", config, zones=["Core_mid"])
     assert len(df) == 12 and df["score"].notna().all()
+
+
+def test_estimator_options_have_one_home():
+    c = SelectionConfig(step3_method="gk", step5_method="gk", step3_options={"behaviour": "thesis"}, bandwidth=0.2)
+    assert c.options_for(3) == {"bandwidth": 0.2, "behaviour": "thesis"}
+    assert c.options_for(5) == {"bandwidth": 0.2}
+    assert c.method_options("gk") == {"bandwidth": 0.2, "behaviour": "thesis"}
+    assert c.method_options("snip") == {}
+    d = SelectionConfig(step5_options={"clip_eps": 0.1})
+    assert d.method_options("snip") == {"clip_eps": 0.1} and d.method_options("ipw") == {}
+
+
+def test_rank_all_several_methods_equal_one_call_each(library, logs):
+    """Several methods at once (the estimators share their work) give exactly the rows of one call per method;
+    method aliases are canonical names in the table."""
+    config = SelectionConfig(n_bootstrap=10, step5_options={"clip_eps": 0.1})
+    methods = ["GK", "snip*", "ipw"]
+    together = rank_all(library, logs, methods, config, zones=["Perimeter_bot_ZN_1"])
+    assert list(dict.fromkeys(together["method"])) == ["gk", "snip", "ipw"]
+    alone = pd.concat(
+        [rank_all(library, logs, m, config, zones=["Perimeter_bot_ZN_1"]) for m in methods], ignore_index=True
+    )
+    pd.testing.assert_frame_equal(together, alone)
+    for _, part in together.groupby("method"):
+        assert sorted(part["rank"]) == list(range(1, len(library) + 1))
+    with pytest.raises(ValueError, match="unknown OPE method"):
+        rank_all(library, logs, ["gk", "bogus"], config)
