@@ -35,7 +35,8 @@ def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str
 
 def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
     """Per zone and method: rows used, median ESS (and share of rows), median coverage."""
-    g = rankings.groupby(["zone", "method"], sort=True)
+    frame = rankings.assign(ess_fraction=rankings["ess"] / rankings["rows_used"])
+    g = frame.groupby(["zone", "method"], sort=True)
     out = g.agg(
         rows_used=("rows_used", "max"),
         median_ess=("ess", "median"),

@@ -1,10 +1,10 @@
-"""The app's calls into :mod:`bsel.selection` and :mod:`bsel.ope`, cached per unit of work.
+"""The app's calls into :mod:`bsel.selection`, cached per unit of work.
 
-Rankings and selections are cached per (zone, method) and per zone with ``st.cache_data``, keyed by the
-library's identity (folder + manifest version), the building, the logs' digests and the options as JSON; the
-loops over the units run in the page script so that the progress bar shows real progress, and a unit that is
-already cached costs only its lookup. Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all`
-and :func:`bsel.selection.select`.
+Rankings and selections are cached per zone with ``st.cache_data``, keyed by the library's identity (folder +
+manifest version), the building, the logs' digests and the options as JSON; the loops over the zones run in the
+page script so that the progress bar shows real progress, and a zone that is already cached costs only its lookup.
+Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all` (the function behind ``bsel rank``) and
+:func:`bsel.selection.select`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import streamlit as st
 from bsel.app.context import Inputs
 from bsel.app.state import SelectionOptions
 from bsel.ope import METHODS
-from bsel.selection import SelectionConfig
+from bsel.selection import SelectionConfig, rank_all, select
 
 __all__ = ["compute_rankings", "compute_selection", "method_agreement", "methods", "selection_config"]
 
@@ -62,35 +62,14 @@ def _rank_unit(
     _library,
     _logs,
 ) -> pd.DataFrame:
-    """All methods on one zone in one pass (:func:`bsel.ope.rank_zone` shares the actor and critic passes, the
-    behaviour model and the bootstrap across methods), with the manifest columns of each policy."""
-    from bsel.logs import to_arrays
-    from bsel.ope import rank_zone
-    from bsel.selection import SelectionConfig
-
+    """All methods on one zone: :func:`bsel.selection.rank_all`, as ``bsel rank`` calls it (the methods share the
+    estimators' work and rank exactly as one call per method)."""
     config = SelectionConfig.from_dict(json.loads(config_json))
-    data = to_arrays(_logs, zone, include_hvac_off=config.include_hvac_off)
-    if len(data) == 0:
-        raise ValueError(f"zone {zone!r} has no logged step with the air loop on to score")
-    frame = rank_zone(
-        list(method_list),
-        _library.bank,
-        data,
-        reward=config.reward,
-        random_state=config.seed,
-        n_bootstrap=config.n_bootstrap,
-        bandwidth=config.bandwidth,
-    )
-    frame["zone"] = zone
-    frame["rows_excluded_hvac_off"] = int(data.n_excluded)
-    frame["reward"] = config.reward
-    return frame
+    return rank_all(_library, _logs, list(method_list), config, zones=[zone])
 
 
 @st.cache_data(show_spinner=False, max_entries=500)
 def _select_unit(library_key: tuple, building: str, logs_key: tuple, zone: str, config_json: str, _library, _logs):
-    from bsel.selection import SelectionConfig, select
-
     config = SelectionConfig.from_dict(json.loads(config_json))
     return select(_library, _logs, config, zones=[zone], building=building)
 
@@ -109,9 +88,9 @@ def compute_rankings(
 ) -> pd.DataFrame:
     """Every policy scored and ranked by each method in each zone (the rows of :func:`bsel.selection.rank_all`).
 
-    Columns of :func:`bsel.ope.rank_zone` (``zone, policy_index, policy_id, method, score, rank`` and the
-    diagnostics ``rows_used, ess, ess_fraction, coverage, max_weight_share, ci_low, ci_high``) plus
-    ``rows_excluded_hvac_off`` and ``reward``. ``progress(done, total, message)`` is called before each zone.
+    Columns of :func:`bsel.selection.rank_all` (``zone, policy_index, policy_id, score, rank``, the diagnostics
+    ``rows_used, ess, coverage, ci_low, ci_high``, ``rows_excluded_hvac_off, method, reward`` and the manifest's
+    ``source_zone, variant, diversity_weight``). ``progress(done, total, message)`` is called before each zone.
     """
     config = selection_config(options)
     cj = _config_json(config)

@@ -92,6 +92,35 @@ def test_rankings_page_shows_methods_and_agreement(env):
     assert any("ground truth" in i.value.lower() for i in at.info)
 
 
+def test_app_rankings_agree_with_bsel_rank(env):
+    """The Rankings page's table is what ``bsel rank`` computes (:func:`bsel.selection.rank_all` with the
+    config the command builds from ``--reward`` and ``--seed``), method by method, ranks and ties included."""
+    from bsel.app.context import Inputs
+    from bsel.app.engine import compute_rankings, methods
+    from bsel.app.settings import AppSettings
+    from bsel.app.state import BuildingChoice, LogsChoice, SelectionOptions
+    from bsel.app.uploads import LogSource, file_digest
+    from bsel.logs import load_logs
+    from bsel.policies import PolicyLibrary
+    from bsel.selection import SelectionConfig, rank_all
+
+    zones = ["Core_mid", "Perimeter_top_ZN_2"]
+    settings = AppSettings.from_env()
+    library = PolicyLibrary.load(settings.library_dir)
+    logs = load_logs(SAMPLE, zones=ZONES)
+    source = LogSource(SAMPLE.name, str(SAMPLE), file_digest(SAMPLE.read_bytes()))
+    inputs = Inputs(settings, BuildingChoice(), LogsChoice((source,)), logs=logs, library=library)
+    options = SelectionOptions(reward="heating+cooling", seed=3)
+    app = compute_rankings(inputs, options, zones=zones)
+    assert list(dict.fromkeys(app["method"])) == list(methods())
+    config = SelectionConfig(reward=options.reward, seed=options.seed)  # as `bsel rank --reward --seed` builds it
+    for method in methods():
+        cli = rank_all(library, logs, method, config, zones=zones)
+        ours = app[app["method"] == method].reset_index(drop=True)
+        pd.testing.assert_frame_equal(ours, cli)
+        assert (ours.groupby("zone")["rank"].nunique() == len(library)).all()  # unique ranks, ties included
+
+
 def test_clusters_page(env):
     at = _app()
     at.switch_page("pages/clusters.py").run()
