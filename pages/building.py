@@ -8,9 +8,10 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import load_inputs, require
+from bsel.app.frame import page_guard
 from bsel.app.loaders import cached_model
 from bsel.app.state import BuildingChoice, get_building_choice, get_settings, session_dir, set_building_choice
-from bsel.app.ui import page_guard, show_error
+from bsel.app.ui import show_error
 from bsel.app.uploads import MODEL_TYPES, WEATHER_TYPES, UploadError, save_upload
 from bsel.buildings import BUILDING_KEYS, get_building, list_buildings
 

@@ -9,8 +9,8 @@ import streamlit as st
 
 from bsel.app.charts import cluster_scatter, cluster_sizes_bar, elbow_figure
 from bsel.app.context import load_inputs
+from bsel.app.frame import page_guard
 from bsel.app.state import get_options
-from bsel.app.ui import page_guard
 from bsel.app.views import current_selection, policy_metadata
 from bsel.ope import method_label
 

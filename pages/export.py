@@ -7,8 +7,9 @@ import json
 import streamlit as st
 
 from bsel.app.context import load_inputs
+from bsel.app.frame import page_guard
 from bsel.app.state import get_options, session_dir
-from bsel.app.ui import page_guard, show_error
+from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection
 

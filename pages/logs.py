@@ -9,6 +9,7 @@ import streamlit as st
 
 from bsel.app.charts import log_zone_figure
 from bsel.app.context import load_inputs, require
+from bsel.app.frame import page_guard
 from bsel.app.state import (
     LogsChoice,
     get_building_choice,
@@ -17,7 +18,6 @@ from bsel.app.state import (
     session_dir,
     set_logs_choice,
 )
-from bsel.app.ui import page_guard
 from bsel.app.uploads import LOG_TYPES, check_log_uploads, issues_frame
 
 _FLASH = "bsel_logs_flash"

@@ -7,8 +7,8 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import load_inputs
+from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, get_options
-from bsel.app.ui import page_guard
 from bsel.app.views import current_rankings, current_selection, show_assignment
 from bsel.ope import METHOD_LABELS, method_label
 

@@ -9,9 +9,10 @@ import streamlit as st
 from bsel.app.charts import agreement_heatmap, score_strip
 from bsel.app.context import load_inputs
 from bsel.app.engine import method_agreement
+from bsel.app.frame import page_guard
 from bsel.app.loaders import library_digests, store_ground_truth, store_ground_truth_settings
 from bsel.app.state import REWARD_LABELS, get_options, get_settings
-from bsel.app.ui import page_guard, show_error
+from bsel.app.ui import show_error
 from bsel.app.views import current_rankings, policy_metadata
 from bsel.ope import METHOD_LABELS, method_label
 

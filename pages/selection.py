@@ -8,8 +8,9 @@ import streamlit as st
 
 from bsel.app.context import load_inputs
 from bsel.app.engine import methods
+from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
-from bsel.app.ui import page_guard, show_error
+from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection, show_assignment
 from bsel.ope import method_label

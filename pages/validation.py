@@ -10,10 +10,11 @@ import streamlit as st
 
 from bsel.app.charts import kpi_comparison_bar, timeseries_figure, zone_energy_bar
 from bsel.app.context import load_inputs
+from bsel.app.frame import page_guard
 from bsel.app.jobs import cancel_job, read_job, start_job
 from bsel.app.loaders import validation_detail, validation_groups
 from bsel.app.state import K_JOB, get_options, get_settings
-from bsel.app.ui import page_guard, show_error
+from bsel.app.ui import show_error
 from bsel.app.views import current_selection
 
 _ENERGY = ("total_kwh", "hvac_electricity_kwh", "gas_kwh", "reheat_kwh", "cooling_kwh", "fan_kwh")

@@ -26,6 +26,7 @@ __all__ = [
     "K_JOB",
     "K_LOGS",
     "K_OPTIONS",
+    "K_PAGE_ERROR",
     "K_SESSION_DIR",
     "K_SETTINGS",
     "REWARD_LABELS",
@@ -50,6 +51,8 @@ K_LOGS = "bsel_logs"
 K_OPTIONS = "bsel_options"
 K_SESSION_DIR = "bsel_session_dir"
 K_JOB = "bsel_validation_job"
+#: The unexpected exception of the page's last run (set by :func:`bsel.app.frame.page_guard`).
+K_PAGE_ERROR = "bsel_page_error"
 
 #: Reward names as stored (``bsel.store`` ground truth) -> label.
 REWARD_LABELS = {"heating": "3.1 heating (reheat energy)", "heating+cooling": "3.2 heating + cooling"}

@@ -16,6 +16,7 @@ import pytest
 from streamlit.testing.v1 import AppTest
 
 from bsel.app.jobs import cancel_job, list_jobs, read_job, start_job
+from bsel.app.state import K_PAGE_ERROR
 from bsel.app.tasks import PhaseProgress
 from bsel.app.uploads import UploadError, check_log_uploads, safe_name, save_upload
 from tests.app import ZONES, make_tiny_library
@@ -43,8 +44,16 @@ def _app() -> AppTest:
     return AppTest.from_file(APP, default_timeout=TIMEOUT)
 
 
-def _clean(at: AppTest, where: str) -> None:
+def _no_crash(at: AppTest, where: str) -> None:
+    """No page failed: no exception reached Streamlit, and page_guard (which turns an exception into an error
+    message, so that ``at.exception`` stays empty) recorded none. Expected errors (a refused upload) may show."""
     assert not at.exception, f"{where}: {[e.value for e in at.exception]}"
+    crash = at.session_state.get(K_PAGE_ERROR)
+    assert crash is None, f"{where}: the {crash['page']} page failed:\n{crash['traceback']}"
+
+
+def _clean(at: AppTest, where: str) -> None:
+    _no_crash(at, where)
     assert not at.error, f"{where}: {[e.value for e in at.error]}"
 
 
@@ -184,11 +193,11 @@ def test_no_library_yet_is_a_notice(env, monkeypatch, tmp_path):
     monkeypatch.setenv("BSEL_LIBRARY_DIR", str(tmp_path / "still_training"))
     at = _app()
     at.run()
-    assert not at.exception and not at.error
+    _clean(at, "overview without a library")
     assert any("no policy library" in i.value for i in at.info)
     for page in ("rankings", "selection", "export"):
         at.switch_page(f"pages/{page}.py").run()
-        assert not at.exception and not at.error, page
+        _clean(at, f"{page} without a library")
 
 
 # ---------------------------------------------------------------------------------------------------- uploads
@@ -236,7 +245,7 @@ def test_invalid_csv_shows_file_row_and_column(env):
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("broken.csv", "\n".join(text).encode(), "text/csv")).run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert len(at.error) == 1
     message = at.error[0].value
     assert "broken.csv" in message and "line 5" in message and "zone_rh_pct" in message
@@ -253,7 +262,7 @@ def test_logs_of_another_building_are_refused(env):
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("school.csv", frame.to_csv(index=False).encode(), "text/csv")).run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert at.error and "school.csv" in at.error[0].value
 
 
@@ -263,7 +272,7 @@ def test_oversized_csv_is_refused(env, monkeypatch):
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("big.csv", _subset_csv(("Core_bottom",), days=1), "text/csv")).run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert at.error and "big.csv" in at.error[0].value and "MB" in at.dataframe[0].value["message"].iloc[0]
 
 
@@ -275,7 +284,7 @@ def test_invalid_model_upload_shows_error(env):
     at.file_uploader(key="weather_upload").set_value(("site.epw", b"LOCATION,x\n", "text/plain"))
     at.run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert at.error and "office.epJSON" in at.error[0].value
     assert at.session_state["bsel_building"].ident == "B_Denver"  # building unchanged
 
@@ -421,13 +430,14 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     fractions = []
     while time.time() < deadline:
         at.run()
-        assert not at.exception, [e.value for e in at.exception]
+        _no_crash(at, "validation running")
         bars = at.get("progress")
         fractions += [b.value for b in bars]
         if any("Validation finished" in m.value for m in [*at.success, *at.warning]) or at.error:
             break
         time.sleep(0.5)
     _clean(at, "validation finished")
+    assert fractions, "no progress bar was shown while the validation ran"
     assert fractions == sorted(fractions)
     assert any(c == "default, selected" for c in at.dataframe[0].value["controllers"])  # run history
     kpi = at.dataframe[1].value
@@ -483,7 +493,7 @@ def test_phase_progress_is_monotone():
 
 def test_page_guard_turns_exceptions_into_errors():
     def page():
-        from bsel.app.ui import page_guard
+        from bsel.app.frame import page_guard
 
         with page_guard("Test"):
             raise RuntimeError("the model has no zones")
@@ -492,6 +502,28 @@ def test_page_guard_turns_exceptions_into_errors():
     assert not at.exception
     assert "the model has no zones" in at.error[0].value
     assert at.expander and "RuntimeError" in at.expander[0].code[0].value
+    crash = at.session_state.get(K_PAGE_ERROR)
+    assert crash["page"] == "Test" and crash["type"] == "RuntimeError" and "no zones" in crash["message"]
+    with pytest.raises(AssertionError, match="the Test page failed"):
+        _no_crash(at, "a failing page")
+
+
+def test_page_guard_clears_the_record_of_an_earlier_run():
+    def page():
+        import streamlit as st
+
+        from bsel.app.frame import page_guard
+
+        with page_guard("Flaky"):
+            if st.session_state.setdefault("runs", 0) == 0:
+                st.session_state["runs"] = 1
+                raise RuntimeError("first run fails")
+            st.write("second run works")
+
+    at = AppTest.from_function(page).run()
+    assert at.session_state.get(K_PAGE_ERROR)["message"] == "first run fails"
+    at.run()
+    _clean(at, "second run")
 
 
 @pytest.mark.parametrize(
