@@ -19,6 +19,7 @@ from bsel.app.state import (
     set_logs_choice,
 )
 from bsel.app.uploads import LOG_TYPES, check_log_uploads, issues_frame
+from bsel.logs import format_table_markdown
 
 _FLASH = "bsel_logs_flash"
 _ISSUES = "bsel_logs_issues"
@@ -61,9 +62,11 @@ def _render() -> None:
     with st.container(border=True):
         st.markdown("**Upload logs**")
         st.caption(
-            f"One or more CSV files in the bsel log format (docs/LOG_FORMAT.md), up to {settings.max_csv_mb:g} MB "
+            f"One or more CSV files in the bsel log format (columns below), up to {settings.max_csv_mb:g} MB "
             "each: e.g. one file per zone or per period. They are checked together against the building's zones."
         )
+        with st.expander("Log format: the columns"):
+            st.markdown(format_table_markdown())
         files = st.file_uploader(
             "Log CSV files",
             type=list(LOG_TYPES),

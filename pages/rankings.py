@@ -68,12 +68,13 @@ def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, t
             st.info(
                 f"The ground truth stored for {building} with reward {REWARD_LABELS.get(reward, reward)} was "
                 "simulated with other weights than this library's (the library was retrained, or is another one "
-                "with the same policy ids), so it is not used; `bsel ground-truth ...` simulates this library's."
+                "with the same policy ids), so it is not used. Spearman and Regret@k appear here once the ground "
+                "truth of this library's policies is simulated."
             )
         else:
             st.info(
                 f"No ground truth for {building} with reward {REWARD_LABELS.get(reward, reward)} in the results store "
-                "yet (`bsel ground-truth ...` simulates it); Spearman and Regret@k appear here once it exists."
+                "yet; Spearman and Regret@k appear here once it is simulated."
             )
         return
     labels = [

@@ -22,8 +22,8 @@ def _options_form(current: SelectionOptions) -> None:
     ms = list(methods())
     with st.form("selection_options"):
         st.markdown(
-            "**Two-step selection** (method.md 5): clusters ranked by method A, members of the best cluster "
-            "by method B."
+            "**Two-step selection**: the library's policies are clustered, the clusters ranked by method A and the "
+            "members of the best cluster by method B."
         )
         c = st.columns(3)
         a = c[0].selectbox(
@@ -52,7 +52,7 @@ def _options_form(current: SelectionOptions) -> None:
         rotate = c[1].toggle(
             "Policy rotation in validation",
             value=current.rotate,
-            help="Algorithm 1: re-select each month from the simulated logs of the previous month (Validation page).",
+            help="Re-select the policies each month from the simulated logs of the previous month (Validation page).",
         )
         if st.form_submit_button("Run selection", type="primary"):
             set_options(

@@ -20,6 +20,22 @@ from bsel.app.views import current_selection
 _ENERGY = ("total_kwh", "hvac_electricity_kwh", "gas_kwh", "reheat_kwh", "cooling_kwh", "fan_kwh")
 _COMFORT = ("discomfort_kh", "hours_outside_1k")
 _PICKED = "bsel_validation_group"
+#: KPI (results-store column) -> label shown on the page.
+_KPI_LABELS = {
+    "total_kwh": "Total energy (kWh)",
+    "hvac_electricity_kwh": "HVAC electricity (kWh)",
+    "gas_kwh": "Gas (kWh)",
+    "reheat_kwh": "Reheat (kWh)",
+    "cooling_kwh": "Cooling (kWh)",
+    "fan_kwh": "Fan (kWh)",
+    "total_kwh_m2": "Total energy per floor area (kWh/m2)",
+    "discomfort_kh": "Discomfort (K*h)",
+    "hours_outside_1k": "Hours more than 1 K outside the setpoints (h)",
+}
+
+
+def _kpi_label(kpi: str) -> str:
+    return _KPI_LABELS.get(kpi, kpi)
 
 
 def _jobs_root():
@@ -36,7 +52,11 @@ def _launch_form(inputs, selection) -> None:
             "First day", value=start_default, min_value=dt.date(2017, 1, 1), max_value=dt.date(2017, 12, 31)
         )
         days = c[1].number_input("Days", 1, 365, int(round(logs.days)) if logs is not None else 14)
-        rotate = c[2].toggle("Policy rotation", value=options.rotate, help="Re-select each month (Algorithm 1).")
+        rotate = c[2].toggle(
+            "Policy rotation",
+            value=options.rotate,
+            help="Re-select the policies each month from the simulated logs of the previous month.",
+        )
         label = c[3].text_input("Label", value="")
         submitted = st.form_submit_button("Launch the validation", type="primary")
     if not submitted:
@@ -138,21 +158,28 @@ def _show_group(group_id: str) -> None:
             row = table[table["kpi"] == k]
             if len(row):
                 r = row.iloc[0]
-                c[i].metric(k, f"{r['selected']:,.1f}", f"{r['change %']:+.1f} % vs default", delta_color="inverse")
-        st.dataframe(table, hide_index=True, width="stretch")
+                c[i].metric(
+                    _kpi_label(k), f"{r['selected']:,.1f}", f"{r['change %']:+.1f} % vs default", delta_color="inverse"
+                )
+        shown = table.assign(kpi=table["kpi"].map(_kpi_label)).rename(columns={"kpi": "KPI"})
+        st.dataframe(shown, hide_index=True, width="stretch")
     two = kpis.assign(controller=kpis["controller"].where(kpis["controller"] == "default", "selected"))
     two = two.groupby("controller", sort=False)[[c for c in (*_ENERGY, *_COMFORT) if c in two]].sum().reset_index()
     c1, c2 = st.columns(2)
-    c1.plotly_chart(kpi_comparison_bar(two, _ENERGY, "Energy (kWh)"), width="stretch")
-    c2.plotly_chart(kpi_comparison_bar(two, _COMFORT, "Comfort (K*h, h)"), width="stretch")
+    two = two.rename(columns=_KPI_LABELS)
+    energy, comfort = [_kpi_label(k) for k in _ENERGY], [_kpi_label(k) for k in _COMFORT]
+    c1.plotly_chart(kpi_comparison_bar(two, energy, "Energy (kWh)"), width="stretch")
+    c2.plotly_chart(kpi_comparison_bar(two, comfort, "Comfort (K*h, h)"), width="stretch")
 
     zones = detail["zones"]
     if not zones.empty:
         zones = zones.assign(controller=zones["controller"].where(zones["controller"] == "default", "selected"))
         value_cols = [c for c in ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k") if c in zones]
         per_zone = zones.groupby(["zone", "controller"], sort=True)[value_cols].sum().reset_index()
-        metric = st.selectbox("Per-zone result", value_cols, key="validation_zone_metric")
-        st.plotly_chart(zone_energy_bar(per_zone, metric, f"{metric} per zone"), width="stretch")
+        metric = st.selectbox("Per-zone result", value_cols, format_func=_kpi_label, key="validation_zone_metric")
+        label = _kpi_label(metric)
+        chart = zone_energy_bar(per_zone.rename(columns={metric: label}), label, f"{label} per zone")
+        st.plotly_chart(chart, width="stretch")
     series = detail["timeseries"]
     if not series.empty:
         series = series.assign(controller=series["controller"].where(series["controller"] == "default", "selected"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import streamlit as st
 
 from bsel.app.loaders import library_fingerprint, load_library
-from bsel.app.state import get_building_choice, get_logs_choice, get_options, get_settings
+from bsel.app.state import REWARD_LABELS, get_building_choice, get_logs_choice, get_options, get_settings
 from bsel.app.ui import error_message
 from bsel.ope import method_label
 
@@ -32,6 +32,6 @@ def render_sidebar() -> None:
         st.markdown(
             f"**Selection** {method_label(options.method_a)} then "
             f"{method_label(options.method_b)}, reward "
-            f"{'3.1' if options.reward == 'heating' else '3.2'}, seed {options.seed}"
+            f"{REWARD_LABELS.get(options.reward, options.reward)}, seed {options.seed}"
         )
         st.caption(f"Results store: `{settings.store_path}`")

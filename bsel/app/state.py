@@ -55,7 +55,7 @@ K_JOB = "bsel_validation_job"
 K_PAGE_ERROR = "bsel_page_error"
 
 #: Reward names as stored (``bsel.store`` ground truth) -> label.
-REWARD_LABELS = {"heating": "3.1 heating (reheat energy)", "heating+cooling": "3.2 heating + cooling"}
+REWARD_LABELS = {"heating": "heating (reheat only)", "heating+cooling": "heating + cooling"}
 _SESSION_MAX_AGE_S = 24 * 3600
 
 
@@ -124,7 +124,7 @@ class LogsChoice:
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """The options of the Selection page (method.md 5 and 7); defaults are the thesis's."""
+    """The options of the Selection page; defaults are the thesis's."""
 
     method_a: str = "gk"
     method_b: str = "snip"

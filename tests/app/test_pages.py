@@ -344,7 +344,7 @@ def test_selection_options_form(env):
     at.button[0].click().run()  # Run selection (form submit)
     _clean(at, "selection with options")
     caption = "\n".join(c.value for c in at.caption)
-    assert "IPW then SNIP*" in caption and "3.2" in caption and "seed 7" in caption
+    assert "IPW then SNIP*" in caption and "heating + cooling" in caption and "seed 7" in caption
     assert at.dataframe[0].value["zone"].tolist() == ["Core_mid"]
     saves = [b for b in at.button if b.label == "Save to the results store"]
     saves[0].click().run()
@@ -411,8 +411,8 @@ def test_validation_page_reads_the_store(env):
     _clean(at, "validation with a stored run")
     assert any("Improvement" in s.value for s in at.success)
     kpi = at.dataframe[1].value
-    assert {"kpi", "default", "selected", "change %"} <= set(kpi.columns)
-    row = kpi.set_index("kpi").loc["total_kwh"]
+    assert {"KPI", "default", "selected", "change %"} <= set(kpi.columns)
+    row = kpi.set_index("KPI").loc["Total energy (kWh)"]
     assert row["change %"] == pytest.approx(-20.0)
 
 
@@ -441,7 +441,7 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     assert fractions == sorted(fractions)
     assert any(c == "default, selected" for c in at.dataframe[0].value["controllers"])  # run history
     kpi = at.dataframe[1].value
-    assert {"total_kwh", "discomfort_kh"} <= set(kpi["kpi"])
+    assert {"Total energy (kWh)", "Discomfort (K*h)"} <= set(kpi["KPI"])
 
 
 def _fake_task(params, progress):  # run by the worker process in test_job_runner
