@@ -1,10 +1,10 @@
-"""The app's calls into :mod:`bsel.selection` and :mod:`bsel.ope`, cached per unit of work.
+"""The app's calls into :mod:`bsel.selection`, cached per unit of work.
 
-Rankings and selections are cached per (zone, method) and per zone with ``st.cache_data``, keyed by the
-library's identity (folder + manifest version), the building, the logs' digests and the options as JSON; the
-loops over the units run in the page script so that the progress bar shows real progress, and a unit that is
-already cached costs only its lookup. Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all`
-and :func:`bsel.selection.select`.
+Rankings and selections are cached per zone with ``st.cache_data``, keyed by the library's identity (folder +
+manifest version), the building, the logs' digests and the options as JSON; the loops over the zones run in the
+page script so that the progress bar shows real progress, and a zone that is already cached costs only its lookup.
+Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all` (the function behind ``bsel rank``) and
+:func:`bsel.selection.select`.
 """
 
 from __future__ import annotations
@@ -17,60 +17,34 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import Inputs
-from bsel.app.state import OPE_METHODS, SelectionOptions
+from bsel.app.state import SelectionOptions
+from bsel.ope import METHODS
+from bsel.selection import SelectionConfig, rank_all, select
 
-__all__ = [
-    "ENGINE_MODULES",
-    "compute_rankings",
-    "compute_selection",
-    "engine_available",
-    "method_agreement",
-    "methods",
-    "selection_config",
-]
+__all__ = ["compute_rankings", "compute_selection", "method_agreement", "methods", "selection_config"]
 
-#: What the rankings and selections need: module -> names it must provide.
-ENGINE_MODULES = {"bsel.ope": ("score_policies", "METHODS"), "bsel.selection": ("select", "rank_all")}
 Progress = Callable[[int, int, str], None]
 
 
-def engine_available() -> tuple[bool, str | None]:
-    """Whether :mod:`bsel.ope` and :mod:`bsel.selection` are installed; else the first missing module."""
-    from bsel.app.ui import feature_available
-
-    for module, names in ENGINE_MODULES.items():
-        if not feature_available(module, *names):
-            return False, module
-    return True, None
-
-
 def methods() -> tuple[str, ...]:
-    """The OPE methods in display order (those of ``bsel.ope.METHODS``, GK and SNIP* first)."""
-    try:
-        from bsel.ope import METHODS
-    except ImportError:
-        return OPE_METHODS
-    known = [m for m in OPE_METHODS if m in METHODS]
-    return tuple(known + [m for m in METHODS if m not in known])
+    """The OPE methods in display order: the default methods A and B first, then the others of
+    :data:`bsel.ope.METHODS`."""
+    defaults = SelectionOptions()
+    return tuple(dict.fromkeys((defaults.method_a, defaults.method_b, *METHODS)))
 
 
-def selection_config(options: SelectionOptions):
+def selection_config(options: SelectionOptions) -> SelectionConfig:
     """The :class:`bsel.selection.SelectionConfig` of the page's options."""
-    from bsel.selection import SelectionConfig
-
-    names = {f.name for f in dataclasses.fields(SelectionConfig)}
-    values = {
-        "step3_method": options.method_a,
-        "step5_method": options.method_b,
-        "reward": options.reward,
-        "top_k": int(options.top_k),
-        "seed": int(options.seed),
-        "k_clusters": int(options.k_clusters) if options.k_clusters else None,
-        "n_representatives": int(options.n_representatives),
-        "n_states": int(options.n_states),
-        **dict(options.extra),
-    }
-    return SelectionConfig(**{k: v for k, v in values.items() if k in names})
+    return SelectionConfig(
+        step3_method=options.method_a,
+        step5_method=options.method_b,
+        reward=options.reward,
+        top_k=int(options.top_k),
+        seed=int(options.seed),
+        k_clusters=int(options.k_clusters) if options.k_clusters else None,
+        n_representatives=int(options.n_representatives),
+        n_states=int(options.n_states),
+    )
 
 
 def _config_json(config) -> str:
@@ -88,35 +62,14 @@ def _rank_unit(
     _library,
     _logs,
 ) -> pd.DataFrame:
-    """All methods on one zone in one pass (:func:`bsel.ope.rank_zone` shares the actor and critic passes, the
-    behaviour model and the bootstrap across methods), with the manifest columns of each policy."""
-    from bsel.logs import to_arrays
-    from bsel.ope import rank_zone
-    from bsel.selection import SelectionConfig
-
+    """All methods on one zone: :func:`bsel.selection.rank_all`, as ``bsel rank`` calls it (the methods share the
+    estimators' work and rank exactly as one call per method)."""
     config = SelectionConfig.from_dict(json.loads(config_json))
-    data = to_arrays(_logs, zone, include_hvac_off=config.include_hvac_off)
-    if len(data) == 0:
-        raise ValueError(f"zone {zone!r} has no logged step with the air loop on to score")
-    frame = rank_zone(
-        list(method_list),
-        _library.bank,
-        data,
-        reward=config.reward,
-        random_state=config.seed,
-        n_bootstrap=config.n_bootstrap,
-        bandwidth=config.bandwidth,
-    )
-    frame["zone"] = zone
-    frame["rows_excluded_hvac_off"] = int(data.n_excluded)
-    frame["reward"] = config.reward
-    return frame
+    return rank_all(_library, _logs, list(method_list), config, zones=[zone])
 
 
 @st.cache_data(show_spinner=False, max_entries=500)
 def _select_unit(library_key: tuple, building: str, logs_key: tuple, zone: str, config_json: str, _library, _logs):
-    from bsel.selection import SelectionConfig, select
-
     config = SelectionConfig.from_dict(json.loads(config_json))
     return select(_library, _logs, config, zones=[zone], building=building)
 
@@ -135,9 +88,9 @@ def compute_rankings(
 ) -> pd.DataFrame:
     """Every policy scored and ranked by each method in each zone (the rows of :func:`bsel.selection.rank_all`).
 
-    Columns of :func:`bsel.ope.rank_zone` (``zone, policy_index, policy_id, method, score, rank`` and the
-    diagnostics ``rows_used, ess, ess_fraction, coverage, max_weight_share, ci_low, ci_high``) plus
-    ``rows_excluded_hvac_off`` and ``reward``. ``progress(done, total, message)`` is called before each zone.
+    Columns of :func:`bsel.selection.rank_all` (``zone, policy_index, policy_id, score, rank``, the diagnostics
+    ``rows_used, ess, coverage, ci_low, ci_high``, ``rows_excluded_hvac_off, method, reward`` and the manifest's
+    ``source_zone, variant, diversity_weight``). ``progress(done, total, message)`` is called before each zone.
     """
     config = selection_config(options)
     cj = _config_json(config)

@@ -9,10 +9,9 @@ the accessors below and replace them whole.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,10 +26,9 @@ __all__ = [
     "K_JOB",
     "K_LOGS",
     "K_OPTIONS",
+    "K_PAGE_ERROR",
     "K_SESSION_DIR",
     "K_SETTINGS",
-    "METHOD_LABELS",
-    "OPE_METHODS",
     "REWARD_LABELS",
     "BuildingChoice",
     "LogsChoice",
@@ -53,12 +51,11 @@ K_LOGS = "bsel_logs"
 K_OPTIONS = "bsel_options"
 K_SESSION_DIR = "bsel_session_dir"
 K_JOB = "bsel_validation_job"
+#: The unexpected exception of the page's last run (set by :func:`bsel.app.frame.page_guard`).
+K_PAGE_ERROR = "bsel_page_error"
 
-#: The OPE methods, in display order (names of ``bsel.ope.METHODS``).
-OPE_METHODS: tuple[str, ...] = ("gk", "snip", "ipw", "snipw", "gn")
-METHOD_LABELS = {"gk": "GK", "snip": "SNIP*", "ipw": "IPW", "snipw": "SNIPW", "gn": "GN*"}
 #: Reward names as stored (``bsel.store`` ground truth) -> label.
-REWARD_LABELS = {"heating": "3.1 heating (reheat energy)", "heating+cooling": "3.2 heating + cooling"}
+REWARD_LABELS = {"heating": "heating (reheat only)", "heating+cooling": "heating + cooling"}
 _SESSION_MAX_AGE_S = 24 * 3600
 
 
@@ -127,7 +124,7 @@ class LogsChoice:
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """The options of the Selection page (method.md 5 and 7); defaults are the thesis's."""
+    """The options of the Selection page; defaults are the thesis's."""
 
     method_a: str = "gk"
     method_b: str = "snip"
@@ -138,13 +135,6 @@ class SelectionOptions:
     k_clusters: int = 0  # 0: elbow of the inertia curve
     n_representatives: int = 5
     n_states: int = 10
-    extra: tuple[tuple[str, Any], ...] = field(default=())
-
-    def as_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        out.pop("extra")
-        out.update(dict(self.extra))
-        return out
 
 
 def _sample_digest(path: Path) -> str:

@@ -1,8 +1,8 @@
 """Clustering and two-step policy selection (METHOD.md 5) and the deployment export.
 
 ``select(library, logs, config)`` picks a policy per zone and returns a :class:`Selection` (``to_json`` writes
-the ``bsel-selection/1`` file); ``rank_all`` ranks the whole library with one estimator; ``export_selection``
-writes the chosen policies as ONNX models in a zip.
+the ``bsel-selection/1`` file); ``rank_all`` ranks the whole library with one estimator or several;
+``export_selection`` writes the chosen policies as ONNX models in a zip.
 """
 
 from bsel.selection.clustering import (
@@ -14,7 +14,7 @@ from bsel.selection.clustering import (
     nearest_to_own_centroid,
     pick_representatives,
 )
-from bsel.selection.config import KNOWN_METHODS, REWARDS, SelectionConfig
+from bsel.selection.config import REWARDS, SelectionConfig
 from bsel.selection.export import EXPORT_FORMAT, DeployedPolicy, export_selection, policy_to_onnx
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
 from bsel.selection.two_step import (
@@ -33,7 +33,6 @@ from bsel.selection.two_step import (
 __all__ = [
     "ELBOW_CURVES",
     "EXPORT_FORMAT",
-    "KNOWN_METHODS",
     "REWARDS",
     "SELECTION_FORMAT",
     "ClusteringResult",

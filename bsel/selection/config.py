@@ -13,20 +13,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["KNOWN_METHODS", "REWARDS", "SelectionConfig"]
+from bsel.objective import OBJECTIVES, canonical_objective_name
+from bsel.ope.methods import METHODS
 
-#: Estimator names accepted when :mod:`bsel.ope` cannot be imported (its ``METHODS`` is used when it can).
-KNOWN_METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
-#: Rewards of METHOD.md 1: 3.1 (``"heating"``) and 3.2 (``"heating+cooling"``).
-REWARDS: tuple[str, ...] = ("heating", "heating+cooling")
+__all__ = ["REWARDS", "SelectionConfig"]
 
-
-def _methods() -> tuple[str, ...]:
-    try:
-        from bsel.ope import METHODS
-    except ImportError:  # bsel.ope not there yet (or broken): fall back to the documented names
-        return KNOWN_METHODS
-    return tuple(METHODS)
+#: Objectives a selection can score by (one home: :data:`bsel.objective.OBJECTIVES`).
+REWARDS: tuple[str, ...] = OBJECTIVES
 
 
 @dataclass(frozen=True)
@@ -92,15 +85,13 @@ class SelectionConfig:
     """Further keyword options for method B, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
 
     def __post_init__(self) -> None:
-        methods = _methods()
         for name in ("step3_method", "step5_method"):
             value = getattr(self, name)
-            if value not in methods:
-                raise ValueError(f"{name} must be one of {', '.join(methods)}; got {value!r}")
+            if value not in METHODS:
+                raise ValueError(f"{name} must be one of {', '.join(METHODS)}; got {value!r}")
         if self.elbow_on not in ("inertia", "log_inertia"):
             raise ValueError(f"elbow_on must be 'inertia' or 'log_inertia'; got {self.elbow_on!r}")
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward must be one of {', '.join(REWARDS)}; got {self.reward!r}")
+        object.__setattr__(self, "reward", canonical_objective_name(self.reward))  # "3.1" -> "heating"
         for name, low in (
             ("top_k", 1),
             ("n_states", 1),
@@ -134,17 +125,27 @@ class SelectionConfig:
         return hash(json.dumps(self.to_dict(), sort_keys=True, default=str))
 
     # -- OPE keyword options -----------------------------------------------------------------------------------
+    def _estimator_options(self, method: str, steps: tuple[int, ...]) -> dict[str, Any]:
+        """The one place the estimators' keyword options are built: ``bandwidth`` for ``gk``, then the options of
+        each step in ``steps`` whose method is ``method``."""
+        opts: dict[str, Any] = {}
+        if method == "gk":
+            opts["bandwidth"] = float(self.bandwidth)
+        for step in steps:
+            if method == (self.step3_method if step == 3 else self.step5_method):
+                opts.update(self.step3_options if step == 3 else self.step5_options)
+        return opts
+
     def options_for(self, step: int) -> dict[str, Any]:
         """Keyword options for :func:`bsel.ope.score_policies` in step 3 (method A) or step 5 (method B)."""
         if step not in (3, 5):
             raise ValueError(f"step must be 3 or 5; got {step!r}")
-        method = self.step3_method if step == 3 else self.step5_method
-        extra = self.step3_options if step == 3 else self.step5_options
-        opts: dict[str, Any] = {}
-        if method == "gk":
-            opts["bandwidth"] = float(self.bandwidth)
-        opts.update(extra)
-        return opts
+        return self._estimator_options(self.step3_method if step == 3 else self.step5_method, (step,))
+
+    def method_options(self, method: str) -> dict[str, Any]:
+        """Keyword options for ``method`` outside the two steps (:func:`bsel.selection.rank_all`): ``bandwidth``
+        for ``gk``, plus ``step3_options`` if it is method A and ``step5_options`` if it is method B."""
+        return self._estimator_options(method, (3, 5))
 
     # -- JSON form ---------------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

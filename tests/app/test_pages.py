@@ -16,6 +16,7 @@ import pytest
 from streamlit.testing.v1 import AppTest
 
 from bsel.app.jobs import cancel_job, list_jobs, read_job, start_job
+from bsel.app.state import K_PAGE_ERROR
 from bsel.app.tasks import PhaseProgress
 from bsel.app.uploads import UploadError, check_log_uploads, safe_name, save_upload
 from tests.app import ZONES, make_tiny_library
@@ -43,8 +44,16 @@ def _app() -> AppTest:
     return AppTest.from_file(APP, default_timeout=TIMEOUT)
 
 
-def _clean(at: AppTest, where: str) -> None:
+def _no_crash(at: AppTest, where: str) -> None:
+    """No page failed: no exception reached Streamlit, and page_guard (which turns an exception into an error
+    message, so that ``at.exception`` stays empty) recorded none. Expected errors (a refused upload) may show."""
     assert not at.exception, f"{where}: {[e.value for e in at.exception]}"
+    crash = at.session_state.get(K_PAGE_ERROR)
+    assert crash is None, f"{where}: the {crash['page']} page failed:\n{crash['traceback']}"
+
+
+def _clean(at: AppTest, where: str) -> None:
+    _no_crash(at, where)
     assert not at.error, f"{where}: {[e.value for e in at.error]}"
 
 
@@ -90,6 +99,35 @@ def test_rankings_page_shows_methods_and_agreement(env):
     assert len(side_by_side) == 30
     assert any("Diagnostics" in s.value for s in at.subheader)
     assert any("ground truth" in i.value.lower() for i in at.info)
+
+
+def test_app_rankings_agree_with_bsel_rank(env):
+    """The Rankings page's table is what ``bsel rank`` computes (:func:`bsel.selection.rank_all` with the
+    config the command builds from ``--reward`` and ``--seed``), method by method, ranks and ties included."""
+    from bsel.app.context import Inputs
+    from bsel.app.engine import compute_rankings, methods
+    from bsel.app.settings import AppSettings
+    from bsel.app.state import BuildingChoice, LogsChoice, SelectionOptions
+    from bsel.app.uploads import LogSource, file_digest
+    from bsel.logs import load_logs
+    from bsel.policies import PolicyLibrary
+    from bsel.selection import SelectionConfig, rank_all
+
+    zones = ["Core_mid", "Perimeter_top_ZN_2"]
+    settings = AppSettings.from_env()
+    library = PolicyLibrary.load(settings.library_dir)
+    logs = load_logs(SAMPLE, zones=ZONES)
+    source = LogSource(SAMPLE.name, str(SAMPLE), file_digest(SAMPLE.read_bytes()))
+    inputs = Inputs(settings, BuildingChoice(), LogsChoice((source,)), logs=logs, library=library)
+    options = SelectionOptions(reward="heating+cooling", seed=3)
+    app = compute_rankings(inputs, options, zones=zones)
+    assert list(dict.fromkeys(app["method"])) == list(methods())
+    config = SelectionConfig(reward=options.reward, seed=options.seed)  # as `bsel rank --reward --seed` builds it
+    for method in methods():
+        cli = rank_all(library, logs, method, config, zones=zones)
+        ours = app[app["method"] == method].reset_index(drop=True)
+        pd.testing.assert_frame_equal(ours, cli)
+        assert (ours.groupby("zone")["rank"].nunique() == len(library)).all()  # unique ranks, ties included
 
 
 def test_clusters_page(env):
@@ -155,11 +193,11 @@ def test_no_library_yet_is_a_notice(env, monkeypatch, tmp_path):
     monkeypatch.setenv("BSEL_LIBRARY_DIR", str(tmp_path / "still_training"))
     at = _app()
     at.run()
-    assert not at.exception and not at.error
+    _clean(at, "overview without a library")
     assert any("no policy library" in i.value for i in at.info)
     for page in ("rankings", "selection", "export"):
         at.switch_page(f"pages/{page}.py").run()
-        assert not at.exception and not at.error, page
+        _clean(at, f"{page} without a library")
 
 
 # ---------------------------------------------------------------------------------------------------- uploads
@@ -207,7 +245,7 @@ def test_invalid_csv_shows_file_row_and_column(env):
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("broken.csv", "\n".join(text).encode(), "text/csv")).run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert len(at.error) == 1
     message = at.error[0].value
     assert "broken.csv" in message and "line 5" in message and "zone_rh_pct" in message
@@ -224,7 +262,7 @@ def test_logs_of_another_building_are_refused(env):
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("school.csv", frame.to_csv(index=False).encode(), "text/csv")).run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert at.error and "school.csv" in at.error[0].value
 
 
@@ -234,7 +272,7 @@ def test_oversized_csv_is_refused(env, monkeypatch):
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("big.csv", _subset_csv(("Core_bottom",), days=1), "text/csv")).run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert at.error and "big.csv" in at.error[0].value and "MB" in at.dataframe[0].value["message"].iloc[0]
 
 
@@ -246,7 +284,7 @@ def test_invalid_model_upload_shows_error(env):
     at.file_uploader(key="weather_upload").set_value(("site.epw", b"LOCATION,x\n", "text/plain"))
     at.run()
     at.button[0].click().run()
-    assert not at.exception
+    _no_crash(at, "refused upload")
     assert at.error and "office.epJSON" in at.error[0].value
     assert at.session_state["bsel_building"].ident == "B_Denver"  # building unchanged
 
@@ -306,7 +344,7 @@ def test_selection_options_form(env):
     at.button[0].click().run()  # Run selection (form submit)
     _clean(at, "selection with options")
     caption = "\n".join(c.value for c in at.caption)
-    assert "IPW then SNIP*" in caption and "3.2" in caption and "seed 7" in caption
+    assert "IPW then SNIP*" in caption and "heating + cooling" in caption and "seed 7" in caption
     assert at.dataframe[0].value["zone"].tolist() == ["Core_mid"]
     saves = [b for b in at.button if b.label == "Save to the results store"]
     saves[0].click().run()
@@ -373,8 +411,8 @@ def test_validation_page_reads_the_store(env):
     _clean(at, "validation with a stored run")
     assert any("Improvement" in s.value for s in at.success)
     kpi = at.dataframe[1].value
-    assert {"kpi", "default", "selected", "change %"} <= set(kpi.columns)
-    row = kpi.set_index("kpi").loc["total_kwh"]
+    assert {"KPI", "default", "selected", "change %"} <= set(kpi.columns)
+    row = kpi.set_index("KPI").loc["Total energy (kWh)"]
     assert row["change %"] == pytest.approx(-20.0)
 
 
@@ -392,17 +430,18 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     fractions = []
     while time.time() < deadline:
         at.run()
-        assert not at.exception, [e.value for e in at.exception]
+        _no_crash(at, "validation running")
         bars = at.get("progress")
         fractions += [b.value for b in bars]
         if any("Validation finished" in m.value for m in [*at.success, *at.warning]) or at.error:
             break
         time.sleep(0.5)
     _clean(at, "validation finished")
+    assert fractions, "no progress bar was shown while the validation ran"
     assert fractions == sorted(fractions)
     assert any(c == "default, selected" for c in at.dataframe[0].value["controllers"])  # run history
     kpi = at.dataframe[1].value
-    assert {"total_kwh", "discomfort_kh"} <= set(kpi["kpi"])
+    assert {"Total energy (kWh)", "Discomfort (K*h)"} <= set(kpi["KPI"])
 
 
 def _fake_task(params, progress):  # run by the worker process in test_job_runner
@@ -454,7 +493,7 @@ def test_phase_progress_is_monotone():
 
 def test_page_guard_turns_exceptions_into_errors():
     def page():
-        from bsel.app.ui import page_guard
+        from bsel.app.frame import page_guard
 
         with page_guard("Test"):
             raise RuntimeError("the model has no zones")
@@ -463,6 +502,28 @@ def test_page_guard_turns_exceptions_into_errors():
     assert not at.exception
     assert "the model has no zones" in at.error[0].value
     assert at.expander and "RuntimeError" in at.expander[0].code[0].value
+    crash = at.session_state.get(K_PAGE_ERROR)
+    assert crash["page"] == "Test" and crash["type"] == "RuntimeError" and "no zones" in crash["message"]
+    with pytest.raises(AssertionError, match="the Test page failed"):
+        _no_crash(at, "a failing page")
+
+
+def test_page_guard_clears_the_record_of_an_earlier_run():
+    def page():
+        import streamlit as st
+
+        from bsel.app.frame import page_guard
+
+        with page_guard("Flaky"):
+            if st.session_state.setdefault("runs", 0) == 0:
+                st.session_state["runs"] = 1
+                raise RuntimeError("first run fails")
+            st.write("second run works")
+
+    at = AppTest.from_function(page).run()
+    assert at.session_state.get(K_PAGE_ERROR)["message"] == "first run fails"
+    at.run()
+    _clean(at, "second run")
 
 
 @pytest.mark.parametrize(
