@@ -8,7 +8,8 @@ from pathlib import Path
 
 import typer
 
-from bsel.buildings import BUILDING_KEYS, DEFAULT_BUILDING, get_building
+from bsel.buildings import BUILDING_KEYS, get_building
+from bsel.policies.library import DEFAULT_LIBRARY_DIR
 
 app = typer.Typer(help="Policy selection for transfer learning in building control.", no_args_is_help=True)
 logs_app = typer.Typer(help="Check and generate BMS logs.", no_args_is_help=True)
@@ -67,7 +68,7 @@ def buildings(as_json: bool = typer.Option(False, "--json", help="print JSON")) 
 @logs_app.command("check")
 def logs_check(
     file: Path = typer.Argument(..., help="log CSV"),
-    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
 ) -> None:
     """Validate a log CSV against the format and the building's zones; exit status 1 on errors."""
@@ -118,7 +119,9 @@ def library_train(
     variants: str = typer.Option("base,blinds,nolunch,both", help="comma-separated environment variants"),
     weights: str = typer.Option("0,0.1,1,10", help="comma-separated diversity weights"),
     workers: int = typer.Option(0, help="parallel runs (0: one per core)"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     building: str = typer.Option("A", "--building", "-b", help="source building"),
     start: str = typer.Option("01-01", help="episode start MM-DD"),
     days: int = typer.Option(31, help="episode length in days"),
@@ -185,20 +188,44 @@ def _selection_config(**kw):
         _fail(str(exc))
 
 
-REWARD_HELP = "reward signal: heating (3.1, minus zone reheat) or heating+cooling (3.2, plus the loop's cooling)"
+OBJECTIVE_HELP = (
+    "what to minimise: site (every HVAC carrier 1 kWh/kWh, plus comfort; the default), source, cost, carbon "
+    "(see --weights), or the thesis rewards heating (reheat only) and heating+cooling"
+)
+WEIGHTS_HELP = "carrier weights, e.g. electricity=0.3,natural_gas=0.08 (per kWh; cost and carbon need every carrier)"
+COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the whole-building objectives)"
+
+
+def _objective(name: str, weights: str | None = None, comfort: float | None = None):
+    from bsel.objective import get_objective
+
+    parsed = {}
+    for item in (weights or "").split(","):
+        if not item.strip():
+            continue
+        key, _, value = item.partition("=")
+        if not _:
+            _fail(f"--weights: expected carrier=value pairs separated by commas, got {item!r}")
+        parsed[key.strip()] = value.strip()
+    try:
+        return get_objective(name, weights=parsed or None, comfort_weight=comfort)
+    except ValueError as exc:
+        _fail(str(exc))
 
 
 @app.command()
 def rank(
     logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
-    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     method: str = typer.Option("gk", "--method", "-m", help="ipw, snipw, gk, gn or snip"),
-    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
     top: int = typer.Option(5, "--top", help="policies shown per zone"),
     seed: int = typer.Option(0, "--seed"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     out: Path | None = typer.Option(None, "--out", help="write the full ranking as CSV"),
 ) -> None:
     """Rank the whole library for every zone of the logs with one OPE method."""
@@ -223,16 +250,18 @@ def rank(
 @app.command()
 def select(
     logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
-    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     step3: str = typer.Option("gk", "--step3", help="method ranking the clusters"),
     step5: str = typer.Option("snip", "--step5", help="method ranking the top cluster's members"),
-    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
     k: int = typer.Option(5, "--k", help="top-k kept per zone"),
     clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),
     seed: int = typer.Option(0, "--seed"),
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     out: Path = typer.Option(Path("selection.json"), "--out", help="selection file to write"),
 ) -> None:
     """Cluster the library and select a policy per zone (two-step selection); writes selection.json."""
@@ -260,7 +289,9 @@ def select(
 def export(
     selection: Path = typer.Argument(..., help="selection.json written by bsel select"),
     out: Path = typer.Option(Path("policies.zip"), "--out", help="zip to write"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
 ) -> None:
     """Export the selected zone policies as ONNX models with a manifest (runs with onnxruntime alone)."""
     from bsel.selection import export_selection
@@ -276,58 +307,158 @@ def export(
 @app.command()
 def validate(
     selection: Path = typer.Option(..., "--selection", help="selection.json written by bsel select"),
-    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     start: str = typer.Option("01-15", "--start", help="first day MM-DD"),
     days: int = typer.Option(14, "--days", help="number of days"),
     rotate: bool = typer.Option(False, "--rotate", help="policy rotation: reselect each month from its simulated logs"),
+    objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
+    weights: str | None = typer.Option(None, "--weights", help=WEIGHTS_HELP),
+    comfort: float | None = typer.Option(None, "--comfort-weight", help=COMFORT_HELP),
+    guard: bool = typer.Option(
+        True, "--guard/--no-guard", help="hand zones whose policy does not help back to the default controller"
+    ),
+    workers: int = typer.Option(2, "--workers", help="parallel simulations of the guard"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     tolerance: float = typer.Option(0.05, "--tolerance", help="allowed relative rise of discomfort"),
+    out: Path | None = typer.Option(None, "--out", help="write the validation report (JSON; bsel export uses it)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
 ) -> None:
-    """Simulate the selected assignment and the default controller; print energy and comfort side by side."""
-    from bsel.validation import validate as run_validate
+    """Simulate the selected assignment and the default controller; print energy and comfort side by side.
+
+    With the guard (on by default), zones whose policy does not help go back to the default controller and the
+    guarded assignment is what `bsel export --validation` ships.
+    """
     from bsel.store import ResultsStore, StoreError
+    from bsel.validation import validate as run_validate
 
     spec = resolve_building(building, weather)
     library = _load_library(library_dir)
+    goal = _objective(objective, weights, comfort)
     try:
         store = ResultsStore(db)
         report = run_validate(
-            spec, selection, library, start=start, days=days, store=store, rotate=rotate, tolerance=tolerance
+            spec,
+            selection,
+            library,
+            start=start,
+            days=days,
+            store=store,
+            rotate=rotate,
+            tolerance=tolerance,
+            objective=goal,
+            guard=guard and not rotate,
+            guard_workers=workers,
         )
     except (FileNotFoundError, KeyError, ValueError, StoreError) as exc:
         _fail(str(exc).strip("'\""))
     table = report.summary_table()
-    typer.echo(f"{spec.key}, {days} days from {start}{' (rotation)' if rotate else ''}")
-    typer.echo(f"{'kpi':<28}{'default':>14}{'selected':>14}{'change':>10}")
+    typer.echo(f"{spec.key}, {days} days from {start}{' (rotation)' if rotate else ''}; objective: {goal.describe()}")
+    guarded = report.guarded
+    head = f"{'kpi':<24}{'default':>12}{'selected':>12}{'change':>9}"
+    typer.echo(head + (f"{'guarded':>12}{'change':>9}" if guarded else ""))
     for row in table.itertuples():
-        change = f"{100 * row.change:+.1f}%" if row.change is not None and row.change == row.change else "-"
-        d = f"{row.default:.2f}" if row.default is not None else "-"
-        sv = f"{row.selected:.2f}" if row.selected is not None else "-"
-        typer.echo(f"{row.kpi:<28}{d:>14}{sv:>14}{change:>10}")
-    typer.echo(f"verdict: {report.verdict.get('summary', report.verdict)}")
+        line = f"{row.kpi:<24}{_num(row.default):>12}{_num(row.selected):>12}{_pct(row.change):>9}"
+        if guarded:
+            g = guarded.kpis.get(row.kpi)
+            d = row.default
+            rel = (g - d) / abs(d) if g is not None and d else None
+            line += f"{_num(g):>12}{_pct(rel):>9}"
+        typer.echo(line)
+    typer.echo(f"verdict (selected): {report.verdict.get('summary', report.verdict)}")
+    if guarded:
+        typer.echo(f"guard ({guarded.runs} extra runs, {guarded.wall_s:.0f} s): {guarded.verdict.get('summary')}")
+        for z, why in guarded.reverted.items():
+            typer.echo(f"  reverted {z}: {why}")
+        for z, note in guarded.notes.items():
+            typer.echo(f"  note {z}: {note}")
     typer.echo(f"stored in {db} (group {report.group_id})")
+    if out is not None:
+        report.to_json(out)
+        typer.echo(f"wrote {out}")
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), allow_nan=False))
+
+
+def _num(x) -> str:
+    return "-" if x is None or x != x else f"{x:.2f}"
+
+
+def _pct(x) -> str:
+    return "-" if x is None or x != x else f"{100 * x:+.1f}%"
+
+
+@app.command()
+def baseline(
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    start: str = typer.Option("01-01", "--start", help="first day MM-DD"),
+    days: int = typer.Option(31, "--days", help="number of days"),
+    objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
+    weights: str | None = typer.Option(None, "--weights", help=WEIGHTS_HELP),
+    comfort: float | None = typer.Option(None, "--comfort-weight", help=COMFORT_HELP),
+    fractions: str = typer.Option("0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0", "--fractions", help="grid of fractions"),
+    tolerance: float = typer.Option(0.05, "--tolerance", help="allowed relative rise of discomfort"),
+    workers: int = typer.Option(2, "--workers", help="parallel simulations"),
+    as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
+) -> None:
+    """The same fixed minimum fraction in every zone over a grid, next to the default controller: the reference a
+    pick must be compared with. The last line is JSON with each value's KPIs and the best one."""
+    from bsel.validation.baseline import fixed_fraction_baseline
+
+    spec = resolve_building(building, weather)
+    goal = _objective(objective, weights, comfort)
+    try:
+        grid = tuple(float(x) for x in fractions.split(",") if x.strip())
+        report = fixed_fraction_baseline(
+            spec, start, days, objective=goal, fractions=grid, tolerance=tolerance, workers=workers
+        )
+    except ValueError as exc:
+        _fail(str(exc))
+    d = report.default
+    typer.echo(f"{spec.key}, {days} days from {start}; objective: {goal.describe()}")
+    typer.echo(
+        f"{'control':<10}{'objective':>12}{'total kWh':>12}{'electric':>11}{'gas':>11}{'discomfort K*h':>16}  verdict"
+    )
+    typer.echo(
+        f"{'default':<10}{d['objective_energy']:>12.1f}{d['total_kwh']:>12.1f}{d['hvac_electricity_kwh']:>11.1f}"
+        f"{d['gas_kwh']:>11.1f}{d['discomfort_kh']:>16.2f}"
+    )
+    for f, k in report.fixed.items():
+        mark = "improvement" if k["improvement"] else ""
+        typer.echo(
+            f"{f:<10.2f}{k['objective_energy']:>12.1f}{k['total_kwh']:>12.1f}{k['hvac_electricity_kwh']:>11.1f}"
+            f"{k['gas_kwh']:>11.1f}{k['discomfort_kh']:>16.2f}  {_pct(k['energy_change'])} {mark}"
+        )
+    if report.best is None:
+        typer.echo("best fixed fraction: none beats the default controller")
+    else:
+        b = report.fixed[report.best]
+        typer.echo(f"best fixed fraction: {report.best:.2f} ({_pct(b['energy_change'])} objective energy)")
     if as_json:
         typer.echo(json.dumps(report.to_dict(), allow_nan=False))
 
 
 @app.command("ground-truth")
 def ground_truth_cmd(
-    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     start: str = typer.Option("01-15", "--start", help="first day MM-DD"),
     days: int = typer.Option(14, "--days", help="number of days"),
     protocol: str = typer.Option("all-zones", "--protocol", help="all-zones (one run per policy) or one-zone"),
-    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
     policies: int | None = typer.Option(None, "--policies", help="only N policies (first N, or --sample)"),
     sample: bool = typer.Option(False, "--sample", help="draw the N policies at random (seeded)"),
     seed: int = typer.Option(0, "--seed"),
     workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
     ray_address: str | None = typer.Option(None, "--ray-address", help="address of an existing Ray cluster"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
 ) -> None:
     """Simulate policies in the target building and store their true values (resumable sweep on Ray)."""
     from bsel.experiments.ground_truth import run_ground_truth
@@ -357,14 +488,16 @@ def ground_truth_cmd(
 @app.command()
 def metrics(
     logs: Path = typer.Argument(..., help="log CSV the rankings are computed from"),
-    building: str = typer.Option(DEFAULT_BUILDING, "--building", "-b", help=BUILDING_HELP),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     start: str = typer.Option("01-15", "--start", help="ground-truth period start MM-DD"),
     days: int = typer.Option(14, "--days", help="ground-truth period length"),
     protocol: str = typer.Option("all-zones", "--protocol"),
-    reward: str = typer.Option("heating", "--reward", help=REWARD_HELP),
+    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     out: Path | None = typer.Option(None, "--out", help="write the per-zone table as CSV"),
 ) -> None:
     """Spearman and normalised Regret@k of every method against the stored ground truth, per zone."""
@@ -401,7 +534,9 @@ def experiments_thesis(
     workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
     ray_address: str | None = typer.Option(None, "--ray-address"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file (resumable)"),
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
 ) -> None:
     """Re-measure the thesis's results on our buildings and library; writes docs/RESULTS.md with plots."""
@@ -428,7 +563,9 @@ def experiments_thesis(
 
 @library_app.command("info")
 def library_info(
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
 ) -> None:
     """Summarise the policy library (policies per zone, variants, weights, seeds, provenance)."""
@@ -457,7 +594,9 @@ def library_info(
 
 @library_app.command("report")
 def library_report(
-    library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
 ) -> None:
     """Write REPORT.md (learning curves, energy vs the default controller, behaviour spread vs w) with plots."""
     from bsel.policies.report import write_report
@@ -485,7 +624,11 @@ def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; 
 
 
 @bench_app.command("ope")
-def bench_ope(library_dir: Path = typer.Option(Path("policy_library"), "--library", help="library folder")) -> None:
+def bench_ope(
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
+) -> None:
     """Rank the whole library for all zones of sample_logs/B_Denver_jan.csv with all five methods vs a loop."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from benchmarks.ope import main

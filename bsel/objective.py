@@ -184,7 +184,9 @@ class Objective:
             out = -np.asarray(reheat_kwh, dtype=float)
             return out - np.asarray(cooling_kwh, dtype=float) if self.name == "heating+cooling" else out
         w = np.array([self.weights[g] for g in CARRIER_GROUPS])
-        return -(np.asarray(zone_energy, dtype=float) @ w + self.comfort_weight * np.asarray(discomfort_kh, dtype=float))
+        return -(
+            np.asarray(zone_energy, dtype=float) @ w + self.comfort_weight * np.asarray(discomfort_kh, dtype=float)
+        )
 
     def step_rewards_from_info(self, info) -> np.ndarray:
         """:meth:`step_rewards` of a runner :class:`~bsel.sim.StepInfo` (the previous step)."""
@@ -197,7 +199,12 @@ class Objective:
 
     # -- edges ------------------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "weights": dict(self.weights), "comfort_weight": self.comfort_weight, "unit": self.unit}
+        return {
+            "name": self.name,
+            "weights": dict(self.weights),
+            "comfort_weight": self.comfort_weight,
+            "unit": self.unit,
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Objective:

@@ -47,9 +47,9 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     optional ``label``. The runs with their KPIs, zone results and time series are written to the store by
     :func:`bsel.validation.validate`; the report is returned as JSON.
     """
-    from bsel.validation import validate
     from bsel.policies import PolicyLibrary
     from bsel.store import ResultsStore
+    from bsel.validation import validate
 
     progress(0, 0, "loading the building model and the policy library")
     spec = _building(params)

@@ -15,6 +15,7 @@ C            ASHRAE901_SchoolPrimary_STD2019_Denver      San Francisco Intl (TMY
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +44,19 @@ class BuildingSpec:
     def load(self) -> BuildingModel:
         """The discovered model (cached per file)."""
         return _load_cached(str(self.model_path))
+
+    @property
+    def fingerprint(self) -> dict[str, object]:
+        """What identifies the building a selection or log was made for: the content digests of the model and
+        weather files (SHA-256, 16 hex digits), the rotation and the key. Paths are not part of it."""
+        return {
+            "key": self.key,
+            "model": self.model_path.name,
+            "model_digest": _file_digest(str(self.model_path)),
+            "weather": self.weather_path.name,
+            "weather_digest": _file_digest(str(self.weather_path)),
+            "north_axis_deg": float(self.north_axis_deg),
+        }
 
 
 def pyenergyplus_data_dir() -> Path:
@@ -114,6 +128,11 @@ def get_building(
 
 def list_buildings() -> list[BuildingSpec]:
     return [get_building(k) for k in BUILDING_KEYS]
+
+
+@functools.lru_cache(maxsize=32)
+def _file_digest(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 @functools.lru_cache(maxsize=16)

@@ -1,6 +1,10 @@
-"""Ground truth: the true value of each library policy in each zone of a target building (method.md 6).
+"""Ground truth: the true value of each library policy in each zone of a target building (docs/METHOD.md 6).
 
-The value of a policy in a zone is minus that zone's energy over the evaluation period, per the reward:
+The value of a policy in a zone is its zone's objective value over the evaluation period (:mod:`bsel.objective`):
+
+- ``"site"`` / ``"source"``: minus the zone's share of the building's HVAC energy (every end use and carrier,
+  weighted by the preset's carrier weights) minus the comfort weight times the zone's discomfort; the zone shares
+  add up to the building's metered HVAC energy (:mod:`bsel.sim.attribution`).
 
 - ``"heating"`` (reward 3.1): minus the zone's VAV reheat energy (kWh).
 - ``"heating+cooling"`` (reward 3.2): minus (the zone's reheat + the cooling energy of the zone's air loop).
@@ -41,6 +45,7 @@ import pandas as pd
 
 from bsel.experiments.metrics import ranking_metrics, spearman
 from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
+from bsel.objective import get_objective
 from bsel.sim import PatchOptions
 
 __all__ = [
@@ -62,7 +67,9 @@ __all__ = [
 ]
 
 PROTOCOLS = ("all-zones", "one-zone")
-REWARDS = ("heating", "heating+cooling")
+#: Objectives whose ground truth is stored: the presets with fixed weights (``cost`` and ``carbon`` take the
+#: user's weights, so their values are not kept).
+REWARDS = ("site", "source", "heating", "heating+cooling")
 
 
 def building_name(spec) -> str:
@@ -71,13 +78,12 @@ def building_name(spec) -> str:
 
 
 def zone_values(zone_kpis: pd.DataFrame, reward: str) -> pd.Series:
-    """Per-zone true values (minus kWh) of one run's zone results, indexed by zone."""
+    """Per-zone values (higher is better) of a run's per-zone KPIs under the objective ``reward``."""
     if reward not in REWARDS:
         raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
-    energy = zone_kpis["reheat_kwh"].to_numpy(float)
-    if reward == "heating+cooling":
-        energy = energy + zone_kpis["cooling_kwh"].to_numpy(float)
-    return pd.Series(0.0 - energy + 0.0, index=zone_kpis["zone"].to_numpy())  # no -0.0 for zero energy
+    objective = get_objective(reward)
+    columns = {c: zone_kpis[c].to_numpy(float) for c in zone_kpis.columns if c.endswith("_kwh") or c.endswith("_kh")}
+    return pd.Series(objective.zone_rewards(columns), index=zone_kpis["zone"].to_numpy())
 
 
 def pick_policies(library, policies: int | Sequence[int | str] | None = None, *, sample: bool = False, seed: int = 0):

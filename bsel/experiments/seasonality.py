@@ -41,8 +41,8 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import best_assignment, building_name, ground_truth, library_subset, pick_policies
-from bsel.validation.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
 from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
+from bsel.validation.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
 
 __all__ = [
     "APPROACHES",

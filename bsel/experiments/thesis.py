@@ -38,10 +38,10 @@ from bsel.experiments.ground_truth import (
     pick_policies,
     summarize_metrics,
 )
-from bsel.validation.rotation import records_to_logs
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
 from bsel.experiments.sweeps import SimTask, execute, ray_session, simulate_task
 from bsel.validation import validate_many
+from bsel.validation.rotation import records_to_logs
 
 __all__ = [
     "BUDGETS",

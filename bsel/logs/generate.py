@@ -88,6 +88,8 @@ def generate_logs(spec, config: GenerateConfig, out: str | Path, *, command: str
         "rows": len(frame),
         "zones": sorted(frame["zone"].unique().tolist()),
         "kpis": result.kpis.to_dict(),
+        "hvac_meters": result.meters_present,
+        "building_fingerprint": spec.fingerprint,
     }
     out.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
     return sidecar

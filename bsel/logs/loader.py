@@ -374,9 +374,7 @@ def to_arrays(table: LogTable, zone: str, *, include_hvac_off: bool = False) -> 
     on = zf["hvac_on"].to_numpy(dtype=np.int64) == 1
     keep = np.ones(len(zf), dtype=bool) if include_hvac_off else on
     zf = zf.loc[keep]
-    columns = {
-        c: zf[c].to_numpy(dtype=np.float64) for c in zf.columns if c.startswith("zone_") and c.endswith("_kwh")
-    }
+    columns = {c: zf[c].to_numpy(dtype=np.float64) for c in zf.columns if c.startswith("zone_") and c.endswith("_kwh")}
     if {"heating_setpoint_c", "cooling_setpoint_c"} <= set(zf.columns):
         columns["discomfort_kh"] = zone_discomfort(zf, STEP_MINUTES / 60).to_numpy(dtype=np.float64)
     return ZoneArrays(

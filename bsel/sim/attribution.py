@@ -78,7 +78,7 @@ def split_zone_energy(
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(claimed > building, np.where(claimed > 0, building / claimed, 0.0), 1.0)
     own *= scale[:, None, :]
-    shared = building - own.sum(axis=1)  # [K, G]
+    shared = np.maximum(building - own.sum(axis=1), 0.0)  # [K, G]; no negative rounding residue
     air = np.maximum(np.asarray(supply_air, dtype=float), 0.0)
     total_air = air.sum(axis=1, keepdims=True)
     area = np.asarray(floor_area, dtype=float)

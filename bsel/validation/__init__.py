@@ -2,7 +2,13 @@
 objective, the guard that hands zones whose policy does not help back to the default controller, the best fixed
 fraction as a reference, and policy rotation."""
 
-from bsel.validation.records import as_selection_dict, result_to_store, timeseries_frame, zone_frame, zone_frame_from_kpis
+from bsel.validation.records import (
+    as_selection_dict,
+    result_to_store,
+    timeseries_frame,
+    zone_frame,
+    zone_frame_from_kpis,
+)
 from bsel.validation.validate import (
     COMFORT_KPIS,
     ENERGY_KPIS,

@@ -1,9 +1,10 @@
-"""Validation of a selection in EnergyPlus, next to the building's own controller (method.md 7 and 8).
+"""Validation of a selection in EnergyPlus, next to the building's own controller (docs/METHOD.md 7 and 8).
 
 :func:`validate` simulates the same patched model twice, under the default controller and under the selected
 per-zone assignment, and reports the KPIs side by side with their relative change, per zone too, and a verdict:
-a selection is an *improvement* only if it saves total HVAC energy (electricity + gas) without raising the
-thermal discomfort by more than a tolerance (method.md 8; 5 % by default, plus a small absolute allowance so
+a selection is an *improvement* only if it lowers the objective's HVAC energy (by default ``site``: every HVAC
+end use in every carrier, plant included) without raising the
+thermal discomfort by more than a tolerance (docs/METHOD.md 8; 5 % by default, plus a small absolute allowance so
 that a default run with almost no discomfort does not make any change look infinite).
 
 With a :class:`~bsel.store.ResultsStore` every run is recorded (kind ``'validation'``; controller ``'default'``
@@ -22,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import tempfile
 import time
@@ -35,10 +35,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bsel.sim import PatchOptions, build_runner
+from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
+from bsel.sim import PatchOptions, SimulationResult, build_runner
 from bsel.sim.controllers import AssignmentController, resolve_assignment
+from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
+from bsel.validation.guard import GuardResult, guard_assignment
 from bsel.validation.records import as_selection_dict, result_to_store, zone_frame_from_kpis
 from bsel.validation.rotation import calendar_periods, rotate_policies, sum_kpis
+from bsel.validation.verdict import _finite, kpi_change, verdict
 
 __all__ = [
     "ENERGY_KPIS",
@@ -52,111 +56,18 @@ __all__ = [
 
 #: KPIs reported side by side (all of RunKPIs but the bookkeeping ones).
 ENERGY_KPIS = (
-    "hvac_electricity_kwh",
-    "gas_kwh",
+    "objective_energy",
     "total_kwh",
+    *CARRIER_KPIS,
+    "total_kwh_m2",
     "hvac_electricity_kwh_m2",
     "gas_kwh_m2",
-    "total_kwh_m2",
+    *END_USE_KPIS,
     "reheat_kwh",
-    "cooling_kwh",
-    "fan_kwh",
 )
-COMFORT_KPIS = ("discomfort_kh", "hours_outside_1k")
+COMFORT_KPIS = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")
 REPORTED_KPIS = ENERGY_KPIS + COMFORT_KPIS
 ZONE_METRICS = ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k", "mean_action")
-
-
-def _finite(x: Any) -> float | None:
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
-
-
-def kpi_change(default: Mapping[str, float], selected: Mapping[str, float]) -> tuple[dict, dict]:
-    """Relative change ``(selected - default) / |default|`` (``None`` when the default is 0) and the difference
-    ``selected - default`` of every KPI in both."""
-    rel, diff = {}, {}
-    for k in default:
-        if k not in selected:
-            continue
-        d, s = _finite(default[k]), _finite(selected[k])
-        if d is None or s is None:
-            rel[k], diff[k] = None, None
-            continue
-        diff[k] = s - d
-        rel[k] = (s - d) / abs(d) if d != 0 else None
-    return rel, diff
-
-
-def verdict(
-    default: Mapping[str, float],
-    selected: Mapping[str, float],
-    *,
-    tolerance: float = 0.05,
-    discomfort_abs_tol_kh: float = 0.1,
-    energy_key: str = "total_kwh",
-) -> dict[str, Any]:
-    """The method.md 8 rule: an improvement only if energy is saved without raising discomfort beyond a tolerance.
-
-    Parameters
-    ----------
-    default, selected : KPI dicts.
-    tolerance : allowed relative rise of the mean zone discomfort (``discomfort_kh``), e.g. 0.05 = 5 %.
-    discomfort_abs_tol_kh : allowed absolute rise (K*h, mean over zones) on top of the relative one.
-    energy_key : the energy KPI that must fall (total HVAC electricity + gas by default; never electricity
-        alone, energyplus-facts.md).
-
-    Returns
-    -------
-    dict
-        ``improvement`` (bool), ``energy_saved``, ``comfort_ok``, ``energy_change`` (relative),
-        ``discomfort_change`` (relative, ``None`` for a zero default), ``discomfort_limit_kh``, ``reason`` and
-        ``summary`` (one line: "improvement: ..." or "no improvement: ...").
-    """
-    if tolerance < 0 or discomfort_abs_tol_kh < 0:
-        raise ValueError("tolerances must be >= 0")
-    e_d, e_s = float(default[energy_key]), float(selected[energy_key])
-    c_d, c_s = float(default["discomfort_kh"]), float(selected["discomfort_kh"])
-    limit = c_d * (1.0 + tolerance) + discomfort_abs_tol_kh
-    saved = e_s < e_d
-    comfort_ok = c_s <= limit
-    if saved and comfort_ok:
-        reason = f"saves {100 * (e_d - e_s) / e_d:.1f} % of {energy_key} with discomfort within tolerance"
-    elif saved:
-        reason = (
-            f"saves {100 * (e_d - e_s) / e_d:.1f} % of {energy_key} but raises discomfort from {c_d:.2f} to "
-            f"{c_s:.2f} K*h (limit {limit:.2f})"
-        )
-    else:
-        reason = f"uses {100 * (e_s - e_d) / e_d if e_d else float('inf'):.1f} % more {energy_key} than the default"
-    return {
-        "improvement": bool(saved and comfort_ok),
-        "energy_saved": bool(saved),
-        "comfort_ok": bool(comfort_ok),
-        "energy_key": energy_key,
-        "energy_change": (e_s - e_d) / abs(e_d) if e_d else None,
-        "discomfort_change": (c_s - c_d) / abs(c_d) if c_d else None,
-        "discomfort_limit_kh": limit,
-        "tolerance": tolerance,
-        "discomfort_abs_tol_kh": discomfort_abs_tol_kh,
-        "reason": reason,
-        "summary": ("improvement: " if saved and comfort_ok else "no improvement: ") + reason,
-    }
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 def _sum_zones(results: Sequence[SimulationResult]) -> pd.DataFrame:
@@ -195,6 +106,9 @@ class ValidationReport:
     rotate : whether the selected side used policy rotation.
     monthly_assignments : with rotation, one ``{zone: policy_id}`` per simulated month.
     wall_s : wall-clock seconds of the whole validation.
+    objective : the objective the verdict judged by (the KPI dicts carry its weighted energy as
+        ``objective_energy``).
+    guarded : what the guard decided (:class:`~bsel.validation.guard.GuardResult`), when it ran.
     """
 
     building: str
@@ -212,6 +126,13 @@ class ValidationReport:
     rotate: bool = False
     monthly_assignments: list[dict[str, str | None]] = field(default_factory=list)
     wall_s: float = 0.0
+    objective: Objective = field(default_factory=get_objective)
+    guarded: GuardResult | None = None
+
+    @property
+    def deliverable_assignment(self) -> dict[str, str | None]:
+        """What may be handed out: the guarded assignment when the guard ran, else the selected one."""
+        return dict(self.guarded.assignment) if self.guarded is not None else dict(self.assignment)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``bsel-validation/1`` object: ``{"default": {kpi: value}, "selected": {...}, "change": {...},
@@ -242,6 +163,14 @@ class ValidationReport:
             "rotate": self.rotate,
             "monthly_assignments": self.monthly_assignments,
             "wall_s": self.wall_s,
+            "objective": self.objective.to_dict(),
+            "guarded": None
+            if self.guarded is None
+            else {
+                **self.guarded.to_dict(),
+                "kpis": clean({k: self.guarded.kpis[k] for k in REPORTED_KPIS if k in self.guarded.kpis}),
+                "verdict": clean(self.guarded.verdict),
+            },
         }
 
     def to_json(self, path: str | os.PathLike[str] | None = None, *, indent: int | None = 2) -> str:
@@ -309,6 +238,10 @@ def validate(
     store_timeseries: bool = True,
     controllable: bool = True,
     label: str | None = None,
+    objective: str | Objective = DEFAULT_OBJECTIVE,
+    guard: bool = False,
+    guard_workers: int | None = 2,
+    ray_address: str | None = None,
 ) -> ValidationReport:
     """Simulate the default controller and the selected assignment over one period and compare them.
 
@@ -333,12 +266,18 @@ def validate(
     controllable : :class:`~bsel.sim.PatchOptions` ``controllable`` (the default keeps the whole action range
         effective; the default controller then actuates the model's own values).
     label : free text stored with the runs.
+    objective : what the verdict judges by (:mod:`bsel.objective`; ``site`` by default).
+    guard : run the guard (:mod:`bsel.validation.guard`): zones whose policy does not help go back to the
+        default controller, and the report's ``guarded`` holds the assignment that may be handed out.
+    guard_workers, ray_address : parallel simulations of the guard (processes on this machine, or a Ray
+        cluster).
 
     Returns
     -------
     ValidationReport
     """
     t0 = time.perf_counter()
+    objective = get_objective(objective)
     selection = as_selection_dict(selection)
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
@@ -361,6 +300,7 @@ def validate(
             "assignment": assignment,
             "library": str(getattr(library, "directory", "")),
             "selection_options": selection.get("options") if isinstance(selection, Mapping) else None,
+            "objective": objective.to_dict(),
         }
 
         def cb(phase):
@@ -416,7 +356,32 @@ def validate(
             monthly = rot.assignments
         default = default_result.kpis.to_dict()
         selected = sum_kpis([r.kpis.to_dict() for r in selected_results])
+        for kpis in (default, selected):
+            kpis["objective_energy"] = objective.energy(kpis)
         change, difference = kpi_change(default, selected)
+        guarded = None
+        if guard:
+            if rotate:
+                raise ValueError("the guard validates one assignment: it cannot be combined with policy rotation")
+            if progress is not None:
+                progress("guard", 0, 1)
+            guarded = guard_assignment(
+                spec,
+                library,
+                assignment,
+                default,
+                selected,
+                start,
+                int(days),
+                objective=objective,
+                tolerance=tolerance,
+                discomfort_abs_tol_kh=discomfort_abs_tol_kh,
+                workers=guard_workers,
+                ray_address=ray_address,
+                controllable=controllable,
+            )
+            if progress is not None:
+                progress("guard", 1, 1)
         report = ValidationReport(
             building=building,
             start=start,
@@ -426,7 +391,13 @@ def validate(
             selected=selected,
             change=change,
             difference=difference,
-            verdict=verdict(default, selected, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh),
+            verdict=verdict(
+                default,
+                selected,
+                tolerance=tolerance,
+                discomfort_abs_tol_kh=discomfort_abs_tol_kh,
+                objective=objective,
+            ),
             zones=_zone_comparison(default_result.zone_kpis, _sum_zones(selected_results), assignment),
             group_id=group_id,
             run_ids={"default": default_id, "selected": [r for r in selected_ids if r is not None]}
@@ -435,6 +406,8 @@ def validate(
             rotate=rotate,
             monthly_assignments=monthly,
             wall_s=time.perf_counter() - t0,
+            objective=objective,
+            guarded=guarded,
         )
         return report
 
@@ -556,4 +529,3 @@ def validate_many(
     frame = pd.DataFrame(rows)
     frame.attrs["group_id"] = group_id
     return frame
-

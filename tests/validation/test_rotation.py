@@ -10,6 +10,9 @@ import pytest
 
 import bsel
 from bsel.buildings import get_building
+from bsel.logs import load_logs
+from bsel.selection import SelectionConfig
+from bsel.store import ResultsStore
 from bsel.validation.rotation import (
     calendar_periods,
     make_selector,
@@ -18,9 +21,6 @@ from bsel.validation.rotation import (
     rotate_policies,
     sum_kpis,
 )
-from bsel.logs import load_logs
-from bsel.selection import SelectionConfig
-from bsel.store import ResultsStore
 
 SAMPLE_LOGS = Path(bsel.__file__).resolve().parents[1] / "sample_logs" / "B_Denver_jan.csv"
 PERIODS = [("01-03", 1), ("01-04", 1)]

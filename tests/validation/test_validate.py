@@ -17,7 +17,7 @@ import torch
 
 import bsel
 from bsel.buildings import get_building
-from bsel.validation import kpi_change, validate, verdict
+from bsel.energy import GROUP_KPI
 from bsel.sim import PatchOptions, build_runner
 from bsel.sim.controllers import (
     UCB1,
@@ -28,6 +28,7 @@ from bsel.sim.controllers import (
 )
 from bsel.sim.runner import StepInfo
 from bsel.store import ResultsStore
+from bsel.validation import kpi_change, validate, verdict
 
 REPO_ROOT = Path(bsel.__file__).resolve().parents[1]
 
@@ -112,12 +113,26 @@ def test_resolve_assignment_by_id_and_errors(tiny_library):
         resolve_assignment(tiny_library, {"Core_mid": "nope"}, zones)
 
 
+def _kpis(electricity: float, discomfort: float, gas: float = 0.0) -> dict[str, float]:
+    return {
+        **dict.fromkeys(GROUP_KPI.values(), 0.0),
+        "hvac_electricity_kwh": electricity,
+        "gas_kwh": gas,
+        "total_kwh": electricity + gas,
+        "discomfort_kh": discomfort,
+    }
+
+
 def test_verdict_rule():
-    d = {"total_kwh": 100.0, "discomfort_kh": 10.0}
-    assert verdict(d, {"total_kwh": 90.0, "discomfort_kh": 10.4})["improvement"]
-    v = verdict(d, {"total_kwh": 90.0, "discomfort_kh": 11.0})
+    d = _kpis(100.0, 10.0)
+    assert verdict(d, _kpis(90.0, 10.4))["improvement"]
+    v = verdict(d, _kpis(90.0, 11.0))
     assert v["energy_saved"] and not v["comfort_ok"] and not v["improvement"]
-    assert not verdict(d, {"total_kwh": 101.0, "discomfort_kh": 5.0})["improvement"]
+    assert not verdict(d, _kpis(101.0, 5.0))["improvement"]
+    # the objective decides: moving 30 kWh of gas to 20 kWh of electricity saves site energy, not source energy
+    before, after = _kpis(50.0, 1.0, gas=30.0), _kpis(70.0, 1.0, gas=0.0)
+    assert verdict(before, after, objective="site")["improvement"]
+    assert not verdict(before, after, objective="source")["improvement"]
     rel, diff = kpi_change({"a": 2.0, "b": 0.0}, {"a": 1.0, "b": 1.0})
     assert rel == {"a": -0.5, "b": None} and diff == {"a": -1.0, "b": 1.0}
 

@@ -1,0 +1,112 @@
+"""The headroom reference: the same fixed minimum fraction in every zone, over a grid, next to the default.
+
+What a pick should at least match before anyone calls it good: if no fixed value beats the building's own
+controller, a policy that claims a large saving deserves suspicion; if a fixed value saves a lot, a pick that
+saves less is leaving energy on the table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bsel.objective import Objective, get_objective
+from bsel.validation.candidates import simulate_candidates
+from bsel.validation.verdict import verdict
+
+__all__ = ["DEFAULT_FRACTIONS", "BaselineReport", "fixed_fraction_baseline"]
+
+#: The grid of fixed minimum fractions, 0.1 ... 1.0.
+DEFAULT_FRACTIONS: tuple[float, ...] = tuple(round(x, 1) for x in np.arange(0.1, 1.01, 0.1))
+
+
+@dataclass
+class BaselineReport:
+    """The default controller and every fixed fraction over one period.
+
+    Attributes
+    ----------
+    building, start, days : the run.
+    objective : the objective the values are judged by.
+    default : KPIs of the default controller (with ``objective_energy``).
+    fixed : fraction -> KPIs (with ``objective_energy``) and the verdict against the default.
+    best : the fraction with the lowest objective energy among those whose discomfort is within tolerance of
+        the default's (``None`` when none beats the default).
+    wall_s : wall-clock seconds.
+    """
+
+    building: str
+    start: str
+    days: int
+    objective: Objective
+    default: dict[str, float]
+    fixed: dict[float, dict[str, Any]] = field(default_factory=dict)
+    best: float | None = None
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``bsel-baseline/1`` object (JSON-ready)."""
+        return {
+            "format": "bsel-baseline/1",
+            "building": self.building,
+            "start": self.start,
+            "days": self.days,
+            "objective": self.objective.to_dict(),
+            "default": self.default,
+            "fixed": [{"fraction": f, **v} for f, v in self.fixed.items()],
+            "best": None if self.best is None else {"fraction": self.best, **self.fixed[self.best]},
+            "wall_s": self.wall_s,
+        }
+
+
+def fixed_fraction_baseline(
+    spec,
+    start: str = "01-01",
+    days: int = 31,
+    *,
+    objective: str | Objective = "site",
+    fractions: tuple[float, ...] = DEFAULT_FRACTIONS,
+    tolerance: float = 0.05,
+    discomfort_abs_tol_kh: float = 0.1,
+    workers: int | None = 2,
+    ray_address: str | None = None,
+) -> BaselineReport:
+    """Simulate the default controller and each fixed fraction (in parallel) and find the best fixed one.
+
+    The best is the fraction with the lowest objective energy among those the verdict calls an improvement
+    over the default (energy saved, discomfort within ``tolerance``); ``best`` is ``None`` when none is.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    objective = get_objective(objective)
+    for f in fractions:
+        if not 0.1 <= float(f) <= 1.0:
+            raise ValueError(f"fixed fractions must lie in [0.1, 1]; got {f}")
+    outputs = simulate_candidates(
+        spec,
+        start,
+        days,
+        assignments={"default": {}},
+        fractions={f"{float(f):.2f}": float(f) for f in fractions},
+        workers=workers,
+        ray_address=ray_address,
+    )
+    default = dict(outputs["default"].kpis)
+    default["objective_energy"] = objective.energy(default)
+    report = BaselineReport(spec.key, start, int(days), objective, default)
+    best, best_energy = None, None
+    for f in fractions:
+        kpis = dict(outputs[f"{float(f):.2f}"].kpis)
+        kpis["objective_energy"] = objective.energy(kpis)
+        v = verdict(
+            default, kpis, objective=objective, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh
+        )
+        report.fixed[float(f)] = {**kpis, "improvement": v["improvement"], "energy_change": v["energy_change"]}
+        if v["improvement"] and (best_energy is None or kpis["objective_energy"] < best_energy):
+            best, best_energy = float(f), kpis["objective_energy"]
+    report.best = best
+    report.wall_s = time.perf_counter() - t0
+    return report
