@@ -391,6 +391,47 @@ def _pct(x) -> str:
     return "-" if x is None or x != x else f"{100 * x:+.1f}%"
 
 
+@app.command("energy-check")
+def energy_check(
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    start: str = typer.Option("01-01", "--start", help="first day MM-DD"),
+    days: int = typer.Option(31, "--days", help="number of days"),
+    as_json: bool = typer.Option(False, "--json", help="print the comparison as one JSON line last"),
+) -> None:
+    """Simulate the building's own controller and compare bsel's HVAC energy with EnergyPlus's end-use table."""
+    from bsel.sim import PatchOptions, SimulationError, build_runner
+    from bsel.sim.reports import read_end_use_table
+
+    spec = resolve_building(building, weather)
+    try:
+        runner = build_runner(spec, PatchOptions(start=start, days=days, end_use_report=True))
+        runner.keep_output = True
+        result = runner.run()
+        table = read_end_use_table(result.out_dir)
+    except (ValueError, FileNotFoundError, SimulationError) as exc:
+        _fail(str(exc))
+    reference = sum(table.values())
+    k = result.kpis
+    typer.echo(f"{spec.key}, {days} days from {start}, default controller")
+    typer.echo(f"{'end use':<16}{'bsel kWh':>12}{'EnergyPlus kWh':>16}")
+    rows = {}
+    from bsel.energy import END_USES
+
+    for e in END_USES:
+        mine = sum(v for n, v in result.meters.items() if n.startswith(e.meter_prefix + ":"))
+        ref = sum(v for (key, _g), v in table.items() if key == e.key)
+        rows[e.key] = {"bsel_kwh": mine, "energyplus_kwh": ref}
+        typer.echo(f"{e.label:<16}{mine:>12.1f}{ref:>16.1f}")
+    change = (k.total_kwh - reference) / reference if reference else None
+    typer.echo(f"{'HVAC total':<16}{k.total_kwh:>12.1f}{reference:>16.1f}   {_pct(change)}")
+    typer.echo(f"meters in the model: {', '.join(result.meters_present)}")
+    if as_json:
+        out = {"building": spec.key, "start": start, "days": days, "total_kwh": k.total_kwh}
+        out.update({"energyplus_total_kwh": reference, "relative_difference": change, "end_uses": rows})
+        typer.echo(json.dumps(out))
+
+
 @app.command()
 def baseline(
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
