@@ -13,23 +13,33 @@ from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import cancel_job, read_job, start_job
 from bsel.app.loaders import validation_detail, validation_groups
+from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
 from bsel.app.state import K_JOB, get_options, get_settings
 from bsel.app.ui import show_error
 from bsel.app.views import current_selection
 
-_ENERGY = ("total_kwh", "hvac_electricity_kwh", "gas_kwh", "reheat_kwh", "cooling_kwh", "fan_kwh")
-_COMFORT = ("discomfort_kh", "hours_outside_1k")
+_ENERGY = ("total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "reheat_kwh")
+_COMFORT = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")
 _PICKED = "bsel_validation_group"
 #: KPI (results-store column) -> label shown on the page.
 _KPI_LABELS = {
-    "total_kwh": "Total energy (kWh)",
-    "hvac_electricity_kwh": "HVAC electricity (kWh)",
-    "gas_kwh": "Gas (kWh)",
-    "reheat_kwh": "Reheat (kWh)",
-    "cooling_kwh": "Cooling (kWh)",
-    "fan_kwh": "Fan (kWh)",
-    "total_kwh_m2": "Total energy per floor area (kWh/m2)",
-    "discomfort_kh": "Discomfort (K*h)",
+    "total_kwh": "HVAC energy, all carriers (kWh)",
+    "hvac_electricity_kwh": "  of which electricity (kWh)",
+    "gas_kwh": "  of which natural gas (kWh)",
+    "district_heating_kwh": "  of which district heating (kWh)",
+    "district_cooling_kwh": "  of which district cooling (kWh)",
+    "other_fuels_kwh": "  of which other fuels (kWh)",
+    "heating_kwh": "Heating end use, plant included (kWh)",
+    "cooling_kwh": "Cooling end use (kWh)",
+    "fan_kwh": "Fans (kWh)",
+    "pumps_kwh": "Pumps (kWh)",
+    "heat_rejection_kwh": "Heat rejection (kWh)",
+    "humidification_kwh": "Humidification (kWh)",
+    "heat_recovery_kwh": "Heat recovery (kWh)",
+    "reheat_kwh": "VAV reheat coils, part of heating (kWh)",
+    "total_kwh_m2": "HVAC energy per floor area (kWh/m2)",
+    "discomfort_kh": "Discomfort, mean per zone (K*h)",
+    "discomfort_total_kh": "Discomfort, all zones (K*h)",
     "hours_outside_1k": "Hours more than 1 K outside the setpoints (h)",
 }
 

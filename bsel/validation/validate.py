@@ -436,6 +436,7 @@ def validate_many(
     controllable: bool = True,
     progress: bool = True,
     label: str | None = None,
+    objective: str | Objective = DEFAULT_OBJECTIVE,
 ) -> pd.DataFrame:
     """Several assignments and the default controller over one period, simulated in parallel (Ray).
 
@@ -509,11 +510,12 @@ def validate_many(
         progress=progress,
         desc=f"validation {spec.key}",
     )
-    default = outputs["Default"].kpis
+    objective = get_objective(objective)
+    default = {**outputs["Default"].kpis, "objective_energy": objective.energy(outputs["Default"].kpis)}
     rows = []
     for task in tasks:
-        k = outputs[task.key].kpis
-        v = verdict(default, k, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh)
+        k = {**outputs[task.key].kpis, "objective_energy": objective.energy(outputs[task.key].kpis)}
+        v = verdict(default, k, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh, objective=objective)
         rel, _ = kpi_change(default, k)
         rows.append(
             {

@@ -378,6 +378,9 @@ def _store_validation(store_path: Path) -> str:
             "total_kwh": 100 * scale,
             "gas_kwh": 60 * scale,
             "hvac_electricity_kwh": 40 * scale,
+            "district_heating_kwh": 0.0,
+            "district_cooling_kwh": 0.0,
+            "other_fuels_kwh": 0.0,
             "discomfort_kh": 1.0,
             "hours_outside_1k": 0.5,
             "reheat_kwh": 50 * scale,
@@ -412,7 +415,7 @@ def test_validation_page_reads_the_store(env):
     assert any("Improvement" in s.value for s in at.success)
     kpi = at.dataframe[1].value
     assert {"KPI", "default", "selected", "change %"} <= set(kpi.columns)
-    row = kpi.set_index("KPI").loc["Total energy (kWh)"]
+    row = kpi.set_index("KPI").loc["HVAC energy, all carriers (kWh)"]
     assert row["change %"] == pytest.approx(-20.0)
 
 
@@ -441,7 +444,7 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     assert fractions == sorted(fractions)
     assert any(c == "default, selected" for c in at.dataframe[0].value["controllers"])  # run history
     kpi = at.dataframe[1].value
-    assert {"Total energy (kWh)", "Discomfort (K*h)"} <= set(kpi["KPI"])
+    assert {"HVAC energy, all carriers (kWh)", "Discomfort, mean per zone (K*h)"} <= set(kpi["KPI"])
 
 
 def _fake_task(params, progress):  # run by the worker process in test_job_runner

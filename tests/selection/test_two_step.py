@@ -262,7 +262,7 @@ def test_rank_all(library, logs):
     ("kwargs", "message"),
     [
         ({"step3_method": "bogus"}, "step3_method must be one of"),
-        ({"reward": "cooling"}, "reward must be one of"),
+        ({"reward": "cooling"}, "unknown objective"),
         ({"top_k": 0}, "top_k must be an integer >= 1"),
         ({"k_clusters": 0}, "k_clusters must be None or an integer >= 1"),
         ({"k_min": 5, "k_max": 3}, "must not exceed"),
