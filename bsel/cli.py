@@ -289,16 +289,28 @@ def select(
 def export(
     selection: Path = typer.Argument(..., help="selection.json written by bsel select"),
     out: Path = typer.Option(Path("policies.zip"), "--out", help="zip to write"),
+    validation: Path | None = typer.Option(None, "--validation", help="validation report (bsel validate --out)"),
+    unvalidated: bool = typer.Option(False, "--unvalidated", help="export without validation (the manifest says so)"),
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
     ),
 ) -> None:
-    """Export the selected zone policies as ONNX models with a manifest (runs with onnxruntime alone)."""
+    """Export the selected zone policies as ONNX models with a manifest (runs with onnxruntime alone).
+
+    With --validation (the report of `bsel validate --out`), the guarded assignment is exported: zones the guard
+    handed back stay with the building's own controller. Without it, --unvalidated must confirm the export.
+    """
     from bsel.selection import export_selection
 
     library = _load_library(library_dir)
+    report = None
+    if validation is not None:
+        try:
+            report = json.loads(validation.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            _fail(f"{validation}: cannot read the validation report ({exc})")
     try:
-        path = export_selection(selection, library, out)
+        path = export_selection(selection, library, out, validation=report, allow_unvalidated=unvalidated)
     except (FileNotFoundError, KeyError, ValueError) as exc:
         _fail(str(exc).strip("'\""))
     typer.echo(f"wrote {path}")

@@ -8,15 +8,23 @@ import streamlit as st
 
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
-from bsel.app.state import get_options, session_dir
+from bsel.app.state import K_LAST_VALIDATION, get_options, session_dir
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection
 
 
 @st.cache_data(show_spinner="Exporting the policies to ONNX and checking them...", max_entries=8)
-def _export_zip(library_key: tuple, selection_json: str, zones: tuple[str, ...], folder: str, _library) -> bytes:
-    """The export zip's bytes (keyed by the selection's JSON and the zones)."""
+def _export_zip(
+    library_key: tuple,
+    selection_json: str,
+    zones: tuple[str, ...],
+    folder: str,
+    _library,
+    validation_json: str | None = None,
+    unvalidated: bool = False,
+) -> bytes:
+    """The export zip's bytes (keyed by the selection's JSON, the zones and the validation report)."""
     import tempfile
     from pathlib import Path
 
@@ -24,8 +32,25 @@ def _export_zip(library_key: tuple, selection_json: str, zones: tuple[str, ...],
 
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         out = Path(tmp) / "export.zip"
-        export_selection(json.loads(selection_json), _library, out, zones=list(zones))
+        export_selection(
+            json.loads(selection_json),
+            _library,
+            out,
+            zones=list(zones),
+            validation=json.loads(validation_json) if validation_json else None,
+            allow_unvalidated=unvalidated,
+        )
         return out.read_bytes()
+
+
+def _matching_validation(selection) -> dict | None:
+    """The session's latest validation report when it validated this selection's policies, else ``None``."""
+    report = st.session_state.get(K_LAST_VALIDATION)
+    if not report:
+        return None
+    assignment = report.get("assignment") or {}
+    same = all(assignment.get(z) == s.policy_id for z, s in selection.zones.items() if assignment.get(z) is not None)
+    return report if same and any(assignment.values()) else None
 
 
 def _render() -> None:
@@ -47,10 +72,39 @@ def _render() -> None:
         [{"zone": z, "policy_id": selection.zones[z].policy_id} for z in zones], hide_index=True, width="stretch"
     )
     text = selection.to_json()
-    wanted = (text, tuple(zones))
+    report = _matching_validation(selection)
+    unvalidated = False
+    if report is None:
+        st.warning(
+            "This selection has not been validated in EnergyPlus. Validate it first (the Validation page checks "
+            "every zone's policy against the building's own controller and hands back the zones where it does "
+            "not help), or confirm that you want to export it unchecked."
+        )
+        unvalidated = st.checkbox("Export without validation", value=False, key="export_unvalidated")
+        if not unvalidated:
+            return
+    else:
+        guarded = report.get("guarded") or {}
+        verdict = (guarded or report).get("verdict") or {}
+        kept = [z for z, p in (guarded.get("assignment") or report.get("assignment") or {}).items() if p]
+        st.success(
+            f"Validated {report.get('days')} day(s) from {report.get('start')}: {verdict.get('summary', '')}. "
+            f"The export holds the {len(kept)} zone(s) that keep a policy; the others stay with the building's "
+            "own controller."
+        )
+    validation_json = json.dumps(report) if report is not None else None
+    wanted = (text, tuple(zones), validation_json, unvalidated)
     if st.button("Build the zip", type="primary") or st.session_state.get("export_ready") == wanted:
         try:
-            data = _export_zip(inputs.library_key, text, tuple(zones), str(session_dir()), inputs.library)
+            data = _export_zip(
+                inputs.library_key,
+                text,
+                tuple(zones),
+                str(session_dir()),
+                inputs.library,
+                validation_json,
+                unvalidated,
+            )
         except Exception as exc:  # noqa: BLE001
             show_error(exc, "The export failed")
             return

@@ -13,10 +13,10 @@ from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import cancel_job, read_job, start_job
 from bsel.app.loaders import validation_detail, validation_groups
-from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
-from bsel.app.state import K_JOB, get_options, get_settings
+from bsel.app.state import K_JOB, K_LAST_VALIDATION, get_options, get_settings
 from bsel.app.ui import show_error
 from bsel.app.views import current_selection
+from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
 
 _ENERGY = ("total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "reheat_kwh")
 _COMFORT = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")
@@ -121,9 +121,28 @@ def _job_status() -> str | None:
         st.error(f"The validation failed: {status.error}")
         return None
     result = status.result or {}
+    st.session_state[K_LAST_VALIDATION] = result  # what Export ships (the guarded assignment)
     verdict = result.get("verdict") or {}
-    text = f"Validation finished in {result.get('wall_s', 0):.0f} s: {verdict.get('reason', '')}."
-    (st.success if verdict.get("improvement") else st.warning)(text)
+    text = (
+        f"Validation finished in {result.get('wall_s', 0):.0f} s. The selection as picked {verdict.get('reason', '')}."
+    )
+    guarded = result.get("guarded")
+    if guarded is None:
+        (st.success if verdict.get("improvement") else st.warning)(text)
+        return result.get("group_id")
+    st.info(text)
+    g = guarded.get("verdict") or {}
+    kept = sum(p is not None for p in guarded.get("assignment", {}).values())
+    line = (
+        f"Guarded assignment ({kept} zone(s) keep a policy, {guarded.get('runs', 0)} extra simulations): "
+        f"{g.get('summary', '')}. This is what Export ships."
+    )
+    (st.success if g.get("improvement") else st.warning)(line)
+    if guarded.get("reverted") or guarded.get("notes"):
+        with st.expander("Zones handed back to the default controller, and why"):
+            rows = [{"Zone": z, "Reason": why} for z, why in guarded.get("reverted", {}).items()]
+            rows += [{"Zone": z, "Reason": note} for z, note in guarded.get("notes", {}).items()]
+            st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
     return result.get("group_id")
 
 

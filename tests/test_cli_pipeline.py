@@ -56,6 +56,8 @@ def test_rank_select_export_validate(tmp_path):
 
     out_zip = tmp_path / "policies.zip"
     exported = runner.invoke(app, ["export", str(sel_path), "--out", str(out_zip), *lib])
+    assert exported.exit_code == 1 and "has not been validated" in exported.output
+    exported = runner.invoke(app, ["export", str(sel_path), "--out", str(out_zip), "--unvalidated", *lib])
     assert exported.exit_code == 0, exported.output
     with zipfile.ZipFile(out_zip) as zf:
         manifest = json.loads(zf.read("manifest.json"))

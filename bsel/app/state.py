@@ -51,6 +51,8 @@ K_LOGS = "bsel_logs"
 K_OPTIONS = "bsel_options"
 K_SESSION_DIR = "bsel_session_dir"
 K_JOB = "bsel_validation_job"
+#: The report of the latest finished validation of this session (Export ships its guarded assignment).
+K_LAST_VALIDATION = "bsel_last_validation"
 #: The unexpected exception of the page's last run (set by :func:`bsel.app.frame.page_guard`).
 K_PAGE_ERROR = "bsel_page_error"
 

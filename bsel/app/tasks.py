@@ -28,7 +28,8 @@ class PhaseProgress:
         i = self.phases.index(phase)
         frac = min(1.0, step / n_steps) if n_steps else 0.0
         total = max(self.n_phases, len(self.phases))
-        self.progress(i + frac, total, f"simulating the {phase} controller ({100 * frac:.0f} %)")
+        what = "checking each zone's policy (guard)" if phase == "guard" else f"simulating the {phase} controller"
+        self.progress(i + frac, total, f"{what} ({100 * frac:.0f} %)")
 
 
 def _building(params: dict[str, Any]):
@@ -44,9 +45,12 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
 
     ``params``: ``building`` (registry key) or ``model_path`` + ``weather_path``; ``selection`` (the
     ``bsel-selection/1`` dict); ``library_dir``; ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
-    optional ``label``. The runs with their KPIs, zone results and time series are written to the store by
+    optional ``label``, ``objective`` (an :meth:`bsel.objective.Objective.to_dict`; ``site`` by default) and
+    ``guard`` (on by default; not with rotation). The runs with their KPIs, zone results and time series are
+    written to the store by
     :func:`bsel.validation.validate`; the report is returned as JSON.
     """
+    from bsel.objective import Objective
     from bsel.policies import PolicyLibrary
     from bsel.store import ResultsStore
     from bsel.validation import validate
@@ -56,7 +60,9 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     library = PolicyLibrary.load(Path(params["library_dir"]))
     store = ResultsStore(Path(params["store_path"]))
     start, days, rotate = str(params["start"]), int(params["days"]), bool(params.get("rotate", False))
-    n_phases = 2
+    guard = bool(params.get("guard", True)) and not rotate
+    objective = Objective.from_dict(params.get("objective") or {"name": "site"})
+    n_phases = 3 if guard else 2
     if rotate:
         from bsel.validation.rotation import calendar_periods
 
@@ -72,6 +78,8 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
         rotate=rotate,
         progress=PhaseProgress(progress, n_phases),
         label=params.get("label"),
+        objective=objective,
+        guard=guard,
     )
     if hasattr(report, "to_dict"):
         return report.to_dict()

@@ -192,6 +192,56 @@ def _resolve_index(library: PolicyLibrary, zone: str, policy_id: str, policy_ind
         ) from None
 
 
+def _validated_assignment(sel: Selection, validation, allow_unvalidated: bool) -> dict[str, Any]:
+    """What a validation report allows to be exported: ``{"assignment": {zone: policy_id | None} | None,
+    "manifest": {...}}`` (``assignment`` ``None``: export the selection as it is)."""
+    if validation is None:
+        if not allow_unvalidated:
+            raise ValueError(
+                "this selection has not been validated: validate it first (bsel validate --guard --out "
+                "validation.json, then export with --validation validation.json), or confirm an unvalidated "
+                "export explicitly (--unvalidated)"
+            )
+        return {"assignment": None, "manifest": {"validated": False}}
+    if validation.get("format") != "bsel-validation/1":
+        raise ValueError(f"validation: expected a bsel-validation/1 report, got format {validation.get('format')!r}")
+    if sel.building and validation.get("building") and sel.building != validation["building"]:
+        raise ValueError(
+            f"the validation is of building {validation['building']!r}, the selection was made for {sel.building!r}"
+        )
+    validated = validation.get("assignment") or {}
+    wrong = [z for z, p in validated.items() if p is not None and z in sel.zones and sel.zones[z].policy_id != p]
+    if wrong:
+        raise ValueError(f"the validation ran other policies than this selection in zones {', '.join(sorted(wrong))}")
+    guarded = validation.get("guarded")
+    if guarded is not None:
+        assignment, verdict, choice = dict(guarded["assignment"]), dict(guarded["verdict"]), guarded.get("choice")
+    else:
+        assignment, verdict, choice = dict(validated), dict(validation.get("verdict") or {}), "selected"
+        if not verdict.get("improvement"):
+            raise ValueError(
+                "the validation shows this selection is not better than the building's own controller "
+                f"({verdict.get('reason', 'no improvement')}); validate with the guard to keep only the zones "
+                "whose policy helps"
+            )
+    manifest = {
+        "validated": True,
+        "guarded": guarded is not None,
+        "choice": choice,
+        "start": validation.get("start"),
+        "days": validation.get("days"),
+        "rotate": bool(validation.get("rotate", False)),
+        "objective": validation.get("objective"),
+        "group_id": validation.get("group_id"),
+        "verdict": verdict.get("summary"),
+        "energy_change": verdict.get("energy_change"),
+        "discomfort_change": verdict.get("discomfort_change"),
+        "default_controller_zones": sorted(z for z in sel.zones if assignment.get(z) is None),
+        "reverted": dict(guarded.get("reverted", {})) if guarded else {},
+    }
+    return {"assignment": assignment, "manifest": manifest}
+
+
 def export_selection(
     selection: Selection | Mapping[str, Any] | str | os.PathLike[str],
     library: PolicyLibrary,
@@ -200,6 +250,8 @@ def export_selection(
     zones: Iterable[str] | None = None,
     created_utc: str | None = None,
     code_version: str | None = None,
+    validation: Mapping[str, Any] | None = None,
+    allow_unvalidated: bool = False,
 ) -> Path:
     """Write the selected policies of a selection as a deployable zip of ONNX models.
 
@@ -211,6 +263,11 @@ def export_selection(
     out_zip : the zip to write (replaced atomically).
     zones : export only these zones (default: all zones of the selection).
     created_utc, code_version : recorded in the manifest (defaults: now, :func:`bsel.provenance.code_version`).
+    validation : the ``bsel-validation/1`` report of this selection (``bsel validate --out``). With a guarded
+        assignment, that is what is exported (zones the guard handed back are left to the building's own
+        controller and listed in the manifest); without one, the selection is exported only when the verdict
+        calls it an improvement.
+    allow_unvalidated : export without a validation report (the manifest says so).
 
     Returns
     -------
@@ -231,6 +288,14 @@ def export_selection(
         raise ValueError(f"zones {missing} are not in the selection (it has {sorted(sel.zones)})")
     if not wanted:
         raise ValueError("the selection has no zones to export")
+    checked = _validated_assignment(sel, validation, allow_unvalidated)
+    if checked["assignment"] is not None:
+        wanted = [z for z in wanted if checked["assignment"].get(z) is not None]
+        if not wanted:
+            raise ValueError(
+                "the guard handed every zone back to the building's own controller: no policy of this selection "
+                "helps over the validated period, so there is nothing to export"
+            )
     if created_utc is None:
         created_utc = dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     if code_version is None:
@@ -314,6 +379,7 @@ def export_selection(
             "tolerance": EXPORT_TOLERANCE,
         },
         "zones": zones_out,
+        "validation": checked["manifest"],
     }
     first = wanted[0]
     readme = _README.format(

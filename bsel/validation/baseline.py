@@ -69,7 +69,7 @@ def fixed_fraction_baseline(
     objective: str | Objective = "site",
     fractions: tuple[float, ...] = DEFAULT_FRACTIONS,
     tolerance: float = 0.05,
-    discomfort_abs_tol_kh: float = 0.1,
+    discomfort_abs_tol_kh: float = 0.0,
     workers: int | None = 2,
     ray_address: str | None = None,
 ) -> BaselineReport:

@@ -75,7 +75,7 @@ def guard_assignment(
     *,
     objective: str | Objective = "site",
     tolerance: float = 0.05,
-    discomfort_abs_tol_kh: float = 0.1,
+    discomfort_abs_tol_kh: float = 0.0,
     workers: int | None = 2,
     ray_address: str | None = None,
     controllable: bool = True,

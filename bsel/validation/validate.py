@@ -4,8 +4,8 @@
 per-zone assignment, and reports the KPIs side by side with their relative change, per zone too, and a verdict:
 a selection is an *improvement* only if it lowers the objective's HVAC energy (by default ``site``: every HVAC
 end use in every carrier, plant included) without raising the
-thermal discomfort by more than a tolerance (docs/METHOD.md 8; 5 % by default, plus a small absolute allowance so
-that a default run with almost no discomfort does not make any change look infinite).
+thermal discomfort by more than a tolerance (docs/METHOD.md 8; 5 % by default; an absolute allowance in K*h can be
+added, 0 by default, so that with a default run free of discomfort any rise counts).
 
 With a :class:`~bsel.store.ResultsStore` every run is recorded (kind ``'validation'``; controller ``'default'``
 or ``'selected'``; one ``group_id`` tying them together): it is ``'running'`` while it simulates, ``'done'``
@@ -232,7 +232,7 @@ def validate(
     progress: Callable[[str, int, int], None] | None = None,
     *,
     tolerance: float = 0.05,
-    discomfort_abs_tol_kh: float = 0.1,
+    discomfort_abs_tol_kh: float = 0.0,
     selection_config=None,
     select_fn=None,
     store_timeseries: bool = True,
@@ -432,7 +432,7 @@ def validate_many(
     workers: int | None = 2,
     ray_address: str | None = None,
     tolerance: float = 0.05,
-    discomfort_abs_tol_kh: float = 0.1,
+    discomfort_abs_tol_kh: float = 0.0,
     controllable: bool = True,
     progress: bool = True,
     label: str | None = None,

@@ -40,7 +40,7 @@ def verdict(
     selected: Mapping[str, float],
     *,
     tolerance: float = 0.05,
-    discomfort_abs_tol_kh: float = 0.1,
+    discomfort_abs_tol_kh: float = 0.0,
     objective: str | Objective = DEFAULT_OBJECTIVE,
 ) -> dict[str, Any]:
     """The rule of docs/METHOD.md 8: an improvement only if the objective's energy falls without raising
@@ -50,7 +50,8 @@ def verdict(
     ----------
     default, selected : KPI dicts.
     tolerance : allowed relative rise of the mean zone discomfort (``discomfort_kh``), e.g. 0.05 = 5 %.
-    discomfort_abs_tol_kh : allowed absolute rise (K*h, mean over zones) on top of the relative one.
+    discomfort_abs_tol_kh : allowed absolute rise (K*h, mean over zones) on top of the relative one (0 by default:
+        the relative tolerance is the whole allowance).
     objective : the objective whose weighted HVAC energy must fall (``site``: every HVAC end use in every
         carrier, plant included; never electricity alone).
 

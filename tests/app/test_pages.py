@@ -358,6 +358,11 @@ def test_export_builds_a_zip(env):
     at.button[0].click().run()
     at.switch_page("pages/export.py").run()
     _clean(at, "export")
+    # an unvalidated pick is not handed out without an explicit confirmation
+    assert any("has not been validated" in w.value for w in at.warning)
+    assert not [b for b in at.button if b.label == "Build the zip"]
+    at.checkbox(key="export_unvalidated").check().run()
+    _clean(at, "export confirmed")
     [b for b in at.button if b.label == "Build the zip"][0].click().run()
     _clean(at, "export zip")
     assert at.get("download_button"), "no download button after building the zip"

@@ -60,7 +60,9 @@ def _states(n: int = 300) -> np.ndarray:
 
 def test_export_runs_in_fresh_process_and_matches_policies(setup, tmp_path):
     library, sel = setup
-    out = export_selection(sel.to_json(), library, tmp_path / "export.zip", created_utc="2026-01-02T00:00:00Z")
+    out = export_selection(
+        sel.to_json(), library, tmp_path / "export.zip", created_utc="2026-01-02T00:00:00Z", allow_unvalidated=True
+    )
     assert out.is_file()
     obs = _states()
     np.save(tmp_path / "obs.npy", obs)
@@ -85,7 +87,9 @@ def test_export_manifest_and_readme(setup, tmp_path):
     library, sel = setup
     path = tmp_path / "sel.json"
     sel.to_json(path)
-    out = export_selection(path, library, tmp_path / "one.zip", zones=["Core_mid"], code_version="bsel x")
+    out = export_selection(
+        path, library, tmp_path / "one.zip", zones=["Core_mid"], code_version="bsel x", allow_unvalidated=True
+    )
     with zipfile.ZipFile(out) as zf:
         names = set(zf.namelist())
         manifest = json.loads(zf.read("manifest.json"))
@@ -106,14 +110,58 @@ def test_export_manifest_and_readme(setup, tmp_path):
     assert entry["obs_var"] == pytest.approx(pol.obs_var.tolist())
     assert entry["check_max_abs_diff"] <= 1e-5
     assert "onnxruntime" in readme and "Core_mid" in readme and "zone_temp_c" in readme
+    assert manifest["validation"] == {"validated": False}
+
+
+def _report(sel, assignment, guarded=None, improvement=True):
+    return {
+        "format": "bsel-validation/1",
+        "building": sel.building,
+        "start": "01-01",
+        "days": 31,
+        "assignment": assignment,
+        "verdict": {"improvement": improvement, "summary": "x", "reason": "uses 16.4 % more site energy"},
+        "objective": {"name": "site"},
+        "guarded": guarded,
+    }
+
+
+def test_export_ships_only_what_validation_allows(setup, tmp_path):
+    library, sel = setup
+    picked = {z: zs.policy_id for z, zs in sel.zones.items()}
+    with pytest.raises(ValueError, match="has not been validated"):
+        export_selection(sel, library, tmp_path / "x.zip")
+    with pytest.raises(ValueError, match="not better than the building's own controller"):
+        export_selection(sel, library, tmp_path / "x.zip", validation=_report(sel, picked, improvement=False))
+    everything_back = {"assignment": dict.fromkeys(picked), "verdict": {"improvement": False}, "choice": "default"}
+    with pytest.raises(ValueError, match="nothing to export"):
+        export_selection(sel, library, tmp_path / "x.zip", validation=_report(sel, picked, everything_back))
+    other = {z: "another/0" for z in picked}
+    with pytest.raises(ValueError, match="other policies than this selection"):
+        export_selection(sel, library, tmp_path / "x.zip", validation=_report(sel, other))
+    assert not (tmp_path / "x.zip").exists()
+    keep = next(iter(picked))
+    guarded = {
+        "assignment": {z: (p if z == keep else None) for z, p in picked.items()},
+        "verdict": {"improvement": True, "summary": "improvement: saves 3.0 %", "energy_change": -0.03},
+        "choice": "kept zones",
+        "reverted": {z: "its policy does not help" for z in picked if z != keep},
+    }
+    out = export_selection(sel, library, tmp_path / "g.zip", validation=_report(sel, picked, guarded))
+    with zipfile.ZipFile(out) as zf:
+        manifest = json.loads(zf.read("manifest.json"))
+    assert list(manifest["zones"]) == [keep]
+    val = manifest["validation"]
+    assert val["validated"] and val["guarded"] and val["choice"] == "kept zones"
+    assert val["default_controller_zones"] == sorted(z for z in picked if z != keep)
 
 
 def test_export_errors(setup, tmp_path):
     library, sel = setup
     with pytest.raises(ValueError, match="not in the selection"):
-        export_selection(sel, library, tmp_path / "x.zip", zones=["Nope"])
+        export_selection(sel, library, tmp_path / "x.zip", zones=["Nope"], allow_unvalidated=True)
     data = sel.to_dict()
     data["zones"]["Core_mid"]["policy_id"] = "missing/0"
     with pytest.raises(ValueError, match="'missing/0' is not in the library"):
-        export_selection(data, library, tmp_path / "x.zip")
+        export_selection(data, library, tmp_path / "x.zip", allow_unvalidated=True)
     assert not (tmp_path / "x.zip").exists()
