@@ -23,6 +23,12 @@ app.add_typer(experiments_app, name="experiments")
 
 BUILDING_HELP = f"bundled building ({', '.join(BUILDING_KEYS)}) or a model path (.idf/.epJSON) with --weather"
 WEATHER_HELP = "EPW weather file (needed with a model path; overrides a bundled building's weather)"
+OBJECTIVE_HELP = (
+    "what to minimise: site (every HVAC carrier 1 kWh/kWh, plus comfort; the default), source, cost, carbon "
+    "(see --weights), or the thesis rewards heating (reheat only) and heating+cooling"
+)
+WEIGHTS_HELP = "carrier weights, e.g. electricity=0.3,natural_gas=0.08 (per kWh; cost and carbon need every carrier)"
+COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the whole-building objectives)"
 
 
 def _fail(message: str) -> None:
@@ -132,6 +138,14 @@ def library_train(
     extend: bool = typer.Option(
         False, help="train runs already in the library with fewer episodes on, from their saved policies"
     ),
+    objective: str = typer.Option(
+        "heating", "--objective", help="what the policies are trained for (" + OBJECTIVE_HELP + ")"
+    ),
+    learning_rate: float = typer.Option(1e-3, "--learning-rate", help="PPO learning rate"),
+    log_std_init: float = typer.Option(-0.5, "--log-std-init", help="initial log-std of the Gaussian policy"),
+    init_action: float = typer.Option(0.3, "--init-action", help="initial mean action (minimum fraction)"),
+    reward_scale: float = typer.Option(1.0, "--reward-scale", help="factor applied to the zone rewards"),
+    seed_offset: int = typer.Option(0, "--seed-offset", help="first seed"),
 ) -> None:
     """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend)."""
     import os
@@ -146,11 +160,16 @@ def library_train(
             episodes=episodes,
             variants=tuple(v.strip() for v in variants.split(",") if v.strip()),
             weights=tuple(float(w) for w in weights.split(",") if w.strip()),
-            seeds=tuple(range(seeds)),
+            seeds=tuple(range(seed_offset, seed_offset + seeds)),
             workers=workers or max(1, os.cpu_count() or 1),
             library_dir=str(library_dir),
             diversity_through_std=diversity_through_std,
             extend=extend,
+            objective=objective,
+            learning_rate=learning_rate,
+            log_std_init=log_std_init,
+            init_action=init_action,
+            reward_scale=reward_scale,
         )
     except ValueError as exc:
         _fail(str(exc))
@@ -186,14 +205,6 @@ def _selection_config(**kw):
         return SelectionConfig(**{k: v for k, v in kw.items() if v is not None})
     except (TypeError, ValueError) as exc:
         _fail(str(exc))
-
-
-OBJECTIVE_HELP = (
-    "what to minimise: site (every HVAC carrier 1 kWh/kWh, plus comfort; the default), source, cost, carbon "
-    "(see --weights), or the thesis rewards heating (reheat only) and heating+cooling"
-)
-WEIGHTS_HELP = "carrier weights, e.g. electricity=0.3,natural_gas=0.08 (per kWh; cost and carbon need every carrier)"
-COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the whole-building objectives)"
 
 
 def _objective(name: str, weights: str | None = None, comfort: float | None = None):

@@ -58,6 +58,9 @@ class TrainConfig:
         :attr:`bsel.policies.ppo.PPOConfig.diversity_through_std`; off by default).
     init_action : the actor's output bias is initialised so that the initial mean action is this fraction (the
         source building's own minimum, 0.3): training starts near the default controller instead of at 0.55.
+    objective : what the policies are trained for (:mod:`bsel.objective`): the thesis reward ``heating`` (the
+        shipped set) or a whole-building objective such as ``site``; recorded per policy in the manifest.
+    reward_scale : :attr:`bsel.policies.ppo.PPOConfig.reward_scale` (1 keeps the thesis set's training).
     """
 
     building: str = "A"
@@ -78,6 +81,8 @@ class TrainConfig:
     init_action: float = 0.3
     diversity_through_std: bool = False
     extend: bool = False
+    objective: str = "heating"
+    reward_scale: float = 1.0
 
     def __post_init__(self):
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -85,6 +90,7 @@ class TrainConfig:
             raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
+        object.__setattr__(self, "objective", get_objective(self.objective).name)
 
 
 @dataclass(frozen=True)
@@ -125,6 +131,7 @@ def _ppo_config(config: TrainConfig, run: RunSpec, start_episode: int = 0) -> PP
         log_std_init=config.log_std_init,
         diversity_weight=run.weight,
         diversity_through_std=config.diversity_through_std,
+        reward_scale=config.reward_scale,
         seed=run.ppo_seed() + 1_000_003 * start_episode,
     )
 
@@ -180,7 +187,8 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     if run.weight > 0:
         refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")
         agent.set_diversity_references([library.bank.subset([i]) for i in refs])
-    controller = TrainingController(agent)
+    controller = TrainingController(agent, config.objective)
+    objective = get_objective(config.objective)
     curve_rows = prior["curve"] if prior else []
     log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed below
     try:
@@ -196,7 +204,10 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
                 log.write(
                     f"{run.run_id} episode {episode}/{config.episodes}: mean return {returns.mean():.2f} kWh-, "
                     f"diversity {np.nanmean(last.get('diversity', [np.nan])):.3g}, "
-                    f"HVAC {result.kpis.hvac_electricity_kwh:.0f} kWh, {time.perf_counter() - t0:.1f} s\n"
+                    f"HVAC {result.kpis.total_kwh:.0f} kWh (electricity {result.kpis.hvac_electricity_kwh:.0f}, "
+                    f"gas {result.kpis.gas_kwh:.0f}), discomfort {result.kpis.discomfort_kh:.2f} K*h, "
+                    f"{objective.name} {objective.energy(result.kpis.to_dict()):.0f}, "
+                    f"{time.perf_counter() - t0:.1f} s\n"
                 )
                 log.flush()
         # deterministic evaluation of the trained policies and of the default controller, same variant
@@ -227,6 +238,11 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
             "default_gas_kwh": default.kpis.gas_kwh,
             "source_mean_discomfort_kh": evaluation.kpis.discomfort_kh,
             "default_mean_discomfort_kh": default.kpis.discomfort_kh,
+            "objective": objective.name,
+            "source_total_kwh": evaluation.kpis.total_kwh,
+            "default_total_kwh": default.kpis.total_kwh,
+            "source_objective_value": objective.value(evaluation.kpis.to_dict()),
+            "default_objective_value": objective.value(default.kpis.to_dict()),
         }
         for i, zone in enumerate(zones)
     ]
