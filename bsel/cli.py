@@ -285,7 +285,9 @@ def select(
         step3_method=step3, step5_method=step5, reward=reward, top_k=k, k_clusters=clusters, seed=seed
     )
     try:
-        selection = run_select(library, table, config, zones=zone or None, building=spec.key)
+        selection = run_select(
+            library, table, config, zones=zone or None, building=spec.key, fingerprint=spec.fingerprint
+        )
     except (KeyError, ValueError) as exc:
         _fail(str(exc).strip("'\""))
     selection.to_json(out)

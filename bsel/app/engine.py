@@ -149,7 +149,9 @@ def compute_selection(
     for part in parts:
         merged.update(part.zones)
     first = parts[0]
-    return dataclasses.replace(first, zones=merged, logs=first.logs, library=first.library)
+    return dataclasses.replace(
+        first, zones=merged, logs=first.logs, library=first.library, fingerprint=inputs.building.spec().fingerprint
+    )
 
 
 def method_agreement(rankings: pd.DataFrame, zone: str | None = None) -> pd.DataFrame:

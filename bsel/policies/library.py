@@ -410,6 +410,15 @@ class PolicyLibrary:
         return self.bank.policy(i)
 
     @functools.cached_property
+    def digest(self) -> str:
+        """Content digest of the whole library (16 hex digits of the SHA-256 of its policy ids and digests): what
+        a selection records so that it is never exported or validated with other weights."""
+        h = hashlib.sha256()
+        for pid, d in zip(self.ids, self.policy_digests, strict=True):
+            h.update(f"{pid}={d};".encode())
+        return h.hexdigest()[:16]
+
+    @functools.cached_property
     def policy_digests(self) -> tuple[str, ...]:
         """Content digest of each policy, in manifest order (one per :attr:`ids` entry).
 

@@ -288,6 +288,7 @@ def export_selection(
         raise ValueError(f"zones {missing} are not in the selection (it has {sorted(sel.zones)})")
     if not wanted:
         raise ValueError("the selection has no zones to export")
+    sel.check_library(library)
     checked = _validated_assignment(sel, validation, allow_unvalidated)
     if checked["assignment"] is not None:
         wanted = [z for z in wanted if checked["assignment"].get(z) is not None]

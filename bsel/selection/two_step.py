@@ -342,7 +342,10 @@ class Selection:
     """A per-zone policy assignment for one building, with what is needed to reproduce and judge it.
 
     ``building``, ``created_utc`` and ``code_version`` are given by the caller (the CLI); ``logs`` holds
-    ``source, start, end, rows`` of the logs used, ``library`` ``dir, n_policies`` of the library.
+    ``source, start, end, rows`` of the logs used, ``library`` ``name, n_policies, digest`` of the library;
+    ``fingerprint`` identifies the building (:attr:`bsel.buildings.BuildingSpec.fingerprint`: model and weather
+    digests, rotation; empty when the caller did not give one). :meth:`check_building` and
+    :meth:`check_library` refuse a building or library the selection was not made for.
     """
 
     building: str
@@ -352,6 +355,41 @@ class Selection:
     library: dict[str, Any]
     config: SelectionConfig
     zones: dict[str, ZoneSelection]
+    fingerprint: dict[str, Any] = field(default_factory=dict)
+
+    # -- consistency -------------------------------------------------------------------------------------------
+    def check_building(self, spec) -> None:
+        """``ValueError`` unless ``spec`` (a :class:`bsel.buildings.BuildingSpec`) is the building this selection
+        was made for: same model and weather content and rotation when recorded, and zones that are VAV zones of
+        its model."""
+        mine = self.fingerprint or {}
+        theirs = spec.fingerprint
+        for key, what in (
+            ("model_digest", "model"),
+            ("weather_digest", "weather file"),
+            ("north_axis_deg", "rotation"),
+        ):
+            if key in mine and mine[key] != theirs[key]:
+                raise ValueError(
+                    f"this selection was made for another {what} than {theirs['key']}'s "
+                    f"({mine.get('model', '?')} / {mine.get('weather', '?')}, {key} {mine[key]} vs {theirs[key]}): "
+                    "select again for this building"
+                )
+        if not mine and self.building and spec.key != "custom" and self.building != spec.key:
+            raise ValueError(f"this selection was made for building {self.building!r}, not {spec.key!r}")
+        zones = set(spec.load().zone_names)
+        unknown = sorted(z for z in self.zones if z not in zones)
+        if unknown:
+            raise ValueError(f"zones {', '.join(unknown)} of the selection are not VAV zones of {spec.model_path.name}")
+
+    def check_library(self, library) -> None:
+        """``ValueError`` unless ``library`` holds the weights this selection was made from (by digest)."""
+        recorded = (self.library or {}).get("digest")
+        if recorded and recorded != library.digest:
+            raise ValueError(
+                f"this selection was made from library {recorded}, not {library.digest} (its policies were "
+                "retrained or replaced): select again with this library"
+            )
 
     # -- views -------------------------------------------------------------------------------------------------
     def assignment(self) -> dict[str, str]:
@@ -390,6 +428,7 @@ class Selection:
             "logs": _jsonable(self.logs),
             "library": _jsonable(self.library),
             "options": self.config.to_dict(),
+            "building_fingerprint": _jsonable(self.fingerprint),
             "zones": {z: s.to_dict() for z, s in self.zones.items()},
         }
 
@@ -406,6 +445,7 @@ class Selection:
             library=dict(d.get("library", {})),
             config=SelectionConfig.from_dict(d.get("options", {})),
             zones={str(z): ZoneSelection.from_dict(str(z), v) for z, v in d.get("zones", {}).items()},
+            fingerprint=dict(d.get("building_fingerprint") or {}),
         )
 
     def to_json(self, path: str | os.PathLike[str] | None = None, *, indent: int | None = 2) -> str:
@@ -605,6 +645,7 @@ def select(
     created_utc: str | None = None,
     code_version: str | None = None,
     scorer: Scorer | None = None,
+    fingerprint: Mapping[str, Any] | None = None,
 ) -> Selection:
     """Select a policy for every (or each given) zone of the logs.
 
@@ -647,9 +688,10 @@ def select(
         created_utc=created_utc,
         code_version=code_version,
         logs=_logs_record(logs),
-        library={"dir": str(library.directory), "n_policies": len(library)},
+        library={"name": Path(library.directory).name, "n_policies": len(library), "digest": library.digest},
         config=config,
         zones=out,
+        fingerprint=dict(fingerprint or {}),
     )
 
 

@@ -279,6 +279,12 @@ def validate(
     t0 = time.perf_counter()
     objective = get_objective(objective)
     selection = as_selection_dict(selection)
+    if selection.get("format"):  # a bsel-selection file: it must belong to this building and library
+        from bsel.selection import Selection
+
+        recorded = Selection.from_dict(selection)
+        recorded.check_building(spec)
+        recorded.check_library(library)
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
     with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:

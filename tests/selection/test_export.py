@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from bsel.selection import EXPORT_FORMAT, SelectionConfig, export_selection, select
+from bsel.selection import EXPORT_FORMAT, Selection, SelectionConfig, export_selection, select
 from bsel.spaces import STATE_NAMES, STATE_UNITS
 from tests.selection.test_two_step import KNOWN, STAMP, KnownScorer, build_library, build_logs
 
@@ -165,3 +165,19 @@ def test_export_errors(setup, tmp_path):
     with pytest.raises(ValueError, match="'missing/0' is not in the library"):
         export_selection(data, library, tmp_path / "x.zip", allow_unvalidated=True)
     assert not (tmp_path / "x.zip").exists()
+
+
+def test_selection_belongs_to_its_building_and_library(setup, tmp_path):
+    from bsel.buildings import get_building
+
+    library, sel = setup
+    denver, sf = get_building("B_Denver"), get_building("B_SF")
+    mine = Selection.from_dict({**sel.to_dict(), "building_fingerprint": denver.fingerprint})
+    mine.check_building(denver)  # the building it was made for
+    with pytest.raises(ValueError, match="made for another weather file than B_SF"):
+        mine.check_building(sf)  # same model file, other weather and rotation
+    mine.library["digest"] = library.digest
+    mine.check_library(library)
+    mine.library["digest"] = "0123456789abcdef"
+    with pytest.raises(ValueError, match="made from library 0123456789abcdef"):
+        export_selection(mine, library, tmp_path / "x.zip", allow_unvalidated=True)
