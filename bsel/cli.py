@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -9,6 +10,7 @@ from pathlib import Path
 import typer
 
 from bsel.buildings import BUILDING_KEYS, get_building
+from bsel.errors import BselError, exit_code
 from bsel.policies.library import DEFAULT_LIBRARY_DIR
 
 app = typer.Typer(help="Policy selection for transfer learning in building control.", no_args_is_help=True)
@@ -31,19 +33,47 @@ WEIGHTS_HELP = "carrier weights, e.g. electricity=0.3,natural_gas=0.08 (per kWh;
 COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the whole-building objectives)"
 
 
-def _fail(message: str) -> None:
+def _fail(message: str, code: int = 1) -> None:
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
-    raise typer.Exit(1)
+    raise typer.Exit(code)
+
+
+def _fail_exc(exc: BaseException) -> None:
+    """``_fail`` with an exception's message and its class's exit code (2, bad input, for plain ``ValueError``,
+    ``KeyError`` and missing files)."""
+    message = exc.args[0] if isinstance(exc, KeyError) and not isinstance(exc, BselError) and exc.args else str(exc)
+    _fail(str(message), exit_code(exc) if isinstance(exc, BselError) else 2)
+
+
+def _command(typer_app: typer.Typer, *args, **kwargs):
+    """``typer_app.command(...)`` whose function reports every :class:`bsel.errors.BselError` as one ``error:``
+    line and the exit code of its class (:func:`bsel.errors.exit_code`), never as a traceback."""
+
+    def register(fn):
+        @functools.wraps(fn)
+        def run(*a, **k):
+            try:
+                return fn(*a, **k)
+            except BselError as exc:
+                _fail(str(exc), exit_code(exc))
+
+        return typer_app.command(*args, **kwargs)(run)
+
+    return register
 
 
 def resolve_building(building: str, weather: Path | None):
+    """The building spec, with its model loaded once (a file that is not a usable EnergyPlus model is reported
+    here, the same way by every command)."""
     try:
-        return get_building(building, weather)
+        spec = get_building(building, weather)
+        spec.load()
     except (KeyError, FileNotFoundError, ValueError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
+    return spec
 
 
-@app.command()
+@_command(app)
 def buildings(as_json: bool = typer.Option(False, "--json", help="print JSON")) -> None:
     """List the bundled buildings with their zones and air loops."""
     out = []
@@ -71,7 +101,7 @@ def buildings(as_json: bool = typer.Option(False, "--json", help="print JSON")) 
             typer.echo(f"  loop {loop}: {', '.join(info['zones'])}")
 
 
-@logs_app.command("check")
+@_command(logs_app, "check")
 def logs_check(
     file: Path = typer.Argument(..., help="log CSV"),
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
@@ -91,7 +121,7 @@ def logs_check(
     typer.echo(json.dumps(summary, indent=2, default=str))
 
 
-@logs_app.command("generate")
+@_command(logs_app, "generate")
 def logs_generate(
     building: str = typer.Argument(..., help=BUILDING_HELP),
     start: str = typer.Option("01-01", "--start", help="first day MM-DD"),
@@ -114,11 +144,11 @@ def logs_generate(
             command += f" --explore {explore:g} --seed {seed}"
         sidecar = generate_logs(spec, config, out, command=command)
     except ValueError as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
     typer.echo(f"wrote {out} ({sidecar['rows']} rows, {len(sidecar['zones'])} zones) and {out.with_suffix('.json')}")
 
 
-@library_app.command("train")
+@_command(library_app, "train")
 def library_train(
     episodes: int = typer.Option(50, help="training episodes (months) per run"),
     seeds: int = typer.Option(2, help="number of seeds (0..N-1)"),
@@ -145,6 +175,9 @@ def library_train(
     log_std_init: float = typer.Option(-0.5, "--log-std-init", help="initial log-std of the Gaussian policy"),
     init_action: float = typer.Option(0.3, "--init-action", help="initial mean action (minimum fraction)"),
     reward_scale: float = typer.Option(1.0, "--reward-scale", help="factor applied to the zone rewards"),
+    n_steps: int = typer.Option(1024, "--n-steps", help="PPO transitions per zone between updates"),
+    n_epochs: int = typer.Option(5, "--n-epochs", help="PPO passes over each rollout"),
+    batch_size: int = typer.Option(256, "--batch-size", help="PPO minibatch size per zone"),
     seed_offset: int = typer.Option(0, "--seed-offset", help="first seed"),
 ) -> None:
     """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend)."""
@@ -170,9 +203,12 @@ def library_train(
             log_std_init=log_std_init,
             init_action=init_action,
             reward_scale=reward_scale,
+            n_steps=n_steps,
+            n_epochs=n_epochs,
+            batch_size=batch_size,
         )
     except ValueError as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
     summaries = train_library(config, log_path=str(log) if log else None)
     typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
 
@@ -184,7 +220,7 @@ def _load_library(library_dir: Path):
     try:
         return PolicyLibrary.load(library_dir)
     except LibraryError as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
 
 
 def _load_logs(files: list[Path], spec):
@@ -194,7 +230,7 @@ def _load_logs(files: list[Path], spec):
     try:
         tables = [load_logs(f, zones=zones) for f in files]
     except (LogValidationError, FileNotFoundError) as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
     return tables[0] if len(tables) == 1 else LogTable.concat(tables)
 
 
@@ -204,7 +240,7 @@ def _selection_config(**kw):
     try:
         return SelectionConfig(**{k: v for k, v in kw.items() if v is not None})
     except (TypeError, ValueError) as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
 
 
 def _objective(name: str, weights: str | None = None, comfort: float | None = None):
@@ -221,10 +257,10 @@ def _objective(name: str, weights: str | None = None, comfort: float | None = No
     try:
         return get_objective(name, weights=parsed or None, comfort_weight=comfort)
     except ValueError as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
 
 
-@app.command()
+@_command(app)
 def rank(
     logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
@@ -249,7 +285,7 @@ def rank(
     try:
         ranking = rank_all(library, table, method, config, zones=zone or None)
     except (KeyError, ValueError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
     if out:
         ranking.to_csv(out, index=False)
     for z, group in ranking.groupby("zone", sort=False):
@@ -258,7 +294,7 @@ def rank(
             typer.echo(f"  {row.rank:>4.0f}. {row.policy_id:<28} score {row.score: .5g}  ess {row.ess:.1f}")
 
 
-@app.command()
+@_command(app)
 def select(
     logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
@@ -289,7 +325,7 @@ def select(
             library, table, config, zones=zone or None, building=spec.key, fingerprint=spec.fingerprint
         )
     except (KeyError, ValueError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
     selection.to_json(out)
     for z, sel in selection.zones.items():
         best = sel.top_k[0] if sel.top_k else None
@@ -298,7 +334,7 @@ def select(
     typer.echo(f"wrote {out}")
 
 
-@app.command()
+@_command(app)
 def export(
     selection: Path = typer.Argument(..., help="selection.json written by bsel select"),
     out: Path = typer.Option(Path("policies.zip"), "--out", help="zip to write"),
@@ -325,11 +361,11 @@ def export(
     try:
         path = export_selection(selection, library, out, validation=report, allow_unvalidated=unvalidated)
     except (FileNotFoundError, KeyError, ValueError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
     typer.echo(f"wrote {path}")
 
 
-@app.command()
+@_command(app)
 def validate(
     selection: Path = typer.Option(..., "--selection", help="selection.json written by bsel select"),
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
@@ -379,7 +415,7 @@ def validate(
             guard_workers=workers,
         )
     except (FileNotFoundError, KeyError, ValueError, StoreError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
     table = report.summary_table()
     typer.echo(f"{spec.key}, {days} days from {start}{' (rotation)' if rotate else ''}; objective: {goal.describe()}")
     guarded = report.guarded
@@ -416,7 +452,7 @@ def _pct(x) -> str:
     return "-" if x is None or x != x else f"{100 * x:+.1f}%"
 
 
-@app.command("energy-check")
+@_command(app, "energy-check")
 def energy_check(
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
@@ -435,7 +471,7 @@ def energy_check(
         result = runner.run()
         table = read_end_use_table(result.out_dir)
     except (ValueError, FileNotFoundError, SimulationError) as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
     reference = sum(table.values())
     k = result.kpis
     typer.echo(f"{spec.key}, {days} days from {start}, default controller")
@@ -457,7 +493,7 @@ def energy_check(
         typer.echo(json.dumps(out))
 
 
-@app.command()
+@_command(app)
 def baseline(
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
@@ -483,7 +519,7 @@ def baseline(
             spec, start, days, objective=goal, fractions=grid, tolerance=tolerance, workers=workers
         )
     except ValueError as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
     d = report.default
     typer.echo(f"{spec.key}, {days} days from {start}; objective: {goal.describe()}")
     typer.echo(
@@ -508,7 +544,7 @@ def baseline(
         typer.echo(json.dumps(report.to_dict(), allow_nan=False))
 
 
-@app.command("ground-truth")
+@_command(app, "ground-truth")
 def ground_truth_cmd(
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
@@ -547,11 +583,11 @@ def ground_truth_cmd(
             weather=str(weather) if weather else None,
         )
     except (KeyError, ValueError, FileNotFoundError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
     typer.echo(json.dumps(summary, default=str))
 
 
-@app.command()
+@_command(app)
 def metrics(
     logs: Path = typer.Argument(..., help="log CSV the rankings are computed from"),
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
@@ -584,7 +620,7 @@ def metrics(
             out=str(out) if out else None,
         )
     except (KeyError, ValueError, FileNotFoundError) as exc:
-        _fail(str(exc).strip("'\""))
+        _fail_exc(exc)
     summary = table.attrs.get("summary")
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     if summary is not None:
@@ -592,7 +628,7 @@ def metrics(
         typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
 
 
-@experiments_app.command("thesis")
+@_command(experiments_app, "thesis")
 def experiments_thesis(
     budget: str = typer.Option("small", "--budget", help="tiny, small, medium or full"),
     out_dir: Path = typer.Option(Path("docs"), "--out", help="folder for RESULTS.md and its plots"),
@@ -627,7 +663,7 @@ def experiments_thesis(
     typer.echo(json.dumps({k: v for k, v in result.items() if k in ("results", "figures", "wall_s")}, default=str))
 
 
-@library_app.command("info")
+@_command(library_app, "info")
 def library_info(
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
@@ -641,7 +677,7 @@ def library_info(
     try:
         library = PolicyLibrary.load(library_dir)
     except LibraryError as exc:
-        _fail(str(exc))
+        _fail_exc(exc)
     summary = library.summary()
     runs = library.info.get("runs", {})
     summary["commands"] = sorted({str(r.get("command")) for r in runs.values()})
@@ -658,7 +694,7 @@ def library_info(
         typer.echo(f"  made by: {command}")
 
 
-@library_app.command("report")
+@_command(library_app, "report")
 def library_report(
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
@@ -671,7 +707,7 @@ def library_report(
     typer.echo(f"wrote {out}")
 
 
-@bench_app.command("control-loop")
+@_command(bench_app, "control-loop")
 def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; the median is reported")) -> None:
     """January of B_Denver under a callable controller versus the same run with no callback (ratio)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -680,7 +716,7 @@ def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; t
     main(repeats)
 
 
-@bench_app.command("train-episode")
+@_command(bench_app, "train-episode")
 def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; the median is reported")) -> None:
     """One PPO training episode (January, building A, 15 zones) versus the bare simulation (ratio)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -689,7 +725,7 @@ def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; 
     main(repeats)
 
 
-@bench_app.command("ope")
+@_command(bench_app, "ope")
 def bench_ope(
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
@@ -702,7 +738,7 @@ def bench_ope(
     main(library_dir)
 
 
-@bench_app.command("sweep")
+@_command(bench_app, "sweep")
 def bench_sweep(policies: int = typer.Option(8, help="policies in the ground-truth sweep")) -> None:
     """A ground-truth sweep with 1 and then 2 Ray workers (speed-up)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -711,7 +747,7 @@ def bench_sweep(policies: int = typer.Option(8, help="policies in the ground-tru
     main(policies)
 
 
-@bench_app.command("app")
+@_command(bench_app, "app")
 def bench_app_cmd() -> None:
     """Time from a fresh session to the Rankings page showing the default result, cold and warm."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from bsel.energy import CARRIER_GROUPS, GROUP_KPI, group_column
+from bsel.errors import InputError
 
 __all__ = [
     "DEFAULT_COMFORT_WEIGHT",
@@ -74,7 +75,7 @@ OBJECTIVE_LABELS: dict[str, str] = {
 }
 
 
-class ObjectiveError(ValueError):
+class ObjectiveError(InputError):
     """An objective that cannot be built or evaluated; the message names the field or column."""
 
 

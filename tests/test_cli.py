@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pandas as pd
+import pytest
 from typer.testing import CliRunner
 
 from bsel.cli import app
@@ -73,4 +74,29 @@ def test_unknown_zone_for_the_chosen_building(tmp_path):
 
 def test_unknown_building_is_a_clear_error():
     result = runner.invoke(app, ["logs", "check", "sample_logs/B_Denver_jan.csv", "--building", "Z"])
-    assert result.exit_code == 1 and "unknown building" in result.output
+    assert result.exit_code == 2 and "unknown building" in result.output  # 2: bad input
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["logs", "check", "sample_logs/B_SF_jan.csv"],
+        ["logs", "generate", "--days", "1"],
+        ["baseline", "--days", "1"],
+        ["energy-check", "--days", "1"],
+        ["rank", "sample_logs/B_SF_jan.csv"],
+    ],
+)
+def test_a_file_that_is_not_a_model_gets_the_same_error_everywhere(tmp_path, command):
+    from bsel.buildings.registry import pyenergyplus_data_dir
+
+    bad = tmp_path / "notes.idf"
+    bad.write_text("this is not a model\n")
+    weather = pyenergyplus_data_dir() / "weather" / "USA_CO_Denver-Aurora-Buckley.AFB.724695_TMY3.epw"
+    where = ["-b", str(bad)] if command[0] not in ("logs",) or command[1] == "check" else [str(bad)]
+    args = [*command, *where, "--weather", str(weather)]
+    if command[:2] == ["logs", "generate"]:
+        args += ["--out", str(tmp_path / "x.csv")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert "notes.idf: not an EnergyPlus model" in result.output and "Traceback" not in result.output

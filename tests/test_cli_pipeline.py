@@ -56,7 +56,7 @@ def test_rank_select_export_validate(tmp_path):
 
     out_zip = tmp_path / "policies.zip"
     exported = runner.invoke(app, ["export", str(sel_path), "--out", str(out_zip), *lib])
-    assert exported.exit_code == 1 and "has not been validated" in exported.output
+    assert exported.exit_code == 2 and "has not been validated" in exported.output
     exported = runner.invoke(app, ["export", str(sel_path), "--out", str(out_zip), "--unvalidated", *lib])
     assert exported.exit_code == 0, exported.output
     with zipfile.ZipFile(out_zip) as zf:
@@ -95,6 +95,6 @@ def test_select_with_bad_logs_fails_cleanly(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("timestamp;zone;action\n2017-01-01 00:00;Core_mid;0.3\n")
     result = runner.invoke(app, ["select", str(bad), "-b", "B_Denver", "--library", str(tmp_path / "lib")])
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     assert "bad.csv, line 1" in result.output and "separated by ';'" in result.output
     assert "Traceback" not in result.output

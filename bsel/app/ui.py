@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import traceback
-
 import streamlit as st
+
+from bsel.errors import BselError
 
 __all__ = ["ProgressBar", "error_message", "show_error"]
 
@@ -19,11 +19,13 @@ def error_message(exc: BaseException) -> str:
 
 
 def show_error(exc: BaseException, what: str | None = None) -> None:
-    """``st.error`` with a readable message, and the technical details folded away in an expander."""
+    """``st.error`` with a readable message; never a traceback. An error bsel did not anticipate (not a
+    :class:`bsel.errors.BselError`) also says so, with its type, so that it can be reported."""
     head = f"{what}: " if what else ""
-    st.error(f"{head}{error_message(exc)}")
-    with st.expander("Technical details"):
-        st.code("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)), language="text")
+    if isinstance(exc, BselError):
+        st.error(f"{head}{error_message(exc)}")
+        return
+    st.error(f"{head}{error_message(exc)} (unexpected {type(exc).__name__}; please report it with the steps taken)")
 
 
 class ProgressBar:

@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from bsel.errors import InputError
+
 #: How many issues a :class:`LogValidationError` lists in its message (the rest: "... and N more").
 SHOWN_ISSUES = 20
 #: How many issues of one check (one kind, one column) the loader records before it only counts them.
@@ -54,7 +56,7 @@ class LogIssue:
         return f"{', '.join(where)}: {self.message}"
 
 
-class LogValidationError(ValueError):
+class LogValidationError(InputError):
     """A log file (or a set of them) does not follow the log format of :mod:`bsel.logs.schema`.
 
     Parameters
@@ -92,7 +94,7 @@ class LogValidationError(ValueError):
         return (type(self), (self.issues, self.n_issues))
 
 
-class UnknownZoneError(KeyError):
+class UnknownZoneError(InputError, KeyError):
     """A zone was asked for that the log table does not contain; the message lists those it contains."""
 
     def __init__(self, zone: str, known: Iterable[str]) -> None:

@@ -38,6 +38,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
+from bsel.errors import LibraryFormatError
 from bsel.policies.bank import STACKED_KEYS, PolicyBank
 from bsel.policies.network import ZonePolicy
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM, STATE_NAMES, STATE_UNITS
@@ -86,7 +87,7 @@ _WEIGHTS_FORMAT = "bsel-policy-bank"
 _STATES_FORMAT = "bsel-visited-states"
 
 
-class LibraryError(Exception):
+class LibraryError(LibraryFormatError):
     """A policy library is missing, corrupt or inconsistent; the message names the file."""
 
 

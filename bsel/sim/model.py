@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from bsel.energy import heating_coil_carrier
+from bsel.errors import InputError
 
 VAV_REHEAT = "AirTerminal:SingleDuct:VAV:Reheat"
 
 
-class ModelError(ValueError):
+class ModelError(InputError):
     """The model cannot be loaded or lacks what bsel needs; the message names the file and the object."""
 
 
@@ -156,8 +157,13 @@ def convert_idf_to_epjson(idf_path: Path, out_dir: Path) -> Path:
     out = out_dir / (idf_path.stem + ".epJSON")
     if rc != 0 or not out.exists():
         err = out_dir / "eplusout.err"
-        detail = err.read_text(errors="replace")[-2000:] if err.exists() else ""
-        raise ModelError(f"{idf_path.name}: EnergyPlus could not convert this IDF to epJSON (exit {rc}). {detail}")
+        lines = err.read_text(errors="replace").splitlines() if err.exists() else []
+        severe = [ln.strip() for ln in lines if "** Severe" in ln or "**  Fatal" in ln][:5]
+        detail = ("; ".join(severe)) if severe else "no EnergyPlus message"
+        raise ModelError(
+            f"{idf_path.name}: not an EnergyPlus model EnergyPlus 25.2 can read (converting it to epJSON failed: "
+            f"{detail})"
+        )
     return out
 
 

@@ -35,6 +35,7 @@ from bsel.energy import (
     heating_coil_variable,
     meter_name,
 )
+from bsel.errors import SimulationFailure
 from bsel.logs.schema import STEP_MINUTES
 from bsel.sim.attribution import split_zone_energy
 from bsel.sim.kpis import RunKPIs, compute_kpis
@@ -77,7 +78,7 @@ def _release_callbacks(callbacks: list) -> None:
         registry[:] = [cb for cb in registry if id(cb) not in mine]
 
 
-class SimulationError(RuntimeError):
+class SimulationError(SimulationFailure):
     """EnergyPlus failed, or a handle was invalid; ``severe_lines`` holds the severe/fatal lines of eplusout.err."""
 
     def __init__(self, message: str, severe_lines: list[str] | None = None):

@@ -49,6 +49,7 @@ import duckdb
 import numpy as np
 import pandas as pd
 
+from bsel.errors import StoreFailure
 from bsel.store import schema as _schema
 
 __all__ = ["NotFoundError", "ResultsStore", "RunHandle", "StoreError"]
@@ -79,7 +80,7 @@ _PERIOD_RE = re.compile(r"(0[1-9]|1[0-2])-(0[1-9]|[12][0-9]|3[01])")
 _CONFLICT_RETRIES = 5
 
 
-class StoreError(RuntimeError):
+class StoreError(StoreFailure):
     """Any failure of the results store: DuckDB errors (wrapped, with context), invalid input, lock timeouts,
     an unknown schema version."""
 
