@@ -178,6 +178,7 @@ def library_train(
     n_steps: int = typer.Option(1024, "--n-steps", help="PPO transitions per zone between updates"),
     n_epochs: int = typer.Option(5, "--n-epochs", help="PPO passes over each rollout"),
     batch_size: int = typer.Option(256, "--batch-size", help="PPO minibatch size per zone"),
+    credit: str = typer.Option("zone", "--credit", help="zone: own share of the objective; building: shared"),
     seed_offset: int = typer.Option(0, "--seed-offset", help="first seed"),
 ) -> None:
     """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend)."""
@@ -206,6 +207,7 @@ def library_train(
             n_steps=n_steps,
             n_epochs=n_epochs,
             batch_size=batch_size,
+            credit=credit,
         )
     except ValueError as exc:
         _fail_exc(exc)

@@ -40,7 +40,7 @@ def _options_form(current: SelectionOptions) -> None:
         )
         rewards = list(REWARD_LABELS)
         reward = c[2].radio(
-            "Reward", rewards, index=rewards.index(current.reward), format_func=REWARD_LABELS.get, horizontal=False
+            "Objective", rewards, index=rewards.index(current.reward), format_func=REWARD_LABELS.get, horizontal=False
         )
         c = st.columns(4)
         top_k = c[0].number_input("Top-k kept per zone", 1, 50, int(current.top_k))
@@ -88,7 +88,7 @@ def _render() -> None:
     label_b = method_label(options.method_b)
     st.subheader(f"Assignment: {len(selection.zones)} zones")
     st.caption(
-        f"{label_a} then {label_b}, reward {REWARD_LABELS[options.reward]}, seed {options.seed}, "
+        f"{label_a} then {label_b}, objective: {REWARD_LABELS[options.reward]}, seed {options.seed}, "
         f"{len(inputs.library)} policies, logs {inputs.logs_choice.label}."
     )
     show_assignment(selection, inputs)

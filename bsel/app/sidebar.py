@@ -31,7 +31,7 @@ def render_sidebar() -> None:
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")
         st.markdown(
             f"**Selection** {method_label(options.method_a)} then "
-            f"{method_label(options.method_b)}, reward "
+            f"{method_label(options.method_b)}, objective "
             f"{REWARD_LABELS.get(options.reward, options.reward)}, seed {options.seed}"
         )
         st.caption(f"Results store: `{settings.store_path}`")

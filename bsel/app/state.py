@@ -20,6 +20,7 @@ import streamlit as st
 from bsel.app.settings import SAMPLE_LOGS, AppSettings
 from bsel.app.uploads import LogSource, file_digest, new_session_dir
 from bsel.buildings import DEFAULT_BUILDING, BuildingSpec, get_building
+from bsel.objective import OBJECTIVE_LABELS
 
 __all__ = [
     "K_BUILDING",
@@ -57,7 +58,8 @@ K_LAST_VALIDATION = "bsel_last_validation"
 K_PAGE_ERROR = "bsel_page_error"
 
 #: Reward names as stored (``bsel.store`` ground truth) -> label.
-REWARD_LABELS = {"heating": "heating (reheat only)", "heating+cooling": "heating + cooling"}
+#: The objectives the app offers (cost and carbon need the user's prices or factors: command line only).
+REWARD_LABELS = {k: OBJECTIVE_LABELS[k] for k in ("site", "source", "heating", "heating+cooling")}
 _SESSION_MAX_AGE_S = 24 * 3600
 
 
@@ -126,11 +128,11 @@ class LogsChoice:
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """The options of the Selection page; defaults are the thesis's."""
+    """The options of the Selection page; defaults are the thesis's method pair, judged by the site objective."""
 
     method_a: str = "gk"
     method_b: str = "snip"
-    reward: str = "heating"
+    reward: str = "site"
     rotate: bool = False
     top_k: int = 5
     seed: int = 0

@@ -61,6 +61,9 @@ class TrainConfig:
     objective : what the policies are trained for (:mod:`bsel.objective`): the thesis reward ``heating`` (the
         shipped set) or a whole-building objective such as ``site``; recorded per policy in the manifest.
     reward_scale : :attr:`bsel.policies.ppo.PPOConfig.reward_scale` (1 keeps the thesis set's training).
+    credit : ``"zone"`` (default): each zone's agent gets its own zone reward (its share of the objective);
+        ``"building"``: every agent gets the building's objective of the step divided by the number of zones
+        (the true signal, shared: no agent is rewarded for moving energy onto another zone's share).
     """
 
     building: str = "A"
@@ -83,6 +86,7 @@ class TrainConfig:
     extend: bool = False
     objective: str = "heating"
     reward_scale: float = 1.0
+    credit: str = "zone"
 
     def __post_init__(self):
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -91,6 +95,8 @@ class TrainConfig:
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
         object.__setattr__(self, "objective", get_objective(self.objective).name)
+        if self.credit not in ("zone", "building"):
+            raise ValueError(f"credit must be 'zone' or 'building', got {self.credit!r}")
 
 
 @dataclass(frozen=True)
@@ -141,13 +147,17 @@ class TrainingController:
     (:mod:`bsel.objective`; the thesis reward ``heating`` by default: minus the zone's reheat, kWh) arrive at
     step k+1."""
 
-    def __init__(self, agent: BatchedPPO, objective: str | Objective = "heating"):
+    def __init__(self, agent: BatchedPPO, objective: str | Objective = "heating", credit: str = "zone"):
         self.agent = agent
         self.objective = get_objective(objective)
+        self.credit = credit
+
+    def _credit(self, rewards: np.ndarray) -> np.ndarray:
+        return np.full_like(rewards, rewards.mean()) if self.credit == "building" else rewards
 
     def __call__(self, states: np.ndarray, info) -> np.ndarray:
         if info.step > 0:
-            self.agent.observe(self.objective.step_rewards_from_info(info), done=False)
+            self.agent.observe(self._credit(self.objective.step_rewards_from_info(info)), done=False)
         return self.agent.act(states)
 
     def finish(self, records: pd.DataFrame, zones: Sequence[str]) -> None:
@@ -156,7 +166,7 @@ class TrainingController:
         columns = {c: last[c].to_numpy() for c in last.columns if c.endswith("_kwh")}
         if {"heating_setpoint_c", "cooling_setpoint_c"} <= set(last.columns):
             columns["discomfort_kh"] = zone_discomfort(last, STEP_MINUTES / 60).to_numpy()
-        self.agent.observe(self.objective.zone_rewards(columns), done=True)
+        self.agent.observe(self._credit(self.objective.zone_rewards(columns)), done=True)
 
 
 def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) -> dict:
@@ -187,7 +197,7 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     if run.weight > 0:
         refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")
         agent.set_diversity_references([library.bank.subset([i]) for i in refs])
-    controller = TrainingController(agent, config.objective)
+    controller = TrainingController(agent, config.objective, config.credit)
     objective = get_objective(config.objective)
     curve_rows = prior["curve"] if prior else []
     log = open(log_path, "a") if log_path else None  # noqa: SIM115 - closed below

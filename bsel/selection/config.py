@@ -36,8 +36,9 @@ class SelectionConfig:
     step5_method: str = "snip"
     """OPE method B, used in step 5 to rank the members of the top cluster [snip]."""
 
-    reward: str = "heating"
-    """Reward the estimators score: ``"heating"`` (minus zone reheat, 3.1) or ``"heating+cooling"`` (3.2)."""
+    reward: str = "site"
+    """The objective the estimators score (:mod:`bsel.objective`): ``"site"`` by default; the thesis rewards
+    ``"heating"`` (3.1) and ``"heating+cooling"`` (3.2) for reproducing the thesis."""
 
     top_k: int = 5
     """Length of the ranked list kept for each zone (the top-k of the top cluster; shorter if it has fewer)."""

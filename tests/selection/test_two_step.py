@@ -216,12 +216,13 @@ def test_selection_json_round_trip(library, logs, tmp_path):
     text = sel.to_json(path)
     data = json.loads(path.read_text())  # strict JSON (NaN written as null)
     assert "NaN" not in text
-    top = ["format", "building", "created_utc", "code_version", "logs", "library", "options", "zones"]
+    top = ["format", "building", "created_utc", "code_version", "logs", "library", "options", "building_fingerprint", "zones"]
     assert list(data) == top
     assert data["format"] == SELECTION_FORMAT and data["building"] == "B_Denver"
     span = {"start": "2017-01-02 00:00", "end": "2017-01-03 23:45"}
     assert data["logs"] == {"source": "B_Denver_jan.csv (slice)", **span, "rows": 384}
-    assert data["library"] == {"dir": str(library.directory), "n_policies": 12}
+    assert data["library"] == {"name": library.directory.name, "n_policies": 12, "digest": library.digest}
+    assert str(library.directory) not in json.dumps(data)  # no server paths in a selection
     assert data["options"] == config.to_dict()
     zone = data["zones"]["Core_mid"]
     for key in ("policy_id", "policy_index", "cluster", "n_clusters", "cluster_sizes", "representatives",
