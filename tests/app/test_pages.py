@@ -156,7 +156,7 @@ def test_rankings_against_ground_truth(env):
                 "period_start": "01-01",
                 "days": 14,
                 "protocol": "all-zones",
-                "reward": "heating",
+                "reward": "site",
                 "policy_id": pid,
                 "policy_digest": digest,
                 "zone": zone,
