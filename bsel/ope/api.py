@@ -14,6 +14,16 @@ from the same gradients), the behaviour model is fitted once per zone and one bo
 every value estimator and policy (so their intervals are paired). :func:`score_methods` / :func:`rank_zone` share
 all of that across methods; :func:`score_policies` computes what its one method needs.
 
+Threads
+-------
+A bank of P policies is split into ``min(torch.get_num_threads(), P // MIN_BLOCK_POLICIES)`` contiguous blocks, each
+scored by a thread of its own with one intra-op torch thread (the zone-level pieces, behaviour model, ``log q`` and
+bootstrap counts, are computed once beforehand and shared). Every policy's numbers are computed by the same
+operations whatever the block, so the results do not depend on the thread count (``tests/ope/test_api.py``). One
+block per thread rather than torch's per-operation OpenMP threads: each thread runs long stretches without waiting
+for the other, which matters when another process keeps a core busy (OpenMP threads then wait for each other at
+every small operation). On a busy machine ``torch.set_num_threads(1)`` scores in the calling thread.
+
 What each method uses
 ---------------------
 IPW, SNIPW: ``w_t = pi_e(bin(a_t) | s_t) / pi_b(bin(a_t) | s_t)``. ``pi_e`` of a bin is the exact mass the policy's
@@ -64,7 +74,9 @@ include_hvac_off [None]         rows of ``data`` whose air loop was off: None us
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -75,7 +87,7 @@ from scipy.special import log_ndtr
 from bsel.ope.base import OPEResult, bootstrap_counts, diagnostics_frame, effective_sample_size, percentile_interval
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
 from bsel.ope.gradient import GradientProxy, GradientScores
-from bsel.ope.ipw import check_no_support, weighted_estimate
+from bsel.ope.ipw import check_no_support, estimate_from_sums, weighted_estimate, weighted_sums
 from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
 from bsel.ope.rewards import canonical_reward, compute_rewards
 from bsel.policies.bank import PolicyBank
@@ -91,6 +103,9 @@ __all__ = [
     "score_methods",
     "score_policies",
 ]
+
+#: Smallest block of policies scored by a thread of its own (smaller banks are scored by the calling thread).
+MIN_BLOCK_POLICIES = 32
 
 #: Method names, in the thesis's order.
 METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
@@ -152,7 +167,32 @@ def bin_log_mass(mu: np.ndarray, sigma: np.ndarray, x_lo: np.ndarray, x_hi: np.n
 
     Returns ``-inf`` for a zero-width bin (e.g. one entirely below the action range).
     """
+    mu = np.asarray(mu, dtype=float)
     s = np.asarray(sigma, dtype=float)[:, None]
+    x_lo, x_hi = np.asarray(x_lo, dtype=float), np.asarray(x_hi, dtype=float)
+    # Columns by their edges (the same for every policy). Where both edges are open the mass is 1 (log 0) and where
+    # only the lower one is, log Phi(b): exactly what the general form below gives there, without its work.
+    both = (x_lo == -np.inf) & (x_hi == np.inf)
+    lower = (x_lo == -np.inf) & ~both
+    if not (both.any() or lower.any()):
+        return _bin_log_mass(mu, s, x_lo, x_hi)
+    out = np.empty(np.broadcast_shapes(mu.shape, (len(s), len(x_lo))))
+    out[:, both] = np.where(np.isfinite(mu[:, both]), 0.0, -np.inf)
+    if lower.any():
+        lh = x_hi[lower]
+        mu_l = mu[:, lower]
+        with np.errstate(invalid="ignore"):
+            l_hi = log_ndtr((lh[None, :] - mu_l) / s)
+        zero = (lh[None, :] <= -np.inf) | ~np.isfinite(mu_l) | np.isnan(l_hi) | (l_hi == -np.inf)
+        out[:, lower] = np.where(zero, -np.inf, l_hi)
+    rest = ~(both | lower)
+    if rest.any():
+        out[:, rest] = _bin_log_mass(mu[:, rest], s, x_lo[rest], x_hi[rest])
+    return out
+
+
+def _bin_log_mass(mu: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> np.ndarray:
+    """The general form of :func:`bin_log_mass` (``s`` is ``sigma[:, None]``)."""
     a = (x_lo[None, :] - mu) / s
     b = (x_hi[None, :] - mu) / s
     upper = a > 0  # both in the upper tail: use the reflected form Phi(-a) - Phi(-b)
@@ -216,10 +256,31 @@ class _ZoneContext:
         self.methods = methods
         self._behaviour: BehaviourModel | None = None
         self._log_q: np.ndarray | None = None
+        self._counts: np.ndarray | None = None
+        self._reset_bank_pieces()
+
+    def _reset_bank_pieces(self) -> None:
         self._mu: np.ndarray | None = None
         self._grad: GradientScores | None = None
-        self._counts: np.ndarray | None = None
+        self._grad_ess: tuple[np.ndarray, np.ndarray] | None = None
         self._binned_lw: tuple[np.ndarray, np.ndarray] | None = None
+        self._binned_est: dict[str, Any] | None = None
+
+    def for_bank(self, bank: PolicyBank) -> _ZoneContext:
+        """The same zone with another bank (a block of this one's policies): the zone-level pieces computed so far
+        (behaviour model, ``log q``, bootstrap counts) are shared, the per-policy ones start empty."""
+        other = copy.copy(self)
+        other.bank = bank
+        other._reset_bank_pieces()
+        return other
+
+    def prepare(self) -> None:
+        """Compute the zone-level pieces the methods need (before blocks of policies share them)."""
+        _ = self.behaviour
+        if any(m in ("gk", "gn", "snip") for m in self.methods):
+            _ = self.log_q
+        if self.n_bootstrap > 0 and any(m in VALUE_METHODS for m in self.methods):
+            _ = self.counts
 
     # -- shared pieces ---------------------------------------------------------------------------------------
     @property
@@ -298,6 +359,9 @@ class _ZoneContext:
             no_support=self.opts["no_support"],
             counts=self.counts if self.n_bootstrap > 0 else None,
         )
+        return self._from_estimate(est)
+
+    def _from_estimate(self, est: dict) -> tuple[np.ndarray, dict]:
         if est["boot"] is None:
             lo = hi = None
         else:
@@ -308,8 +372,16 @@ class _ZoneContext:
         if method == "snipw":
             check_no_support(self.opts["no_support"])
         log_w, log_pe = self.binned_log_weights
-        scores, diag = self._weighted(log_w, method == "snipw")
-        diag["coverage"] = (log_pe >= np.log(float(self.opts["support_tol"]))).mean(1)
+        if self._binned_est is None:
+            # One pass over the weights for both IPW and SNIPW (same log-weights): the exponentiated weights,
+            # their sums and the bootstrap numerator counts @ (w r).T are shared.
+            self._binned_est = {"sums": weighted_sums(self.rewards, log_w, self.counts if self.n_bootstrap else None)}
+            self._binned_est["coverage"] = (log_pe >= np.log(float(self.opts["support_tol"]))).mean(1)
+        sums = self._binned_est["sums"]
+        est = estimate_from_sums(self.rewards, sums, self_normalized=method == "snipw",
+                                 no_support=self.opts["no_support"])  # fmt: skip
+        scores, diag = self._from_estimate(est)
+        diag["coverage"] = self._binned_est["coverage"]
         return scores, diag
 
     def _kernel(self):
@@ -329,18 +401,26 @@ class _ZoneContext:
 
     def _gradient(self, method: str):
         g = self.grad
-        ess, share = effective_sample_size(g.log_rho)
+        if self._grad_ess is None:
+            self._grad_ess = effective_sample_size(g.log_rho)
+        ess, share = self._grad_ess
         scores = g.gn if method == "gn" else g.snip
         return scores, dict(ess=ess, coverage=g.coverage, max_weight_share=share)
 
-    def result(self, method: str) -> OPEResult:
+    def arrays(self, method: str) -> tuple[np.ndarray, dict]:
+        """``(scores [P], diagnostics {name: [P] or None})`` of one method on this context's bank."""
         if method in ("ipw", "snipw"):
             scores, diag = self._binned(method)
         elif method == "gk":
             scores, diag = self._kernel()
         else:
             scores, diag = self._gradient(method)
-        scores = np.asarray(scores, dtype=np.float64)
+        return np.asarray(scores, dtype=np.float64), diag
+
+    def result(self, method: str) -> OPEResult:
+        return self.record(method, *self.arrays(method))
+
+    def record(self, method: str, scores: np.ndarray, diag: dict) -> OPEResult:
         if not np.all(np.isfinite(scores)):
             bad = np.flatnonzero(~np.isfinite(scores))[:5].tolist()
             raise FloatingPointError(f"{method}: non-finite scores for policies {bad} in zone {self.zone!r}")
@@ -393,6 +473,43 @@ def _methods_list(methods) -> list[str]:
     return out
 
 
+def _n_workers(n_policies: int) -> int:
+    """Threads for a bank of ``n_policies``: ``torch.get_num_threads()``, at most one per
+    :data:`MIN_BLOCK_POLICIES` policies."""
+    return max(1, min(torch.get_num_threads(), n_policies // MIN_BLOCK_POLICIES))
+
+
+def _score(ctx: _ZoneContext, methods: list[str]) -> dict[str, OPEResult]:
+    """Every method's result, the bank split into one block of policies per thread (see "Threads" above)."""
+    p = len(ctx.bank)
+    workers = _n_workers(p)
+    if workers <= 1:
+        return {m: ctx.result(m) for m in methods}
+    ctx.prepare()
+    bounds = np.linspace(0, p, workers + 1).round().astype(int)
+    blocks = [ctx.for_bank(ctx.bank.block(lo, hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    caller_threads = torch.get_num_threads()
+
+    def work(block: _ZoneContext) -> dict[str, tuple[np.ndarray, dict]]:
+        torch.set_num_threads(1)  # this thread's own intra-op setting (OpenMP and MKL keep one per thread)
+        try:
+            return {m: block.arrays(m) for m in methods}
+        finally:
+            torch.set_num_threads(caller_threads)  # what a thread started later inherits
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="bsel-ope") as pool:
+        parts = list(pool.map(work, blocks))
+    out = {}
+    for m in methods:
+        scores = np.concatenate([part[m][0] for part in parts])
+        diag = {
+            k: None if v is None else np.concatenate([part[m][1][k] for part in parts])
+            for k, v in parts[0][m][1].items()
+        }
+        out[m] = ctx.record(m, scores, diag)
+    return out
+
+
 def score_policies(
     method: str,
     bank: PolicyBank,
@@ -422,7 +539,7 @@ def score_policies(
     """
     m = canonical_method(method)
     ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m])
-    return ctx.result(m)
+    return _score(ctx, [m])[m]
 
 
 def score_methods(
@@ -439,7 +556,7 @@ def score_methods(
     gradients (GN* and SNIP*) and the bootstrap resamples. Keys are the canonical method names."""
     ms = _methods_list(methods)
     ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms)
-    return {m: ctx.result(m) for m in ms}
+    return _score(ctx, ms)
 
 
 def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.DataFrame:

@@ -156,6 +156,8 @@ def scaled_weights(log_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     safe = np.where(np.isfinite(m), m, 0.0)
     with np.errstate(invalid="ignore", over="ignore"):
         w = np.exp(log_w - safe[:, None])
+    if np.isfinite(m).all():  # then no row has a NaN or +inf (either would be its max): w is finite already
+        return w, m
     return np.nan_to_num(w, nan=0.0, posinf=0.0), m
 
 

@@ -25,7 +25,8 @@ For each policy p of a bank and the logged trajectory ``(s_t, a_t, r_t)``, ``t =
 All P policies take part in one batched forward and one batched backward pass over the stacked bank, never a
 per-policy loop. Default (``backend="fused"``): the stacked actor and critic MLPs are evaluated and the actor
 back-propagated analytically, chunk by chunk of policies (``[chunk, 64, N]`` activations, cache-sized; the
-gradient of ``L_p`` only touches policy p's slice, so nothing but the per-policy norms is kept). Reference
+gradient of ``L_p`` only touches policy p's slice; the weight gradients, ``[P, 64 * 71]`` float32, are kept and
+their norms taken for the whole bank at the end). Reference
 (``backend="autograd"``): torch autograd of ``sum_p L_p`` through :meth:`PolicyBank.mean_pre_action` after
 :meth:`PolicyBank.parameters_for_grad`; slice p of each gradient is exactly ``dL_p / dW``. The tests check both
 against separate per-policy autograd passes through each :class:`~bsel.policies.network.ZonePolicy`.
@@ -56,7 +57,7 @@ import torch
 
 from bsel.ope.base import BaseEstimator, check_1d, check_states
 from bsel.policies.bank import PolicyBank
-from bsel.policies.network import gaussian_log_prob, normalize_obs
+from bsel.policies.network import _LOG_SQRT_2PI, OBS_CLIP, OBS_EPS, gaussian_log_prob
 from bsel.spaces import log_abs_det_jacobian, unsquash
 
 __all__ = ["GradientProxy", "GradientScores", "normalised_returns"]
@@ -223,8 +224,6 @@ class GradientProxy(BaseEstimator):
         r64 = torch.as_tensor(rewards, dtype=torch.float64)
         eps, mlr = float(self.clip_eps), float(self.max_log_ratio)
         with_b = bool(self.include_biases)
-        out_gn = torch.zeros(p, dtype=torch.float64)
-        out_snip = torch.zeros(p, dtype=torch.float64)
         out_lr = torch.empty(p, n, dtype=torch.float64)
         out_mu = torch.empty(p, n, dtype=torch.float64)
         out_loss = torch.empty(p, dtype=torch.float64)
@@ -234,57 +233,65 @@ class GradientProxy(BaseEstimator):
             # Actor and critic first layers side by side ([P, 128, 6]): one product and one tanh per chunk.
             w1_both = torch.cat([t["actor_w1"], t["critic_w1"]], 1)
             b1_both = torch.cat([t["actor_b1"], t["critic_b1"]], 1).unsqueeze(2)
+            # Per-policy constants of the whole bank, elementwise as the per-chunk expressions they replace.
+            obs_sd = torch.sqrt(t["obs_var"] + OBS_EPS).unsqueeze(1)  # normalize_obs
+            obs_mean = t["obs_mean"].unsqueeze(1)
+            log_std_all = t["log_std"].unsqueeze(1)  # [P, 1]
+            inv_std_all = torch.exp(-log_std_all)  # gaussian_log_prob
+            inv_var_all = torch.exp(-2.0 * log_std_all)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
+            # Gradients of every policy, written by the products of the backward pass; norms taken at the end.
+            grads = [torch.empty_like(t["actor_w1"]), torch.empty_like(t["actor_w2"]), torch.empty_like(t["actor_w3"])]
+            if with_b:
+                grads += [torch.empty(p, hdim), torch.empty(p, hdim), torch.empty(p, 1)]
             # Activation buffers reused across chunks (no allocation per chunk).
             buf_1 = torch.empty(chunk, 2 * hdim, n)
             buf_a, buf_b, buf_c = (torch.empty(chunk, hdim, n) for _ in range(3))
             for lo in range(0, p, chunk):
                 hi = min(p, lo + chunk)
                 c = hi - lo
-                xn = normalize_obs(
-                    obs.unsqueeze(0), t["obs_mean"][lo:hi].unsqueeze(1), t["obs_var"][lo:hi].unsqueeze(1)
-                )  # [c, N, 6]
+                xn = ((obs.unsqueeze(0) - obs_mean[lo:hi]) / obs_sd[lo:hi]).clamp_(-OBS_CLIP, OBS_CLIP)  # [c, N, 6]
                 hh = torch.baddbmm(b1_both[lo:hi], w1_both[lo:hi], xn.transpose(1, 2), out=buf_1[:c]).tanh_()
                 h1, v = hh[:, :hdim], hh[:, hdim:]  # actor / critic first hidden layers [c, 64, N]
-                w1, w2, w3 = t["actor_w1"][lo:hi], t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
+                w2, w3 = t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
                 h2 = torch.baddbmm(t["actor_b2"][lo:hi].unsqueeze(2), w2, h1, out=buf_a[:c]).tanh_()
                 mu = torch.baddbmm(t["actor_b3"][lo:hi].unsqueeze(2), w3, h2).squeeze(1)  # [c, N]
                 v = torch.baddbmm(t["critic_b2"][lo:hi].unsqueeze(2), t["critic_w2"][lo:hi], v, out=buf_b[:c])
                 v = torch.baddbmm(t["critic_b3"][lo:hi].unsqueeze(2), t["critic_w3"][lo:hi], v.tanh_()).squeeze(1)
-                log_std = t["log_std"][lo:hi].unsqueeze(1)
-                log_rho = gaussian_log_prob(x, mu, log_std) - jac - lq  # [c, N]
-                lr64 = log_rho.double()
+                # log rho = gaussian_log_prob(x, mu, log_std) - jac - lq, in place
+                log_rho = (x - mu).mul_(inv_std_all[lo:hi]).pow_(2).mul_(-0.5)
+                log_rho.sub_(log_std_all[lo:hi]).sub_(_LOG_SQRT_2PI).sub_(jac).sub_(lq)  # [c, N]
+                lr64 = out_lr[lo:hi].copy_(log_rho)
                 adv = (self._returns_ratio_targets(lr64, r64) - v.double()).float()
-                ratio = torch.exp(log_rho.clamp(-mlr, mlr))
+                ratio = log_rho.clamp(-mlr, mlr).exp_()
                 unclipped = ratio * adv
-                clipped = ratio.clamp(1 - eps, 1 + eps) * adv
+                clipped = ratio.clamp_(1 - eps, 1 + eps).mul_(adv)
                 surr = torch.minimum(unclipped, clipped)
-                loss = -surr.mean(1)
+                out_loss[lo:hi] = surr.mean(1).neg_()
                 # dL/dlog_rho: the unclipped branch is active where it is the minimum (ties: both branches have
                 # the same derivative inside the clip range, and A = 0 outside it); straight-through clamp.
-                g_lr = torch.where(unclipped <= clipped, unclipped, torch.zeros_like(unclipped)) * (-1.0 / n)
-                g_mu = g_lr * (x - mu) * torch.exp(-2.0 * log_std)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
+                g_lr = torch.where(unclipped <= clipped, unclipped, 0.0).mul_(-1.0 / n)
+                g_mu = g_lr.mul_(x - mu).mul_(inv_var_all[lo:hi])
                 g3 = g_mu.unsqueeze(1)  # [c, 1, N]
-                dw3 = torch.bmm(g3, h2.transpose(1, 2))  # [c, 1, 64]
-                # h2 is not needed after dw3: its buffer takes gh2 = (1 - h2^2) * (W3^T g3)  [c, 64, N]
+                torch.bmm(g3, h2.transpose(1, 2), out=grads[2][lo:hi])  # dW3 [c, 1, 64]
+                # h2 is not needed after dW3: its buffer takes gh2 = (1 - h2^2) * (W3^T g3)  [c, 64, N]
                 gh2 = _tanh_backward(torch.bmm(w3.transpose(1, 2), g3, out=buf_b[:c]), h2, out=h2)
-                dw2 = torch.bmm(gh2, h1.transpose(1, 2))  # [c, 64, 64]
+                torch.bmm(gh2, h1.transpose(1, 2), out=grads[1][lo:hi])  # dW2 [c, 64, 64]
                 gh1 = _tanh_backward(torch.bmm(w2.transpose(1, 2), gh2, out=buf_c[:c]), h1, out=buf_c[:c])
-                dw1 = torch.bmm(gh1, xn)  # [c, 64, 6]
-                pairs = [(dw1, w1), (dw2, w2), (dw3, w3)]
+                torch.bmm(gh1, xn, out=grads[0][lo:hi])  # dW1 [c, 64, 6]
                 if with_b:
-                    pairs += [
-                        (gh1.sum(2), t["actor_b1"][lo:hi]),
-                        (gh2.sum(2), t["actor_b2"][lo:hi]),
-                        (g3.sum(2), t["actor_b3"][lo:hi]),
-                    ]
-                c = hi - lo
-                for gr, w in pairs:
-                    gr = gr.reshape(c, -1).double()
-                    out_gn[lo:hi] += gr.norm(dim=1)
-                    out_snip[lo:hi] += (gr * w.reshape(c, -1).double()).abs().sum(1)
-                out_lr[lo:hi] = lr64
-                out_mu[lo:hi] = mu.double()
-                out_loss[lo:hi] = loss.double()
+                    torch.sum(gh1, 2, out=grads[3][lo:hi])
+                    torch.sum(gh2, 2, out=grads[4][lo:hi])
+                    torch.sum(g3, 2, out=grads[5][lo:hi])
+                out_mu[lo:hi] = mu
+            weights = [t["actor_w1"], t["actor_w2"], t["actor_w3"]]
+            if with_b:
+                weights += [t["actor_b1"], t["actor_b2"], t["actor_b3"]]
+            out_gn = torch.zeros(p, dtype=torch.float64)
+            out_snip = torch.zeros(p, dtype=torch.float64)
+            for gr, w in zip(grads, weights, strict=True):
+                gr = gr.reshape(p, -1).double()
+                out_gn += gr.norm(dim=1)
+                out_snip += gr.mul_(w.reshape(p, -1)).abs_().sum(1)
         std = torch.exp(t["log_std"].double())
         return GradientScores(
             gn=out_gn.numpy(),

@@ -41,7 +41,10 @@ __all__ = [
     "no_support_value",
     "snipw_bootstrap",
     "snipw_value",
+    "WeightedSums",
+    "estimate_from_sums",
     "weighted_estimate",
+    "weighted_sums",
 ]
 
 
@@ -96,6 +99,61 @@ def check_no_support(no_support) -> None:
         raise ValueError(f"no_support must be 'min', 'mean' or a finite number, got {no_support!r}")
 
 
+class WeightedSums:
+    """The pieces of :func:`weighted_estimate` that do not depend on the estimator (see :func:`weighted_sums`):
+    scaled weights ``w [P, N]`` and ``log max_t w`` ``m [P]``, ``w r``, the sums ``s1 = sum w``, ``s2 = sum w^2``,
+    ``swr = sum w r``, and the bootstrap products ``counts @ (w r).T`` and ``counts @ w.T`` ``[B, P]`` (computed
+    on first use). IPW and SNIPW on the same log-weights share one of these."""
+
+    def __init__(self, rewards: np.ndarray, log_w: np.ndarray, counts: np.ndarray | None):
+        self.w, self.m = scaled_weights(log_w)
+        self.wr = self.w * rewards[None, :]
+        self.s1, self.s2, self.swr = self.w.sum(1), (self.w * self.w).sum(1), self.wr.sum(1)
+        self.counts = counts
+        self._num: np.ndarray | None = None
+        self._den: np.ndarray | None = None
+
+    @property
+    def num(self) -> np.ndarray:
+        if self._num is None:
+            self._num = _gemm(self.counts, self.wr)
+        return self._num
+
+    @property
+    def den(self) -> np.ndarray:
+        if self._den is None:
+            self._den = _gemm(self.counts, self.w)
+        return self._den
+
+
+def weighted_sums(rewards: np.ndarray, log_w: np.ndarray, counts: np.ndarray | None = None) -> WeightedSums:
+    """The weights of ``log_w [P, N]`` exponentiated once, with their sums (:class:`WeightedSums`)."""
+    return WeightedSums(rewards, log_w, counts)
+
+
+def estimate_from_sums(
+    rewards: np.ndarray, sums: WeightedSums, *, self_normalized: bool, no_support="min"
+) -> dict[str, np.ndarray | None]:
+    """:func:`weighted_estimate` from precomputed :class:`WeightedSums` (same result)."""
+    s1, s2, swr, m = sums.s1, sums.s2, sums.swr, sums.m
+    n = max(len(rewards), 1)
+    ess = np.divide(s1 * s1, s2, out=np.zeros_like(s1), where=s2 > 0)
+    share = np.divide(1.0, s1, out=np.full_like(s1, np.nan), where=s1 > 0)
+    boot = None
+    if self_normalized:
+        fallback = no_support_value(rewards, no_support)
+        value = np.where(s1 > 0, swr / np.where(s1 > 0, s1, 1.0), fallback)
+        if sums.counts is not None:
+            num, den = sums.num, sums.den
+            boot = np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
+    else:
+        scale = np.exp(np.where(np.isfinite(m), m, -np.inf))
+        value = scale * swr / n
+        if sums.counts is not None:
+            boot = sums.num * (scale / n)[None, :]
+    return {"value": value, "boot": boot, "ess": ess, "max_weight_share": share}
+
+
 def weighted_estimate(
     rewards: np.ndarray,
     log_w: np.ndarray,
@@ -112,25 +170,9 @@ def weighted_estimate(
     -------
     dict with ``value [P]``, ``boot [B, P]`` (None without ``counts``), ``ess [P]``, ``max_weight_share [P]``.
     """
-    w, m = scaled_weights(log_w)
-    n = max(len(rewards), 1)
-    wr = w * rewards[None, :]
-    s1, s2, swr = w.sum(1), (w * w).sum(1), wr.sum(1)
-    ess = np.divide(s1 * s1, s2, out=np.zeros_like(s1), where=s2 > 0)
-    share = np.divide(1.0, s1, out=np.full_like(s1, np.nan), where=s1 > 0)
-    boot = None
-    if self_normalized:
-        fallback = no_support_value(rewards, no_support)
-        value = np.where(s1 > 0, swr / np.where(s1 > 0, s1, 1.0), fallback)
-        if counts is not None:
-            num, den = _gemm(counts, wr), _gemm(counts, w)
-            boot = np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
-    else:
-        scale = np.exp(np.where(np.isfinite(m), m, -np.inf))
-        value = scale * swr / n
-        if counts is not None:
-            boot = _gemm(counts, wr) * (scale / n)[None, :]
-    return {"value": value, "boot": boot, "ess": ess, "max_weight_share": share}
+    return estimate_from_sums(
+        rewards, weighted_sums(rewards, log_w, counts), self_normalized=self_normalized, no_support=no_support
+    )
 
 
 # -- estimators ----------------------------------------------------------------------------------------------

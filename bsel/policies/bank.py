@@ -118,6 +118,11 @@ class PolicyBank:
         tensors = {k: self.tensors[k].detach().index_select(0, sel) for k in STACKED_KEYS}
         return PolicyBank(tensors, [self.ids[int(i)] for i in sel])
 
+    def block(self, lo: int, hi: int) -> PolicyBank:
+        """The policies ``lo:hi`` as a bank of views into this one's tensors (no copy; for reading)."""
+        lo, hi, _ = slice(lo, hi).indices(len(self))
+        return PolicyBank({k: t[lo:hi] for k, t in self.tensors.items()}, self.ids[lo:hi])
+
     def clone(self) -> PolicyBank:
         """A deep copy (e.g. before :meth:`parameters_for_grad` on a shared, cached bank)."""
         return PolicyBank({k: t.detach().clone() for k, t in self.tensors.items()}, list(self.ids))

@@ -157,3 +157,45 @@ def test_gradient_methods_leave_the_bank_untouched(explore_zone):
     score_methods(["gn", "snip"], bank, explore_zone)
     for k, v in bank.tensors.items():
         assert torch.equal(v, before[k]) and not v.requires_grad
+
+
+@pytest.fixture(scope="module")
+def bank24():
+    return make_bank(24, offset=10)  # several chunks of the fused gradient pass on ~750 rows
+
+
+@pytest.mark.parametrize("options", [{}, {"include_biases": True, "self_normalized": False, "block_length": 3}])
+def test_whole_bank_equals_per_policy_path_to_1e9(bank24, explore_zone, options):
+    """The batched path (chunks of policies, shared pieces) gives each policy what it gets scored on its own."""
+    whole = rank_zone(METHODS, bank24, explore_zone, n_bootstrap=40, **options)
+    cols = ["score", "ess", "coverage", "max_weight_share", "ci_low", "ci_high"]
+    for i in range(len(bank24)):
+        one = rank_zone(METHODS, bank24.subset([i]), explore_zone, n_bootstrap=40, **options)
+        ref = whole[whole["policy_index"] == i].reset_index(drop=True)
+        assert one["method"].tolist() == ref["method"].tolist() and (one["policy_id"] == ref["policy_id"]).all()
+        np.testing.assert_allclose(one[cols].to_numpy(float), ref[cols].to_numpy(float), rtol=1e-9, atol=0)
+
+
+def test_threads_split_the_bank_without_changing_results(bank24, explore_zone, monkeypatch):
+    import bsel.ope.api as api
+
+    monkeypatch.setattr(api, "MIN_BLOCK_POLICIES", 8)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        serial = rank_zone(METHODS, bank24, explore_zone, n_bootstrap=40)
+        torch.set_num_threads(3)
+        assert api._n_workers(len(bank24)) == 3
+        split = rank_zone(METHODS, bank24, explore_zone, n_bootstrap=40)
+        assert torch.get_num_threads() == 3  # the caller's setting is left as it was
+        one = score_policies("snip", bank24, explore_zone)
+    finally:
+        torch.set_num_threads(before)
+    pd.testing.assert_frame_equal(split, serial, check_exact=True)
+    np.testing.assert_array_equal(one.scores, serial.loc[serial["method"] == "snip", "score"].to_numpy())
+    with pytest.raises(ValueError, match="no_support"):
+        torch.set_num_threads(2)
+        try:
+            score_methods(METHODS, bank24, explore_zone, no_support="max")
+        finally:
+            torch.set_num_threads(before)
