@@ -1,0 +1,1 @@
+"""Compatibility package: the benchmarks live in :mod:`bsel.bench`."""
