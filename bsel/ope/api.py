@@ -84,7 +84,14 @@ import pandas as pd
 import torch
 from scipy.special import log_ndtr
 
-from bsel.ope.base import OPEResult, bootstrap_counts, diagnostics_frame, effective_sample_size, percentile_interval
+from bsel.ope.base import (
+    DIAGNOSTIC_COLUMNS,
+    OPEResult,
+    bootstrap_counts,
+    diagnostics_frame,
+    effective_sample_size,
+    percentile_interval,
+)
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
 from bsel.ope.gradient import GradientProxy, GradientScores
 from bsel.ope.ipw import check_no_support, estimate_from_sums, weighted_estimate, weighted_sums
@@ -567,12 +574,21 @@ def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.
     sequence of names, one name, or ``"all"``; ``kw`` as for :func:`score_methods`.
     """
     results = score_methods(methods, bank, data, **kw)
-    frames = []
-    for m, res in results.items():
-        d = res.diagnostics.copy()
-        d.insert(0, "zone", res.info["zone"])
-        d.insert(3, "method", m)
-        d.insert(4, "score", res.scores)
-        d.insert(5, "rank", pd.Series(res.scores).rank(ascending=False, method="min").astype(np.int64).to_numpy())
-        frames.append(d)
-    return pd.concat(frames, ignore_index=True)
+    res = list(results.values())
+    p = len(bank)
+    cols: dict[str, Any] = {
+        "zone": [r.info["zone"] for r in res for _ in range(p)],
+        "policy_index": np.tile(np.arange(p, dtype=np.int64), len(res)),
+        "policy_id": [str(i) for i in bank.ids] * len(res),
+        "method": [m for m in results for _ in range(p)],
+        "score": np.concatenate([r.scores for r in res]),
+        "rank": np.concatenate([_ranks(r.scores) for r in res]),
+    }
+    for c in DIAGNOSTIC_COLUMNS[2:]:
+        cols[c] = np.concatenate([r.diagnostics[c].to_numpy() for r in res])
+    return pd.DataFrame(cols)
+
+
+def _ranks(scores: np.ndarray) -> np.ndarray:
+    """Rank 1 = highest score, ties share the best rank (``Series.rank(ascending=False, method="min")``)."""
+    return pd.Series(scores).rank(ascending=False, method="min").astype(np.int64).to_numpy()
