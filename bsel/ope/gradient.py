@@ -25,8 +25,7 @@ For each policy p of a bank and the logged trajectory ``(s_t, a_t, r_t)``, ``t =
 All P policies take part in one batched forward and one batched backward pass over the stacked bank, never a
 per-policy loop. Default (``backend="fused"``): the stacked actor and critic MLPs are evaluated and the actor
 back-propagated analytically, chunk by chunk of policies (``[chunk, 64, N]`` activations, cache-sized; the
-gradient of ``L_p`` only touches policy p's slice; the weight gradients, ``[P, 64 * 71]`` float32, are kept and
-their norms taken for the whole bank at the end). Reference
+gradient of ``L_p`` only touches policy p's slice, so nothing but the per-policy norms is kept). Reference
 (``backend="autograd"``): torch autograd of ``sum_p L_p`` through :meth:`PolicyBank.mean_pre_action` after
 :meth:`PolicyBank.parameters_for_grad`; slice p of each gradient is exactly ``dL_p / dW``. The tests check both
 against separate per-policy autograd passes through each :class:`~bsel.policies.network.ZonePolicy`.
@@ -239,16 +238,23 @@ class GradientProxy(BaseEstimator):
             log_std_all = t["log_std"].unsqueeze(1)  # [P, 1]
             inv_std_all = torch.exp(-log_std_all)  # gaussian_log_prob
             inv_var_all = torch.exp(-2.0 * log_std_all)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
-            # Gradients of every policy, written by the products of the backward pass; norms taken at the end.
-            grads = [torch.empty_like(t["actor_w1"]), torch.empty_like(t["actor_w2"]), torch.empty_like(t["actor_w3"])]
+            # Gradients of one chunk, written by the products of the backward pass (buffers reused across chunks).
+            shapes = [t["actor_w1"].shape[1:], t["actor_w2"].shape[1:], t["actor_w3"].shape[1:]]
             if with_b:
-                grads += [torch.empty(p, hdim), torch.empty(p, hdim), torch.empty(p, 1)]
+                shapes += [t["actor_b1"].shape[1:], t["actor_b2"].shape[1:], t["actor_b3"].shape[1:]]
+            grad_bufs = [torch.empty(chunk, *sh) for sh in shapes]
+            weights = [t["actor_w1"], t["actor_w2"], t["actor_w3"]]
+            if with_b:
+                weights += [t["actor_b1"], t["actor_b2"], t["actor_b3"]]
+            out_gn = torch.zeros(p, dtype=torch.float64)
+            out_snip = torch.zeros(p, dtype=torch.float64)
             # Activation buffers reused across chunks (no allocation per chunk).
             buf_1 = torch.empty(chunk, 2 * hdim, n)
             buf_a, buf_b, buf_c = (torch.empty(chunk, hdim, n) for _ in range(3))
             for lo in range(0, p, chunk):
                 hi = min(p, lo + chunk)
                 c = hi - lo
+                grads = [g[:c] for g in grad_bufs]
                 xn = ((obs.unsqueeze(0) - obs_mean[lo:hi]) / obs_sd[lo:hi]).clamp_(-OBS_CLIP, OBS_CLIP)  # [c, N, 6]
                 hh = torch.baddbmm(b1_both[lo:hi], w1_both[lo:hi], xn.transpose(1, 2), out=buf_1[:c]).tanh_()
                 h1, v = hh[:, :hdim], hh[:, hdim:]  # actor / critic first hidden layers [c, 64, N]
@@ -272,26 +278,21 @@ class GradientProxy(BaseEstimator):
                 g_lr = torch.where(unclipped <= clipped, unclipped, 0.0).mul_(-1.0 / n)
                 g_mu = g_lr.mul_(x - mu).mul_(inv_var_all[lo:hi])
                 g3 = g_mu.unsqueeze(1)  # [c, 1, N]
-                torch.bmm(g3, h2.transpose(1, 2), out=grads[2][lo:hi])  # dW3 [c, 1, 64]
+                torch.bmm(g3, h2.transpose(1, 2), out=grads[2])  # dW3 [c, 1, 64]
                 # h2 is not needed after dW3: its buffer takes gh2 = (1 - h2^2) * (W3^T g3)  [c, 64, N]
                 gh2 = _tanh_backward(torch.bmm(w3.transpose(1, 2), g3, out=buf_b[:c]), h2, out=h2)
-                torch.bmm(gh2, h1.transpose(1, 2), out=grads[1][lo:hi])  # dW2 [c, 64, 64]
+                torch.bmm(gh2, h1.transpose(1, 2), out=grads[1])  # dW2 [c, 64, 64]
                 gh1 = _tanh_backward(torch.bmm(w2.transpose(1, 2), gh2, out=buf_c[:c]), h1, out=buf_c[:c])
-                torch.bmm(gh1, xn, out=grads[0][lo:hi])  # dW1 [c, 64, 6]
+                torch.bmm(gh1, xn, out=grads[0])  # dW1 [c, 64, 6]
                 if with_b:
-                    torch.sum(gh1, 2, out=grads[3][lo:hi])
-                    torch.sum(gh2, 2, out=grads[4][lo:hi])
-                    torch.sum(g3, 2, out=grads[5][lo:hi])
+                    torch.sum(gh1, 2, out=grads[3])
+                    torch.sum(gh2, 2, out=grads[4])
+                    torch.sum(g3, 2, out=grads[5])
+                for gr, w in zip(grads, weights, strict=True):
+                    gr = gr.reshape(c, -1).double()
+                    out_gn[lo:hi] += gr.norm(dim=1)
+                    out_snip[lo:hi] += gr.mul_(w[lo:hi].reshape(c, -1)).abs_().sum(1)
                 out_mu[lo:hi] = mu
-            weights = [t["actor_w1"], t["actor_w2"], t["actor_w3"]]
-            if with_b:
-                weights += [t["actor_b1"], t["actor_b2"], t["actor_b3"]]
-            out_gn = torch.zeros(p, dtype=torch.float64)
-            out_snip = torch.zeros(p, dtype=torch.float64)
-            for gr, w in zip(grads, weights, strict=True):
-                gr = gr.reshape(p, -1).double()
-                out_gn += gr.norm(dim=1)
-                out_snip += gr.mul_(w.reshape(p, -1)).abs_().sum(1)
         std = torch.exp(t["log_std"].double())
         return GradientScores(
             gn=out_gn.numpy(),
