@@ -5,14 +5,16 @@ the library doubled: the library's policies repeated while it has fewer), for ev
 ``sample_logs/B_Denver_jan.csv`` (200 bootstrap resamples; behaviour model, actor/critic passes and the GN*/SNIP*
 backward pass shared across methods, as the app and the selection use it).
 L: the same work as a straightforward loop over policies, each ``rank_zone(METHODS, bank.subset([i]), data)``. The
-loop runs on the first ``loop_policies`` policies and is extrapolated linearly to the whole bank when the bank is
-larger (the JSON says so in ``loop_extrapolated_from``).
+loop runs on the first ``loop_policies`` policies with one torch thread (its best setting: its operations are too
+small for two) and is extrapolated linearly to the whole bank when the bank is larger (the JSON says so in
+``loop_extrapolated_from``).
 
 Threads: ``threads`` torch threads (default 2, for an idle 2-core machine); :func:`bsel.ope.rank_zone` splits the
 bank into one block of policies per thread. While another process keeps a core busy (EnergyPlus runs, library
-training), use ``--threads 1``: two threads then wait for each other on the busy core and the wall time can exceed
-the one-thread time (on the 2-core development machine: 26-30 s with 2 threads vs 14-16 s with 1 under a load
-average of ~8). The JSON has the 1-minute load average and the CPU seconds, to read the wall times by.
+training), use ``--threads 1``: two threads then wait for each other on the busy core and the wall time exceeds
+the one-thread time (on the 2-core development machine, 960 policies, with another job's two Ray workers running:
+14-23 s with 2 threads vs 11-16 s with 1 at a load average of 3-5; 26-30 s vs 14-16 s at ~8). The JSON has the
+1-minute load average and the CPU seconds, to read the wall times by.
 
 Prints the figures, then, last, one JSON line ``{"n_policies", "n_zones", "methods", "threads", "total_s",
 "loop_s", "speedup", ...}`` (wall seconds).
@@ -117,6 +119,7 @@ def main(
     )
 
     n_loop = min(p, max(1, int(loop_policies)))
+    torch.set_num_threads(1)
     t0, c0 = time.perf_counter(), time.process_time()
     worst = 0.0
     for z in zones:
@@ -128,6 +131,7 @@ def main(
                                             / (np.abs(ref.loc[i, list(METHODS)].to_numpy()) + 1e-12))))  # fmt: skip
     loop_sub, loop_cpu = time.perf_counter() - t0, (time.process_time() - c0) * p / n_loop
     loop = loop_sub * p / n_loop
+    torch.set_num_threads(n_threads)
     msg = f"per-policy loop: {loop_sub:.3f} s for {n_loop} policies"
     if n_loop < p:
         msg += f", extrapolated to {p}: {loop:.3f} s"
@@ -143,6 +147,7 @@ def main(
         "speedup": round(loop / total, 1),
         "total_cpu_s": round(total_cpu, 3),
         "loop_cpu_s": round(loop_cpu, 3),
+        "loop_threads": 1,
         "load_avg_1m": round(load, 2),
         "max_rel_diff_vs_loop": float(f"{worst:.3g}"),
     }
