@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import json
-import sys
 from pathlib import Path
 
 import typer
@@ -712,8 +711,7 @@ def library_report(
 @_command(bench_app, "control-loop")
 def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; the median is reported")) -> None:
     """January of B_Denver under a callable controller versus the same run with no callback (ratio)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.control_loop import main
+    from bsel.bench.control_loop import main
 
     main(repeats)
 
@@ -721,8 +719,7 @@ def bench_control_loop(repeats: int = typer.Option(3, help="runs of each kind; t
 @_command(bench_app, "train-episode")
 def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; the median is reported")) -> None:
     """One PPO training episode (January, building A, 15 zones) versus the bare simulation (ratio)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.train_episode import main
+    from bsel.bench.train_episode import main
 
     main(repeats)
 
@@ -732,28 +729,39 @@ def bench_ope(
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
     ),
+    policies: int = typer.Option(960, help="bank size: the library repeated or cut to it (0: as it is)"),
+    threads: int = typer.Option(2, help="torch threads: 2 on an idle 2-core machine, 1 while another job uses a core"),
 ) -> None:
     """Rank the whole library for all zones of sample_logs/B_Denver_jan.csv with all five methods vs a loop."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.ope import main
+    from bsel.bench.ope import main
 
-    main(library_dir)
+    main(library_dir, policies=policies, threads=threads)
 
 
 @_command(bench_app, "sweep")
 def bench_sweep(policies: int = typer.Option(8, help="policies in the ground-truth sweep")) -> None:
     """A ground-truth sweep with 1 and then 2 Ray workers (speed-up)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.sweep import main
+    from bsel.bench.sweep import main
 
     main(policies)
+
+
+@_command(bench_app, "validate")
+def bench_validate(
+    building: str = typer.Option("B_SF", "--building", "-b", help="bundled building"),
+    days: int = typer.Option(31, help="days from 01-01"),
+    workers: int = typer.Option(2, help="parallel simulations of the guard"),
+) -> None:
+    """A guarded validation of a month (selection from the sample logs, not timed) against a bare simulation."""
+    from bsel.bench.validate import main
+
+    main(building, days, workers)
 
 
 @_command(bench_app, "app")
 def bench_app_cmd() -> None:
     """Time from a fresh session to the Rankings page showing the default result, cold and warm."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.app import main
+    from bsel.bench.app import main
 
     main([])
 

@@ -576,4 +576,3 @@ def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.
     for c in DIAGNOSTIC_COLUMNS[2:]:
         cols[c] = np.concatenate([r.diagnostics[c].to_numpy() for r in res])
     return pd.DataFrame(cols)
-

@@ -1,4 +1,4 @@
-"""bsel.bench.ope: bank size option, JSON line; the old ``benchmarks`` import path still works."""
+"""bsel.bench.ope: bank size option, JSON line."""
 
 from __future__ import annotations
 
@@ -40,9 +40,3 @@ def test_cli_prints_the_json_line_last(library_size, capsys):
     assert last["n_policies"] == 40 and last["n_zones"] == 15 and last["threads"] == 1 and last["methods"] == 5
     assert last["loop_extrapolated_from"] == 1 and last["total_s"] > 0 and last["speedup"] > 0
     assert last["max_rel_diff_vs_loop"] <= 1e-9
-
-
-def test_old_import_path():
-    from benchmarks.ope import main
-
-    assert main is ope.main

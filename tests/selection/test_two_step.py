@@ -216,7 +216,17 @@ def test_selection_json_round_trip(library, logs, tmp_path):
     text = sel.to_json(path)
     data = json.loads(path.read_text())  # strict JSON (NaN written as null)
     assert "NaN" not in text
-    top = ["format", "building", "created_utc", "code_version", "logs", "library", "options", "building_fingerprint", "zones"]
+    top = [
+        "format",
+        "building",
+        "created_utc",
+        "code_version",
+        "logs",
+        "library",
+        "options",
+        "building_fingerprint",
+        "zones",
+    ]
     assert list(data) == top
     assert data["format"] == SELECTION_FORMAT and data["building"] == "B_Denver"
     span = {"start": "2017-01-02 00:00", "end": "2017-01-03 23:45"}

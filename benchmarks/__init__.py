@@ -1,1 +1,0 @@
-"""Compatibility package: the benchmarks live in :mod:`bsel.bench`."""
