@@ -25,10 +25,6 @@ TARGET_S = 120.0
 
 
 def main(building: str = "B_SF", days: int = 31, workers: int = 2) -> dict:
-    from pathlib import Path
-
-    from bsel.policies import DEFAULT_LIBRARY_DIR
-
     spec = get_building(building)
     library = PolicyLibrary.load(DEFAULT_LIBRARY_DIR)
     logs = load_logs(
