@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from pathlib import Path
@@ -451,6 +452,70 @@ def _num(x) -> str:
 
 def _pct(x) -> str:
     return "-" if x is None or x != x else f"{100 * x:+.1f}%"
+
+
+@_command(app)
+def finetune(
+    selection: Path = typer.Argument(..., help="selection.json (bsel select), or the guarded one from validation"),
+    building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    episodes: int = typer.Option(10, "--episodes", help="training episodes"),
+    start: str = typer.Option("01-01", "--start", help="first day of the episode MM-DD"),
+    days: int = typer.Option(31, "--days", help="episode length in days"),
+    objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
+    seeds: int = typer.Option(1, "--seeds", help="independent runs (seeds 0..N-1)"),
+    scratch: bool = typer.Option(False, "--scratch", help="train fresh policies (the from-scratch baseline)"),
+    validation: Path | None = typer.Option(
+        None, "--validation", help="fine-tune the guarded assignment of this report"
+    ),
+    out: Path = typer.Option(Path("results/finetune"), "--out", help="folder of the runs (one per seed)"),
+    db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
+    library_dir: Path = typer.Option(
+        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
+    ),
+) -> None:
+    """Per-zone PPO in the target building, warm-started from the selected policies (or from scratch with
+    --scratch); a curve per episode, checkpoints and resume; the policies are saved in the library format with a
+    selection.json that `bsel validate` and `bsel export` take (with --library pointing at the run folder)."""
+    from bsel.policies import PolicyLibrary
+    from bsel.policies.finetune import FinetuneConfig
+    from bsel.policies.finetune import finetune as run_finetune
+    from bsel.provenance import command_line
+    from bsel.selection import Selection
+    from bsel.store import ResultsStore
+
+    spec = resolve_building(building, weather)
+    library = _load_library(library_dir)
+    sel = Selection.from_json(selection)
+    sel.check_building(spec)
+    sel.check_library(library)
+    assignment = sel.assignment()
+    if validation is not None:
+        report = json.loads(validation.read_text(encoding="utf-8"))
+        guarded = report.get("guarded") or {}
+        assignment = dict(guarded.get("assignment") or report.get("assignment") or assignment)
+    store = ResultsStore(db)
+    for seed in range(seeds):
+        config = FinetuneConfig(
+            start=start, days=days, episodes=episodes, objective=objective, seed=seed, warm_start=not scratch
+        )
+        folder = out / f"{'scratch' if scratch else 'finetuned'}_s{seed}"
+        curve = run_finetune(spec, assignment, library, config, folder, store=store, command=command_line())
+        tuned = PolicyLibrary.load(folder)
+        zones = {z: zs for z, zs in sel.zones.items() if assignment.get(z)}
+        index = {z: i for i, z in enumerate(spec.load().zone_names)}
+        replaced = {
+            z: dataclasses.replace(zs, policy_id=f"finetuned/{index[z]}", policy_index=index[z])
+            for z, zs in zones.items()
+        }
+        library_record = {"name": folder.name, "n_policies": len(tuned), "digest": tuned.digest}
+        dataclasses.replace(sel, zones=replaced, library=library_record).to_json(folder / "selection.json")
+        first, last = curve.iloc[0], curve.iloc[-1]
+        typer.echo(
+            f"seed {seed}: objective energy {first['objective_energy']:.1f} (episode 0) -> "
+            f"{last['objective_energy']:.1f} (episode {int(last['episode'])}); discomfort "
+            f"{first['discomfort_kh']:.2f} -> {last['discomfort_kh']:.2f} K*h; wrote {folder}"
+        )
 
 
 @_command(app, "energy-check")

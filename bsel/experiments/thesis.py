@@ -116,7 +116,7 @@ class ThesisBudget:
     eval_days: int = 31
     transfer_buildings: tuple[str, ...] = ("B_Denver", "B_SF", "C")
     zones: tuple[str, ...] | None = None
-    selection: Mapping[str, Any] = field(default_factory=lambda: {"n_bootstrap": 0})
+    selection: Mapping[str, Any] = field(default_factory=lambda: {"n_bootstrap": 0, "reward": "heating"})
     seasonality: SeasonalityBudget | None = None
     seed: int = 0
 
@@ -150,7 +150,7 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
             approaches=("SimplePolicyTransfer",),
             replacements=("Ensemble-mean",),
             replacement_bases=("SimplePolicyTransfer",),
-            selection={"n_bootstrap": 0},
+            selection={"n_bootstrap": 0, "reward": "heating"},
             ucb_interval_steps=24,
         )
     if name == "small":
@@ -160,11 +160,13 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
             eval_months=(1, 4, 7, 10),
             eval_days=2,
             first_day="monday",
-            selection={"n_bootstrap": 0},
+            selection={"n_bootstrap": 0, "reward": "heating"},
         )
     if name == "medium":
-        return SeasonalityBudget(log_days=15, eval_days=7, first_day="monday", selection={"n_bootstrap": 0})
-    return SeasonalityBudget(selection={"n_bootstrap": 0})
+        return SeasonalityBudget(
+            log_days=15, eval_days=7, first_day="monday", selection={"n_bootstrap": 0, "reward": "heating"}
+        )
+    return SeasonalityBudget(selection={"n_bootstrap": 0, "reward": "heating"})
 
 
 #: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine),
@@ -179,7 +181,7 @@ BUDGETS: dict[str, ThesisBudget] = {
         eval_days=1,
         transfer_buildings=("B_Denver",),
         ranking_methods=("ipw", "gk", "snip"),
-        selection={"n_bootstrap": 0, "k_clusters": 2},
+        selection={"n_bootstrap": 0, "k_clusters": 2, "reward": "heating"},
         seasonality=_seasonality("tiny"),
     ),
     "small": ThesisBudget(name="small", n_policies=24, seasonality=_seasonality("small")),

@@ -344,7 +344,7 @@ def test_selection_options_form(env):
     at.button[0].click().run()  # Run selection (form submit)
     _clean(at, "selection with options")
     caption = "\n".join(c.value for c in at.caption)
-    assert "IPW then SNIP*" in caption and "heating + cooling" in caption and "seed 7" in caption
+    assert "IPW then SNIP*" in caption and "Reheat + air-loop cooling energy" in caption and "seed 7" in caption
     assert at.dataframe[0].value["zone"].tolist() == ["Core_mid"]
     saves = [b for b in at.button if b.label == "Save to the results store"]
     saves[0].click().run()

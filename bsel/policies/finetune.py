@@ -1,0 +1,258 @@
+"""Fine-tuning in the target building: per-zone PPO warm-started from the selected policies.
+
+The third part of the method after the library and the selection: start from the policies the selection picked
+(weights, log-std and observation statistics) and train them on in the target model for a bounded number of
+episodes under the objective, or, as the reference, train fresh policies from scratch with the same budget and
+episode definition (multi-agent PPO from scratch, ``warm_start=False``).
+
+Each episode is one simulation of the period under the exploring policies, followed by PPO updates; after every
+episode the deterministic policies are evaluated in a second simulation, so the curve reports what the policies
+would do if deployed then (episode 0: the warm start itself, before any update). Zones the selection leaves to the
+default controller run it throughout. After every episode the policies are saved in the library format (run
+``finetuned`` in ``out_dir``) with the curve (``curve.csv``), so a killed run resumes from its last finished
+episode (the optimiser's moments start afresh on resume). With a results store, each evaluation is a stored run
+(kind ``finetune``, ``label`` = the run's id) whose KPIs make the curve.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bsel.objective import Objective, get_objective
+from bsel.policies.library import PolicyLibrary, save_run
+from bsel.policies.ppo import BatchedPPO, PPOConfig
+from bsel.policies.train import TrainingController, finished_runs
+from bsel.spaces import unsquash
+
+__all__ = ["FINETUNE_RUN", "FinetuneConfig", "finetune"]
+
+#: Run id of the fine-tuned policies inside ``out_dir``.
+FINETUNE_RUN = "finetuned"
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Options of ``bsel finetune``.
+
+    Attributes
+    ----------
+    start, days : the episode: ``days`` from ``start`` (MM-DD) in the target building.
+    episodes : training episodes (each followed by a deterministic evaluation).
+    objective : what is trained for (:mod:`bsel.objective`; ``site`` by default).
+    seed : seed of PPO's sampling and of a from-scratch initialisation.
+    warm_start : start from the selected policies (``False``: fresh policies, the from-scratch baseline).
+    learning_rate, n_steps, batch_size, n_epochs, gamma : PPO hyperparameters.
+    init_action : initial mean action of fresh policies (from scratch only).
+    log_std_init : initial log-std of fresh policies (from scratch only; warm starts keep their own).
+    """
+
+    start: str = "01-01"
+    days: int = 31
+    episodes: int = 10
+    objective: str = "site"
+    seed: int = 0
+    warm_start: bool = True
+    learning_rate: float = 3e-4
+    n_steps: int = 1024
+    batch_size: int = 256
+    n_epochs: int = 5
+    gamma: float = 0.99
+    init_action: float = 0.3
+    log_std_init: float = -0.5
+
+    def __post_init__(self):
+        if self.episodes < 1:
+            raise ValueError("episodes must be >= 1")
+        object.__setattr__(self, "objective", get_objective(self.objective).name)
+
+
+def _curve_row(episode: int, kpis: dict[str, float], objective: Objective, seconds: float) -> dict[str, Any]:
+    return {
+        "episode": episode,
+        "objective_energy": objective.energy(kpis),
+        "objective_value": objective.value(kpis),
+        "total_kwh": kpis["total_kwh"],
+        "hvac_electricity_kwh": kpis["hvac_electricity_kwh"],
+        "gas_kwh": kpis["gas_kwh"],
+        "district_heating_kwh": kpis["district_heating_kwh"],
+        "district_cooling_kwh": kpis["district_cooling_kwh"],
+        "other_fuels_kwh": kpis["other_fuels_kwh"],
+        "discomfort_kh": kpis["discomfort_kh"],
+        "seconds": seconds,
+    }
+
+
+def finetune(
+    spec,
+    assignment: dict[str, str],
+    library: PolicyLibrary | None,
+    config: FinetuneConfig,
+    out_dir: str | Path,
+    *,
+    store=None,
+    command: str | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> pd.DataFrame:
+    """Fine-tune (or train from scratch) the policies of ``assignment`` in ``spec``; returns the curve.
+
+    Parameters
+    ----------
+    spec : the target :class:`bsel.buildings.BuildingSpec`.
+    assignment : zone -> policy id of ``library`` (zones not named keep the default controller). With
+        ``warm_start=False`` only the zones matter.
+    library : the library the ids belong to (``None`` allowed from scratch).
+    config : :class:`FinetuneConfig`.
+    out_dir : where the policies (library format, run ``finetuned``), ``curve.csv`` and ``finetune.json`` go;
+        a run found there is resumed.
+    store : a :class:`~bsel.store.ResultsStore` to record each evaluation in, or ``None``.
+
+    Returns
+    -------
+    DataFrame
+        One row per evaluated episode (0 = before any update): ``episode``, ``objective_energy``,
+        ``objective_value``, the carriers' kWh, ``discomfort_kh``, ``seconds``.
+    """
+    import torch
+
+    from bsel.provenance import code_version
+    from bsel.sim import PatchOptions, build_runner
+
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    objective = get_objective(config.objective)
+    runner = build_runner(spec, PatchOptions(start=config.start, days=config.days))
+    zones = list(runner.zones)
+    unknown = sorted(z for z in assignment if z not in zones)
+    if unknown:
+        raise ValueError(f"zones {', '.join(unknown)} are not VAV zones of {spec.model_path.name}")
+    controlled = np.array([z in assignment and assignment[z] is not None for z in zones])
+    if not controlled.any():
+        raise ValueError("no zone has a policy to fine-tune")
+    steps = runner.patched.n_steps
+    ppo = PPOConfig(
+        learning_rate=config.learning_rate,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        log_std_init=config.log_std_init,
+        seed=config.seed,
+    )
+    agent = BatchedPPO(len(zones), ppo, zone_names=zones)
+    curve_path = out / "curve.csv"
+    done = finished_runs(out).get(FINETUNE_RUN, -1) if (out / "manifest.csv").exists() else -1
+    if done >= 0 and curve_path.exists():  # resume from the last saved episode
+        saved = PolicyLibrary.load(out)
+        agent.load_policies(saved.bank.subset(np.arange(len(zones))), max(1, done * steps))
+        curve = pd.read_csv(curve_path)
+        curve = curve[curve["episode"] <= done].to_dict("records")
+    else:
+        done, curve = 0, []
+        if config.warm_start:
+            if library is None:
+                raise ValueError("a warm start needs the library the selection was made from")
+            index_of = {pid: i for i, pid in enumerate(library.ids)}
+            missing = sorted({p for p in assignment.values() if p is not None and p not in index_of})
+            if missing:
+                raise ValueError(f"policies not in the library: {', '.join(missing)}")
+            first = next(index_of[assignment[z]] for z, c in zip(zones, controlled, strict=True) if c)
+            rows = [index_of[assignment[z]] if c else first for z, c in zip(zones, controlled, strict=True)]
+            agent.load_policies(library.bank.subset(np.array(rows)), steps)
+        else:
+            with torch.no_grad():
+                agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
+            agent._refresh_inference()
+
+    def masked(act: Callable[[np.ndarray, Any], np.ndarray]):
+        """The controller ``act(states, info)`` in the zones with a policy, the default controller elsewhere."""
+
+        def controller(states, info):
+            actions = np.asarray(act(states, info), dtype=float)
+            return np.where(controlled, actions, info.default_action)
+
+        return controller
+
+    def evaluate(episode: int) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        result = runner.run(masked(lambda s, _info: agent.predict(s, deterministic=True)))
+        kpis = result.kpis.to_dict()
+        if store is not None:
+            run_id = store.start_run(
+                "finetune",
+                spec.key,
+                "finetuned" if config.warm_start else "scratch",
+                {"episode": episode, "config": dataclasses.asdict(config), "assignment": dict(assignment)},
+                label=out.name,
+            )
+            zones_frame = result.zone_kpis[["zone", "reheat_kwh", "cooling_kwh", "discomfort_kh", "hvac_kwh"]]
+            store.finish_run(run_id, kpis, zones_frame, None)
+        return _curve_row(episode, kpis, objective, time.perf_counter() - t0)
+
+    def save(episode: int) -> None:
+        policies = agent.export_policies()
+        rows = [
+            {
+                "zone": z,
+                "variant": "target",
+                "diversity_weight": 0.0,
+                "seed": config.seed,
+                "episodes": episode,
+                "final_return": float(agent.episode_returns[-1][i]) if agent.episode_returns else float("nan"),
+                "source_policy": assignment.get(z) if config.warm_start else None,
+                "objective": objective.name,
+            }
+            for i, z in enumerate(zones)
+        ]
+        save_run(
+            out,
+            FINETUNE_RUN,
+            policies,
+            rows,
+            agent.visited_states(),
+            command=command,
+            git_commit=code_version(),
+            config={"finetune": dataclasses.asdict(config), "building": spec.fingerprint},
+        )
+        pd.DataFrame(curve).to_csv(curve_path, index=False)
+
+    if not curve:
+        curve.append(evaluate(0))
+        save(0)
+    controller = TrainingController(agent, objective)
+    train = masked(controller)
+    for episode in range(done + 1, config.episodes + 1):
+        if progress is not None:
+            progress(episode - 1, config.episodes, f"episode {episode}")
+        result = runner.run(train)
+        controller.finish(result.records, zones)
+        curve.append(evaluate(episode))
+        save(episode)
+    if progress is not None:
+        progress(config.episodes, config.episodes, "done")
+    selection = {z: f"{FINETUNE_RUN}/{i}" for i, z in enumerate(zones) if controlled[i]}
+    (out / "finetune.json").write_text(
+        json.dumps(
+            {
+                "format": "bsel-finetune/1",
+                "building": spec.fingerprint,
+                "config": dataclasses.asdict(config),
+                "assignment": selection,
+                "source_assignment": {z: p for z, p in assignment.items() if p is not None},
+                "code_version": code_version(),
+                "command": command,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    return pd.DataFrame(curve)

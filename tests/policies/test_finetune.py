@@ -1,0 +1,96 @@
+"""Fine-tuning in the target building (real EnergyPlus, one-day episodes, real PPO, a real DuckDB file)."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from bsel.buildings import get_building
+from bsel.cli import app
+from bsel.policies import PolicyLibrary
+from bsel.policies.finetune import FinetuneConfig, finetune
+from bsel.selection import SelectionConfig, select
+from bsel.sim import PatchOptions, build_runner
+from bsel.sim.controllers import AssignmentController, resolve_assignment
+from bsel.store import ResultsStore
+from tests.selection.test_two_step import build_library, build_logs
+
+#: one-day episodes (a Tuesday: the air loops run) with one PPO update per episode
+DAY = {"start": "01-03", "days": 1, "n_steps": 96, "batch_size": 32}
+
+
+@pytest.fixture(scope="module")
+def picked(tmp_path_factory):
+    library = build_library(tmp_path_factory.mktemp("lib"))
+    spec = get_building("B_Denver")
+    sel = select(library, build_logs(), SelectionConfig(seed=1, n_bootstrap=0), building="B_Denver")
+    return spec, library, sel
+
+
+def test_warm_start_reproduces_the_selected_policies_then_trains_and_resumes(picked, tmp_path):
+    spec, library, sel = picked
+    store = ResultsStore(tmp_path / "bsel.duckdb")
+    out = tmp_path / "run"
+    config = FinetuneConfig(episodes=1, **DAY)
+    curve = finetune(spec, sel.assignment(), library, config, out, store=store)
+    assert list(curve["episode"]) == [0, 1]
+    # episode 0 is the warm start before any update: the selected policies' deterministic actions (PPO's numpy
+    # forward and the bank's torch forward round float32 differently: about 1e-9 relative on the energy)
+    runner = build_runner(spec, PatchOptions(start=DAY["start"], days=DAY["days"]))
+    idx = resolve_assignment(library, sel.assignment(), runner.zones)
+    plain = runner.run(AssignmentController(library, idx)).kpis
+    assert curve.loc[0, "total_kwh"] == pytest.approx(plain.total_kwh, rel=1e-6)
+    assert curve.loc[0, "discomfort_kh"] == pytest.approx(plain.discomfort_kh, rel=1e-6, abs=1e-9)
+    assert curve.loc[1, "total_kwh"] != curve.loc[0, "total_kwh"]  # the first update changed the policies
+    # the policies and the curve are saved, the evaluations are in the store
+    saved = PolicyLibrary.load(out)
+    assert len(saved) == len(runner.zones) and set(saved.manifest["episodes"]) == {1}
+    pd.testing.assert_frame_equal(pd.read_csv(out / "curve.csv"), curve, check_dtype=False)
+    assert len(store.list_runs(kind="finetune")) == 2
+    # a second call with a larger budget resumes after the last saved episode
+    more = finetune(spec, sel.assignment(), library, FinetuneConfig(episodes=2, **DAY), out, store=store)
+    assert list(more["episode"]) == [0, 1, 2]
+    pd.testing.assert_frame_equal(more.iloc[:2], curve, check_dtype=False)
+    assert len(store.list_runs(kind="finetune")) == 3
+    assert json.loads((out / "finetune.json").read_text())["assignment"]
+
+
+def test_from_scratch_baseline_runs_one_episode(picked, tmp_path):
+    spec, _library, sel = picked
+    config = FinetuneConfig(episodes=1, warm_start=False, **DAY)
+    curve = finetune(spec, sel.assignment(), None, config, tmp_path / "scratch")
+    assert list(curve["episode"]) == [0, 1] and (curve["objective_energy"] > 0).all()
+
+
+def test_finetune_command_then_export(picked, tmp_path):
+    _spec, library, sel = picked
+    path = tmp_path / "selection.json"
+    sel.fingerprint = get_building("B_Denver").fingerprint
+    sel.to_json(path)
+    cli = CliRunner()
+    args = ["finetune", str(path), "-b", "B_Denver", "--episodes", "1", "--start", "01-03", "--days", "1"]
+    args += ["--out", str(tmp_path / "ft"), "--db", str(tmp_path / "bsel.duckdb"), "--library", str(library.directory)]
+    result = cli.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    run = tmp_path / "ft" / "finetuned_s0"
+    exported = cli.invoke(
+        app,
+        [
+            "export",
+            str(run / "selection.json"),
+            "--library",
+            str(run),
+            "--unvalidated",
+            "--out",
+            str(tmp_path / "p.zip"),
+        ],
+    )
+    assert exported.exit_code == 0, exported.output
+    with zipfile.ZipFile(tmp_path / "p.zip") as zf:
+        manifest = json.loads(zf.read("manifest.json"))
+    assert set(manifest["zones"]) == set(sel.zones)
+    assert all(z["policy_id"].startswith("finetuned/") for z in manifest["zones"].values())
