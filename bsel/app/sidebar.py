@@ -7,6 +7,7 @@ import streamlit as st
 from bsel.app.loaders import library_fingerprint, load_library
 from bsel.app.state import REWARD_LABELS, get_building_choice, get_logs_choice, get_options, get_settings
 from bsel.app.ui import error_message
+from bsel.objective import OBJECTIVE_LABELS
 from bsel.ope import method_label
 
 __all__ = ["render_sidebar"]
@@ -26,7 +27,8 @@ def render_sidebar() -> None:
         else:
             try:
                 lib = load_library(settings.library_dir)
-                st.markdown(f"**Library** {len(lib)} policies")
+                trained = ", ".join(OBJECTIVE_LABELS.get(o, o) for o in lib.objectives)
+                st.markdown(f"**Library** {len(lib)} policies, trained for: {trained}")
             except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")
         st.markdown(
@@ -34,4 +36,3 @@ def render_sidebar() -> None:
             f"{method_label(options.method_b)}, objective "
             f"{REWARD_LABELS.get(options.reward, options.reward)}, seed {options.seed}"
         )
-        st.caption(f"Results store: `{settings.store_path}`")

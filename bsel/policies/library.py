@@ -410,6 +410,15 @@ class PolicyLibrary:
         """Policy ``i`` as a :class:`ZonePolicy`."""
         return self.bank.policy(i)
 
+    @property
+    def objectives(self) -> tuple[str, ...]:
+        """The objectives the library's policies were trained for (:mod:`bsel.objective`), in manifest order of
+        first appearance. Policies trained before the manifest recorded it were trained for the thesis reward
+        ``heating``."""
+        if "objective" not in self.manifest:
+            return ("heating",)
+        return tuple(dict.fromkeys(self.manifest["objective"].fillna("heating").astype(str)))
+
     @functools.cached_property
     def digest(self) -> str:
         """Content digest of the whole library (16 hex digits of the SHA-256 of its policy ids and digests): what
