@@ -337,6 +337,38 @@ class ZoneSelection:
         )
 
 
+def check_selection_building(fingerprint: Mapping[str, Any] | None, building: str, zones, spec) -> None:
+    """``ValueError`` unless ``spec`` is the building a selection was made for: the same model and weather
+    content and rotation when its ``fingerprint`` recorded them (else the same ``building`` key), and zones that
+    are VAV zones of the model."""
+    mine = dict(fingerprint or {})
+    theirs = spec.fingerprint
+    for key, what in (("model_digest", "model"), ("weather_digest", "weather file"), ("north_axis_deg", "rotation")):
+        if key in mine and mine[key] != theirs[key]:
+            raise ValueError(
+                f"this selection was made for another {what} than {theirs['key']}'s "
+                f"({mine.get('model', '?')} / {mine.get('weather', '?')}, {key} {mine[key]} vs {theirs[key]}): "
+                "select again for this building"
+            )
+    if not mine and building and spec.key != "custom" and building != spec.key:
+        raise ValueError(f"this selection was made for building {building!r}, not {spec.key!r}")
+    known = set(spec.load().zone_names)
+    unknown = sorted(z for z in zones if z not in known)
+    if unknown:
+        raise ValueError(f"zones {', '.join(unknown)} of the selection are not VAV zones of {spec.model_path.name}")
+
+
+def check_selection_library(record: Mapping[str, Any] | None, library) -> None:
+    """``ValueError`` unless ``library`` holds the weights a selection's ``library`` record names (by digest;
+    records without a digest, from before digests were kept, pass)."""
+    recorded = (record or {}).get("digest")
+    if recorded and recorded != library.digest:
+        raise ValueError(
+            f"this selection was made from library {recorded}, not {library.digest} (its policies were "
+            "retrained or replaced): select again with this library"
+        )
+
+
 @dataclass(eq=False)
 class Selection:
     """A per-zone policy assignment for one building, with what is needed to reproduce and judge it.
@@ -360,36 +392,12 @@ class Selection:
     # -- consistency -------------------------------------------------------------------------------------------
     def check_building(self, spec) -> None:
         """``ValueError`` unless ``spec`` (a :class:`bsel.buildings.BuildingSpec`) is the building this selection
-        was made for: same model and weather content and rotation when recorded, and zones that are VAV zones of
-        its model."""
-        mine = self.fingerprint or {}
-        theirs = spec.fingerprint
-        for key, what in (
-            ("model_digest", "model"),
-            ("weather_digest", "weather file"),
-            ("north_axis_deg", "rotation"),
-        ):
-            if key in mine and mine[key] != theirs[key]:
-                raise ValueError(
-                    f"this selection was made for another {what} than {theirs['key']}'s "
-                    f"({mine.get('model', '?')} / {mine.get('weather', '?')}, {key} {mine[key]} vs {theirs[key]}): "
-                    "select again for this building"
-                )
-        if not mine and self.building and spec.key != "custom" and self.building != spec.key:
-            raise ValueError(f"this selection was made for building {self.building!r}, not {spec.key!r}")
-        zones = set(spec.load().zone_names)
-        unknown = sorted(z for z in self.zones if z not in zones)
-        if unknown:
-            raise ValueError(f"zones {', '.join(unknown)} of the selection are not VAV zones of {spec.model_path.name}")
+        was made for (:func:`check_selection_building`)."""
+        check_selection_building(self.fingerprint, self.building, self.zones, spec)
 
     def check_library(self, library) -> None:
         """``ValueError`` unless ``library`` holds the weights this selection was made from (by digest)."""
-        recorded = (self.library or {}).get("digest")
-        if recorded and recorded != library.digest:
-            raise ValueError(
-                f"this selection was made from library {recorded}, not {library.digest} (its policies were "
-                "retrained or replaced): select again with this library"
-            )
+        check_selection_library(self.library, library)
 
     # -- views -------------------------------------------------------------------------------------------------
     def assignment(self) -> dict[str, str]:

@@ -280,11 +280,11 @@ def validate(
     objective = get_objective(objective)
     selection = as_selection_dict(selection)
     if selection.get("format"):  # a bsel-selection file: it must belong to this building and library
-        from bsel.selection import Selection
+        from bsel.selection.two_step import check_selection_building, check_selection_library
 
-        recorded = Selection.from_dict(selection)
-        recorded.check_building(spec)
-        recorded.check_library(library)
+        zones_of = selection.get("zones") or {}
+        check_selection_building(selection.get("building_fingerprint"), selection.get("building", ""), zones_of, spec)
+        check_selection_library(selection.get("library"), library)
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
     with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:

@@ -441,14 +441,18 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
         _no_crash(at, "validation running")
         bars = at.get("progress")
         fractions += [b.value for b in bars]
-        if any("Validation finished" in m.value for m in [*at.success, *at.warning]) or at.error:
+        if any("Validation finished" in m.value for m in [*at.info, *at.success, *at.warning]) or at.error:
             break
         time.sleep(0.5)
     _clean(at, "validation finished")
     assert fractions, "no progress bar was shown while the validation ran"
     assert fractions == sorted(fractions)
-    assert any(c == "default, selected" for c in at.dataframe[0].value["controllers"])  # run history
-    kpi = at.dataframe[1].value
+    # the guard ran (on by default) and says what Export ships
+    assert any("Guarded assignment" in m.value and "Export ships" in m.value for m in [*at.success, *at.warning])
+    frames = [d.value for d in at.dataframe]
+    history = [f for f in frames if "controllers" in f.columns]
+    assert history and any(c == "default, selected" for c in history[0]["controllers"])  # run history
+    kpi = next(f for f in frames if "KPI" in f.columns)
     assert {"HVAC energy, all carriers (kWh)", "Discomfort, mean per zone (K*h)"} <= set(kpi["KPI"])
 
 
@@ -509,7 +513,8 @@ def test_page_guard_turns_exceptions_into_errors():
     at = AppTest.from_function(page).run()
     assert not at.exception
     assert "the model has no zones" in at.error[0].value
-    assert at.expander and "RuntimeError" in at.expander[0].code[0].value
+    assert "unexpected RuntimeError" in at.error[0].value  # not a bsel error: said so, with no traceback
+    assert not at.expander and "Traceback" not in at.error[0].value
     crash = at.session_state.get(K_PAGE_ERROR)
     assert crash["page"] == "Test" and crash["type"] == "RuntimeError" and "no zones" in crash["message"]
     with pytest.raises(AssertionError, match="the Test page failed"):
