@@ -329,10 +329,20 @@ def select(
     except (KeyError, ValueError) as exc:
         _fail_exc(exc)
     selection.to_json(out)
+    weak = []
     for z, sel in selection.zones.items():
         best = sel.top_k[0] if sel.top_k else None
         score = f"{best.score:.5g}" if best is not None else "-"
-        typer.echo(f"{z:<34} -> {sel.policy_id:<28} cluster {sel.cluster}/{sel.n_clusters}  score {score}")
+        evidence = sel.diagnostics.get("evidence", "-")
+        typer.echo(f"{z:<34} -> {sel.policy_id:<28} cluster {sel.cluster}/{sel.n_clusters}  score {score}  {evidence}")
+        if evidence == "weak":
+            weak.append(z)
+            for reason in sel.diagnostics.get("evidence_reasons", []):
+                typer.echo(f"    weak evidence: {reason}")
+    if weak:
+        from bsel.selection.two_step import EXPLORATION_ADVICE
+
+        typer.echo(f"{len(weak)} of {len(selection.zones)} zones have weak evidence: {EXPLORATION_ADVICE}")
     typer.echo(f"wrote {out}")
 
 

@@ -337,6 +337,51 @@ class ZoneSelection:
         )
 
 
+#: Below this share of the zone's rows as effective sample size, or this coverage, the logs barely inform the pick.
+WEAK_ESS_SHARE = 0.05
+WEAK_COVERAGE = 0.5
+#: What to do when the evidence is weak.
+EXPLORATION_ADVICE = (
+    "log this zone with exploration before trusting the pick: vary the minimum fraction randomly in a band of "
+    "about +-0.1 around the building's own value for two weeks (for a simulated building: bsel logs generate "
+    "--explore 0.1); or check the pick in simulation (validation with the guard)"
+)
+
+
+def _evidence(data, config, best, cluster_scores, member_scores) -> tuple[str, list[str]]:
+    """Whether the zone's logs support its pick: ``("supported" | "weak", reasons)``.
+
+    Weak when a step's method cannot tell its candidates apart (every score equal: the pick is a tie-break), when
+    the pick's effective sample size is under :data:`WEAK_ESS_SHARE` of the rows or its coverage of the logged
+    actions under :data:`WEAK_COVERAGE`, or, for a value estimator, when the pick's confidence interval does not
+    lie above the logged behaviour's own value (no evidence of a gain over what the building already does).
+    """
+    reasons = []
+    finite = np.asarray(cluster_scores, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    if finite.size > 1 and np.ptp(finite) == 0:
+        reasons.append(f"{config.step3_method} gives every cluster the same score: the kept cluster is a tie-break")
+    members = np.asarray(member_scores, dtype=float)
+    members = members[np.isfinite(members)]
+    if members.size > 1 and np.ptp(members) == 0:
+        reasons.append(f"{config.step5_method} gives every candidate the same score: the pick is a tie-break")
+    n = max(len(data), 1)
+    if math.isfinite(best.ess) and best.ess / n < WEAK_ESS_SHARE:
+        reasons.append(f"effective sample size {best.ess:.1f} of {len(data)} rows ({100 * best.ess / n:.1f} %)")
+    if math.isfinite(best.coverage) and best.coverage < WEAK_COVERAGE:
+        reasons.append(f"the pick covers {100 * best.coverage:.0f} % of the logged actions")
+    if config.step5_method in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
+        from bsel.ope.rewards import compute_rewards
+
+        logged = float(np.mean(compute_rewards(data, config.reward)))
+        if best.ci_low <= logged:
+            reasons.append(
+                f"its interval ({best.ci_low:.4g} .. {best.ci_high:.4g}) does not lie above the logged behaviour's "
+                f"own value {logged:.4g}"
+            )
+    return ("weak" if reasons else "supported"), reasons
+
+
 def check_selection_building(fingerprint: Mapping[str, Any] | None, building: str, zones, spec) -> None:
     """``ValueError`` unless ``spec`` is the building a selection was made for: the same model and weather
     content and rotation when its ``fingerprint`` recorded them (else the same ``building`` key), and zones that
@@ -591,7 +636,10 @@ def select_zone(
         warnings_.append(f"method {config.step3_method} gave no finite score to any representative")
     if np.isnan(s5.scores).all():
         warnings_.append(f"method {config.step5_method} gave no finite score to any member of the top cluster")
+    evidence, reasons = _evidence(data, config, best, cluster_scores, s5.scores)
     diagnostics = {
+        "evidence": evidence,
+        "evidence_reasons": reasons,
         "rows_used": len(data),
         "rows_excluded_hvac_off": int(data.n_excluded),
         "rows_logged": len(data) + int(data.n_excluded),

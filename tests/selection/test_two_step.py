@@ -333,3 +333,14 @@ def test_rank_all_several_methods_equal_one_call_each(library, logs):
         assert sorted(part["rank"]) == list(range(1, len(library) + 1))
     with pytest.raises(ValueError, match="unknown OPE method"):
         rank_all(library, logs, ["gk", "bogus"], config)
+
+
+def test_evidence_flags_a_tie_break_and_thin_support(library, logs):
+    """Scores that cannot tell the candidates apart make the pick a tie-break: the zone's evidence is weak."""
+    tied = {"gk": dict.fromkeys(KNOWN["gk"], -1.0), "snip": dict.fromkeys(KNOWN["snip"], 2.0)}
+    zs = select_zone(library, logs, "Core_mid", SelectionConfig(seed=0), scorer=KnownScorer(tied))
+    assert zs.diagnostics["evidence"] == "weak"
+    reasons = " ".join(zs.diagnostics["evidence_reasons"])
+    assert "every cluster the same score" in reasons and "every candidate the same score" in reasons
+    good = select_zone(library, logs, "Core_mid", SelectionConfig(seed=0), scorer=KnownScorer(KNOWN))
+    assert not any("tie-break" in r for r in good.diagnostics["evidence_reasons"])
