@@ -1,4 +1,4 @@
-"""How well a selection method ranks policies against the ground truth (method.md section 6).
+"""How well a selection method ranks policies against the ground truth (docs/METHOD.md section 6).
 
 Scores and true values follow the same convention: higher is better (a true value is minus the zone's energy
 over the evaluation period). Both metrics are per zone:
