@@ -25,6 +25,12 @@ import math
 import numpy as np
 import torch
 
+#: The simulated year of logs and runs (1 January 2017 is a Sunday, EnergyPlus's default start day; not a leap
+#: year), the control step in minutes and the steps per hour: one home for the time base of runs and logs.
+SIM_YEAR = 2017  # 1 January 2017 is a Sunday, the EnergyPlus default start day; not a leap year
+STEP_MINUTES = 15
+STEPS_PER_HOUR = 60 // STEP_MINUTES
+
 STATE_NAMES: tuple[str, ...] = (
     "outdoor_temp_c",
     "direct_solar_w_m2",

@@ -23,8 +23,8 @@ def _warm(_: int) -> int:
     """Import what a simulation task needs (run once per worker before timing)."""
     import time as _time
 
-    import bsel.experiments.sweeps  # noqa: F401
     import bsel.sim  # noqa: F401
+    import bsel.validation.sweeps  # noqa: F401
     from bsel.sim.runner import energyplus_api
 
     energyplus_api()
@@ -63,8 +63,8 @@ def main(policies: int = 8, days: int = 2, start: str = "01-03", library_dir: st
 
     from bsel.buildings import get_building
     from bsel.experiments.ground_truth import ground_truth
-    from bsel.experiments.sweeps import ray_session
     from bsel.store import ResultsStore
+    from bsel.validation.sweeps import ray_session
 
     if ray.is_initialized():
         ray.shutdown()

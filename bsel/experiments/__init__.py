@@ -1,10 +1,9 @@
-"""Research reproduction: ground truth, Ray sweeps, the seasonality study and the thesis experiments, and the
-metrics that score a ranking. (Validation, the verdict, the guard and rotation are product stages:
-:mod:`bsel.validation`.)
+"""Research reproduction: ground truth, the seasonality study and the thesis experiments, and the metrics that
+score a ranking. (Validation, the verdict, the guard, rotation and the parallel simulation of candidates on Ray
+are product stages: :mod:`bsel.validation`.)
 
 The metrics are imported eagerly; the rest is imported on first use (``from bsel.experiments import
-ground_truth`` works, but ``import bsel.experiments.metrics`` does not pull in EnergyPlus, Ray or matplotlib).
-"""
+ground_truth`` works, but ``import bsel.experiments.metrics`` does not pull in EnergyPlus, Ray or matplotlib)."""
 
 from __future__ import annotations
 
@@ -23,10 +22,6 @@ _LAZY = {
     "run_metrics": "ground_truth",
     "stored_truth": "ground_truth",
     "summarize_metrics": "ground_truth",
-    "SimTask": "sweeps",
-    "SweepError": "sweeps",
-    "ray_session": "sweeps",
-    "run_parallel": "sweeps",
     "SeasonalityBudget": "seasonality",
     "SeasonalityResult": "seasonality",
     "seasonality_study": "seasonality",

@@ -16,9 +16,9 @@ periods. Approaches:
   ground-truth value).
 - deployable replacements of the oracle (beyond the thesis), from the SimplePolicyTransfer and NewReward
   selections: ``Ensemble-mean`` / ``Ensemble-median`` (the top-k's mean / median deterministic action,
-  :class:`~bsel.sim.controllers.EnsembleController`) and ``UCB`` (a per-zone UCB1 bandit over the top-k arms
+  :class:`~bsel.validation.controllers.EnsembleController`) and ``UCB`` (a per-zone UCB1 bandit over the top-k arms
   switching daily in the running building, warm-started in the order of the selection's scores,
-  :class:`~bsel.sim.controllers.UCBController`; its energy includes the exploration it costs).
+  :class:`~bsel.validation.controllers.UCBController`; its energy includes the exploration it costs).
 
 Ground truth comes from :func:`bsel.experiments.ground_truth.ground_truth` (all-zones protocol by default), one
 setting per evaluated period, summed per (policy, zone) for the annual value. Every chain (one approach for one
@@ -41,8 +41,8 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import best_assignment, building_name, ground_truth, library_subset, pick_policies
-from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
 from bsel.validation.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
+from bsel.validation.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
 
 __all__ = [
     "APPROACHES",
@@ -232,7 +232,7 @@ def run_chain(chain: Chain) -> dict[str, Any]:
     import torch
 
     from bsel.selection import SelectionConfig
-    from bsel.sim.controllers import EnsembleController, UCBController
+    from bsel.validation.controllers import EnsembleController, UCBController
 
     torch.set_num_threads(1)
     library = _resolve(chain.library)

@@ -39,9 +39,9 @@ from bsel.experiments.ground_truth import (
     summarize_metrics,
 )
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
-from bsel.experiments.sweeps import SimTask, execute, ray_session, simulate_task
 from bsel.validation import validate_many
 from bsel.validation.rotation import records_to_logs
+from bsel.validation.sweeps import SimTask, execute, ray_session, simulate_task
 
 __all__ = [
     "BUDGETS",

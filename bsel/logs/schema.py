@@ -14,11 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from bsel.energy import CARRIER_GROUPS, group_column
-from bsel.spaces import STATE_NAMES
-
-SIM_YEAR = 2017  # 1 January 2017 is a Sunday, the EnergyPlus default start day; not a leap year
-STEP_MINUTES = 15
-STEPS_PER_HOUR = 60 // STEP_MINUTES
+from bsel.spaces import SIM_YEAR, STATE_NAMES, STEP_MINUTES, STEPS_PER_HOUR
 
 
 @dataclass(frozen=True)

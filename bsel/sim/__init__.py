@@ -1,4 +1,5 @@
-"""EnergyPlus simulation: loading and patching models, the runner owning the EnergyPlus state, KPIs, controllers."""
+"""EnergyPlus simulation: loading and patching models, the runner owning the EnergyPlus state, energy accounting,
+KPIs."""
 
 from bsel.sim.kpis import RunKPIs, compute_kpis
 from bsel.sim.model import AirLoopInfo, BuildingModel, ModelError, ZoneInfo, load_model

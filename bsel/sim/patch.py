@@ -15,9 +15,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from bsel.logs.schema import SIM_YEAR, STEPS_PER_HOUR
 from bsel.sim.model import BuildingModel, ModelError
-from bsel.spaces import ACTION_LOW
+from bsel.spaces import ACTION_LOW, SIM_YEAR, STEPS_PER_HOUR
 
 #: Reporting objects removed from a patched model (bsel reads values through the API instead).
 REPORTING_OBJECTS = (

@@ -36,11 +36,10 @@ from bsel.energy import (
     meter_name,
 )
 from bsel.errors import SimulationFailure
-from bsel.logs.schema import STEP_MINUTES
 from bsel.sim.attribution import split_zone_energy
 from bsel.sim.kpis import RunKPIs, compute_kpis
 from bsel.sim.patch import PatchedModel
-from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM, STEP_MINUTES
 
 J_PER_KWH = 3.6e6
 KIND_RUN_PERIOD_WEATHER = 3  # EnergyPlus KindOfSim::RunPeriodWeather

@@ -39,7 +39,7 @@ def simulate_candidates(
     library : the :class:`~bsel.policies.PolicyLibrary` the policy ids belong to.
     workers : parallel simulations (``0``: in this process, one after the other).
     """
-    from bsel.experiments.sweeps import SimTask, execute, simulate_task, stack_policies
+    from bsel.validation.sweeps import SimTask, execute, simulate_task, stack_policies
 
     tasks = []
     for label, fraction in (fractions or {}).items():

@@ -29,7 +29,7 @@ from bsel.logs.generate import records_to_log_frame
 from bsel.logs.loader import LogTable
 from bsel.logs.schema import SIM_YEAR
 from bsel.sim import PatchOptions, SimulationResult, build_runner
-from bsel.sim.controllers import AssignmentController, resolve_assignment
+from bsel.validation.controllers import AssignmentController, resolve_assignment
 from bsel.validation.records import as_selection_dict, result_to_store
 
 __all__ = [

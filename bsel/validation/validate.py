@@ -37,8 +37,8 @@ import pandas as pd
 
 from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.sim import PatchOptions, SimulationResult, build_runner
-from bsel.sim.controllers import AssignmentController, resolve_assignment
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
+from bsel.validation.controllers import AssignmentController, resolve_assignment
 from bsel.validation.guard import GuardResult, guard_assignment
 from bsel.validation.records import as_selection_dict, result_to_store, zone_frame_from_kpis
 from bsel.validation.rotation import calendar_periods, rotate_policies, sum_kpis
@@ -459,7 +459,7 @@ def validate_many(
         ``change_total_kwh``, ``change_discomfort_kh`` (relative to the default), ``improvement``,
         ``verdict`` (the reason), ``run_id``. All runs share one ``group_id`` (in ``attrs["group_id"]``).
     """
-    from bsel.experiments.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
+    from bsel.validation.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
 
     zones = list(spec.load().zone_names)
     group_id = f"val-{uuid.uuid4().hex[:12]}"

@@ -15,8 +15,8 @@ from bsel.policies import PolicyLibrary
 from bsel.policies.finetune import FinetuneConfig, finetune
 from bsel.selection import SelectionConfig, select
 from bsel.sim import PatchOptions, build_runner
-from bsel.sim.controllers import AssignmentController, resolve_assignment
 from bsel.store import ResultsStore
+from bsel.validation.controllers import AssignmentController, resolve_assignment
 from tests.selection.test_two_step import build_library, build_logs
 
 #: one-day episodes (a Tuesday: the air loops run) with one PPO update per episode

@@ -19,16 +19,16 @@ import bsel
 from bsel.buildings import get_building
 from bsel.energy import GROUP_KPI
 from bsel.sim import PatchOptions, build_runner
-from bsel.sim.controllers import (
+from bsel.sim.runner import StepInfo
+from bsel.store import ResultsStore
+from bsel.validation import kpi_change, validate, verdict
+from bsel.validation.controllers import (
     UCB1,
     AssignmentController,
     EnsembleController,
     UCBController,
     resolve_assignment,
 )
-from bsel.sim.runner import StepInfo
-from bsel.store import ResultsStore
-from bsel.validation import kpi_change, validate, verdict
 
 REPO_ROOT = Path(bsel.__file__).resolve().parents[1]
 

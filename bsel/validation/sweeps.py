@@ -195,7 +195,7 @@ def simulate_task(task: SimTask) -> TaskOutput:
 
     from bsel.policies.bank import PolicyBank
     from bsel.sim import PatchOptions, build_runner
-    from bsel.sim.controllers import AssignmentController
+    from bsel.validation.controllers import AssignmentController
 
     torch.set_num_threads(1)
     # a fresh patched copy per task (patching takes well under 0.1 s) in a folder removed when the task ends:
