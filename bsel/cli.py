@@ -109,9 +109,13 @@ def logs_check(
 ) -> None:
     """Validate a log CSV against the format and the building's zones; exit status 1 on errors."""
     from bsel.logs import check_logs
+    from bsel.logs.generate import sidecar_mismatch
 
     spec = resolve_building(building, weather)
     table, issues = check_logs(file, zones=spec.load().zone_names)
+    problem = sidecar_mismatch(file, spec)
+    if problem:
+        typer.secho(f"warning: {problem}", fg=typer.colors.YELLOW, err=True)
     if issues:
         typer.secho(f"{file}: {len(issues)} problem(s)", fg=typer.colors.RED, err=True)
         for issue in issues[:50]:
@@ -227,12 +231,17 @@ def _load_library(library_dir: Path):
 
 def _load_logs(files: list[Path], spec):
     from bsel.logs import LogTable, LogValidationError, load_logs
+    from bsel.logs.generate import sidecar_mismatch
 
     zones = spec.load().zone_names
     try:
         tables = [load_logs(f, zones=zones) for f in files]
     except (LogValidationError, FileNotFoundError) as exc:
         _fail_exc(exc)
+    for f in files:
+        problem = sidecar_mismatch(f, spec)
+        if problem:
+            typer.secho(f"warning: {problem}", fg=typer.colors.YELLOW, err=True)
     return tables[0] if len(tables) == 1 else LogTable.concat(tables)
 
 

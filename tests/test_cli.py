@@ -100,3 +100,21 @@ def test_a_file_that_is_not_a_model_gets_the_same_error_everywhere(tmp_path, com
     result = runner.invoke(app, args)
     assert result.exit_code == 2, result.output
     assert "notes.idf: not an EnergyPlus model" in result.output and "Traceback" not in result.output
+
+
+def test_logs_of_another_building_warn_and_old_logs_need_a_thesis_objective(tmp_path):
+    # the sidecar of B_Denver's logs names B_Denver's weather: used for B_SF (same zones), bsel says so
+    result = runner.invoke(app, ["logs", "check", "sample_logs/B_Denver_jan.csv", "--building", "B_SF"])
+    assert "B_Denver_jan.csv was generated for B_Denver" in result.output
+    # logs without the zones' energy shares (written before they existed) cannot be scored by `site`
+    frame = pd.read_csv("sample_logs/B_SF_jan.csv", nrows=15 * 96 * 2)
+    old = tmp_path / "old.csv"
+    frame[[c for c in frame.columns if not c.startswith("zone_") or c in ("zone_temp_c", "zone_rh_pct")]].to_csv(
+        old, index=False
+    )
+    result = runner.invoke(app, ["rank", str(old), "-b", "B_SF", "--method", "ipw", "--zone", "Core_mid"])
+    assert result.exit_code == 2 and "zone_electricity_kwh" in result.output and "Traceback" not in result.output
+    result = runner.invoke(
+        app, ["rank", str(old), "-b", "B_SF", "--method", "ipw", "--zone", "Core_mid", "--objective", "heating"]
+    )
+    assert result.exit_code == 0, result.output

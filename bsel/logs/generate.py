@@ -93,3 +93,24 @@ def generate_logs(spec, config: GenerateConfig, out: str | Path, *, command: str
     }
     out.with_suffix(".json").write_text(json.dumps(sidecar, indent=2) + "\n")
     return sidecar
+
+
+def sidecar_mismatch(csv_path: str | Path, spec) -> str | None:
+    """Why the JSON sidecar of a generated log says it belongs to another building than ``spec`` (a
+    :class:`bsel.buildings.BuildingSpec`), or ``None`` (no sidecar, no fingerprint in it, or the same building)."""
+    side = Path(csv_path).with_suffix(".json")
+    if not side.exists():
+        return None
+    try:
+        recorded = json.loads(side.read_text()).get("building_fingerprint") or {}
+    except (OSError, ValueError):
+        return f"{side.name}: the sidecar is not readable JSON; the building of {Path(csv_path).name} is unchecked"
+    mine = spec.fingerprint
+    for key, what in (("model_digest", "model"), ("weather_digest", "weather file"), ("north_axis_deg", "rotation")):
+        if key in recorded and recorded[key] != mine[key]:
+            return (
+                f"{Path(csv_path).name} was generated for {recorded.get('key', '?')} ({recorded.get('model')}, "
+                f"{recorded.get('weather')}), whose {what} differs from {mine['key']}'s: the logs may not belong to "
+                "this building"
+            )
+    return None
