@@ -180,6 +180,8 @@ def finetune(
             actions = np.asarray(act(states, info), dtype=float)
             return np.where(controlled, actions, info.default_action)
 
+        controller.needs_zone_energy = getattr(act, "needs_zone_energy", False)  # the runner's per-step shares
+
         return controller
 
     def evaluate(episode: int) -> dict[str, Any]:

@@ -151,6 +151,8 @@ class TrainingController:
         self.agent = agent
         self.objective = get_objective(objective)
         self.credit = credit
+        #: the runner computes the zones' energy shares per step only for whole-building objectives
+        self.needs_zone_energy = not self.objective.is_thesis
 
     def _credit(self, rewards: np.ndarray) -> np.ndarray:
         return np.full_like(rewards, rewards.mean()) if self.credit == "building" else rewards

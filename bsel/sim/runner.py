@@ -101,7 +101,9 @@ class StepInfo:
     default_action : ``[Z]`` the model's own minimum fraction for this step (what the default controller sets).
     zone_energy : ``[Z, G]`` each zone's share of the building's HVAC energy in the previous step, per carrier
         group (kWh, :data:`bsel.energy.CARRIER_GROUPS` order; :mod:`bsel.sim.attribution`; zeros at step 0).
-    discomfort_kh : ``[Z]`` each zone's discomfort in the previous step (K*h; zeros at step 0).
+        Computed only for a controller whose attribute ``needs_zone_energy`` is true (zeros otherwise).
+    discomfort_kh : ``[Z]`` each zone's discomfort in the previous step (K*h; zeros at step 0; like
+        ``zone_energy``, only for a controller that needs it).
     """
 
     step: int
@@ -321,6 +323,9 @@ class SimulationRunner:
         step_h = STEP_MINUTES / 60
         report_every = max(1, 24 * patched.options.timesteps_per_hour)
         actuate_default = controller is None and patched.options.controllable
+        # the zone shares and discomfort of the previous step cost a split per step: only for controllers that
+        # read them (``controller.needs_zone_energy``, e.g. training for a whole-building objective)
+        wants_shares = bool(getattr(controller, "needs_zone_energy", False))
         default_values = np.array(
             [v if isinstance(v, float) else np.nan for v in (patched.defaults[z] for z in self.zones)]
         )
@@ -460,7 +465,7 @@ class SimulationRunner:
                     prev_info["reheat"] = rec["reheat"][prev] / J_PER_KWH
                     prev_info["cool"] = loop_cool[prev][self.loop_index] / J_PER_KWH
                     prev_info["on"] = loop_fan[prev][self.loop_index] > 0
-                    if controller is not None:
+                    if wants_shares:
                         prev_info["energy"] = split(buf["sums"][prev : prev + 1] / J_PER_KWH)[0][0]
                         t = rec["temp"][prev]
                         off = np.maximum(rec["hsp"][prev] - t, 0.0) + np.maximum(t - rec["csp"][prev], 0.0)

@@ -94,3 +94,31 @@ def test_finetune_command_then_export(picked, tmp_path):
         manifest = json.loads(zf.read("manifest.json"))
     assert set(manifest["zones"]) == set(sel.zones)
     assert all(z["policy_id"].startswith("finetuned/") for z in manifest["zones"].values())
+
+
+def test_training_for_the_site_objective_sees_the_zone_shares():
+    """The runner computes the per-step zone shares only for controllers that ask: training for `site` asks, and
+    the shares it receives add up to the building's metered energy of each step."""
+    from bsel.policies.train import TrainingController
+
+    class Recorder:
+        needs_zone_energy = True
+
+        def __init__(self):
+            self.totals = []
+
+        def __call__(self, states, info):
+            self.totals.append(float(info.zone_energy.sum()))
+            return info.default_action
+
+    assert TrainingController(None, "site").needs_zone_energy
+    assert not TrainingController(None, "heating").needs_zone_energy
+    runner = build_runner(get_building("B_Denver"), PatchOptions(start="01-03", days=1))
+    rec = Recorder()
+    result = runner.run(rec)
+    shares = result.records.groupby("timestamp")[
+        [c for c in result.records if c.endswith("_kwh") and c.startswith("zone_")]
+    ]
+    per_step = shares.sum().sum(axis=1).to_numpy()
+    assert rec.totals[0] == 0.0 and sum(rec.totals) > 0
+    assert rec.totals[1:] == pytest.approx(per_step[:-1].tolist(), rel=1e-9, abs=1e-9)  # step k sees step k-1
