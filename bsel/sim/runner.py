@@ -275,7 +275,6 @@ class SimulationRunner:
         ex = api.exchange
         raw = ex.api  # direct ctypes entry points, for the per-step hot path
         get_var, get_meter, set_act = raw.getVariableValue, raw.getMeterValue, raw.setActuatorValue
-        system_step = ex.system_time_step
         patched = self.patched
         n_steps, n_zones, n_loops = patched.n_steps, len(self.zones), len(self.loops)
         requests = self._requests()
@@ -290,16 +289,17 @@ class SimulationRunner:
         meter_plan: list[tuple] = []  # (end use, carrier, name) of the meters the model has, in read order
         # what the end-of-system-timestep callback adds up, in this order: reheat [Z], cooling coils [n_cool],
         # fans [n_fan], air-loop heating coils with their own carrier [n_own], other hot-water coils [n_water]
-        # (variables), supply air flow [Z] (times the system timestep), all summed over the system timesteps of
-        # a step, then the end-use meters (their last value in the step); one flat accumulator keeps the hot path
-        # to two numpy ops. The arrays are sized once the meters are resolved.
-        bounds = np.cumsum([0, n_zones, n_cool, n_fan, n_own, n_water, n_zones])
+        # (variables), summed over the system timesteps of a step, then the end-use meters (their last value in
+        # the step); one flat accumulator keeps the hot path to two numpy ops. The arrays are sized once the meters
+        # are resolved. The zones' supply air flow (the weights of the shared energy) is read once per step with
+        # the states: its value at the step's last system timestep.
+        bounds = np.cumsum([0, n_zones, n_cool, n_fan, n_own, n_water])
         n_summed = int(bounds[-1])
         cool_slice = slice(bounds[1], bounds[2])
         fan_slice = slice(bounds[2], bounds[3])
         own_slice = slice(bounds[3], bounds[4])
         water_slice = slice(bounds[4], bounds[5])
-        flow_slice = slice(bounds[5], bounds[6])
+        flows = np.zeros((n_steps, n_zones))
         buf: dict[str, np.ndarray] = {}
         handles: dict[str, list[int]] = {}
         # what the zone-timestep callback reads, in one pass: the fraction in effect [Z], outdoor temperature and
@@ -338,9 +338,9 @@ class SimulationRunner:
             for z in self.model.zones
         ]
 
-        def split(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def split(sums: np.ndarray, flow: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             """Zone shares ``[K, Z, G]``, own reheat parts and building totals ``[K, G]`` (kWh) of accumulated
-            step rows ``[K, ...]`` (already in kWh)."""
+            step rows ``[K, ...]`` (already in kWh) and the zones' supply air flows ``[K, Z]`` (kg/s)."""
             k = len(sums)
             meter_steps = sums[:, n_summed:]
             building = np.zeros((k, n_groups))
@@ -360,7 +360,7 @@ class SimulationRunner:
                 reheat_group,
                 coil_consumption,
                 sums[:, water_slice].sum(axis=1),
-                sums[:, flow_slice],
+                flow,
                 floor_areas,
             )
             return zone, own, building
@@ -398,7 +398,7 @@ class SimulationRunner:
             buf["acc"] = np.zeros(bounds[-1] + len(meter_handles))
             buf["sums"] = np.zeros((n_steps, bounds[-1] + len(meter_handles)))
             occ_zones.extend(i for i, h in enumerate(handles["occ"]) if h >= 0)
-            for key in ("frac", "env", "temp", "rh", "hsp", "csp", "occ", "default_sched"):
+            for key in ("frac", "flow", "env", "temp", "rh", "hsp", "csp", "occ", "default_sched"):
                 valid = [h for h in handles[key] if h >= 0]  # only occupancy may lack a handle (no People)
                 read_plan[key] = slice(len(zone_read), len(zone_read) + len(valid))
                 zone_read.extend(valid)
@@ -433,8 +433,6 @@ class SimulationRunner:
                     return
                 ctx["hvac_steps"] += 1
                 values = [get_var(st, h) for h in sum_vars]
-                dt_h = system_step(st)
-                values.extend(get_var(st, h) * dt_h for h in handles["flow"])
                 acc = buf["acc"]
                 np.add(acc[:n_summed], values, out=acc[:n_summed])
                 # a meter's current value is its running total over the zone timestep so far (it adds every
@@ -442,6 +440,7 @@ class SimulationRunner:
                 acc[n_summed:] = [get_meter(st, h) for h in meter_handles]
                 if ctx["step"] == n_steps - 1:  # earlier steps: read once, at the start of the next step
                     rec["frac"][ctx["step"]] = [get_var(st, h) for h in handles["frac"]]
+                    flows[ctx["step"]] = [get_var(st, h) for h in handles["flow"]]
             except BaseException as exc:  # noqa: BLE001 - re-raised after the run
                 ctx["error"] = exc
                 api.runtime.stop_simulation(st)
@@ -460,13 +459,16 @@ class SimulationRunner:
                     # the fraction in effect during step k - 1: still the value of its last system timestep,
                     # since this step's HVAC has not been simulated yet
                     rec["frac"][k - 1] = values[read_plan["frac"]]
+                    flows[k - 1] = values[read_plan["flow"]]
                     close_step(k - 1)
                     prev = k - 1
                     prev_info["reheat"] = rec["reheat"][prev] / J_PER_KWH
                     prev_info["cool"] = loop_cool[prev][self.loop_index] / J_PER_KWH
                     prev_info["on"] = loop_fan[prev][self.loop_index] > 0
                     if wants_shares:
-                        prev_info["energy"] = split(buf["sums"][prev : prev + 1] / J_PER_KWH)[0][0]
+                        prev_info["energy"] = split(buf["sums"][prev : prev + 1] / J_PER_KWH, flows[prev : prev + 1])[
+                            0
+                        ][0]
                         t = rec["temp"][prev]
                         off = np.maximum(rec["hsp"][prev] - t, 0.0) + np.maximum(t - rec["csp"][prev], 0.0)
                         prev_info["discomfort"] = off * (rec["occ"][prev] > 0) * step_h
@@ -555,7 +557,7 @@ class SimulationRunner:
         by_end_use: dict[str, float] = {e.key: 0.0 for e in END_USES}
         for j, (end_use, _carrier, _name) in enumerate(meter_plan):
             by_end_use[end_use.key] += float(meter_steps[:, j].sum())
-        zone_energy, own_energy, building = split(sums)
+        zone_energy, own_energy, building = split(sums, flows)
         records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None, zone_energy)
         meter_totals = {name: float(meter_steps[:, j].sum()) for j, (_e, _c, name) in enumerate(meter_plan)}
         kpis, zone_kpis = compute_kpis(
