@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["simulate_candidates"]
+__all__ = ["candidate_tasks", "simulate_candidates"]
 
 
-def simulate_candidates(
+def candidate_tasks(
     spec,
     start: str,
     days: int,
@@ -22,24 +22,11 @@ def simulate_candidates(
     assignments: Mapping[str, Mapping[str, str | None]] | None = None,
     fractions: Mapping[str, float] | None = None,
     library=None,
-    workers: int | None = 2,
-    ray_address: str | None = None,
     controllable: bool = True,
-    progress: bool = False,
-    on_done: Callable[[str, Any], None] | None = None,
-) -> dict[str, Any]:
-    """Simulate every candidate; returns ``{label: TaskOutput}`` (KPIs as a dict, per-zone KPIs).
-
-    Parameters
-    ----------
-    spec : the :class:`bsel.buildings.BuildingSpec`.
-    start, days : the period (``MM-DD``, days).
-    assignments : label -> ``{zone: policy_id | None}`` (needs ``library``).
-    fractions : label -> a minimum fraction in [0.1, 1] applied in every zone, every step.
-    library : the :class:`~bsel.policies.PolicyLibrary` the policy ids belong to.
-    workers : parallel simulations (``0``: in this process, one after the other).
-    """
-    from bsel.validation.sweeps import SimTask, execute, simulate_task, stack_policies
+) -> list:
+    """One :class:`~bsel.validation.sweeps.SimTask` per candidate (fixed fractions first), each carrying only the
+    policies it runs. ``assignments``: label -> ``{zone: policy_id | None}``; ``fractions``: label -> fraction."""
+    from bsel.validation.sweeps import SimTask, stack_policies
 
     tasks = []
     for label, fraction in (fractions or {}).items():
@@ -69,6 +56,39 @@ def simulate_candidates(
                 controllable=controllable,
             )
         )
+    return tasks
+
+
+def simulate_candidates(
+    spec,
+    start: str,
+    days: int,
+    *,
+    assignments: Mapping[str, Mapping[str, str | None]] | None = None,
+    fractions: Mapping[str, float] | None = None,
+    library=None,
+    workers: int | None = 2,
+    ray_address: str | None = None,
+    controllable: bool = True,
+    progress: bool = False,
+    on_done: Callable[[str, Any], None] | None = None,
+) -> dict[str, Any]:
+    """Simulate every candidate; returns ``{label: TaskOutput}`` (KPIs as a dict, per-zone KPIs).
+
+    Parameters
+    ----------
+    spec : the :class:`bsel.buildings.BuildingSpec`.
+    start, days : the period (``MM-DD``, days).
+    assignments : label -> ``{zone: policy_id | None}`` (needs ``library``).
+    fractions : label -> a minimum fraction in [0.1, 1] applied in every zone, every step.
+    library : the :class:`~bsel.policies.PolicyLibrary` the policy ids belong to.
+    workers : parallel simulations (``0``: in this process, one after the other).
+    """
+    from bsel.validation.sweeps import execute, simulate_task
+
+    tasks = candidate_tasks(
+        spec, start, days, assignments=assignments, fractions=fractions, library=library, controllable=controllable
+    )
     outputs: dict[str, Any] = {}
 
     def done(task, out, _run_id):

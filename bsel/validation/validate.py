@@ -459,28 +459,17 @@ def validate_many(
         ``change_total_kwh``, ``change_discomfort_kh`` (relative to the default), ``improvement``,
         ``verdict`` (the reason), ``run_id``. All runs share one ``group_id`` (in ``attrs["group_id"]``).
     """
-    from bsel.validation.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
+    from bsel.validation.candidates import candidate_tasks
+    from bsel.validation.sweeps import execute, fail_stored_run, simulate_task
 
     zones = list(spec.load().zone_names)
     group_id = f"val-{uuid.uuid4().hex[:12]}"
-    tasks = [SimTask(key="Default", spec=spec, start=start, days=int(days), controllable=controllable)]
+    ids = list(library.ids)
+    plain = {"Default": {}}
     for name, sel in assignments.items():
         idx = resolve_assignment(library, as_selection_dict(sel), zones)
-        used = sorted({i for i in idx if i is not None})
-        state, ids = stack_policies(library.bank, used) if used else (None, ())
-        local = {z: used.index(i) for z, i in zip(zones, idx, strict=True) if i is not None}
-        tasks.append(
-            SimTask(
-                key=str(name),
-                spec=spec,
-                start=start,
-                days=int(days),
-                assignment=local,
-                policies=state,
-                policy_ids=ids,
-                controllable=controllable,
-            )
-        )
+        plain[str(name)] = {z: ids[i] for z, i in zip(zones, idx, strict=True) if i is not None}
+    tasks = candidate_tasks(spec, start, days, assignments=plain, library=library, controllable=controllable)
     outputs: dict[str, Any] = {}
     run_ids: dict[str, str | None] = {}
 
