@@ -16,11 +16,13 @@ from bsel.app.loaders import validation_detail, validation_groups
 from bsel.app.state import K_JOB, K_LAST_VALIDATION, get_options, get_settings
 from bsel.app.ui import show_error
 from bsel.app.views import current_selection
+from bsel.objective import get_objective
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
 
 _ENERGY = ("total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "reheat_kwh")
 _COMFORT = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")
 _PICKED = "bsel_validation_group"
+_PERIOD_WARNINGS = "bsel_validation_period_warnings"  # about the period of the latest launch
 #: KPI (results-store column) -> label shown on the page.
 _KPI_LABELS = {
     "total_kwh": "HVAC energy, all carriers (kWh)",
@@ -68,9 +70,16 @@ def _launch_form(inputs, selection) -> None:
             help="Re-select the policies each month from the simulated logs of the previous month.",
         )
         label = c[3].text_input("Label", value="")
+        guard = st.toggle(
+            "Guard: hand back to the building's own controller every zone whose policy does not help",
+            value=True,
+            help="One extra simulation per zone with a policy, in parallel, and one of the kept zones; Export then "
+            "ships the guarded assignment.",
+        )
         submitted = st.form_submit_button("Launch the validation", type="primary")
     if not submitted:
         return
+    st.session_state[_PERIOD_WARNINGS] = _period_warnings(start, int(days), bool(rotate))
     settings = get_settings()
     params = {
         **inputs.building.task_params(),
@@ -81,6 +90,8 @@ def _launch_form(inputs, selection) -> None:
         "days": int(days),
         "rotate": bool(rotate),
         "label": label or None,
+        "objective": get_objective(options.reward).to_dict(),
+        "guard": bool(guard) and not rotate,
     }
     try:
         job_id = start_job(_jobs_root(), "validation", params)
@@ -92,13 +103,32 @@ def _launch_form(inputs, selection) -> None:
     st.rerun()
 
 
+def _period_warnings(start: dt.date, days: int, rotate: bool) -> list[str]:
+    """What an engineer should know about the chosen period before reading its results."""
+    out = []
+    if start.weekday() >= 5:
+        out.append(
+            f"The period starts on a {start.strftime('%A')}: the air loops are off most of the weekend, so the first "
+            "days say little about the policies."
+        )
+    last = start + dt.timedelta(days=days - 1)
+    if rotate and (last.year, last.month) == (start.year, start.month):
+        out.append(
+            "Policy rotation re-selects at the start of each calendar month: this period lies within one month, so "
+            "nothing is re-selected and the result equals a validation without rotation."
+        )
+    if rotate:
+        out.append("The guard checks one assignment: with rotation it is not run.")
+    return out
+
+
 @st.fragment(run_every=1.0)
 def _job_progress(job_id: str) -> None:
     """Polls the worker's progress file once a second; a full rerun when the job ends shows its results."""
     status = read_job(_jobs_root(), job_id)
     if status.finished:
         st.rerun(scope="app")
-    st.progress(status.fraction, text=f"Validation running: {status.message} ({100 * status.fraction:.0f} %)")
+    st.progress(status.fraction, text=f"Validation running, {100 * status.fraction:.0f} % overall: {status.message}")
     if st.button("Stop it", key=f"stop_{job_id}"):
         cancel_job(_jobs_root(), job_id)
         st.rerun(scope="app")
@@ -254,6 +284,8 @@ def _render() -> None:
             "zone) in a background process; the results go to the results store. You can leave the page."
         )
         _launch_form(inputs, selection)
+    for warning in st.session_state.get(_PERIOD_WARNINGS, []):
+        st.warning(warning)
     finished_group = _job_status()
     try:
         _history(inputs.building.spec().key, finished_group)

@@ -447,6 +447,7 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     _clean(at, "validation finished")
     assert fractions, "no progress bar was shown while the validation ran"
     assert fractions == sorted(fractions)
+    assert any("starts on a Sunday" in w.value for w in at.warning)  # 1 January 2017: the loops are off
     # the guard ran (on by default) and says what Export ships
     assert any("Guarded assignment" in m.value and "Export ships" in m.value for m in [*at.success, *at.warning])
     frames = [d.value for d in at.dataframe]
