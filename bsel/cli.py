@@ -351,7 +351,10 @@ def select(
     if weak:
         from bsel.selection.two_step import EXPLORATION_ADVICE
 
-        typer.echo(f"{len(weak)} of {len(selection.zones)} zones have weak evidence: {EXPLORATION_ADVICE}")
+        typer.echo(
+            f"{len(weak)} of {len(selection.zones)} zones have weak evidence: {EXPLORATION_ADVICE} "
+            "(for a simulated building: bsel logs generate B --explore 0.1 ...)"
+        )
     typer.echo(f"wrote {out}")
 
 

@@ -63,6 +63,10 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
         }
     )
     warnings = {z: "; ".join(s.diagnostics.get("warnings") or []) for z, s in selection.zones.items()}
+    evidence = {z: s.diagnostics.get("evidence", "") for z, s in selection.zones.items()}
+    reasons = {z: "; ".join(s.diagnostics.get("evidence_reasons") or []) for z, s in selection.zones.items()}
+    table.insert(2, "evidence", table["zone"].map(evidence))
+    table["why the evidence is weak"] = table["zone"].map(reasons)
     table["notes"] = table["zone"].map(warnings)
     front = ["zone", "policy_id", "trained for zone", "variant", "diversity_weight"]
     return table[[c for c in front if c in table] + [c for c in table.columns if c not in front]]
@@ -71,4 +75,12 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
 def show_assignment(selection, inputs: Inputs) -> None:
     """The assignment table, tall enough to show every zone of a typical building without scrolling."""
     table = assignment_table(selection, inputs).drop(columns=["policy_index"], errors="ignore")
+    weak = int((table["evidence"] == "weak").sum())
+    if weak:
+        from bsel.selection.two_step import EXPLORATION_ADVICE
+
+        st.warning(
+            f"The logs give weak evidence for the pick in {weak} of {len(table)} zones (see the table): "
+            f"{EXPLORATION_ADVICE}."
+        )
     st.dataframe(table, hide_index=True, width="stretch", height=min(38 + 35 * len(table), 1100))

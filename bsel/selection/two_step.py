@@ -342,9 +342,9 @@ WEAK_ESS_SHARE = 0.05
 WEAK_COVERAGE = 0.5
 #: What to do when the evidence is weak.
 EXPLORATION_ADVICE = (
-    "log this zone with exploration before trusting the pick: vary the minimum fraction randomly in a band of "
-    "about +-0.1 around the building's own value for two weeks (for a simulated building: bsel logs generate "
-    "--explore 0.1); or check the pick in simulation (validation with the guard)"
+    "log these zones with exploration before trusting the pick (vary the minimum fraction randomly in a band of "
+    "about +-0.1 around the building's own value for two weeks), or check the pick in simulation (validation "
+    "with the guard)"
 )
 
 
