@@ -44,7 +44,7 @@ def _render() -> None:
     st.subheader("Selected policy per zone")
     st.caption(
         f"{method_label(options.method_a)} ranks the clusters, {method_label(options.method_b)} the best "
-        f"cluster's policies; reward {REWARD_LABELS[options.reward]}; seed {options.seed}."
+        f"cluster's policies; objective: {REWARD_LABELS[options.reward]}; seed {options.seed}."
     )
     show_assignment(selection, inputs)
 
@@ -53,6 +53,12 @@ def _render() -> None:
         return
     st.subheader("Best policy per zone by each method")
     best = rankings.sort_values(["zone", "method", "rank"]).groupby(["zone", "method"], sort=True).head(1)
+    # a method that gives every policy of a zone the same score cannot rank there: say so, show no "best"
+    spread = rankings.groupby(["zone", "method"])["score"].agg(lambda v: v.max() - v.min())
+    tied = spread[spread == 0].index
+    best = best.assign(policy_id=best["policy_id"].astype(object))
+    mask = best.set_index(["zone", "method"]).index.isin(tied)
+    best.loc[mask, "policy_id"] = "cannot rank (all scores equal)"
     wide = best.pivot_table(index="zone", columns="method", values="policy_id", aggfunc="first")
     wide = wide.rename(columns=METHOD_LABELS)
     agree = pd.Series({z: s.policy_id for z, s in selection.zones.items()}, name="selected")
