@@ -404,6 +404,9 @@ def validate(
         True, "--guard/--no-guard", help="hand zones whose policy does not help back to the default controller"
     ),
     workers: int = typer.Option(2, "--workers", help="parallel simulations of the guard"),
+    baseline: bool = typer.Option(
+        False, "--baseline", help="also simulate the fixed fractions 0.1 ... 1.0 and show the best next to the pick"
+    ),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
@@ -460,12 +463,28 @@ def validate(
             typer.echo(f"  reverted {z}: {why}")
         for z, note in guarded.notes.items():
             typer.echo(f"  note {z}: {note}")
+    reference = None
+    if baseline:
+        from bsel.validation.baseline import fixed_fraction_baseline
+
+        reference = fixed_fraction_baseline(spec, start, days, objective=goal, tolerance=tolerance, workers=workers)
+        if reference.best is None:
+            typer.echo("reference: no fixed fraction beats the default controller over this period")
+        else:
+            b = reference.fixed[reference.best]
+            typer.echo(
+                f"reference: a fixed fraction of {reference.best:.1f} in every zone: {_pct(b['energy_change'])} "
+                f"{goal.name} energy, discomfort {b['discomfort_kh']:.2f} K*h"
+            )
     typer.echo(f"stored in {db} (group {report.group_id})")
+    data = report.to_dict()
+    if reference is not None:
+        data["baseline"] = reference.to_dict()
     if out is not None:
-        report.to_json(out)
+        Path(out).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
         typer.echo(f"wrote {out}")
     if as_json:
-        typer.echo(json.dumps(report.to_dict(), allow_nan=False))
+        typer.echo(json.dumps(data, allow_nan=False))
 
 
 def _num(x) -> str:
