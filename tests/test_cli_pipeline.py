@@ -78,12 +78,15 @@ def test_rank_select_export_validate(tmp_path):
             "1",
             "--db",
             str(db),
+            "--baseline",
             "--json",
             *lib,
         ],
     )
     assert validated.exit_code == 0, validated.output
+    assert "reference:" in validated.output
     report = json.loads(validated.output.strip().splitlines()[-1])
+    assert len(report["baseline"]["fixed"]) == 10 and report["guarded"]["runs"] >= 1
     for side in ("default", "selected"):
         assert report[side]["hvac_electricity_kwh"] > 0 and "discomfort_kh" in report[side]
     runs = ResultsStore(db).list_runs(kind="validation")
