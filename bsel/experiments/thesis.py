@@ -602,11 +602,15 @@ def run_thesis_experiments(
                         "Two-step selections (method A for the clusters, method B within the top cluster) from "
                         f"{budget.log_days} day(s) of default-controller logs from {budget.log_start}, simulated "
                         f"over {budget.eval_start} + {budget.eval_days} d next to the building's own controller. "
+                        "The selections score the thesis reward 3.1 (the zone's reheat), as the thesis did. "
                         f"Best GT: per zone the policy with the best {budget.gt_protocol} ground-truth value of the "
-                        "same period. Total = HVAC electricity + HVAC gas (EnergyPlus meters); *improvement* applies "
-                        "the METHOD.md 8 rule (energy saved, discomfort within 5 %). The thesis's numbers are its "
-                        "episode-0 (before retraining) monthly HVAC energies; its models and energy accounting "
-                        "differ from ours, so compare the relative changes, not the MWh.",
+                        "same period under that reward. Total = HVAC energy of every end use in every carrier, plant "
+                        "included (here electricity and natural gas; see docs/OBJECTIVE.md); *improvement* applies "
+                        "the METHOD.md 8 rule (site energy saved, discomfort within 5 %). The thesis's numbers are "
+                        "its episode-0 (before retraining) monthly HVAC energies; its models and energy accounting "
+                        "(reheat-centred) differ from ours, so compare the relative changes, not the MWh. A policy "
+                        "that is best for reheat can cost more at the meter: lower flows cut reheat and raise the "
+                        "air handler's gas heating.",
                         "",
                         _md_table(pd.DataFrame(rows)),
                         "",
@@ -699,7 +703,7 @@ def run_thesis_experiments(
         f"run_thesis_experiments({str(out_dir)!r}, {budget.name!r}, workers={workers!r}"
         + (f", overrides={dict(overrides)!r}" if overrides else "")
         + ")`",
-        f"- budget: `{budget.name}`; policy library `{library.directory}` ({len(library.ids)} policies, "
+        f"- budget: `{budget.name}`; policy library `{Path(library.directory).name}` ({len(library.ids)} policies, "
         f"{len(lib.ids)} used); parts: {', '.join(parts)}",
         f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} Ray worker(s); wall time "
         + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items()),
