@@ -28,6 +28,7 @@ year) and a chain already done with the same configuration is not run again.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -379,7 +380,7 @@ def seasonality_study(
     lib = library_subset(library, idx) if len(idx) < len(library.ids) else library
     periods = budget.eval_periods()
     use_ray = not (workers == 0 and ray_address is None)
-    session = ray_session(workers, ray_address) if use_ray else _nullcontext()
+    session = ray_session(workers, ray_address) if use_ray else contextlib.nullcontext()
     with session:
         # 1. ground truth of every evaluated period (resumable), summed into the annual value
         truths = []
@@ -520,14 +521,6 @@ def seasonality_study(
         wall_s=time.perf_counter() - t0,
         chains=[outputs[c.key] for c in chains],
     )
-
-
-class _nullcontext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def _chain_hash(chain: Chain, lib) -> str:

@@ -16,6 +16,7 @@ CSV tables and the plots. Nothing in the file is written by hand: rerun the comm
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import os
@@ -39,6 +40,7 @@ from bsel.experiments.ground_truth import (
     summarize_metrics,
 )
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
+from bsel.ope.methods import METHOD_LABELS
 from bsel.validation import validate_many
 from bsel.validation.rotation import records_to_logs
 from bsel.validation.sweeps import SimTask, execute, ray_session, simulate_task
@@ -53,7 +55,6 @@ __all__ = [
     "run_thesis_experiments",
 ]
 
-METHOD_LABELS = {"ipw": "IPW", "snipw": "SNIPW", "gk": "GK", "gn": "GN*", "snip": "SNIP*"}
 PAIRS: tuple[tuple[str, str], ...] = (("gk", "snip"), ("gk", "gk"), ("snip", "snip"))
 
 # --- numbers stated in the thesis text; nothing else ----------------------------------------------------
@@ -432,7 +433,7 @@ def run_thesis_experiments(
         buildings += [b for b in budget.transfer_buildings if b not in buildings]
     specs = {b: get_building(b) for b in buildings}
 
-    with ray_session(workers, ray_address) if use_ray else _Null():
+    with ray_session(workers, ray_address) if use_ray else contextlib.nullcontext():
         lib_ref = lib
         if use_ray and buildings:
             import ray
@@ -730,11 +731,3 @@ def run_thesis_experiments(
         "n_policies": len(lib.ids),
     }
     return summary
-
-
-class _Null:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
