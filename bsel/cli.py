@@ -670,12 +670,16 @@ def ground_truth_cmd(
     ),
 ) -> None:
     """Simulate policies in the target building and store their true values (resumable sweep on Ray)."""
-    from bsel.experiments.ground_truth import run_ground_truth
+    from bsel.experiments.ground_truth import ground_truth_summary
+    from bsel.store import ResultsStore
 
-    resolve_building(building, weather)
+    spec = resolve_building(building, weather)
+    library = _load_library(library_dir)
     try:
-        summary = run_ground_truth(
-            building,
+        summary = ground_truth_summary(
+            spec,
+            library,
+            ResultsStore(db),
             start,
             days,
             protocol,
@@ -685,9 +689,6 @@ def ground_truth_cmd(
             seed=seed,
             workers=workers,
             ray_address=ray_address,
-            library_dir=str(library_dir),
-            store_path=str(db),
-            weather=str(weather) if weather else None,
         )
     except (KeyError, ValueError, FileNotFoundError) as exc:
         _fail_exc(exc)
@@ -710,24 +711,18 @@ def metrics(
     out: Path | None = typer.Option(None, "--out", help="write the per-zone table as CSV"),
 ) -> None:
     """Spearman and normalised Regret@k of every method against the stored ground truth, per zone."""
-    from bsel.experiments.ground_truth import run_metrics
+    from bsel.experiments.ground_truth import metrics_for_logs
+    from bsel.store import ResultsStore
 
-    resolve_building(building, weather)
+    spec = resolve_building(building, weather)
+    library = _load_library(library_dir)
+    table_of_logs = _load_logs([logs], spec)
     try:
-        table = run_metrics(
-            building,
-            str(logs),
-            start,
-            days,
-            protocol,
-            reward,
-            library_dir=str(library_dir),
-            store_path=str(db),
-            weather=str(weather) if weather else None,
-            out=str(out) if out else None,
-        )
+        table = metrics_for_logs(spec, library, ResultsStore(db), table_of_logs, start, days, protocol, reward)
     except (KeyError, ValueError, FileNotFoundError) as exc:
         _fail_exc(exc)
+    if out is not None:
+        table.to_csv(out, index=False)
     summary = table.attrs.get("summary")
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     if summary is not None:

@@ -101,3 +101,18 @@ def test_select_with_bad_logs_fails_cleanly(tmp_path):
     assert result.exit_code == 2
     assert "bad.csv, line 1" in result.output and "separated by ';'" in result.output
     assert "Traceback" not in result.output
+
+
+def test_ground_truth_then_metrics(tmp_path):
+    build_library(tmp_path / "lib")
+    logs = tmp_path / "logs.csv"
+    build_logs().to_csv(logs)
+    common = ["-b", "B_Denver", "--start", "01-03", "--days", "1", "--db", str(tmp_path / "bsel.duckdb")]
+    common += ["--library", str(tmp_path / "lib")]
+    truth = runner.invoke(app, ["ground-truth", *common, "--policies", "3", "--workers", "0"])
+    assert truth.exit_code == 0, truth.output
+    summary = json.loads(truth.output[truth.output.index('{"building"') :].splitlines()[0])  # after the bar
+    assert summary["reward"] == "site" and summary["building"] == "B_Denver"
+    scored = runner.invoke(app, ["metrics", str(logs), *common, "--out", str(tmp_path / "m.csv")])
+    assert scored.exit_code == 0, scored.output
+    assert "mean over zones" in scored.output and (tmp_path / "m.csv").exists()

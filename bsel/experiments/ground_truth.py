@@ -29,7 +29,7 @@ digest (:attr:`bsel.policies.PolicyLibrary.policy_digests`). Tasks whose (policy
 store already *for the same weights* are skipped, so an interrupted sweep resumes where it stopped and a retrained
 library (same ids, new weights) is simulated again.
 
-Readers of stored ground truth (:func:`metrics_table`, :func:`compare_protocols`, :func:`run_metrics`, the app)
+Readers of stored ground truth (:func:`metrics_table`, :func:`compare_protocols`, :func:`metrics_for_logs`, the app)
 pass the digests of the library they measure, so values of other weights are never used.
 """
 
@@ -59,8 +59,8 @@ __all__ = [
     "library_subset",
     "metrics_table",
     "pick_policies",
-    "run_ground_truth",
-    "run_metrics",
+    "ground_truth_summary",
+    "metrics_for_logs",
     "stored_truth",
     "summarize_metrics",
     "zone_values",
@@ -432,8 +432,10 @@ def summarize_metrics(table: pd.DataFrame) -> pd.DataFrame:
     return agg.reset_index()
 
 
-def run_ground_truth(
-    building: str,
+def ground_truth_summary(
+    spec,
+    library,
+    store,
     start: str = "01-01",
     days: int = 31,
     protocol: str = "all-zones",
@@ -445,20 +447,10 @@ def run_ground_truth(
     zones: Sequence[str] | None = None,
     workers: int | None = 2,
     ray_address: str | None = None,
-    library_dir: str | None = None,
-    store_path: str | None = "results/bsel.duckdb",
-    weather: str | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Plain-argument entry point (``bsel ground-truth``): :func:`ground_truth` into the store at
-    ``store_path``; returns :meth:`GroundTruthResult.summary` plus the setting."""
-    from bsel.buildings import get_building
-    from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
-    from bsel.store import ResultsStore
-
-    spec = get_building(building, weather)
-    library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
-    store = ResultsStore(store_path) if store_path else None
+    """``bsel ground-truth``: :func:`ground_truth` of ``library`` in ``spec`` into ``store`` (a
+    :class:`~bsel.store.ResultsStore`); returns :meth:`GroundTruthResult.summary` plus the setting."""
     res = ground_truth(
         spec,
         library,
@@ -485,45 +477,33 @@ def run_ground_truth(
     }
 
 
-def run_metrics(
-    building: str,
-    logs: str,
+def metrics_for_logs(
+    spec,
+    library,
+    store,
+    logs,
     start: str = "01-01",
     days: int = 31,
     protocol: str = "all-zones",
     reward: str = "heating",
     methods: Sequence[str] | None = None,
     *,
-    library_dir: str | None = None,
-    store_path: str = "results/bsel.duckdb",
-    weather: str | None = None,
     ks: Sequence[int] = (1, 5),
     selection_options: dict[str, Any] | None = None,
-    out: str | None = None,
 ) -> pd.DataFrame:
-    """Plain-argument entry point (``bsel metrics``): score the policies of the library in ``library_dir`` that
-    have ground truth of their current weights in the given setting with each method on the logs
-    (:func:`bsel.selection.rank_all`, reward ``reward``) and return :func:`metrics_table` (also written as CSV to
-    ``out``). ``attrs["summary"]`` holds :func:`summarize_metrics`."""
-    from bsel.buildings import get_building
-    from bsel.logs import load_logs
+    """``bsel metrics``: score the policies of ``library`` that have ground truth of their current weights in the
+    given setting with each method on ``logs`` (a :class:`~bsel.logs.LogTable`;
+    :func:`bsel.selection.rank_all`, objective ``reward``) and return :func:`metrics_table`;
+    ``attrs["summary"]`` holds :func:`summarize_metrics`."""
     from bsel.ope import METHODS
-    from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
     from bsel.selection import SelectionConfig, rank_all
-    from bsel.store import ResultsStore
 
-    spec = get_building(building, weather)
     name = building_name(spec)
-    store = ResultsStore(store_path)
-    library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
     truth = stored_truth(store, name, start, days, protocol, reward, library)
     lib = library_subset(library, pick_policies(library, sorted(set(truth["policy_id"]))))
-    table = load_logs(logs, zones=spec.load().zone_names)
-    wanted = [z for z in table.zones if z in set(truth["zone"])]
+    wanted = [z for z in logs.zones if z in set(truth["zone"])]
     config = SelectionConfig.from_dict({**(selection_options or {}), "reward": reward})
-    scores = pd.concat([rank_all(lib, table, m, config, zones=wanted) for m in (methods or METHODS)], ignore_index=True)
+    scores = pd.concat([rank_all(lib, logs, m, config, zones=wanted) for m in (methods or METHODS)], ignore_index=True)
     result = metrics_table(store, name, start, int(days), protocol, reward, scores, ks=ks, digests=lib)
     result.attrs["summary"] = summarize_metrics(result)
-    if out is not None:
-        result.to_csv(out, index=False)
     return result
