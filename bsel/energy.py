@@ -21,6 +21,7 @@ __all__ = [
     "CARRIER_GROUPS",
     "END_USES",
     "END_USE_KEYS",
+    "CARRIER_BY_KEY",
     "CARRIER_BY_RESOURCE",
     "END_USE_KPI",
     "GROUP_KPI",
@@ -79,6 +80,7 @@ CARRIERS: tuple[Carrier, ...] = (
     Carrier("district_heating_steam", "DistrictHeatingSteam", "District heating (steam)", "district_heating"),
 )
 CARRIER_BY_RESOURCE: dict[str, Carrier] = {c.resource.lower(): c for c in CARRIERS}
+CARRIER_BY_KEY: dict[str, Carrier] = {c.key: c for c in CARRIERS}
 
 END_USES: tuple[EndUse, ...] = (
     EndUse("heating", "Heating", "Heating"),
@@ -145,5 +147,4 @@ def heating_coil_variable(coil_type: str, fuel_type: str | None = None) -> str:
         return "Heating Coil Heating Energy"
     if carrier == "electricity":
         return "Heating Coil Electricity Energy"
-    resource = next(c.resource for c in CARRIERS if c.key == carrier)
-    return f"Heating Coil {resource} Energy"
+    return f"Heating Coil {CARRIER_BY_KEY[carrier].resource} Energy"

@@ -24,6 +24,7 @@ the zone's own discomfort in the step.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -96,6 +97,12 @@ class Objective:
     weights: Mapping[str, float] = field(default_factory=dict)
     comfort_weight: float = 0.0
     unit: str = "kWh"
+
+    @functools.cached_property
+    def _weight_vector(self) -> np.ndarray:
+        """The carrier weights ``[G]`` in :data:`bsel.energy.CARRIER_GROUPS` order (computed once: training reads
+        it every step)."""
+        return np.array([self.weights[g] for g in CARRIER_GROUPS], dtype=float)
 
     @property
     def is_thesis(self) -> bool:
@@ -184,7 +191,7 @@ class Objective:
         if self.is_thesis:
             out = -np.asarray(reheat_kwh, dtype=float)
             return out - np.asarray(cooling_kwh, dtype=float) if self.name == "heating+cooling" else out
-        w = np.array([self.weights[g] for g in CARRIER_GROUPS])
+        w = self._weight_vector
         return -(
             np.asarray(zone_energy, dtype=float) @ w + self.comfort_weight * np.asarray(discomfort_kh, dtype=float)
         )

@@ -30,7 +30,7 @@ import pandas as pd
 from bsel.objective import Objective, get_objective
 from bsel.policies.library import PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
-from bsel.policies.train import TrainingController, finished_runs
+from bsel.policies.train import TrainingController, finished_runs, ppo_settings
 from bsel.spaces import unsquash
 
 __all__ = ["FINETUNE_RUN", "FinetuneConfig", "finetune"]
@@ -139,15 +139,7 @@ def finetune(
     if not controlled.any():
         raise ValueError("no zone has a policy to fine-tune")
     steps = runner.patched.n_steps
-    ppo = PPOConfig(
-        learning_rate=config.learning_rate,
-        n_steps=config.n_steps,
-        batch_size=config.batch_size,
-        n_epochs=config.n_epochs,
-        gamma=config.gamma,
-        log_std_init=config.log_std_init,
-        seed=config.seed,
-    )
+    ppo = PPOConfig(**ppo_settings(config), seed=config.seed)
     agent = BatchedPPO(len(zones), ppo, zone_names=zones)
     curve_path = out / "curve.csv"
     done = finished_runs(out).get(FINETUNE_RUN, -1) if (out / "manifest.csv").exists() else -1

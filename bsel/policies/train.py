@@ -126,15 +126,19 @@ def plan_runs(config: TrainConfig) -> list[RunSpec]:
     return sorted(runs, key=lambda r: r.weight > 0)
 
 
+#: The PPO hyperparameters a training or fine-tuning config carries under the same names as :class:`PPOConfig`.
+PPO_SETTINGS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "log_std_init")
+
+
+def ppo_settings(config) -> dict:
+    """The :data:`PPO_SETTINGS` of a :class:`TrainConfig` or :class:`~bsel.policies.finetune.FinetuneConfig`."""
+    return {name: getattr(config, name) for name in PPO_SETTINGS}
+
+
 def _ppo_config(config: TrainConfig, run: RunSpec, start_episode: int = 0) -> PPOConfig:
     """PPO settings of a run; a continued run (``start_episode > 0``) gets its own deterministic seed."""
     return PPOConfig(
-        learning_rate=config.learning_rate,
-        n_steps=config.n_steps,
-        batch_size=config.batch_size,
-        n_epochs=config.n_epochs,
-        gamma=config.gamma,
-        log_std_init=config.log_std_init,
+        **ppo_settings(config),
         diversity_weight=run.weight,
         diversity_through_std=config.diversity_through_std,
         reward_scale=config.reward_scale,

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.energy import (
+    CARRIER_BY_KEY,
     CARRIER_GROUPS,
     CARRIERS,
     END_USES,
@@ -241,7 +242,7 @@ class SimulationRunner:
                 if carrier is None:
                     water_coils.append(variable)
                 else:
-                    own_coils.append((self._group_index[_carrier_group(carrier)], variable))
+                    own_coils.append((self._group_index[CARRIER_BY_KEY[carrier].group], variable))
         listed = {n.lower() for _, n in water_coils}
         water_coils += [
             ("Heating Coil Heating Energy", n)
@@ -334,7 +335,7 @@ class SimulationRunner:
         n_groups = len(self.groups)
         floor_areas = np.array([z.floor_area_m2 for z in self.model.zones])
         reheat_group = [
-            None if z.reheat_carrier is None else self._group_index[_carrier_group(z.reheat_carrier)]
+            None if z.reheat_carrier is None else self._group_index[CARRIER_BY_KEY[z.reheat_carrier].group]
             for z in self.model.zones
         ]
 
@@ -613,10 +614,6 @@ class SimulationRunner:
         if actuated:
             frame["commanded_action"] = rec["action"].ravel()
         return frame
-
-
-def _carrier_group(carrier_key: str) -> str:
-    return next(c.group for c in CARRIERS if c.key == carrier_key)
 
 
 def _cooling_variable(coil_type: str) -> str:
