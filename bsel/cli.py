@@ -505,26 +505,39 @@ def finetune(
     days: int = typer.Option(31, "--days", help="episode length in days"),
     objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
     seeds: int = typer.Option(1, "--seeds", help="independent runs (seeds 0..N-1)"),
-    scratch: bool = typer.Option(False, "--scratch", help="train fresh policies (the from-scratch baseline)"),
+    methods: list[str] = typer.Option(
+        ["transfer"],
+        "--method",
+        help="transfer (warm start from the selected policies), or a reference with the same budget: marl "
+        "(per-zone PPO from scratch), sarl (one agent for all zones), ws-ma / ws-sa (both warm-started by "
+        "behaviour cloning on --logs); repeatable",
+    ),
+    scratch: bool = typer.Option(False, "--scratch", help="same as --method marl"),
+    logs: list[Path] = typer.Option([], "--logs", help="the building's log CSV file(s), for ws-ma and ws-sa"),
     validation: Path | None = typer.Option(
         None, "--validation", help="fine-tune the guarded assignment of this report"
     ),
-    out: Path = typer.Option(Path("results/finetune"), "--out", help="folder of the runs (one per seed)"),
+    out: Path = typer.Option(Path("results/finetune"), "--out", help="folder of the runs (one per method and seed)"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
     ),
 ) -> None:
-    """Per-zone PPO in the target building, warm-started from the selected policies (or from scratch with
-    --scratch); a curve per episode, checkpoints and resume; the policies are saved in the library format with a
-    selection.json that `bsel validate` and `bsel export` take (with --library pointing at the run folder)."""
+    """Per-zone PPO in the target building, warm-started from the selected policies, or a reference method with
+    the same budget; a curve per episode, checkpoints and resume (run again to continue). Per-zone runs are saved
+    in the library format with a selection.json that `bsel validate` and `bsel export` take (with --library
+    pointing at the run folder). `bsel finetune-report` puts the curves side by side."""
     from bsel.policies import PolicyLibrary
-    from bsel.policies.finetune import FinetuneConfig
+    from bsel.policies.finetune import CLONING_METHODS, METHODS, PER_ZONE_METHODS, FinetuneConfig
     from bsel.policies.finetune import finetune as run_finetune
     from bsel.provenance import command_line
     from bsel.selection import Selection
     from bsel.store import ResultsStore
 
+    chosen = ["marl"] if scratch else list(dict.fromkeys(methods))
+    unknown = [m for m in chosen if m not in METHODS]
+    if unknown:
+        _fail(f"--method: unknown method(s) {', '.join(unknown)}; expected one of {', '.join(METHODS)}", 2)
     spec = resolve_building(building, weather)
     library = _load_library(library_dir)
     sel = Selection.from_json(selection)
@@ -535,28 +548,84 @@ def finetune(
         report = json.loads(validation.read_text(encoding="utf-8"))
         guarded = report.get("guarded") or {}
         assignment = dict(guarded.get("assignment") or report.get("assignment") or assignment)
+    log_table = _load_logs(logs, spec) if logs else None
+    if log_table is None and any(m in CLONING_METHODS for m in chosen):
+        _fail("--logs: the cloning methods (ws-ma, ws-sa) need the building's logs", 2)
     store = ResultsStore(db)
-    for seed in range(seeds):
-        config = FinetuneConfig(
-            start=start, days=days, episodes=episodes, objective=objective, seed=seed, warm_start=not scratch
+    zone_index = {z: i for i, z in enumerate(spec.load().zone_names)}
+    for method in chosen:
+        for seed in range(seeds):
+            config = FinetuneConfig(
+                start=start, days=days, episodes=episodes, objective=objective, seed=seed, method=method
+            )
+            folder = out / f"{method}_s{seed}"
+            curve = run_finetune(
+                spec, assignment, library, config, folder, logs=log_table, store=store, command=command_line()
+            )
+            if method in PER_ZONE_METHODS:
+                tuned = PolicyLibrary.load(folder)
+                replaced = {
+                    z: dataclasses.replace(zs, policy_id=f"finetuned/{zone_index[z]}", policy_index=zone_index[z])
+                    for z, zs in sel.zones.items()
+                    if assignment.get(z)
+                }
+                library_record = {"name": folder.name, "n_policies": len(tuned), "digest": tuned.digest}
+                dataclasses.replace(sel, zones=replaced, library=library_record).to_json(folder / "selection.json")
+            first, last = curve.iloc[0], curve.iloc[-1]
+            typer.echo(
+                f"{method} seed {seed}: objective energy {first['objective_energy']:.1f} (episode 0) -> "
+                f"{last['objective_energy']:.1f} (episode {int(last['episode'])}); discomfort "
+                f"{first['discomfort_kh']:.2f} -> {last['discomfort_kh']:.2f} K*h; wrote {folder}"
+                + ("" if method in PER_ZONE_METHODS else " (one agent for all zones: not exportable as zone policies)")
+            )
+
+
+@_command(app, "finetune-report")
+def finetune_report(
+    folder: Path = typer.Argument(..., help="the --out folder of bsel finetune"),
+    building: str | None = typer.Option(
+        None, "--building", "-b", help=BUILDING_HELP + "; simulates the flat lines when --baseline is not given"
+    ),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    baseline_file: Path | None = typer.Option(
+        None, "--baseline", help="the JSON last line of `bsel baseline --json` for the same period and objective"
+    ),
+    workers: int = typer.Option(2, "--workers", help="parallel simulations of the flat lines"),
+) -> None:
+    """The retraining curves side by side against the default controller and the best fixed fraction; writes
+    report.md and curves.csv into the folder."""
+    from bsel.policies.curves import load_curves, summarise_curves
+    from bsel.validation.baseline import BaselineReport, fixed_fraction_baseline
+
+    try:
+        curves = load_curves(folder)
+    except FileNotFoundError as exc:
+        _fail_exc(exc)
+    if baseline_file is not None:
+        try:
+            lines = [ln for ln in baseline_file.read_text(encoding="utf-8").splitlines() if ln.startswith("{")]
+            if not lines:
+                raise ValueError(f"{baseline_file}: no JSON line (write it with bsel baseline --json)")
+            baseline = BaselineReport.from_dict(json.loads(lines[-1]))
+        except (OSError, ValueError) as exc:
+            _fail_exc(exc)
+    elif building is not None:
+        spec = resolve_building(building, weather)
+        first = curves.iloc[0]
+        baseline = fixed_fraction_baseline(
+            spec, str(first["start"]), int(first["days"]), objective=str(first["objective"]), workers=workers
         )
-        folder = out / f"{'scratch' if scratch else 'finetuned'}_s{seed}"
-        curve = run_finetune(spec, assignment, library, config, folder, store=store, command=command_line())
-        tuned = PolicyLibrary.load(folder)
-        zones = {z: zs for z, zs in sel.zones.items() if assignment.get(z)}
-        index = {z: i for i, z in enumerate(spec.load().zone_names)}
-        replaced = {
-            z: dataclasses.replace(zs, policy_id=f"finetuned/{index[z]}", policy_index=index[z])
-            for z, zs in zones.items()
-        }
-        library_record = {"name": folder.name, "n_policies": len(tuned), "digest": tuned.digest}
-        dataclasses.replace(sel, zones=replaced, library=library_record).to_json(folder / "selection.json")
-        first, last = curve.iloc[0], curve.iloc[-1]
-        typer.echo(
-            f"seed {seed}: objective energy {first['objective_energy']:.1f} (episode 0) -> "
-            f"{last['objective_energy']:.1f} (episode {int(last['episode'])}); discomfort "
-            f"{first['discomfort_kh']:.2f} -> {last['discomfort_kh']:.2f} K*h; wrote {folder}"
-        )
+    else:
+        _fail("give --baseline FILE or --building B (to simulate the default and the fixed fractions)", 2)
+    try:
+        summary = summarise_curves(curves, baseline)
+    except ValueError as exc:
+        _fail_exc(exc)
+    text = summary.to_markdown()
+    (folder / "report.md").write_text(text + "\n", encoding="utf-8")
+    summary.mean_curves.to_csv(folder / "curves.csv")
+    typer.echo(text)
+    typer.echo(f"wrote {folder / 'report.md'} and {folder / 'curves.csv'}")
 
 
 @_command(app, "energy-check")

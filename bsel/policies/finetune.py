@@ -2,16 +2,19 @@
 
 The third part of the method after the library and the selection: start from the policies the selection picked
 (weights, log-std and observation statistics) and train them on in the target model for a bounded number of
-episodes under the objective, or, as the reference, train fresh policies from scratch with the same budget and
-episode definition (multi-agent PPO from scratch, ``warm_start=False``).
+episodes under the objective (method ``transfer``). The references train with the same budget, episode
+definition and objective (:data:`METHODS`): per-zone PPO from scratch (``marl``), one PPO agent for all zones
+from scratch (``sarl``, :mod:`bsel.policies.joint`), and both warm-started by behaviour cloning on the
+building's logs (``ws-ma``, ``ws-sa``, :mod:`bsel.policies.cloning`).
 
 Each episode is one simulation of the period under the exploring policies, followed by PPO updates; after every
 episode the deterministic policies are evaluated in a second simulation, so the curve reports what the policies
 would do if deployed then (episode 0: the warm start itself, before any update). Zones the selection leaves to the
-default controller run it throughout. After every episode the policies are saved in the library format (run
-``finetuned`` in ``out_dir``) with the curve (``curve.csv``), so a killed run resumes from its last finished
-episode (the optimiser's moments start afresh on resume). With a results store, each evaluation is a stored run
-(kind ``finetune``, ``label`` = the run's id) whose KPIs make the curve.
+default controller run it throughout. After every episode the policies are saved (per-zone methods: in the
+library format, run ``finetuned`` in ``out_dir``, exportable; the joint agent: ``joint.safetensors``) with the
+curve (``curve.csv``), so a killed run resumes from its last finished episode (the optimiser's moments start
+afresh on resume). With a results store, each evaluation is a stored run (kind ``finetune``, variant = the
+method, ``label`` = the run folder's name) whose KPIs make the curve.
 """
 
 from __future__ import annotations
@@ -27,16 +30,34 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bsel.logs.loader import LogTable
 from bsel.objective import Objective, get_objective
+from bsel.policies.cloning import clone_joint_policy, clone_zone_policies, logged_steps
+from bsel.policies.joint import JointAgent, JointTrainingController, joint_predictor
 from bsel.policies.library import PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
-from bsel.policies.train import TrainingController, finished_runs, ppo_settings
+from bsel.policies.train import TrainingController, ppo_settings
 from bsel.spaces import unsquash
 
-__all__ = ["FINETUNE_RUN", "FinetuneConfig", "finetune"]
+__all__ = ["FINETUNE_RUN", "JOINT_CHECKPOINT", "METHODS", "FinetuneConfig", "finetune"]
 
 #: Run id of the fine-tuned policies inside ``out_dir``.
 FINETUNE_RUN = "finetuned"
+#: The joint agent's checkpoint inside ``out_dir``.
+JOINT_CHECKPOINT = "joint.safetensors"
+
+#: The fine-tuning methods and the references trained with the same budget: name -> what it is.
+METHODS = {
+    "transfer": "the selected library policies, trained on in the building (warm start from the library)",
+    "marl": "per-zone PPO from scratch (MARL)",
+    "ws-ma": "per-zone PPO warm-started by behaviour cloning on the building's logs (WS-MA)",
+    "sarl": "one PPO agent for all zones from scratch (SARL)",
+    "ws-sa": "one PPO agent for all zones warm-started by behaviour cloning on the logs (WS-SA)",
+}
+#: Methods that train one agent per zone (their policies are saved in the library format and exportable).
+PER_ZONE_METHODS = ("transfer", "marl", "ws-ma")
+#: Methods that start from behaviour cloning on the logs.
+CLONING_METHODS = ("ws-ma", "ws-sa")
 
 
 @dataclass(frozen=True)
@@ -49,10 +70,10 @@ class FinetuneConfig:
     episodes : training episodes (each followed by a deterministic evaluation).
     objective : what is trained for (:mod:`bsel.objective`; ``site`` by default).
     seed : seed of PPO's sampling and of a from-scratch initialisation.
-    warm_start : start from the selected policies (``False``: fresh policies, the from-scratch baseline).
+    method : one of :data:`METHODS` (``transfer``: start from the selected policies).
     learning_rate, n_steps, batch_size, n_epochs, gamma : PPO hyperparameters.
-    init_action : initial mean action of fresh policies (from scratch only).
-    log_std_init : initial log-std of fresh policies (from scratch only; warm starts keep their own).
+    init_action : initial mean action of fresh policies (``marl``, ``sarl``).
+    log_std_init : initial log-std of fresh or cloned policies (``transfer`` keeps the library policies' own).
     """
 
     start: str = "01-01"
@@ -60,7 +81,7 @@ class FinetuneConfig:
     episodes: int = 10
     objective: str = "site"
     seed: int = 0
-    warm_start: bool = True
+    method: str = "transfer"
     learning_rate: float = 3e-4
     n_steps: int = 1024
     batch_size: int = 256
@@ -72,6 +93,8 @@ class FinetuneConfig:
     def __post_init__(self):
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         object.__setattr__(self, "objective", get_objective(self.objective).name)
 
 
@@ -98,21 +121,22 @@ def finetune(
     config: FinetuneConfig,
     out_dir: str | Path,
     *,
+    logs: LogTable | None = None,
     store=None,
     command: str | None = None,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> pd.DataFrame:
-    """Fine-tune (or train from scratch) the policies of ``assignment`` in ``spec``; returns the curve.
+    """Fine-tune the policies of ``assignment`` in ``spec`` (or train a reference method); returns the curve.
 
     Parameters
     ----------
     spec : the target :class:`bsel.buildings.BuildingSpec`.
-    assignment : zone -> policy id of ``library`` (zones not named keep the default controller). With
-        ``warm_start=False`` only the zones matter.
-    library : the library the ids belong to (``None`` allowed from scratch).
+    assignment : zone -> policy id of ``library`` (zones not named keep the default controller). For the
+        reference methods only the zones matter (the same zones are controlled).
+    library : the library the ids belong to (needed by ``transfer`` only).
     config : :class:`FinetuneConfig`.
-    out_dir : where the policies (library format, run ``finetuned``), ``curve.csv`` and ``finetune.json`` go;
-        a run found there is resumed.
+    out_dir : where the policies, ``curve.csv`` and ``finetune.json`` go; a run found there is resumed.
+    logs : the building's logs (needed by the cloning methods ``ws-ma`` and ``ws-sa``).
     store : a :class:`~bsel.store.ResultsStore` to record each evaluation in, or ``None``.
 
     Returns
@@ -138,53 +162,58 @@ def finetune(
     controlled = np.array([z in assignment and assignment[z] is not None for z in zones])
     if not controlled.any():
         raise ValueError("no zone has a policy to fine-tune")
+    if config.method in CLONING_METHODS and logs is None:
+        raise ValueError(f"method {config.method!r} clones the building's logs: pass the logs")
     steps = runner.patched.n_steps
-    ppo = PPOConfig(**ppo_settings(config), seed=config.seed)
-    agent = BatchedPPO(len(zones), ppo, zone_names=zones)
-    curve_path = out / "curve.csv"
-    done = finished_runs(out).get(FINETUNE_RUN, -1) if (out / "manifest.csv").exists() else -1
-    if done >= 0 and curve_path.exists():  # resume from the last saved episode
-        saved = PolicyLibrary.load(out)
-        agent.load_policies(saved.bank.subset(np.arange(len(zones))), max(1, done * steps))
-        curve = pd.read_csv(curve_path)
-        curve = curve[curve["episode"] <= done].to_dict("records")
-    else:
-        done, curve = 0, []
-        if config.warm_start:
-            if library is None:
-                raise ValueError("a warm start needs the library the selection was made from")
-            index_of = {pid: i for i, pid in enumerate(library.ids)}
-            missing = sorted({p for p in assignment.values() if p is not None and p not in index_of})
-            if missing:
-                raise ValueError(f"policies not in the library: {', '.join(missing)}")
-            first = next(index_of[assignment[z]] for z, c in zip(zones, controlled, strict=True) if c)
-            rows = [index_of[assignment[z]] if c else first for z, c in zip(zones, controlled, strict=True)]
-            agent.load_policies(library.bank.subset(np.array(rows)), steps)
-        else:
+    per_zone = config.method in PER_ZONE_METHODS
+    curve_path, state_path = out / "curve.csv", out / "state.json"
+    done = json.loads(state_path.read_text())["episode"] if state_path.exists() and curve_path.exists() else -1
+    cloning = None
+    if per_zone:
+        agent = BatchedPPO(len(zones), PPOConfig(**ppo_settings(config), seed=config.seed), zone_names=zones)
+        if done >= 0:  # resume from the last saved episode
+            agent.load_policies(PolicyLibrary.load(out).bank.subset(np.arange(len(zones))), max(1, done * steps))
+        elif config.method == "transfer":
+            _load_selected(agent, assignment, library, zones, controlled, steps)
+        elif config.method == "marl":
             with torch.no_grad():
                 agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
             agent._refresh_inference()
+        else:
+            chosen = [z for z, c in zip(zones, controlled, strict=True) if c]
+            cloning = clone_zone_policies(agent, logged_steps(logs, chosen))
+        predict = agent.predict
+        controller = TrainingController(agent, objective)
+    else:
+        chosen = [z for z, c in zip(zones, controlled, strict=True) if c]
+        joint = JointAgent(chosen, ppo_settings(config), seed=config.seed, init_action=config.init_action)
+        if done >= 0:
+            joint.load(out / JOINT_CHECKPOINT)
+        elif config.method == "ws-sa":
+            cloning = clone_joint_policy(joint, logged_steps(logs, chosen))
+        predict = joint_predictor(joint, controlled)
+        controller = JointTrainingController(joint, objective, controlled)
+    curve = pd.read_csv(curve_path).query("episode <= @done").to_dict("records") if done >= 0 else []
 
     def masked(act: Callable[[np.ndarray, Any], np.ndarray]):
         """The controller ``act(states, info)`` in the zones with a policy, the default controller elsewhere."""
 
-        def controller(states, info):
+        def run_controller(states, info):
             actions = np.asarray(act(states, info), dtype=float)
             return np.where(controlled, actions, info.default_action)
 
-        controller.needs_zone_energy = getattr(act, "needs_zone_energy", False)  # the runner's per-step shares
-
-        return controller
+        run_controller.needs_zone_energy = getattr(act, "needs_zone_energy", False)  # the runner's per-step shares
+        return run_controller
 
     def evaluate(episode: int) -> dict[str, Any]:
         t0 = time.perf_counter()
-        result = runner.run(masked(lambda s, _info: agent.predict(s, deterministic=True)))
+        result = runner.run(masked(lambda s, _info: predict(s, deterministic=True)))
         kpis = result.kpis.to_dict()
         if store is not None:
             run_id = store.start_run(
                 "finetune",
                 spec.key,
-                "finetuned" if config.warm_start else "scratch",
+                config.method,
                 {"episode": episode, "config": dataclasses.asdict(config), "assignment": dict(assignment)},
                 label=out.name,
             )
@@ -193,36 +222,17 @@ def finetune(
         return _curve_row(episode, kpis, objective, time.perf_counter() - t0)
 
     def save(episode: int) -> None:
-        policies = agent.export_policies()
-        rows = [
-            {
-                "zone": z,
-                "variant": "target",
-                "diversity_weight": 0.0,
-                "seed": config.seed,
-                "episodes": episode,
-                "final_return": float(agent.episode_returns[-1][i]) if agent.episode_returns else float("nan"),
-                "source_policy": assignment.get(z) if config.warm_start else None,
-                "objective": objective.name,
-            }
-            for i, z in enumerate(zones)
-        ]
-        save_run(
-            out,
-            FINETUNE_RUN,
-            policies,
-            rows,
-            agent.visited_states(),
-            command=command,
-            git_commit=code_version(),
-            config={"finetune": dataclasses.asdict(config), "building": spec.fingerprint},
-        )
+        if per_zone:
+            _save_zone_policies(agent, out, zones, assignment, config, objective, episode, spec, command)
+        else:
+            joint.save(out / JOINT_CHECKPOINT)
         pd.DataFrame(curve).to_csv(curve_path, index=False)
+        state_path.write_text(json.dumps({"episode": episode}) + "\n")
 
     if not curve:
         curve.append(evaluate(0))
         save(0)
-    controller = TrainingController(agent, objective)
+        done = 0
     train = masked(controller)
     for episode in range(done + 1, config.episodes + 1):
         if progress is not None:
@@ -233,20 +243,64 @@ def finetune(
         save(episode)
     if progress is not None:
         progress(config.episodes, config.episodes, "done")
-    selection = {z: f"{FINETUNE_RUN}/{i}" for i, z in enumerate(zones) if controlled[i]}
-    (out / "finetune.json").write_text(
-        json.dumps(
-            {
-                "format": "bsel-finetune/1",
-                "building": spec.fingerprint,
-                "config": dataclasses.asdict(config),
-                "assignment": selection,
-                "source_assignment": {z: p for z, p in assignment.items() if p is not None},
-                "code_version": code_version(),
-                "command": command,
-            },
-            indent=2,
-        )
-        + "\n"
-    )
+    record = {
+        "format": "bsel-finetune/1",
+        "method": config.method,
+        "building": spec.fingerprint,
+        "config": dataclasses.asdict(config),
+        "assignment": {z: f"{FINETUNE_RUN}/{i}" for i, z in enumerate(zones) if controlled[i]} if per_zone else None,
+        "controlled_zones": [z for z, c in zip(zones, controlled, strict=True) if c],
+        "source_assignment": {z: p for z, p in assignment.items() if p is not None},
+        "code_version": code_version(),
+        "command": command,
+    }
+    if cloning is not None:
+        record["cloning"] = cloning.to_dict()
+    elif (out / "finetune.json").exists():  # a resumed cloning run keeps the fit measured at its start
+        previous = json.loads((out / "finetune.json").read_text())
+        if "cloning" in previous:
+            record["cloning"] = previous["cloning"]
+    (out / "finetune.json").write_text(json.dumps(record, indent=2) + "\n")
     return pd.DataFrame(curve)
+
+
+def _load_selected(agent: BatchedPPO, assignment, library, zones, controlled, steps: int) -> None:
+    """Copy the selected library policies into the per-zone agent (uncontrolled zones get any of them)."""
+    if library is None:
+        raise ValueError("a warm start needs the library the selection was made from")
+    index_of = {pid: i for i, pid in enumerate(library.ids)}
+    missing = sorted({p for p in assignment.values() if p is not None and p not in index_of})
+    if missing:
+        raise ValueError(f"policies not in the library: {', '.join(missing)}")
+    first = next(index_of[assignment[z]] for z, c in zip(zones, controlled, strict=True) if c)
+    rows = [index_of[assignment[z]] if c else first for z, c in zip(zones, controlled, strict=True)]
+    agent.load_policies(library.bank.subset(np.array(rows)), steps)
+
+
+def _save_zone_policies(agent, out, zones, assignment, config, objective, episode, spec, command) -> None:
+    """The per-zone agent's policies in the library format (run :data:`FINETUNE_RUN`)."""
+    from bsel.provenance import code_version
+
+    rows = [
+        {
+            "zone": z,
+            "variant": "target",
+            "diversity_weight": 0.0,
+            "seed": config.seed,
+            "episodes": episode,
+            "final_return": float(agent.episode_returns[-1][i]) if agent.episode_returns else float("nan"),
+            "source_policy": assignment.get(z) if config.method == "transfer" else None,
+            "objective": objective.name,
+        }
+        for i, z in enumerate(zones)
+    ]
+    save_run(
+        out,
+        FINETUNE_RUN,
+        agent.export_policies(),
+        rows,
+        agent.visited_states(),
+        command=command,
+        git_commit=code_version(),
+        config={"finetune": dataclasses.asdict(config), "building": spec.fingerprint},
+    )

@@ -168,11 +168,16 @@ class TrainingController:
 
     def finish(self, records: pd.DataFrame, zones: Sequence[str]) -> None:
         """Deliver the last step's reward (read from the run's records) and end the episode."""
-        last = records[records["timestamp"] == records["timestamp"].max()].set_index("zone").loc[list(zones)]
-        columns = {c: last[c].to_numpy() for c in last.columns if c.endswith("_kwh")}
-        if {"heating_setpoint_c", "cooling_setpoint_c"} <= set(last.columns):
-            columns["discomfort_kh"] = zone_discomfort(last, STEP_MINUTES / 60).to_numpy()
-        self.agent.observe(self._credit(self.objective.zone_rewards(columns)), done=True)
+        self.agent.observe(self._credit(last_step_rewards(self.objective, records, zones)), done=True)
+
+
+def last_step_rewards(objective: Objective, records: pd.DataFrame, zones: Sequence[str]) -> np.ndarray:
+    """Zone rewards ``[Z]`` of a run's last step (which no later callback reports), from its records."""
+    last = records[records["timestamp"] == records["timestamp"].max()].set_index("zone").loc[list(zones)]
+    columns = {c: last[c].to_numpy() for c in last.columns if c.endswith("_kwh")}
+    if {"heating_setpoint_c", "cooling_setpoint_c"} <= set(last.columns):
+        columns["discomfort_kh"] = zone_discomfort(last, STEP_MINUTES / 60).to_numpy()
+    return objective.zone_rewards(columns)
 
 
 def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) -> dict:

@@ -7,6 +7,7 @@ saves less is leaving energy on the table.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,6 +60,27 @@ class BaselineReport:
             "best": None if self.best is None else {"fraction": self.best, **self.fixed[self.best]},
             "wall_s": self.wall_s,
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> BaselineReport:
+        """Rebuild from :meth:`to_dict` (the last line of ``bsel baseline --json``)."""
+        if data.get("format") != "bsel-baseline/1":
+            raise ValueError(f"not a bsel-baseline/1 report (format {data.get('format')!r})")
+        try:
+            fixed = {float(row["fraction"]): {k: v for k, v in row.items() if k != "fraction"} for row in data["fixed"]}
+            best = data["best"]
+            return cls(
+                building=str(data["building"]),
+                start=str(data["start"]),
+                days=int(data["days"]),
+                objective=Objective.from_dict(data["objective"]),
+                default=dict(data["default"]),
+                fixed=fixed,
+                best=None if best is None else float(best["fraction"]),
+                wall_s=float(data.get("wall_s", 0.0)),
+            )
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"bsel-baseline/1 report: missing or malformed field {exc}") from None
 
 
 def fixed_fraction_baseline(

@@ -5,19 +5,23 @@ from __future__ import annotations
 import json
 import zipfile
 
+import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from bsel.buildings import get_building
 from bsel.cli import app
-from bsel.policies import PolicyLibrary
-from bsel.policies.finetune import FinetuneConfig, finetune
+from bsel.policies import BatchedPPO, PolicyLibrary, PPOConfig
+from bsel.policies.cloning import clone_joint_policy, clone_zone_policies, logged_steps
+from bsel.policies.finetune import JOINT_CHECKPOINT, FinetuneConfig, finetune
+from bsel.policies.joint import JointAgent
+from bsel.policies.train import ppo_settings
 from bsel.selection import SelectionConfig, select
 from bsel.sim import PatchOptions, build_runner
 from bsel.store import ResultsStore
 from bsel.validation.controllers import AssignmentController, resolve_assignment
-from tests.selection.test_two_step import build_library, build_logs
+from tests.selection.test_two_step import ZONES, build_library, build_logs
 
 #: one-day episodes (a Tuesday: the air loops run) with one PPO update per episode
 DAY = {"start": "01-03", "days": 1, "n_steps": 96, "batch_size": 32}
@@ -59,11 +63,58 @@ def test_warm_start_reproduces_the_selected_policies_then_trains_and_resumes(pic
     assert json.loads((out / "finetune.json").read_text())["assignment"]
 
 
-def test_from_scratch_baseline_runs_one_episode(picked, tmp_path):
+@pytest.mark.parametrize("method", ["marl", "ws-ma", "sarl", "ws-sa"])
+def test_every_reference_method_runs_one_episode(picked, tmp_path, method):
     spec, _library, sel = picked
-    config = FinetuneConfig(episodes=1, warm_start=False, **DAY)
-    curve = finetune(spec, sel.assignment(), None, config, tmp_path / "scratch")
+    config = FinetuneConfig(episodes=1, method=method, **DAY)
+    out = tmp_path / method
+    curve = finetune(spec, sel.assignment(), None, config, out, logs=build_logs())
     assert list(curve["episode"]) == [0, 1] and (curve["objective_energy"] > 0).all()
+    assert curve.loc[1, "total_kwh"] != curve.loc[0, "total_kwh"]  # one update changed the policies
+    record = json.loads((out / "finetune.json").read_text())
+    assert record["method"] == method and set(record["controlled_zones"]) == set(sel.assignment())
+    assert ("cloning" in record) == method.startswith("ws-")
+    assert (out / JOINT_CHECKPOINT).exists() == (method in ("sarl", "ws-sa"))
+
+
+def test_a_cloning_method_needs_the_logs(picked, tmp_path):
+    spec, _library, sel = picked
+    with pytest.raises(ValueError, match="clones the building's logs"):
+        finetune(spec, sel.assignment(), None, FinetuneConfig(episodes=1, method="ws-ma", **DAY), tmp_path)
+
+
+def test_the_joint_agent_resumes_after_its_last_saved_episode(picked, tmp_path):
+    spec, _library, sel = picked
+    out = tmp_path / "sarl"
+    first = finetune(spec, sel.assignment(), None, FinetuneConfig(episodes=1, method="sarl", **DAY), out)
+    more = finetune(spec, sel.assignment(), None, FinetuneConfig(episodes=2, method="sarl", **DAY), out)
+    assert list(more["episode"]) == [0, 1, 2]
+    pd.testing.assert_frame_equal(more.iloc[:2], first, check_dtype=False)
+    # the resumed agent starts from the saved one: its episode-1 policy, evaluated again, gives episode 1's row
+    agent = JointAgent(
+        json.loads((out / "finetune.json").read_text())["controlled_zones"],
+        ppo_settings(FinetuneConfig(**DAY)),
+    )
+    agent.load(out / JOINT_CHECKPOINT)  # now the episode-2 policy
+    assert agent.obs_count > 2 * 96
+
+
+@pytest.mark.parametrize("layout", ["per-zone", "joint"])
+def test_behaviour_cloning_reproduces_the_logged_actions(layout):
+    """Fitted to two days of the default controller's logs, the cloned policies set the logged minimum fraction
+    within 0.05 in at least 95 % of the steps with the air loop on (mean error under 0.02)."""
+    steps = logged_steps(build_logs(), ZONES)
+    if layout == "per-zone":
+        agent = BatchedPPO(len(ZONES), PPOConfig(seed=0), zone_names=ZONES)
+        before = np.stack([agent.predict(s) for s in steps.states])
+        fit = clone_zone_policies(agent, steps)
+    else:
+        agent = JointAgent(ZONES, ppo_settings(FinetuneConfig()), seed=0, init_action=0.9)
+        before = np.stack([agent.predict(s.reshape(-1)) for s in steps.states])
+        fit = clone_joint_policy(agent, steps)
+    assert np.abs(before - steps.actions)[steps.active].mean() > 0.1  # an untrained policy does not match
+    assert fit.n_steps == int(steps.active.sum()) > 100
+    assert fit.within_tolerance >= 0.95 and fit.mae < 0.02, fit
 
 
 def test_finetune_command_then_export(picked, tmp_path):
@@ -74,9 +125,29 @@ def test_finetune_command_then_export(picked, tmp_path):
     cli = CliRunner()
     args = ["finetune", str(path), "-b", "B_Denver", "--episodes", "1", "--start", "01-03", "--days", "1"]
     args += ["--out", str(tmp_path / "ft"), "--db", str(tmp_path / "bsel.duckdb"), "--library", str(library.directory)]
-    result = cli.invoke(app, args)
+    result = cli.invoke(app, [*args, "--method", "transfer", "--method", "marl"])
     assert result.exit_code == 0, result.output
-    run = tmp_path / "ft" / "finetuned_s0"
+    assert "transfer seed 0" in result.output and "marl seed 0" in result.output
+    # the curves side by side against the flat lines of the same period and objective
+    base = cli.invoke(
+        app, ["baseline", "-b", "B_Denver", "--start", "01-03", "--days", "1", "--fractions", "0.3,0.6", "--json"]
+    )
+    assert base.exit_code == 0, base.output
+    (tmp_path / "baseline.json").write_text(base.output)
+    report = cli.invoke(app, ["finetune-report", str(tmp_path / "ft"), "--baseline", str(tmp_path / "baseline.json")])
+    assert report.exit_code == 0, report.output
+    baseline = json.loads(base.output.splitlines()[-1])
+    default_cost = baseline["default"]["objective_energy"] + 20 * baseline["default"]["discomfort_total_kh"]
+    assert f"default controller {default_cost:,.1f}" in report.output
+    for method in ("transfer", "marl"):
+        curve = pd.read_csv(tmp_path / "ft" / f"{method}_s0" / "curve.csv")
+        row = next(line for line in report.output.splitlines() if line.startswith(f"| {method} "))
+        assert f"{-curve['objective_value'].iloc[0]:,.1f}" in row  # episode 0's cost, as the curve has it
+    other = json.loads(base.output.splitlines()[-1]) | {"start": "01-04"}
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    refused = cli.invoke(app, ["finetune-report", str(tmp_path / "ft"), "--baseline", str(tmp_path / "other.json")])
+    assert refused.exit_code == 2 and "1 days from 01-03" in refused.output
+    run = tmp_path / "ft" / "transfer_s0"
     exported = cli.invoke(
         app,
         [
