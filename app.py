@@ -32,6 +32,7 @@ PAGES = {
     ],
     "Deployment": [
         st.Page("pages/validation.py", title="Validation", icon=":material/science:"),
+        st.Page("pages/finetune.py", title="Fine-tune", icon=":material/model_training:"),
         st.Page("pages/export.py", title="Export", icon=":material/download:"),
     ],
 }

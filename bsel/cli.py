@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 from pathlib import Path
@@ -527,8 +526,7 @@ def finetune(
     the same budget; a curve per episode, checkpoints and resume (run again to continue). Per-zone runs are saved
     in the library format with a selection.json that `bsel validate` and `bsel export` take (with --library
     pointing at the run folder). `bsel finetune-report` puts the curves side by side."""
-    from bsel.policies import PolicyLibrary
-    from bsel.policies.finetune import CLONING_METHODS, METHODS, PER_ZONE_METHODS, FinetuneConfig
+    from bsel.policies.finetune import CLONING_METHODS, METHODS, PER_ZONE_METHODS, FinetuneConfig, finetuned_selection
     from bsel.policies.finetune import finetune as run_finetune
     from bsel.provenance import command_line
     from bsel.selection import Selection
@@ -552,7 +550,7 @@ def finetune(
     if log_table is None and any(m in CLONING_METHODS for m in chosen):
         _fail("--logs: the cloning methods (ws-ma, ws-sa) need the building's logs", 2)
     store = ResultsStore(db)
-    zone_index = {z: i for i, z in enumerate(spec.load().zone_names)}
+    zone_names = spec.load().zone_names
     for method in chosen:
         for seed in range(seeds):
             config = FinetuneConfig(
@@ -563,14 +561,7 @@ def finetune(
                 spec, assignment, library, config, folder, logs=log_table, store=store, command=command_line()
             )
             if method in PER_ZONE_METHODS:
-                tuned = PolicyLibrary.load(folder)
-                replaced = {
-                    z: dataclasses.replace(zs, policy_id=f"finetuned/{zone_index[z]}", policy_index=zone_index[z])
-                    for z, zs in sel.zones.items()
-                    if assignment.get(z)
-                }
-                library_record = {"name": folder.name, "n_policies": len(tuned), "digest": tuned.digest}
-                dataclasses.replace(sel, zones=replaced, library=library_record).to_json(folder / "selection.json")
+                finetuned_selection(sel, assignment, folder, zone_names).to_json(folder / "selection.json")
             first, last = curve.iloc[0], curve.iloc[-1]
             typer.echo(
                 f"{method} seed {seed}: objective energy {first['objective_energy']:.1f} (episode 0) -> "

@@ -33,6 +33,7 @@ __all__ = ["TASKS", "JobStatus", "cancel_job", "list_jobs", "read_job", "start_j
 #: Task names a job may run -> ``module:function`` called as ``function(params, progress)``.
 TASKS: dict[str, str] = {
     "validation": "bsel.app.tasks:run_validation",
+    "finetune": "bsel.app.tasks:run_finetune",
 }
 #: Workers started by this process, so that finished ones are reaped (no zombies) when polled.
 _CHILDREN: dict[str, subprocess.Popen] = {}

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PhaseProgress", "run_validation"]
+__all__ = ["PhaseProgress", "run_finetune", "run_validation"]
 
 
 class PhaseProgress:
@@ -85,3 +85,92 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
         return report.to_dict()
     out = report.to_json()
     return json.loads(out) if isinstance(out, str) else out
+
+
+def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[str, Any]:
+    """Fine-tuning in the building, the chosen references with the same budget, the flat lines and the guard.
+
+    ``params``: the building (as for :func:`run_validation`); ``selection`` (``bsel-selection/1`` dict);
+    ``assignment`` (zone -> policy id: the guarded one when the selection was validated); ``library_dir``;
+    ``store_path``; ``out_dir`` (the run folders go there, one per method); ``start`` (``MM-DD``); ``days``;
+    ``episodes``; ``seed``; ``methods`` (names of :data:`bsel.policies.finetune.METHODS`; ``transfer`` first);
+    ``objective`` (a name); ``logs_path`` (a log CSV, for the cloning methods).
+
+    Returns the curves' summary against the default controller and the best fixed fraction, and, for the
+    fine-tuned transfer, its guarded validation (the report Export needs) and its selection.
+    """
+    from bsel.logs import load_logs
+    from bsel.policies import PolicyLibrary
+    from bsel.policies.curves import load_curves, summarise_curves
+    from bsel.policies.finetune import FinetuneConfig, finetune, finetuned_selection
+    from bsel.selection import Selection
+    from bsel.store import ResultsStore
+    from bsel.validation import validate
+    from bsel.validation.baseline import fixed_fraction_baseline
+
+    progress(0, 0, "loading the building model, the policy library and the logs")
+    spec = _building(params)
+    library = PolicyLibrary.load(Path(params["library_dir"]))
+    store = ResultsStore(Path(params["store_path"]))
+    selection = Selection.from_dict(params["selection"])
+    assignment = {z: p for z, p in dict(params["assignment"]).items() if p}
+    logs = load_logs(params["logs_path"]) if params.get("logs_path") else None
+    start, days, episodes = str(params["start"]), int(params["days"]), int(params["episodes"])
+    methods = list(params["methods"])
+    out_root = Path(params["out_dir"])
+    units = len(methods) + 2  # each method, the flat lines, the guard
+
+    for i, method in enumerate(methods):
+        config = FinetuneConfig(
+            start=start,
+            days=days,
+            episodes=episodes,
+            objective=str(params["objective"]),
+            seed=int(params["seed"]),
+            method=method,
+        )
+
+        def report(done, total, message, i=i, method=method):
+            progress(i + (done / total if total else 0.0), units, f"{method}: {message} of {total}")
+
+        finetune(
+            spec,
+            assignment,
+            library,
+            config,
+            out_root / f"{method}_s{config.seed}",
+            logs=logs,
+            store=store,
+            progress=report,
+        )
+    progress(len(methods), units, "simulating the default controller and the fixed fractions")
+    baseline = fixed_fraction_baseline(spec, start, days, objective=str(params["objective"]), workers=1)
+    summary = summarise_curves(load_curves(out_root), baseline)
+    result: dict[str, Any] = {
+        "out_dir": str(out_root),
+        "summary": summary.table.to_dict("records"),
+        "mean_curves": summary.mean_curves.reset_index().to_dict("records"),
+        "default": summary.default,
+        "best_fixed": summary.best_fixed,
+        "best_fraction": summary.best_fraction,
+    }
+    if "transfer" in methods:
+        folder = out_root / f"transfer_s{int(params['seed'])}"
+        tuned = finetuned_selection(selection, assignment, folder, spec.load().zone_names)
+        progress(len(methods) + 1, units, "checking the fine-tuned policies against the default controller (guard)")
+        checked = validate(
+            spec,
+            tuned,
+            PolicyLibrary.load(folder),
+            start,
+            days,
+            store,
+            objective=str(params["objective"]),
+            guard=True,
+            label="fine-tuned",
+        )
+        result["transfer_folder"] = str(folder)
+        result["selection"] = tuned.to_dict()
+        result["validation"] = checked.to_dict()
+    progress(units, units, "done")
+    return result

@@ -39,7 +39,7 @@ from bsel.policies.ppo import BatchedPPO, PPOConfig
 from bsel.policies.train import TrainingController, ppo_settings
 from bsel.spaces import unsquash
 
-__all__ = ["FINETUNE_RUN", "JOINT_CHECKPOINT", "METHODS", "FinetuneConfig", "finetune"]
+__all__ = ["FINETUNE_RUN", "JOINT_CHECKPOINT", "METHODS", "FinetuneConfig", "finetune", "finetuned_selection"]
 
 #: Run id of the fine-tuned policies inside ``out_dir``.
 FINETUNE_RUN = "finetuned"
@@ -304,3 +304,18 @@ def _save_zone_policies(agent, out, zones, assignment, config, objective, episod
         git_commit=code_version(),
         config={"finetune": dataclasses.asdict(config), "building": spec.fingerprint},
     )
+
+
+def finetuned_selection(selection, assignment: dict[str, str | None], folder: str | Path, zone_names):
+    """The :class:`~bsel.selection.Selection` of a per-zone run's fine-tuned policies (library: the run folder):
+    every zone of ``assignment`` with a policy now points at its fine-tuned policy ``finetuned/<zone index>``
+    (``zone_names``: the building's VAV zones, in the order the run saved them)."""
+    tuned = PolicyLibrary.load(folder)
+    index = {z: i for i, z in enumerate(zone_names)}
+    zones = {
+        z: dataclasses.replace(zs, policy_id=f"{FINETUNE_RUN}/{index[z]}", policy_index=index[z])
+        for z, zs in selection.zones.items()
+        if assignment.get(z)
+    }
+    record = {"name": Path(folder).name, "n_policies": len(tuned), "digest": tuned.digest}
+    return dataclasses.replace(selection, zones=zones, library=record)

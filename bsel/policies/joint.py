@@ -43,9 +43,7 @@ class _Spaces(gym.Env):
 
     def __init__(self, n_obs: int, n_actions: int):
         self.observation_space = gym.spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(n_obs,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(
-            -PRE_SQUASH_BOUND, PRE_SQUASH_BOUND, shape=(n_actions,), dtype=np.float32
-        )
+        self.action_space = gym.spaces.Box(-PRE_SQUASH_BOUND, PRE_SQUASH_BOUND, shape=(n_actions,), dtype=np.float32)
 
     def reset(self, *, seed=None, options=None):  # pragma: no cover - SB3 never resets it here
         raise RuntimeError("the joint agent is driven by the runner, not through gymnasium")

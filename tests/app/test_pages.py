@@ -7,6 +7,7 @@ Streamlit's caches are per process, so the default flow is computed once for the
 
 from __future__ import annotations
 
+import datetime as dt
 import time
 from pathlib import Path
 
@@ -24,7 +25,7 @@ from tests.app import ZONES, make_tiny_library
 ROOT = Path(__file__).resolve().parents[2]
 APP = str(ROOT / "app.py")
 SAMPLE = ROOT / "sample_logs" / "B_Denver_jan.csv"
-PAGES = ("building", "logs", "clusters", "rankings", "selection", "validation", "export")
+PAGES = ("building", "logs", "clusters", "rankings", "selection", "validation", "finetune", "export")
 TIMEOUT = 240
 
 
@@ -455,6 +456,36 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     assert history and any(c == "default, selected" for c in history[0]["controllers"])  # run history
     kpi = next(f for f in frames if "KPI" in f.columns)
     assert {"HVAC energy, all carriers (kWh)", "Discomfort, mean per zone (K*h)"} <= set(kpi["KPI"])
+
+
+def test_finetune_launch_trains_in_the_background(env):
+    """Fine-tune one one-day episode next to per-zone agents from scratch: the curves, the flat lines, the guard's
+    verdict on the fine-tuned policies, all from a real worker process (EnergyPlus, PPO)."""
+    at = _app()
+    at.switch_page("pages/finetune.py").run()
+    _clean(at, "fine-tune form")
+    at.date_input[0].set_value(dt.date(2017, 1, 3))  # a Tuesday: the air loops run
+    at.number_input[0].set_value(1)  # days per episode
+    at.number_input[1].set_value(1)  # episodes
+    [b for b in at.button if b.label == "Launch the fine-tuning"][0].click().run()
+    assert at.session_state["bsel_finetune_job"]
+    deadline = time.time() + 400
+    fractions = []
+    while time.time() < deadline:
+        at.run()
+        _no_crash(at, "fine-tuning running")
+        fractions += [b.value for b in at.get("progress")]
+        if at.get("plotly_chart") or at.error:
+            break
+        time.sleep(1.0)
+    _clean(at, "fine-tuning finished")
+    assert fractions and fractions == sorted(fractions)
+    summary = next(d.value for d in at.dataframe if "Method" in d.value.columns)
+    assert list(summary["Method"]) == ["Selected policies, fine-tuned", "Per-zone agents from scratch"]
+    assert (summary["Episodes"] == 1).all()
+    assert any("Fine-tuned policies against the building's controller" in m.value for m in [*at.success, *at.warning])
+    text = _texts(at)
+    assert "nan" not in text.lower().split()
 
 
 def _fake_task(params, progress):  # run by the worker process in test_job_runner
