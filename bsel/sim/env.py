@@ -164,8 +164,9 @@ class SingleZoneEnv(MultiZoneEnv):
         self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, shape=(1,), dtype=np.float32)
 
     def _full_action(self, action: np.ndarray) -> np.ndarray:
+        """``action`` is the placeholder of :meth:`step`: this zone's action at its index, the rest unused."""
         full = self._last_info.default_action.copy()
-        full[self.zone_index] = action[0]
+        full[self.zone_index] = action[self.zone_index]
         return full
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -17,6 +17,23 @@ def test_single_zone_view_passes_gymnasium_check_env():
         env.close()
 
 
+@pytest.mark.parametrize("zone", ["Core_bottom", "Perimeter_top_ZN_4"])
+def test_single_zone_view_applies_its_action_to_its_zone_only(zone):
+    """The zone gets the agent's action; every other zone keeps the building's own schedule."""
+    env = SingleZoneEnv(get_building("A"), zone, PatchOptions(start="01-10", days=1))
+    try:
+        env.reset(seed=0)
+        terminated = False
+        while not terminated:
+            _, _, terminated, _, _ = env.step(np.array([0.7]))
+        records = env.last_result.records
+        on = records[records["hvac_on"] == 1]
+        assert on.loc[on["zone"] == zone, "action"].round(6).unique().tolist() == [0.7]
+        assert set(on.loc[on["zone"] != zone, "action"].round(6).unique()) == {0.3}
+    finally:
+        env.close()
+
+
 def test_multi_zone_episode_runs_to_the_end_and_rewards_are_zone_reheat():
     env = MultiZoneEnv(get_building("A"), PatchOptions(start="01-10", days=1))
     try:

@@ -1,0 +1,189 @@
+"""Does PPO learn the trivial optimum of one zone? bsel's batched PPO against stable-baselines3's PPO.
+
+A diagnostic of the library's training, apart from its multi-agent credit problem: one zone of a building is
+controlled (every other zone follows the building's own controller) and rewarded with minus its own reheat per
+step (kWh), the thesis reward. For that reward the lowest minimum fraction (0.1) is the optimum of every state, so
+a learner that works must approach it. Both learners get the same budget (episodes of the same period), the same
+hyperparameters (:class:`bsel.policies.ppo.PPOConfig` defaults: 1 024 steps per update, minibatches of 256,
+5 epochs, learning rate 3e-4, gamma 0.99, initial log-std -0.5, tanh MLPs of 64 x 64) and the same initial mean
+action (0.3, the default controller's):
+
+- ``bsel``: :class:`~bsel.policies.ppo.BatchedPPO` with one zone, driven from the runner's callback (actions
+  squashed into [0.1, 1]);
+- ``sb3``: stable-baselines3's ``PPO("MlpPolicy")`` on :class:`bsel.sim.env.SingleZoneEnv` with ``VecNormalize``
+  observations and the action rescaled to [-1, 1] (SB3's recommended practice; its Gaussian is clipped to the
+  box).
+
+Reported per learner: the return of every training episode (the learning curve), and the deterministic final
+policy's reheat and mean action over the period, next to the same zone at the default controller and at a fixed
+0.1 (both simulated).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from bsel.spaces import unsquash
+
+__all__ = ["PPOCheck", "single_zone_check"]
+
+#: Fraction of the maximum flow both learners start from (the bundled models' own minimum).
+INIT_ACTION = 0.3
+
+
+@dataclass
+class PPOCheck:
+    """Outcome of :func:`single_zone_check`.
+
+    Attributes
+    ----------
+    building, zone, start, days, episodes : the setting.
+    references : ``controller -> {"reheat_kwh", "mean_action"}`` for ``default`` and ``fixed 0.1`` (the zone's
+        reheat over the period, kWh, and its mean minimum fraction over the steps its air loop ran).
+    learners : ``learner -> {"reheat_kwh", "mean_action", "wall_s"}`` of the final deterministic policy.
+    curves : one row per learner and training episode: ``learner, episode, return`` (minus the zone's reheat of
+        the stochastic training episode, kWh).
+    """
+
+    building: str
+    zone: str
+    start: str
+    days: int
+    episodes: int
+    references: dict[str, dict[str, float]] = field(default_factory=dict)
+    learners: dict[str, dict[str, float]] = field(default_factory=dict)
+    curves: pd.DataFrame | None = None
+
+    def table(self) -> pd.DataFrame:
+        rows = [{"controller": k, **v} for k, v in {**self.references, **self.learners}.items()]
+        return pd.DataFrame(rows)
+
+
+def _zone_result(result, zone: str) -> dict[str, float]:
+    rec = result.records[result.records["zone"] == zone]
+    on = rec[rec["hvac_on"] == 1] if "hvac_on" in rec else rec
+    return {"reheat_kwh": float(rec["reheat_kwh"].sum()), "mean_action": float(on["action"].mean())}
+
+
+def _run_bsel(runner, zone_index: int, episodes: int, seed: int) -> tuple[list[float], object]:
+    import torch
+
+    from bsel.policies.ppo import BatchedPPO, PPOConfig
+
+    agent = BatchedPPO(1, PPOConfig(seed=seed))
+    with torch.no_grad():
+        agent.params["actor_b3"].fill_(float(unsquash(INIT_ACTION)))
+    agent._refresh_inference()
+
+    def controller(states, info):
+        if info.step > 0:
+            agent.observe(-info.reheat_kwh[zone_index : zone_index + 1], done=False)
+        actions = np.asarray(info.default_action, dtype=float).copy()
+        actions[zone_index] = agent.act(states[zone_index : zone_index + 1])[0]
+        return actions
+
+    for _ in range(episodes):
+        result = runner.run(controller)
+        last = result.records[result.records["timestamp"] == result.records["timestamp"].max()]
+        agent.observe(-last.set_index("zone").loc[[runner.zones[zone_index]], "reheat_kwh"].to_numpy(), done=True)
+    returns = [float(r[0]) for r in agent.episode_returns]
+
+    def deterministic(states, info):
+        actions = np.asarray(info.default_action, dtype=float).copy()
+        actions[zone_index] = agent.predict(states[zone_index : zone_index + 1], deterministic=True)[0]
+        return actions
+
+    return returns, runner.run(deterministic)
+
+
+def _run_sb3(spec, zone: str, options, episodes: int, seed: int) -> tuple[list[float], object]:
+    import torch
+    from gymnasium.wrappers import RescaleAction
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from bsel.policies.network import HIDDEN
+    from bsel.policies.ppo import PPOConfig
+    from bsel.sim.env import SingleZoneEnv
+    from bsel.spaces import ACTION_HIGH, ACTION_LOW
+
+    cfg = PPOConfig()
+    env = SingleZoneEnv(spec, zone, options, reward="heating")
+    monitor = Monitor(RescaleAction(env, -1.0, 1.0))
+    venv = VecNormalize(DummyVecEnv([lambda: monitor]), norm_obs=True, norm_reward=False, gamma=cfg.gamma)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=cfg.learning_rate,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range,
+        ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef,
+        max_grad_norm=cfg.max_grad_norm,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        policy_kwargs={
+            "net_arch": {"pi": [HIDDEN, HIDDEN], "vf": [HIDDEN, HIDDEN]},
+            "activation_fn": torch.nn.Tanh,
+            "log_std_init": cfg.log_std_init,
+        },
+    )
+    with torch.no_grad():
+        model.policy.action_net.bias.fill_(-1.0 + 2.0 * (INIT_ACTION - ACTION_LOW) / (ACTION_HIGH - ACTION_LOW))
+    steps = env.runner.patched.n_steps
+    model.learn(total_timesteps=episodes * steps)
+    returns = [float(r) for r in monitor.get_episode_rewards()][:episodes]
+    # the deterministic final policy over one more episode (statistics frozen)
+    venv.training = False
+    obs = venv.reset()
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, dones, _ = venv.step(action)
+        done = bool(dones[0])
+    result = env.last_result
+    env.close()
+    return returns, result
+
+
+def single_zone_check(
+    spec, zone: str, start: str = "01-02", days: int = 7, episodes: int = 40, seed: int = 0
+) -> PPOCheck:
+    """Run the diagnostic (see the module docstring); about ``3 * episodes`` simulations of the period."""
+    from bsel.sim import PatchOptions, build_runner
+
+    options = PatchOptions(start=start, days=days)
+    runner = build_runner(spec, options)
+    if zone not in runner.zones:
+        raise ValueError(f"{zone!r} is not a VAV zone of {spec.key}; zones: {', '.join(runner.zones)}")
+    zi = runner.zones.index(zone)
+    check = PPOCheck(spec.key, zone, start, days, episodes)
+    check.references["default"] = _zone_result(runner.run(None), zone)
+
+    def fixed(_states, info):
+        actions = np.asarray(info.default_action, dtype=float).copy()
+        actions[zi] = 0.1
+        return actions
+
+    check.references["fixed 0.1"] = _zone_result(runner.run(fixed), zone)
+    rows = []
+    for name in ("bsel", "sb3"):
+        t0 = time.perf_counter()
+        if name == "bsel":
+            returns, final = _run_bsel(runner, zi, episodes, seed)
+        else:
+            returns, final = _run_sb3(spec, zone, options, episodes, seed)
+        check.learners[name] = {**_zone_result(final, zone), "wall_s": time.perf_counter() - t0}
+        rows += [{"learner": name, "episode": i + 1, "return": r} for i, r in enumerate(returns)]
+    check.curves = pd.DataFrame(rows)
+    return check
