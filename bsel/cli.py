@@ -790,6 +790,38 @@ def metrics(
         typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
 
 
+@_command(experiments_app, "ppo-check")
+def experiments_ppo_check(
+    building: str = typer.Option("A", "--building", "-b", help=BUILDING_HELP),
+    zone: str = typer.Option("Perimeter_bot_ZN_3", "--zone", help="the one zone the learners control"),
+    start: str = typer.Option("01-02", "--start", help="first day of the episode MM-DD"),
+    days: int = typer.Option(7, "--days", help="episode length in days"),
+    episodes: int = typer.Option(40, "--episodes", help="training episodes of each learner"),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path | None = typer.Option(None, "--out", help="write the learning curves (CSV) here"),
+) -> None:
+    """Does PPO learn the trivial optimum of one zone (minus its own reheat: the lowest fraction)? bsel's batched
+    PPO against stable-baselines3's PPO with the same budget and settings, next to the default and a fixed 0.1."""
+    from bsel.experiments.ppo_check import single_zone_check
+
+    spec = resolve_building(building, None)
+    try:
+        check = single_zone_check(spec, zone, start, days, episodes, seed)
+    except ValueError as exc:
+        _fail_exc(exc)
+    typer.echo(
+        f"{spec.key} {zone}, {days} days from {start}, {episodes} episodes, seed {seed}: reward minus the zone's reheat"
+    )
+    typer.echo(check.table().to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    curves = check.curves.pivot(index="episode", columns="learner", values="return")
+    typer.echo("training-episode return (minus the zone's reheat, kWh), every 5th episode:")
+    typer.echo(curves.iloc[4::5].to_string(float_format=lambda v: f"{v:.2f}"))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        check.curves.to_csv(out, index=False)
+        typer.echo(f"wrote {out}")
+
+
 @_command(experiments_app, "thesis")
 def experiments_thesis(
     budget: str = typer.Option("small", "--budget", help="tiny, small, medium or full"),
