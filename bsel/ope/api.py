@@ -313,10 +313,13 @@ class _ZoneContext:
 
     @property
     def mu(self) -> np.ndarray:
-        """Pre-squash means ``[P, N]`` float64 of the value estimators, from one plain actor pass.
+        """Pre-squash means ``[P, N]`` float64 of the value estimators, from one actor pass.
 
-        Not taken from the gradient pass (its fused kernels round differently in the last bits), so that a method
-        scores the same alone (:func:`score_policies`) as next to others (:func:`score_methods`)."""
+        Taken from the gradient pass when GN* or SNIP* are scored too: its actor forward is
+        :meth:`PolicyBank.mean_pre_action`'s, bit for bit (``tests/ope/test_gradient.py``), so a method scores the
+        same alone (:func:`score_policies`) as next to others (:func:`score_methods`)."""
+        if self._mu is None and any(m in ("gn", "snip") for m in self.methods):
+            self._mu = self.grad.mean_pre_action
         if self._mu is None:
             with torch.no_grad():
                 mu = self.bank.mean_pre_action(torch.as_tensor(self.states, dtype=torch.float32))

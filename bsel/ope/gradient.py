@@ -73,6 +73,23 @@ def _tanh_backward(grad: torch.Tensor, y: torch.Tensor, out: torch.Tensor | None
     return torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=out)
 
 
+def _first_layer(w1: torch.Tensor, b1: torch.Tensor, obs, out: torch.Tensor) -> torch.Tensor:
+    """First linear layer of a chunk of c stacked MLPs, pre-activation ``[c, 64, N]`` written to ``out``.
+
+    ``obs`` is either the normalised, clipped observations ``[c, N, 6]`` or, where no observation is clipped,
+    ``(obs.T [6, N], mean [c, 6], sd [c, 6])``: the normalisation is then folded into the weights
+    (``W1 diag(1/sd)``, ``b1 - W1 diag(1/sd) mean``), one GEMM for the chunk, as :meth:`PolicyBank.mean_pre_action`.
+    """
+    c, hdim = w1.shape[0], w1.shape[1]
+    if isinstance(obs, tuple):
+        o_t, m, s = obs
+        w1f = w1 / s.unsqueeze(1)
+        b1f = b1 - torch.bmm(w1f, m.unsqueeze(2)).squeeze(2)
+        n = o_t.shape[1]
+        return torch.addmm(b1f.reshape(-1, 1), w1f.reshape(c * hdim, -1), o_t, out=out.view(c * hdim, n)).view(c, hdim, n)
+    return torch.baddbmm(b1.unsqueeze(2), w1, obs.transpose(1, 2), out=out)
+
+
 def normalised_returns(log_rho, rewards) -> np.ndarray:
     """Returns-to-go of the re-weighted rewards, normalised per policy: ``[P, N]`` float64.
 
@@ -229,12 +246,8 @@ class GradientProxy(BaseEstimator):
         chunk = max(1, _CHUNK_ROWS // n)
         hdim = t["actor_w2"].shape[1]
         with torch.no_grad():
-            # Actor and critic first layers side by side ([P, 128, 6]): one product and one tanh per chunk.
-            w1_both = torch.cat([t["actor_w1"], t["critic_w1"]], 1)
-            b1_both = torch.cat([t["actor_b1"], t["critic_b1"]], 1).unsqueeze(2)
             # Per-policy constants of the whole bank, elementwise as the per-chunk expressions they replace.
-            obs_sd = torch.sqrt(t["obs_var"] + OBS_EPS).unsqueeze(1)  # normalize_obs
-            obs_mean = t["obs_mean"].unsqueeze(1)
+            obs_sd_all = torch.sqrt(t["obs_var"] + OBS_EPS)  # normalize_obs, [P, 6]
             log_std_all = t["log_std"].unsqueeze(1)  # [P, 1]
             inv_std_all = torch.exp(-log_std_all)  # gaussian_log_prob
             inv_var_all = torch.exp(-2.0 * log_std_all)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
@@ -249,15 +262,20 @@ class GradientProxy(BaseEstimator):
             out_gn = torch.zeros(p, dtype=torch.float64)
             out_snip = torch.zeros(p, dtype=torch.float64)
             # Activation buffers reused across chunks (no allocation per chunk).
-            buf_1 = torch.empty(chunk, 2 * hdim, n)
-            buf_a, buf_b, buf_c = (torch.empty(chunk, hdim, n) for _ in range(3))
+            buf_h1, buf_v, buf_a, buf_b, buf_c = (torch.empty(chunk, hdim, n) for _ in range(5))
+            o_t, o_min, o_max = obs.t(), obs.min(0).values, obs.max(0).values
             for lo in range(0, p, chunk):
                 hi = min(p, lo + chunk)
                 c = hi - lo
                 grads = [g[:c] for g in grad_bufs]
-                xn = ((obs.unsqueeze(0) - obs_mean[lo:hi]) / obs_sd[lo:hi]).clamp_(-OBS_CLIP, OBS_CLIP)  # [c, N, 6]
-                hh = torch.baddbmm(b1_both[lo:hi], w1_both[lo:hi], xn.transpose(1, 2), out=buf_1[:c]).tanh_()
-                h1, v = hh[:, :hdim], hh[:, hdim:]  # actor / critic first hidden layers [c, 64, N]
+                m, s = t["obs_mean"][lo:hi], obs_sd_all[lo:hi]
+                xn = ((obs.unsqueeze(0) - m.unsqueeze(1)) / s.unsqueeze(1)).clamp_(-OBS_CLIP, OBS_CLIP)  # [c, N, 6]
+                # No observation clipped by this chunk's normalisers: the first layers take the raw observations
+                # (PolicyBank._forward's test and products, so that mu is bit for bit PolicyBank.mean_pre_action).
+                fold = bool(((o_max - m) / s <= OBS_CLIP).all() and ((o_min - m) / s >= -OBS_CLIP).all())
+                first = (o_t, m, s) if fold else xn
+                h1 = _first_layer(t["actor_w1"][lo:hi], t["actor_b1"][lo:hi], first, buf_h1[:c]).tanh_()
+                v = _first_layer(t["critic_w1"][lo:hi], t["critic_b1"][lo:hi], first, buf_v[:c]).tanh_()
                 w2, w3 = t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
                 h2 = torch.baddbmm(t["actor_b2"][lo:hi].unsqueeze(2), w2, h1, out=buf_a[:c]).tanh_()
                 mu = torch.baddbmm(t["actor_b3"][lo:hi].unsqueeze(2), w3, h2).squeeze(1)  # [c, N]

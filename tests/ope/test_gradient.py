@@ -121,3 +121,15 @@ def test_invalid_options(zone_data, kw, match):
     d, r, lq = zone_data
     with pytest.raises(ValueError, match=match):
         GradientProxy(**kw).score(make_bank(1), d.states, d.actions, r, lq)
+
+
+@pytest.mark.parametrize("var_scale", [1.0, 1e-4])
+def test_fused_pass_means_are_the_banks_bit_for_bit(zone_data, var_scale):
+    """The value estimators take mu from the gradient pass: it must be PolicyBank.mean_pre_action exactly, with
+    the normalisation folded into the first layer (var_scale 1) and with clipped observations (1e-4)."""
+    d, r, lq = zone_data
+    bank = make_bank(5)
+    bank.tensors["obs_var"] = bank.tensors["obs_var"] * var_scale
+    out = GradientProxy().score(bank, d.states, d.actions, r, lq)
+    mu = bank.mean_pre_action(torch.as_tensor(d.states, dtype=torch.float32)).double().numpy()
+    np.testing.assert_array_equal(out.mean_pre_action, mu)
