@@ -420,6 +420,7 @@ def validate(
     With the guard (on by default), zones whose policy does not help go back to the default controller and the
     guarded assignment is what `bsel export --validation` ships.
     """
+    from bsel.selection import Selection
     from bsel.store import ResultsStore, StoreError
     from bsel.validation import validate as run_validate
 
@@ -427,10 +428,11 @@ def validate(
     library = _load_library(library_dir)
     goal = _objective(objective, weights, comfort)
     try:
+        chosen = Selection.from_json(selection)
         store = ResultsStore(db)
         report = run_validate(
             spec,
-            selection,
+            chosen,
             library,
             start=start,
             days=days,

@@ -52,6 +52,7 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     """
     from bsel.objective import Objective
     from bsel.policies import PolicyLibrary
+    from bsel.selection import Selection
     from bsel.store import ResultsStore
     from bsel.validation import validate
 
@@ -70,7 +71,7 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     progress(0, n_phases, "preparing the EnergyPlus model")
     report = validate(
         spec,
-        params["selection"],
+        Selection.from_dict(params["selection"]),
         library,
         start,
         days,

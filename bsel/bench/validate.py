@@ -39,7 +39,7 @@ def main(building: str = "B_SF", days: int = 31, workers: int = 2) -> dict:
         bare = bare_run(runner)
     print(f"bare simulation: {bare:.2f} s", flush=True)
     t0 = time.perf_counter()
-    report = validate(spec, selection.to_dict(), library, "01-01", days, None, guard=True, guard_workers=workers)
+    report = validate(spec, selection, library, "01-01", days, None, guard=True, guard_workers=workers)
     guarded_s = time.perf_counter() - t0
     runs = 2 + report.guarded.runs
     print(f"guarded validation: {guarded_s:.1f} s for {runs} simulations ({report.guarded.wall_s:.1f} s in the guard)")

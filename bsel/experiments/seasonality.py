@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import best_assignment, building_name, ground_truth, library_subset, pick_policies
+from bsel.selection import Assignment, Selection
 from bsel.validation.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
 from bsel.validation.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
 
@@ -158,7 +159,7 @@ class Chain:
     periods: tuple[tuple[str, int], ...]
     reward: str = "heating"
     selection_options: Mapping[str, Any] = field(default_factory=dict)
-    initial: Mapping[str, Any] | None = None  # the first selection (bsel-selection dict) or a {zone: policy_id}
+    initial: Selection | Assignment | None = None  # the first selection, or an assignment (Best GT)
     truths: tuple[pd.DataFrame, ...] | None = None  # per period (rotation oracle)
     annual_truth: pd.DataFrame | None = None
     top_k: int = 5
@@ -176,7 +177,7 @@ class Chain:
             "periods": [list(p) for p in self.periods],
             "reward": self.reward,
             "selection_options": dict(self.selection_options),
-            "initial": _assignment_of(self.initial) if self.initial is not None else None,
+            "initial": self.initial.assignment() if self.initial is not None else None,
             "top_k": self.top_k,
             "ucb": [self.ucb_c, self.ucb_interval_steps] if self.mode == "ucb" else None,
             "policies": sorted(_library_ids(self.library)) if not _is_ref(self.library) else None,
@@ -204,16 +205,12 @@ def _library_ids(library) -> list[str]:
     return list(library.ids)
 
 
-def _assignment_of(selection: Mapping[str, Any]) -> dict[str, Any]:
-    zones = selection.get("zones", selection)
-    return {z: (e.get("policy_id") if isinstance(e, Mapping) else e) for z, e in zones.items()}
-
-
-def _top_k(selection: Mapping[str, Any], k: int) -> dict[str, list[tuple[str, float]]]:
+def _top_k(selection: Selection, k: int) -> dict[str, list[tuple[str, float]]]:
+    """Per zone, the ``(policy_id, score)`` of the selection's top-k (its pick alone when it has no top-k)."""
     out = {}
-    for zone, entry in selection.get("zones", {}).items():
-        lst = [(t["policy_id"], t.get("score")) for t in entry.get("top_k", [])[:k]]
-        out[zone] = lst or [(entry["policy_id"], entry.get("score"))]
+    for zone, entry in selection.zones.items():
+        lst = [(t.policy_id, t.score) for t in entry.top_k[:k]]
+        out[zone] = lst or [(entry.policy_id, entry.score)]
     return out
 
 
@@ -302,8 +299,9 @@ def run_chain(chain: Chain) -> dict[str, Any]:
     }
 
 
-def _select_task(item: tuple) -> dict[str, Any]:
-    """A Ray task: the selection dict of ``(library, log frame, SelectionConfig options)``."""
+def _select_task(item: tuple) -> Selection:
+    """A Ray task: the selection of ``(library, log frame, SelectionConfig options)``, without its in-memory
+    parts (clustering, raw estimator results: light to send back)."""
     import torch
 
     from bsel.selection import SelectionConfig, select
@@ -311,7 +309,9 @@ def _select_task(item: tuple) -> dict[str, Any]:
     torch.set_num_threads(1)
     library, logs, options, building = item
     library = _resolve(library)
-    return select(library, logs, SelectionConfig.from_dict(dict(options)), building=building).to_dict()
+    return Selection.from_dict(
+        select(library, logs, SelectionConfig.from_dict(dict(options)), building=building).to_dict()
+    )
 
 
 @dataclass
@@ -447,7 +447,7 @@ def seasonality_study(
                     oracle=False,
                     log_month=None,
                     mode="fixed",
-                    initial=best_assignment(annual),
+                    initial=Assignment(best_assignment(annual)),
                     **common,
                 )
             )

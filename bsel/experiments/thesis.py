@@ -41,6 +41,7 @@ from bsel.experiments.ground_truth import (
 )
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
 from bsel.ope.methods import METHOD_LABELS
+from bsel.selection import Assignment, Selection
 from bsel.validation import validate_many
 from bsel.validation.rotation import records_to_logs
 from bsel.validation.sweeps import SimTask, execute, ray_session, simulate_task
@@ -215,7 +216,8 @@ def _rank_task(item: tuple) -> pd.DataFrame:
     return rank_all(_resolve(library), logs, method, SelectionConfig.from_dict(dict(options)), zones=zones)
 
 
-def _select_task(item: tuple) -> dict[str, Any]:
+def _select_task(item: tuple) -> Selection:
+    """A Ray task: the selection of ``(library, logs, options, zones, building)``, without its in-memory parts."""
     import torch
 
     from bsel.experiments.seasonality import _resolve
@@ -224,7 +226,7 @@ def _select_task(item: tuple) -> dict[str, Any]:
     torch.set_num_threads(1)
     library, logs, options, zones, building = item
     cfg = SelectionConfig.from_dict(dict(options))
-    return select(_resolve(library), logs, cfg, zones=zones, building=building).to_dict()
+    return Selection.from_dict(select(_resolve(library), logs, cfg, zones=zones, building=building).to_dict())
 
 
 def _default_logs(specs, start, days, workers, ray_address, progress):
@@ -554,7 +556,7 @@ def run_thesis_experiments(
             for b in budget.transfer_buildings:
                 labels = [f"{METHOD_LABELS[a]}-{METHOD_LABELS[bb]}" for a, bb in PAIRS]
                 assignments = {lbl: selections[(b, lbl)] for lbl in labels}
-                assignments["Best GT"] = best_assignment(truths[b])
+                assignments["Best GT"] = Assignment(best_assignment(truths[b]))
                 df = validate_many(
                     specs[b],
                     lib,

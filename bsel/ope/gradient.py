@@ -86,7 +86,9 @@ def _first_layer(w1: torch.Tensor, b1: torch.Tensor, obs, out: torch.Tensor) -> 
         w1f = w1 / s.unsqueeze(1)
         b1f = b1 - torch.bmm(w1f, m.unsqueeze(2)).squeeze(2)
         n = o_t.shape[1]
-        return torch.addmm(b1f.reshape(-1, 1), w1f.reshape(c * hdim, -1), o_t, out=out.view(c * hdim, n)).view(c, hdim, n)
+        return torch.addmm(b1f.reshape(-1, 1), w1f.reshape(c * hdim, -1), o_t, out=out.view(c * hdim, n)).view(
+            c, hdim, n
+        )
     return torch.baddbmm(b1.unsqueeze(2), w1, obs.transpose(1, 2), out=out)
 
 

@@ -1,10 +1,12 @@
 """Clustering and two-step policy selection (METHOD.md 5) and the deployment export.
 
 ``select(library, logs, config)`` picks a policy per zone and returns a :class:`Selection` (``to_json`` writes
-the ``bsel-selection/1`` file); ``rank_all`` ranks the whole library with one estimator or several;
+the ``bsel-selection/1`` file); an :class:`Assignment` is a per-zone assignment without a selection's evidence
+(e.g. the best policies by ground truth); ``rank_all`` ranks the whole library with one estimator or several;
 ``export_selection`` writes the chosen policies as ONNX models in a zip.
 """
 
+from bsel.selection.assignment import Assignment
 from bsel.selection.clustering import (
     ELBOW_CURVES,
     ClusteringResult,
@@ -31,6 +33,7 @@ from bsel.selection.two_step import (
 )
 
 __all__ = [
+    "Assignment",
     "ELBOW_CURVES",
     "EXPORT_FORMAT",
     "REWARDS",

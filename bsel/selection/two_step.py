@@ -39,6 +39,7 @@ from bsel.logs.loader import TIMESTAMP_FORMAT, LogTable, ZoneArrays, to_arrays
 from bsel.ope import canonical_method, rank_order, ranks, score_methods, score_policies
 from bsel.policies.bank import PolicyBank
 from bsel.policies.library import PolicyLibrary
+from bsel.selection.assignment import Assignment
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
 from bsel.selection.config import SelectionConfig
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
@@ -448,6 +449,10 @@ class Selection:
     def assignment(self) -> dict[str, str]:
         """Zone -> selected policy id."""
         return {z: s.policy_id for z, s in self.zones.items()}
+
+    def to_assignment(self) -> Assignment:
+        """The per-zone assignment this selection deploys, without its evidence."""
+        return Assignment(self.assignment())
 
     def table(self) -> pd.DataFrame:
         """One row per zone: selection, its score, cluster, k, rows used, ESS and coverage."""

@@ -3,7 +3,6 @@ objective, the guard that hands zones whose policy does not help back to the def
 fraction as a reference, and policy rotation."""
 
 from bsel.validation.records import (
-    as_selection_dict,
     result_to_store,
     timeseries_frame,
     zone_frame,
@@ -25,7 +24,6 @@ __all__ = [
     "ENERGY_KPIS",
     "REPORTED_KPIS",
     "ValidationReport",
-    "as_selection_dict",
     "kpi_change",
     "result_to_store",
     "timeseries_frame",

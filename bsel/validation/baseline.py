@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from bsel.objective import Objective, get_objective
+from bsel.selection import Assignment
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
 
@@ -89,7 +90,7 @@ def fixed_fraction_baseline(
         spec,
         start,
         days,
-        assignments={"default": {}},
+        assignments={"default": Assignment()},
         fractions={f"{float(f):.2f}": float(f) for f in fractions},
         workers=workers,
         ray_address=ray_address,

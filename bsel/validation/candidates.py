@@ -1,6 +1,6 @@
 """Simulating several candidate controls of one building and period side by side, in parallel.
 
-A candidate is a per-zone assignment (``{zone: policy_id | None}``, ``None``: the default controller) or one
+A candidate is a per-zone :class:`~bsel.selection.Assignment` (``None``: the default controller) or one
 fixed minimum fraction for every zone. Each runs as an independent EnergyPlus simulation (one per core, or as Ray
 tasks on a cluster), so a guard's leave-one-zone-out runs or a baseline's grid of fractions cost about one run
 per core.
@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from bsel.selection import Assignment
+
 __all__ = ["candidate_tasks", "simulate_candidates"]
 
 
@@ -19,19 +21,21 @@ def candidate_tasks(
     start: str,
     days: int,
     *,
-    assignments: Mapping[str, Mapping[str, str | None]] | None = None,
+    assignments: Mapping[str, Assignment] | None = None,
     fractions: Mapping[str, float] | None = None,
     library=None,
     controllable: bool = True,
 ) -> list:
     """One :class:`~bsel.validation.sweeps.SimTask` per candidate (fixed fractions first), each carrying only the
-    policies it runs. ``assignments``: label -> ``{zone: policy_id | None}``; ``fractions``: label -> fraction."""
+    policies it runs. ``assignments``: label -> :class:`~bsel.selection.Assignment`; ``fractions``: label ->
+    fraction."""
     from bsel.validation.sweeps import SimTask, stack_policies
 
     tasks = []
     for label, fraction in (fractions or {}).items():
         tasks.append(SimTask(key=str(label), spec=spec, start=start, days=int(days), fixed_fraction=float(fraction)))
-    for label, assignment in (assignments or {}).items():
+    for label, record in (assignments or {}).items():
+        assignment = record.assignment()
         ids = sorted({p for p in assignment.values() if p is not None})
         if not ids:
             tasks.append(SimTask(key=str(label), spec=spec, start=start, days=int(days), controllable=controllable))
@@ -64,7 +68,7 @@ def simulate_candidates(
     start: str,
     days: int,
     *,
-    assignments: Mapping[str, Mapping[str, str | None]] | None = None,
+    assignments: Mapping[str, Assignment] | None = None,
     fractions: Mapping[str, float] | None = None,
     library=None,
     workers: int | None = 2,
@@ -79,7 +83,7 @@ def simulate_candidates(
     ----------
     spec : the :class:`bsel.buildings.BuildingSpec`.
     start, days : the period (``MM-DD``, days).
-    assignments : label -> ``{zone: policy_id | None}`` (needs ``library``).
+    assignments : label -> :class:`~bsel.selection.Assignment` (needs ``library``).
     fractions : label -> a minimum fraction in [0.1, 1] applied in every zone, every step.
     library : the :class:`~bsel.policies.PolicyLibrary` the policy ids belong to.
     workers : parallel simulations (``0``: in this process, one after the other).

@@ -13,20 +13,21 @@ A controller is called at the start of every 15-minute step with the per-zone st
   zone's energy per HVAC-on step while it was active. The bandit's state persists across runs, so one object
   can be carried through consecutive periods (e.g. the months of a year).
 
-:func:`resolve_assignment` turns a selection (``bsel-selection/1`` JSON, or a plain ``{zone: policy_id}``
-mapping) into per-zone indices of a :class:`~bsel.policies.PolicyBank`.
+:func:`resolve_assignment` turns a :class:`~bsel.selection.Selection` or an :class:`~bsel.selection.Assignment`
+into per-zone indices of a :class:`~bsel.policies.PolicyBank`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch
 
 from bsel.policies.bank import PolicyBank
+from bsel.selection import Assignment, Selection
 from bsel.sim.runner import StepInfo
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM
 
@@ -49,7 +50,7 @@ def _bank_ids(bank_or_library) -> tuple[PolicyBank, list[str]]:
 
 
 def resolve_assignment(
-    bank_or_library, selection: Mapping[str, Any], zones: Sequence[str], *, strict: bool = True
+    bank_or_library, selection: Selection | Assignment, zones: Sequence[str], *, strict: bool = True
 ) -> list[int | None]:
     """Per-zone bank indices of a selection, in the order of ``zones``.
 
@@ -57,9 +58,8 @@ def resolve_assignment(
     ----------
     bank_or_library : the :class:`~bsel.policies.PolicyBank` (or :class:`~bsel.policies.PolicyLibrary`) whose
         indices are returned.
-    selection : a ``bsel-selection/1`` dict (``{"zones": {zone: {"policy_id": ..., "policy_index": ...}}}``) or
-        a plain mapping ``{zone: policy_id | policy_index | None}``. Policies are resolved by ``policy_id``
-        when one is given (indices differ between libraries); a ``policy_index`` alone is used as is.
+    selection : a :class:`~bsel.selection.Selection` or an :class:`~bsel.selection.Assignment`; policies are
+        resolved by ``policy_id`` (indices differ between libraries), zones by name without case.
     zones : the building's zones, in the runner's order.
     strict : raise ``KeyError`` for a zone of the selection that is not a zone of the building, or a policy id
         that is not in the bank; otherwise such entries are ignored.
@@ -69,39 +69,24 @@ def resolve_assignment(
     list of int or None
         ``None`` for a zone the selection leaves to the default controller.
     """
-    bank, ids = _bank_ids(bank_or_library)
+    if not isinstance(selection, Selection | Assignment):
+        raise TypeError(f"selection must be a Selection or an Assignment, got {type(selection).__name__}")
+    _, ids = _bank_ids(bank_or_library)
     index_of = {pid: i for i, pid in enumerate(ids)}
-    entries = selection.get("zones", selection) if isinstance(selection, Mapping) else None
-    if not isinstance(entries, Mapping):
-        raise TypeError("selection must be a bsel-selection dict or a {zone: policy_id} mapping")
     by_lower = {z.lower(): z for z in zones}
     out: dict[str, int | None] = {}
-    for zone, entry in entries.items():
+    for zone, pid in selection.assignment().items():
         name = by_lower.get(str(zone).lower())
         if name is None:
             if strict:
                 raise KeyError(f"selection names zone {zone!r}, which is not a VAV zone of this building")
             continue
-        pid, idx = None, None
-        if isinstance(entry, Mapping):
-            pid, idx = entry.get("policy_id"), entry.get("policy_index")
-        elif isinstance(entry, str):
-            pid = entry
-        elif entry is not None:
-            idx = entry
-        if pid is not None:
-            if pid not in index_of:
-                if strict:
-                    raise KeyError(f"zone {zone}: policy {pid!r} is not in the policy library")
-                continue
-            out[name] = index_of[pid]
-        elif idx is not None:
-            i = int(idx)
-            if not 0 <= i < len(ids):
-                raise KeyError(f"zone {zone}: policy index {i} is outside the library (0..{len(ids) - 1})")
-            out[name] = i
-        else:
+        if pid is None:
             out[name] = None
+        elif pid in index_of:
+            out[name] = index_of[pid]
+        elif strict:
+            raise KeyError(f"zone {zone}: policy {pid!r} is not in the policy library")
     return [out.get(z) for z in zones]
 
 
@@ -128,7 +113,7 @@ class AssignmentController:
         self.policy_ids: list[str | None] = [None if a is None else ids[a] for a in self.assignment]
 
     @classmethod
-    def from_selection(cls, bank_or_library, selection: Mapping[str, Any], zones: Sequence[str]):
+    def from_selection(cls, bank_or_library, selection: Selection | Assignment, zones: Sequence[str]):
         """The controller of a selection (see :func:`resolve_assignment`) for a runner's ``zones``."""
         return cls(bank_or_library, resolve_assignment(bank_or_library, selection, zones))
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bsel.objective import Objective, get_objective
+from bsel.selection import Assignment
 from bsel.spaces import ACTION_LOW
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
@@ -67,7 +68,7 @@ class GuardResult:
 def guard_assignment(
     spec,
     library,
-    assignment: dict[str, str | None],
+    assignment: Assignment,
     default_kpis: dict[str, float],
     selected_kpis: dict[str, float],
     start: str,
@@ -83,6 +84,7 @@ def guard_assignment(
     """Hand back to the default controller every zone whose policy does not help (see the module docstring)."""
     t0 = time.perf_counter()
     objective = get_objective(objective)
+    record, assignment = assignment, assignment.assignment()
     model = spec.load()
     notes = {
         z.name: (
@@ -105,7 +107,7 @@ def guard_assignment(
         ("selected", dict(assignment), selected_kpis)
     ]
     if with_policy:
-        leave_one_out = {z: {**assignment, z: None} for z in with_policy}
+        leave_one_out = {z: record.without(z) for z in with_policy}
         outputs = simulate_candidates(
             spec,
             start,
@@ -131,7 +133,7 @@ def guard_assignment(
                 spec,
                 start,
                 days,
-                assignments={"kept": kept},
+                assignments={"kept": Assignment(kept)},
                 library=library,
                 workers=workers,
                 ray_address=ray_address,

@@ -1,34 +1,15 @@
-"""Validation runs as the store records them: selections read at the edge, results turned into store frames."""
+"""Validation runs as the store records them: simulation results turned into store frames."""
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
-from typing import Any
 
 import pandas as pd
 
 from bsel.sim import SimulationResult
 from bsel.store import schema as store_schema
 
-__all__ = ["as_selection_dict", "result_to_store", "timeseries_frame", "zone_frame", "zone_frame_from_kpis"]
-
-
-def as_selection_dict(selection) -> dict[str, Any]:
-    """A selection as its ``bsel-selection/1`` dict: a :class:`bsel.selection.Selection` (``to_dict()``), JSON
-    text, a path to a selection file, or a mapping (returned as is: a selection dict or ``{zone: policy_id}``)."""
-    if hasattr(selection, "to_dict") and not isinstance(selection, Mapping):
-        return selection.to_dict()
-    if isinstance(selection, str | os.PathLike):
-        text = str(selection)
-        if not text.lstrip().startswith("{"):
-            text = Path(selection).read_text(encoding="utf-8")
-        return json.loads(text)
-    if isinstance(selection, Mapping):
-        return dict(selection)
-    raise TypeError(f"cannot read a selection from {type(selection).__name__}")
+__all__ = ["result_to_store", "timeseries_frame", "zone_frame", "zone_frame_from_kpis"]
 
 
 def timeseries_frame(records: pd.DataFrame) -> pd.DataFrame:

@@ -6,8 +6,9 @@ into logs and select the assignment of the next period from them. ``reward="heat
 thesis's *NewReward* selection (reward 3.2); rotation with it is *PolicyRotation+NewReward*.
 
 The selection step is pluggable: by default :func:`bsel.selection.select` with a
-:class:`bsel.selection.SelectionConfig`; a ``select_fn(logs, zones) -> selection`` can be injected (tests, or
-an oracle that picks the truly best of the selection's top-k with :func:`oracle_pick`).
+:class:`bsel.selection.SelectionConfig`; a ``select_fn(logs, zones) -> Selection | Assignment`` can be injected
+(tests), and a ``pick`` can deploy something else than each zone's top-1 (an oracle that picks the truly best of
+the selection's top-k, :func:`oracle_pick`).
 """
 
 from __future__ import annotations
@@ -28,9 +29,10 @@ import pandas as pd
 from bsel.logs.generate import records_to_log_frame
 from bsel.logs.loader import LogTable
 from bsel.logs.schema import SIM_YEAR
+from bsel.selection import Assignment, Selection
 from bsel.sim import PatchOptions, SimulationResult, build_runner
 from bsel.validation.controllers import AssignmentController, resolve_assignment
-from bsel.validation.records import as_selection_dict, result_to_store
+from bsel.validation.records import result_to_store
 
 __all__ = [
     "RotationResult",
@@ -41,14 +43,13 @@ __all__ = [
     "oracle_pick",
     "records_to_logs",
     "rotate_policies",
-    "run_rotation",
     "sum_kpis",
 ]
 
-#: ``select_fn(logs, zones) -> selection``: a ``bsel-selection/1`` dict or a ``{zone: policy_id}`` mapping.
-Selector = Callable[[LogTable, Sequence[str]], Mapping[str, Any]]
-#: ``pick(selection, period_index) -> {zone: policy_id}``: the assignment deployed from a selection.
-Picker = Callable[..., Mapping[str, Any]]
+#: ``select_fn(logs, zones) -> Selection | Assignment``: the selection step.
+Selector = Callable[[LogTable, Sequence[str]], Selection | Assignment]
+#: ``pick(selection, period_index) -> Assignment``: the assignment deployed from a selection.
+Picker = Callable[..., Assignment]
 
 
 def first_day_of(month: int, first_day: int | str = 1) -> int:
@@ -122,14 +123,14 @@ def _config_with_reward(config, reward: str | None):
 
 def make_selector(library, config=None, reward: str | None = None) -> Selector:
     """The default selection step: :func:`bsel.selection.select` with ``config`` (reward overridden by
-    ``reward`` when given); returns the selection's ``bsel-selection/1`` dict."""
+    ``reward`` when given); returns the :class:`~bsel.selection.Selection`."""
     from bsel.selection import SelectionConfig, select
 
     cfg = _config_with_reward(config if config is not None else SelectionConfig(), reward)
 
-    def selector(logs: LogTable, zones: Sequence[str]) -> Mapping[str, Any]:
+    def selector(logs: LogTable, zones: Sequence[str]) -> Selection:
         wanted = [z for z in zones if z in set(logs.zones)]
-        return select(library, logs, cfg, zones=wanted).to_dict()
+        return select(library, logs, cfg, zones=wanted)
 
     return selector
 
@@ -145,14 +146,14 @@ def oracle_pick(truth: pd.DataFrame | Sequence[pd.DataFrame], k: int = 5) -> Pic
     frames = [truth] if isinstance(truth, pd.DataFrame) else list(truth)
     tables = [{(r.zone, r.policy_id): float(r.value) for r in f.itertuples(index=False)} for f in frames]
 
-    def pick(selection: Mapping[str, Any], period: int | None = None) -> dict[str, str]:
+    def pick(selection: Selection, period: int | None = None) -> Assignment:
         out = {}
-        for zone, entry in selection.get("zones", {}).items():
+        for zone, entry in selection.zones.items():
             values = tables[0] if len(tables) == 1 or period is None else tables[min(period, len(tables) - 1)]
-            cands = [t["policy_id"] for t in entry.get("top_k", [])[:k]] or [entry["policy_id"]]
+            cands = [t.policy_id for t in entry.top_k[:k]] or [entry.policy_id]
             known = [(values[(zone, p)], -i, p) for i, p in enumerate(cands) if (zone, p) in values]
-            out[zone] = max(known)[2] if known else entry["policy_id"]
-        return out
+            out[zone] = max(known)[2] if known else entry.policy_id
+        return Assignment(out)
 
     return pick
 
@@ -165,7 +166,8 @@ class RotationResult:
     ----------
     periods : ``[("MM-DD", days)]`` simulated, in order.
     assignments : per period, ``{zone: policy_id}`` (``None``: default controller in that zone).
-    selections : per period, the selection dict that produced its assignment (``None`` for an injected one).
+    selections : per period, the selection (or assignment) that produced its assignment (``None`` where it was
+        given as bank indices).
     results : per period, the simulation result (records dropped unless ``keep_records``).
     run_ids : per period, the stored run id (``None`` without a store).
     period_kpis : one row per period: ``period, start, days`` and the KPIs.
@@ -176,7 +178,7 @@ class RotationResult:
 
     periods: list[tuple[str, int]]
     assignments: list[dict[str, str | None]]
-    selections: list[Mapping[str, Any] | None]
+    selections: list[Selection | Assignment | None]
     results: list[SimulationResult]
     run_ids: list[str | None]
     period_kpis: pd.DataFrame
@@ -205,7 +207,7 @@ def rotate_policies(
     *,
     periods: Sequence[tuple[str, int]],
     logs: LogTable | None = None,
-    initial: Sequence[int | None] | Mapping[str, Any] | None = None,
+    initial: Sequence[int | None] | Selection | Assignment | None = None,
     config=None,
     reward: str | None = None,
     select_fn: Selector | None = None,
@@ -230,12 +232,12 @@ def rotate_policies(
     library : the :class:`~bsel.policies.PolicyLibrary`.
     periods : consecutive periods ``[("MM-DD", days)]`` (:func:`month_periods`, :func:`calendar_periods`).
     logs : the logs the first selection is made from (needed unless ``initial`` is given).
-    initial : the first period's assignment (bank indices per runner zone, or a selection dict/mapping);
+    initial : the first period's assignment (bank indices per runner zone, a Selection or an Assignment);
         selected from ``logs`` when ``None``.
     config : :class:`bsel.selection.SelectionConfig` of the default selector.
     reward : overrides the config's reward (``"heating+cooling"``: NewReward).
     select_fn : injected selection step ``(logs, zones) -> selection`` (replaces the default selector).
-    pick : ``pick(selection, period_index)`` maps a selection dict to the assignment deployed in that period
+    pick : ``pick(selection, period_index)`` maps a Selection to the Assignment deployed in that period
         (e.g. :func:`oracle_pick`); default: the selection's top-1 per zone.
     rotate : ``False`` keeps the first assignment for every period (SimplePolicyTransfer over the periods).
     store, group_id, kind, controller_name, label : where and how each period's run is recorded (a fresh
@@ -248,8 +250,6 @@ def rotate_policies(
     """
 
     t0 = time.perf_counter()
-    if isinstance(initial, str) or hasattr(initial, "to_dict"):
-        initial = as_selection_dict(initial)
     if not periods:
         raise ValueError("rotate_policies needs at least one period")
     group_id = group_id or f"rot-{uuid.uuid4().hex[:12]}"
@@ -260,13 +260,13 @@ def rotate_policies(
     ids = list(library.ids)
 
     def to_indices(selection, zones, period: int) -> list[int | None]:
-        chosen = pick(selection, period) if pick is not None else selection
+        chosen = pick(selection, period) if pick is not None and isinstance(selection, Selection) else selection
         return resolve_assignment(library, chosen, zones, strict=False)
 
     work = tempfile.TemporaryDirectory(prefix="bsel-model-")  # patched copies, removed at the end
     runners: dict[tuple[str, int], Any] = {}
     current: list[int | None] | None = None
-    current_selection: Mapping[str, Any] | None = None
+    current_selection: Selection | Assignment | None = None
     assignments, selections, results, run_ids, rows = [], [], [], [], []
     for p, (start, days) in enumerate(periods):
         runner = runners.get((start, days))
@@ -282,7 +282,7 @@ def rotate_policies(
                     raise ValueError("rotate_policies needs logs or an initial assignment")
                 current_selection = selector(logs, zones)
                 current = to_indices(current_selection, zones, p)
-            elif isinstance(initial, Mapping):
+            elif isinstance(initial, Selection | Assignment):
                 current = to_indices(initial, zones, p)
                 current_selection = initial
             else:
@@ -340,35 +340,3 @@ def rotate_policies(
         group_id=group_id,
         wall_s=time.perf_counter() - t0,
     )
-
-
-def run_rotation(
-    building: str,
-    logs_path: str,
-    library_dir: str = "policy_library",
-    months: Sequence[int] = tuple(range(1, 13)),
-    days_per_month: int | None = None,
-    reward: str = "heating",
-    store_path: str | None = "results/bsel.duckdb",
-    weather: str | None = None,
-) -> dict[str, Any]:
-    """Plain-argument entry point (CLI): rotation over ``months`` from the logs in ``logs_path``; returns
-    :meth:`RotationResult.to_dict`."""
-    from bsel.buildings import get_building
-    from bsel.logs import load_logs
-    from bsel.policies import PolicyLibrary
-    from bsel.store import ResultsStore
-
-    spec = get_building(building, weather)
-    library = PolicyLibrary.load(library_dir)
-    logs = load_logs(logs_path, zones=spec.load().zone_names)
-    store = ResultsStore(store_path) if store_path else None
-    result = rotate_policies(
-        spec,
-        library,
-        periods=month_periods(months, days_per_month),
-        logs=logs,
-        reward=reward,
-        store=store,
-    )
-    return result.to_dict()

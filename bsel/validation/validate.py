@@ -21,7 +21,6 @@ a selection made from the previous month's simulated logs. Each month is one sto
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import tempfile
@@ -36,11 +35,12 @@ import numpy as np
 import pandas as pd
 
 from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
+from bsel.selection import Assignment, Selection, SelectionConfig
 from bsel.sim import PatchOptions, SimulationResult, build_runner
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
 from bsel.validation.controllers import AssignmentController, resolve_assignment
 from bsel.validation.guard import GuardResult, guard_assignment
-from bsel.validation.records import as_selection_dict, result_to_store, zone_frame_from_kpis
+from bsel.validation.records import result_to_store, zone_frame_from_kpis
 from bsel.validation.rotation import calendar_periods, rotate_policies, sum_kpis
 from bsel.validation.verdict import _finite, kpi_change, verdict
 
@@ -248,8 +248,8 @@ def validate(
     Parameters
     ----------
     spec : :class:`bsel.buildings.BuildingSpec` (``get_building(...)``).
-    selection : a :class:`bsel.selection.Selection`, its ``bsel-selection/1`` dict or JSON (text or file), or a
-        plain ``{zone: policy_id}``; zones it does not name run the default controller.
+    selection : a :class:`bsel.selection.Selection` (checked against ``spec`` and ``library``) or an
+        :class:`bsel.selection.Assignment`; zones it does not name run the default controller.
     library : the :class:`~bsel.policies.PolicyLibrary` the selection was made from (policies are resolved by
         ``policy_id``).
     start, days : the period, ``"MM-DD"`` and number of days.
@@ -259,7 +259,7 @@ def validate(
         ``"rotation MM"``, about once per simulated day.
     tolerance, discomfort_abs_tol_kh : allowed rise of discomfort for the verdict (see :func:`verdict`).
     selection_config : the :class:`bsel.selection.SelectionConfig` used to re-select with ``rotate=True``
-        (default: rebuilt from ``selection["options"]``).
+        (default: the selection's own, or the default options for an :class:`~bsel.selection.Assignment`).
     select_fn : with ``rotate=True``, an injected selection step ``(logs, zones) -> selection`` instead of
         :func:`bsel.selection.select` (see :func:`bsel.validation.rotation.rotate_policies`).
     store_timeseries : store the per-step time series of both runs.
@@ -278,13 +278,12 @@ def validate(
     """
     t0 = time.perf_counter()
     objective = get_objective(objective)
-    selection = as_selection_dict(selection)
-    if selection.get("format"):  # a bsel-selection file: it must belong to this building and library
-        from bsel.selection.two_step import check_selection_building, check_selection_library
-
-        zones_of = selection.get("zones") or {}
-        check_selection_building(selection.get("building_fingerprint"), selection.get("building", ""), zones_of, spec)
-        check_selection_library(selection.get("library"), library)
+    if not isinstance(selection, Selection | Assignment):
+        raise TypeError(f"selection must be a Selection or an Assignment, got {type(selection).__name__}")
+    made_by_selection = isinstance(selection, Selection)
+    if made_by_selection:  # it must belong to this building and library
+        selection.check_building(spec)
+        selection.check_library(library)
     options = PatchOptions(start=start, days=int(days), controllable=controllable)
     options.period()  # validates start/days before anything is stored
     with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
@@ -305,7 +304,7 @@ def validate(
             "rotate": rotate,
             "assignment": assignment,
             "library": str(getattr(library, "directory", "")),
-            "selection_options": selection.get("options") if isinstance(selection, Mapping) else None,
+            "selection_options": selection.config.to_dict() if made_by_selection else None,
             "objective": objective.to_dict(),
         }
 
@@ -347,7 +346,7 @@ def validate(
                 library,
                 initial=indices,
                 periods=periods,
-                config=None if select_fn is not None else (selection_config or _config_from_selection(selection)),
+                config=None if select_fn is not None else (selection_config or _selection_config(selection)),
                 select_fn=select_fn,
                 store=store,
                 group_id=group_id,
@@ -374,7 +373,7 @@ def validate(
             guarded = guard_assignment(
                 spec,
                 library,
-                assignment,
+                Assignment(assignment),
                 default,
                 selected,
                 start,
@@ -418,19 +417,15 @@ def validate(
         return report
 
 
-def _config_from_selection(selection: Mapping[str, Any]):
-    """A SelectionConfig from the ``options`` a selection was made with (fields it does not know are ignored)."""
-    from bsel.selection import SelectionConfig
-
-    options = selection.get("options") or {}
-    names = {f.name for f in dataclasses.fields(SelectionConfig)}
-    return SelectionConfig.from_dict({k: v for k, v in options.items() if k in names})
+def _selection_config(selection: Selection | Assignment) -> SelectionConfig:
+    """The options a rotation re-selects with: the selection's own, the defaults for a plain assignment."""
+    return selection.config if isinstance(selection, Selection) else SelectionConfig()
 
 
 def validate_many(
     spec,
     library,
-    assignments: Mapping[str, Mapping[str, Any]],
+    assignments: Mapping[str, Selection | Assignment],
     start: str = "01-01",
     days: int = 31,
     store=None,
@@ -448,8 +443,8 @@ def validate_many(
 
     Parameters
     ----------
-    assignments : label -> selection (``bsel-selection/1`` dict or ``{zone: policy_id}``), e.g.
-        ``{"GK-SNIP*": sel1, "Best GT": {...}}``.
+    assignments : label -> :class:`~bsel.selection.Selection` or :class:`~bsel.selection.Assignment`, e.g.
+        ``{"GK-SNIP*": sel1, "Best GT": Assignment({...})}``.
     Other parameters as in :func:`validate` and :func:`bsel.experiments.ground_truth.ground_truth`.
 
     Returns
@@ -465,10 +460,10 @@ def validate_many(
     zones = list(spec.load().zone_names)
     group_id = f"val-{uuid.uuid4().hex[:12]}"
     ids = list(library.ids)
-    plain = {"Default": {}}
+    plain = {"Default": Assignment()}
     for name, sel in assignments.items():
-        idx = resolve_assignment(library, as_selection_dict(sel), zones)
-        plain[str(name)] = {z: ids[i] for z, i in zip(zones, idx, strict=True) if i is not None}
+        idx = resolve_assignment(library, sel, zones)
+        plain[str(name)] = Assignment({z: ids[i] for z, i in zip(zones, idx, strict=True) if i is not None})
     tasks = candidate_tasks(spec, start, days, assignments=plain, library=library, controllable=controllable)
     outputs: dict[str, Any] = {}
     run_ids: dict[str, str | None] = {}

@@ -41,7 +41,7 @@ def test_warm_start_reproduces_the_selected_policies_then_trains_and_resumes(pic
     # episode 0 is the warm start before any update: the selected policies' deterministic actions (PPO's numpy
     # forward and the bank's torch forward round float32 differently: about 1e-9 relative on the energy)
     runner = build_runner(spec, PatchOptions(start=DAY["start"], days=DAY["days"]))
-    idx = resolve_assignment(library, sel.assignment(), runner.zones)
+    idx = resolve_assignment(library, sel, runner.zones)
     plain = runner.run(AssignmentController(library, idx)).kpis
     assert curve.loc[0, "total_kwh"] == pytest.approx(plain.total_kwh, rel=1e-6)
     assert curve.loc[0, "discomfort_kh"] == pytest.approx(plain.discomfort_kh, rel=1e-6, abs=1e-9)

@@ -11,7 +11,7 @@ import pytest
 import bsel
 from bsel.buildings import get_building
 from bsel.logs import load_logs
-from bsel.selection import SelectionConfig
+from bsel.selection import Assignment, Selection, SelectionConfig
 from bsel.store import ResultsStore
 from bsel.validation.rotation import (
     calendar_periods,
@@ -44,7 +44,7 @@ def test_rotation_with_injected_selection(tiny_library, tmp_path):
     def select_fn(logs, zones):
         seen.append(logs)
         policy = tiny_library.ids[len(seen) - 1]  # a different policy each period
-        return {"zones": {z: {"policy_id": policy, "top_k": [{"policy_id": policy}]} for z in zones[:3]}}
+        return Assignment({z: policy for z in zones[:3]})
 
     initial_logs = load_logs(SAMPLE_LOGS)
     store = ResultsStore(tmp_path / "bsel.duckdb")
@@ -85,9 +85,9 @@ def test_rotation_with_real_selection_and_new_reward(tiny_library):
 
     res = rotate_policies(spec, tiny_library, periods=PERIODS, logs=load_logs(SAMPLE_LOGS), select_fn=two_zones)
     assert len(calls) == 2
-    assert all(c["options"]["reward"] == "heating+cooling" for c in calls)
+    assert all(c.config.reward == "heating+cooling" for c in calls)
     for sel, assignment in zip(calls, res.assignments, strict=True):
-        assert assignment["Core_mid"] == sel["zones"]["Core_mid"]["policy_id"]
+        assert assignment["Core_mid"] == sel.zones["Core_mid"].policy_id
         assert assignment["Core_bottom"] is None
 
 
@@ -95,11 +95,18 @@ def test_oracle_pick_takes_best_true_value_of_top_k():
     truth = pd.DataFrame(
         {"policy_id": ["a", "b", "c", "a"], "zone": ["z1", "z1", "z1", "z2"], "value": [-5.0, -1.0, -0.5, -2.0]}
     )
-    sel = {
-        "zones": {
-            "z1": {"policy_id": "a", "top_k": [{"policy_id": "a"}, {"policy_id": "b"}, {"policy_id": "c"}]},
-            "z2": {"policy_id": "d", "top_k": [{"policy_id": "d"}]},
+
+    def ranked(ids):
+        return [{"policy_id": p, "policy_index": i, "rank": i + 1} for i, p in enumerate(ids)]
+
+    sel = Selection.from_dict(
+        {
+            "format": "bsel-selection/1",
+            "zones": {
+                "z1": {"policy_id": "a", "policy_index": 0, "cluster": 0, "n_clusters": 1, "top_k": ranked("abc")},
+                "z2": {"policy_id": "d", "policy_index": 3, "cluster": 0, "n_clusters": 1, "top_k": ranked("d")},
+            },
         }
-    }
-    assert oracle_pick(truth, k=2)(sel) == {"z1": "b", "z2": "d"}
-    assert oracle_pick(truth, k=5)(sel) == {"z1": "c", "z2": "d"}
+    )
+    assert oracle_pick(truth, k=2)(sel) == Assignment({"z1": "b", "z2": "d"})
+    assert oracle_pick(truth, k=5)(sel) == Assignment({"z1": "c", "z2": "d"})

@@ -18,6 +18,7 @@ import torch
 import bsel
 from bsel.buildings import get_building
 from bsel.energy import GROUP_KPI
+from bsel.selection import Assignment, Selection
 from bsel.sim import PatchOptions, build_runner
 from bsel.sim.runner import StepInfo
 from bsel.store import ResultsStore
@@ -34,15 +35,18 @@ REPO_ROOT = Path(bsel.__file__).resolve().parents[1]
 
 
 def _selection(library, zones):
-    return {
-        "format": "bsel-selection/1",
-        "building": "B_Denver",
-        "options": {},
-        "zones": {
-            z: {"policy_id": library.ids[i % len(library)], "policy_index": i % len(library)}
-            for i, z in enumerate(zones)
-        },
-    }
+    return Selection.from_dict(
+        {
+            "format": "bsel-selection/1",
+            "building": "B_Denver",
+            "options": {},
+            "zones": {
+                z: {"policy_id": library.ids[i % len(library)], "policy_index": i % len(library), "cluster": 0,
+                    "n_clusters": 1}
+                for i, z in enumerate(zones)
+            },
+        }
+    )  # fmt: skip
 
 
 def _info(z, step=0, default=0.3):
@@ -105,12 +109,15 @@ def test_ucb_controller_switches_daily_and_credits_energy(tiny_library):
 
 def test_resolve_assignment_by_id_and_errors(tiny_library):
     zones = ["Core_mid", "Core_top"]
-    assert resolve_assignment(tiny_library, {"core_mid": tiny_library.ids[2]}, zones) == [2, None]
-    assert resolve_assignment(tiny_library, {"zones": {"Core_top": {"policy_index": 1}}}, zones) == [None, 1]
+    assert resolve_assignment(tiny_library, Assignment({"core_mid": tiny_library.ids[2]}), zones) == [2, None]
+    sel = _selection(tiny_library, ["Core_top"])
+    assert resolve_assignment(tiny_library, sel, zones) == [None, 0]
     with pytest.raises(KeyError, match="not a VAV zone"):
-        resolve_assignment(tiny_library, {"Lobby": tiny_library.ids[0]}, zones)
+        resolve_assignment(tiny_library, Assignment({"Lobby": tiny_library.ids[0]}), zones)
     with pytest.raises(KeyError, match="not in the policy library"):
-        resolve_assignment(tiny_library, {"Core_mid": "nope"}, zones)
+        resolve_assignment(tiny_library, Assignment({"Core_mid": "nope"}), zones)
+    with pytest.raises(TypeError, match="Selection or an Assignment"):  # typed records only
+        resolve_assignment(tiny_library, {"Core_mid": tiny_library.ids[2]}, zones)
 
 
 def _kpis(electricity: float, discomfort: float, gas: float = 0.0) -> dict[str, float]:
@@ -178,11 +185,12 @@ KILL_SCRIPT = textwrap.dedent(
     from bsel.buildings import get_building
     from bsel.validation import validate
     from bsel.policies import PolicyLibrary
+    from bsel.selection import Assignment
     from bsel.store import ResultsStore
 
     lib = PolicyLibrary.load(sys.argv[1])
     spec = get_building("B_Denver")
-    sel = {z: lib.ids[0] for z in spec.load().zone_names}
+    sel = Assignment({z: lib.ids[0] for z in spec.load().zone_names})
 
     def progress(phase, k, n):
         print(phase, k, n, flush=True)
@@ -227,11 +235,11 @@ def test_validation_with_rotation_across_a_month_boundary(tiny_library, tmp_path
 
     def select_fn(logs, zones_):
         assert str(logs.start) == "2017-01-31 00:00:00"  # the simulated January day
-        return {z: tiny_library.ids[3] for z in zones_}
+        return Assignment({z: tiny_library.ids[3] for z in zones_})
 
     report = validate(
         spec,
-        {z: tiny_library.ids[0] for z in zones},
+        Assignment({z: tiny_library.ids[0] for z in zones}),
         tiny_library,
         "01-31",
         2,
