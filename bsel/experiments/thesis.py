@@ -11,7 +11,9 @@
    deployable replacements of the oracle.
 
 and writes ``RESULTS.md`` (every number in it comes from this run or, marked as such, from the thesis text),
-CSV tables and the plots. Nothing in the file is written by hand: rerun the command to refresh it.
+CSV tables and the plots. Nothing in the file is written by hand: rerun the command to refresh it. Each part is
+computed by its ``*_part`` function (a :class:`RankingPart` or a DataFrame), tabulated by ``*_table`` and written
+as Markdown by ``*_markdown``; the plots are ``_plot_*``.
 """
 
 from __future__ import annotations
@@ -52,8 +54,18 @@ __all__ = [
     "THESIS_RANKING",
     "THESIS_SEASONALITY_MWH",
     "THESIS_TRANSFER_MWH",
+    "RankingPart",
     "ThesisBudget",
+    "header_markdown",
+    "ranking_markdown",
+    "ranking_part",
     "run_thesis_experiments",
+    "seasonality_markdown",
+    "seasonality_part",
+    "seasonality_table",
+    "transfer_markdown",
+    "transfer_part",
+    "transfer_table",
 ]
 
 PAIRS: tuple[tuple[str, str], ...] = (("gk", "snip"), ("gk", "gk"), ("snip", "snip"))
@@ -369,6 +381,326 @@ def _code_version() -> str:
     return code_version()
 
 
+@dataclass
+class _Context:
+    """What every part of a run shares: the budget, the library (and its Ray reference), logs and ground truth."""
+
+    budget: ThesisBudget
+    lib: Any
+    lib_ref: Any
+    specs: dict[str, Any]
+    logs: dict[str, Any]
+    truths: dict[str, pd.DataFrame]
+    store: Any
+    options: dict[str, Any]
+    zones: list[str] | None
+    workers: int | None
+    ray_address: str | None
+    progress: bool
+
+
+@dataclass
+class RankingPart:
+    """Figure 4.2: per-zone ranking metrics (``metrics``, one row per method and zone), the per-method summary
+    ``table`` against the thesis's means, and the number of policies ranked."""
+
+    metrics: pd.DataFrame
+    table: pd.DataFrame
+    n_policies: int
+
+
+def ranking_part(ctx: _Context) -> RankingPart:
+    """Rank the library with every method on the ranking building's zones; metrics against the ground truth."""
+    budget = ctx.budget
+    b = budget.ranking_building
+    items = [(ctx.lib_ref, ctx.logs[b], m, ctx.options, ctx.zones) for m in budget.ranking_methods]
+    frames = [
+        df
+        for _, df in execute(
+            _rank_task, items, workers=ctx.workers, ray_address=ctx.ray_address, progress=ctx.progress,
+            desc="ranking methods",
+        )
+    ]  # fmt: skip
+    scores = pd.concat(frames, ignore_index=True)
+    if ctx.store is not None:
+        metrics = metrics_table(
+            ctx.store,
+            building_name(ctx.specs[b]),
+            budget.eval_start,
+            budget.eval_days,
+            budget.gt_protocol,
+            "heating",
+            scores,
+            ks=(1, 5),
+            digests=ctx.lib,
+        )
+    else:
+        from bsel.experiments.metrics import ranking_metrics
+
+        metrics = ranking_metrics(scores[["policy_id", "zone", "method", "score"]], ctx.truths[b], ks=(1, 5))
+    metrics["label"] = metrics["method"].map(METHOD_LABELS)
+    summ = summarize_metrics(metrics)
+    summ["label"] = summ["method"].map(METHOD_LABELS)
+    table = pd.DataFrame(
+        {
+            "method": summ["label"],
+            "Spearman mean": summ["spearman_mean"],
+            "Spearman std": summ["spearman_std"],
+            "thesis Spearman mean": [THESIS_RANKING["spearman"].get(m, np.nan) for m in summ["label"]],
+            "Regret@1 mean": summ["regret@1_mean"],
+            "Regret@5 mean": summ["regret@5_mean"],
+            "thesis Regret@5 mean": [THESIS_RANKING["regret@5"].get(m, np.nan) for m in summ["label"]],
+            "zones": summ["n_zones"],
+        }
+    )
+    order = {v: i for i, v in enumerate(METHOD_LABELS.values())}
+    table = table.sort_values("method", key=lambda s: s.map(order))
+    n_pol = int(metrics["n_policies"].max()) if len(metrics) else 0
+    return RankingPart(metrics=metrics, table=table, n_policies=n_pol)
+
+
+def ranking_markdown(budget: ThesisBudget, part: RankingPart) -> str:
+    """Section 1 of RESULTS.md."""
+    return "\n".join(
+        [
+            "## 1. Ranking methods on B_Denver (thesis Figure 4.2)",
+            "",
+            f"Each method scores the {part.n_policies} policies on each zone's logs ({budget.log_days} day(s) "
+            f"of the default controller from {budget.log_start}); the ground truth is the "
+            f"{budget.gt_protocol} value over {budget.eval_start} + {budget.eval_days} d (minus the "
+            "zone's reheat, reward 3.1). Spearman is signed; Regret@k is DOPE-normalised. Thesis values "
+            "are the means its section 4.3.3 states (blank where it states none).",
+            "",
+            _md_table(part.table),
+            "",
+            "![ranking](results_ranking.png)",
+            "",
+            "Per-zone values: `results_ranking.csv`. A blank (NaN) Spearman means that in every zone "
+            "all policies got the same score or the same true value.",
+        ]
+    )
+
+
+def transfer_part(ctx: _Context) -> pd.DataFrame:
+    """The two-step selections of :data:`PAIRS` per transfer building, validated next to Default and Best GT:
+    one row per (building, controller), the columns of :func:`bsel.validation.validate_many` plus ``building``
+    and ``period``."""
+    budget = ctx.budget
+    items = []
+    for b in budget.transfer_buildings:
+        for a, bb in PAIRS:
+            opts = {**ctx.options, "step3_method": a, "step5_method": bb}
+            items.append((ctx.lib_ref, ctx.logs[b], opts, ctx.zones, b))
+    selections = {}
+    for item, sel in execute(
+        _select_task, items, workers=ctx.workers, ray_address=ctx.ray_address, progress=ctx.progress,
+        desc="selections",
+    ):  # fmt: skip
+        o = item[2]
+        selections[(item[4], f"{METHOD_LABELS[o['step3_method']]}-{METHOD_LABELS[o['step5_method']]}")] = sel
+    frames = []
+    for b in budget.transfer_buildings:
+        labels = [f"{METHOD_LABELS[a]}-{METHOD_LABELS[bb]}" for a, bb in PAIRS]
+        assignments = {lbl: selections[(b, lbl)] for lbl in labels}
+        assignments["Best GT"] = Assignment(best_assignment(ctx.truths[b]))
+        df = validate_many(
+            ctx.specs[b],
+            ctx.lib,
+            assignments,
+            budget.eval_start,
+            budget.eval_days,
+            ctx.store,
+            workers=ctx.workers,
+            ray_address=ctx.ray_address,
+            progress=ctx.progress,
+            label=f"thesis {budget.name}",
+        )
+        df.insert(0, "building", b)
+        df.insert(1, "period", f"{budget.eval_start} + {budget.eval_days} d")
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
+def transfer_table(transfer: pd.DataFrame) -> pd.DataFrame:
+    """The transfer rows in MWh next to the thesis's episode-0 numbers (section 2's table)."""
+    rows = []
+    for r in transfer.itertuples(index=False):
+        th = THESIS_TRANSFER_MWH.get(r.building, {})
+        ref = th.get("Default")
+        tv = th.get(r.label)
+        rows.append(
+            {
+                "building": r.building,
+                "controller": r.label,
+                "HVAC electricity (MWh)": r.hvac_electricity_kwh / 1000,
+                "gas (MWh)": r.gas_kwh / 1000,
+                "total (MWh)": r.total_kwh / 1000,
+                "vs Default": _pct(r.change_total_kwh),
+                "discomfort (K*h)": r.discomfort_kh,
+                "improvement": r.improvement if r.label != "Default" else None,
+                "thesis (MWh)": tv if tv is not None else np.nan,
+                "thesis vs Default": _pct((tv - ref) / ref) if tv is not None and ref else "",
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def transfer_markdown(budget: ThesisBudget, table: pd.DataFrame) -> str:
+    """Section 2 of RESULTS.md."""
+    return "\n".join(
+        [
+            "## 2. Transfer: GK-SNIP*, GK-GK and SNIP*-SNIP* against Default and Best GT (Figures 4.3-4.5)",
+            "",
+            "Two-step selections (method A for the clusters, method B within the top cluster) from "
+            f"{budget.log_days} day(s) of default-controller logs from {budget.log_start}, simulated "
+            f"over {budget.eval_start} + {budget.eval_days} d next to the building's own controller. "
+            "The selections score the thesis reward 3.1 (the zone's reheat), as the thesis did. "
+            f"Best GT: per zone the policy with the best {budget.gt_protocol} ground-truth value of the "
+            "same period under that reward. Total = HVAC energy of every end use in every carrier, plant "
+            "included (here electricity and natural gas; see docs/OBJECTIVE.md); *improvement* applies "
+            "the METHOD.md 8 rule (site energy saved, discomfort within 5 %). The thesis's numbers are "
+            "its episode-0 (before retraining) monthly HVAC energies; its models and energy accounting "
+            "(reheat-centred) differ from ours, so compare the relative changes, not the MWh. A policy "
+            "that is best for reheat can cost more at the meter: lower flows cut reheat and raise the "
+            "air handler's gas heating.",
+            "",
+            _md_table(table),
+            "",
+            "![transfer](results_transfer.png)",
+        ]
+    )
+
+
+def seasonality_part(ctx: _Context) -> tuple[Any, SeasonalityBudget]:
+    """The seasonality study on B_Denver with the run's library subset; ``(SeasonalityResult, its budget)``."""
+    from bsel.buildings import get_building
+
+    budget = ctx.budget
+    sb = dataclasses.replace(
+        budget.seasonality,
+        n_policies=None,  # the thesis subset is used as the library
+        selection={**dict(budget.seasonality.selection), **dict(budget.selection)},
+        seed=budget.seed,
+    )
+    res = seasonality_study(
+        get_building("B_Denver"),
+        ctx.lib,
+        sb,
+        store=ctx.store,
+        workers=ctx.workers,
+        ray_address=ctx.ray_address,
+        progress=ctx.progress,
+    )
+    return res, sb
+
+
+def seasonality_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """The seasonality summary in MWh next to the thesis's Figure 5.6 numbers (section 3's table)."""
+    th_default = THESIS_SEASONALITY_MWH[("Default", False)][0]
+    rows = []
+    for r in summary.itertuples(index=False):
+        th = THESIS_SEASONALITY_MWH.get((r.approach, bool(r.oracle)))
+        rows.append(
+            {
+                "approach": r.approach,
+                "oracle": bool(r.oracle),
+                "log months": int(r.count),
+                "mean (MWh)": r.mean / 1000,
+                "std (MWh)": r.std / 1000,
+                "vs Default": _pct(r.change_vs_default),
+                "thesis mean (MWh)": th[0] if th else np.nan,
+                "thesis std": th[1] if th and th[1] is not None else np.nan,
+                "thesis vs Default": _pct((th[0] - th_default) / th_default) if th else "",
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def seasonality_markdown(res, sb: SeasonalityBudget, table: pd.DataFrame) -> str:
+    """Section 3 of RESULTS.md."""
+    return "\n".join(
+        [
+            "## 3. Seasonality: annual energy per approach (Figure 5.6)",
+            "",
+            f"B_Denver, {res.n_policies} policies. Default-controller logs "
+            f"{', '.join(f'{p[0]} + {p[1]} d' for p in sb.log_periods())}; energy summed over the "
+            "evaluated periods "
+            f"{', '.join(f'{p[0]} + {p[1]} d' for p in res.periods)}. Oracle: per zone the best of the "
+            f"selection's top-{sb.top_k} by ground truth ({sb.gt_protocol}; the periods' sum for fixed "
+            "assignments, the period's own for rotation). Deployable oracle replacements: top-k ensembles "
+            f"(mean / median action) and UCB1 over the top-k arms, switching every {sb.ucb_interval_steps} "
+            "steps in the running building (its energy includes the exploration).",
+            "",
+            "Reduced compared with the thesis:",
+            "",
+            *[f"- {x}" for x in sb.reductions()],
+            "- DomainAdaptation (monthly retraining) is not run",
+            "",
+            _md_table(table),
+            "",
+            "![seasonality](results_seasonality.png)",
+            "",
+            "Per chain: `results_seasonality.csv`.",
+        ]
+    )
+
+
+def header_markdown(
+    budget: ThesisBudget, library, lib, *, out_dir, parts, workers, overrides, wall: Mapping[str, float], command
+) -> str:
+    """The head of RESULTS.md: how it was generated, on what, and what is reduced compared with the thesis."""
+    runs = library.info.get("runs", {}) if isinstance(library.info, Mapping) else {}
+    train_cmds = sorted({str(r.get("command")) for r in runs.values() if r.get("command")})
+    cmd = command or f"bsel experiments thesis --budget {budget.name} --out {out_dir}"
+    header = [
+        "# Results: the thesis's experiments, rerun by bsel",
+        "",
+        "*Generated by `bsel.experiments.thesis.run_thesis_experiments`; do not edit by hand: rerun the command.*",
+        "",
+        f"- generated: {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by {_code_version()}",
+        f"- command: `{cmd}`",
+        f"- Python: `from bsel.experiments.thesis import run_thesis_experiments; "
+        f"run_thesis_experiments({str(out_dir)!r}, {budget.name!r}, workers={workers!r}"
+        + (f", overrides={dict(overrides)!r}" if overrides else "")
+        + ")`",
+        f"- budget: `{budget.name}`; policy library `{Path(library.directory).name}` ({len(library.ids)} policies, "
+        f"{len(lib.ids)} used); parts: {', '.join(parts)}",
+        f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} Ray worker(s); wall time "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items()),
+        f"- thesis numbers are quoted from {THESIS_SOURCE} (sections 4.3.3, 4.3.4, 5.2.4) and only where its text "
+        "states them",
+        *(["- library trained with: " + "; ".join(f"`{c}`" for c in train_cmds)] if train_cmds else []),
+        "",
+        "Reduced compared with the thesis:",
+        "",
+        *[f"- {x}" for x in budget.reductions()],
+        "",
+    ]
+    return "\n".join(header)
+
+
+def _logs_and_truth(budget: ThesisBudget, specs, lib, store, zones, workers, ray_address, progress):
+    """The default-controller logs and the ground truth of every building of the run."""
+    logs = _default_logs(list(specs.values()), budget.log_start, budget.log_days, workers, ray_address, progress)
+    truths: dict[str, pd.DataFrame] = {}
+    for b, spec in specs.items():
+        res = ground_truth(
+            spec,
+            lib,
+            budget.eval_start,
+            budget.eval_days,
+            budget.gt_protocol,
+            "heating",
+            zones=zones,
+            workers=workers,
+            store=store,
+            ray_address=ray_address,
+            progress=progress,
+        )
+        truths[b] = res.values
+    return logs, truths
+
+
 def run_thesis_experiments(
     out_dir: str | os.PathLike[str] = "docs",
     budget: ThesisBudget | str = "small",
@@ -435,6 +767,12 @@ def run_thesis_experiments(
         buildings += [b for b in budget.transfer_buildings if b not in buildings]
     specs = {b: get_building(b) for b in buildings}
 
+    def write(frame: pd.DataFrame, name: str, plot) -> None:
+        frame.to_csv(out / f"results_{name}.csv", index=False)
+        tables.append(str(out / f"results_{name}.csv"))
+        plot(frame, out / f"results_{name}.png")
+        figures.append(str(out / f"results_{name}.png"))
+
     with ray_session(workers, ray_address) if use_ray else contextlib.nullcontext():
         lib_ref = lib
         if use_ray and buildings:
@@ -442,284 +780,39 @@ def run_thesis_experiments(
 
             lib_ref = ray.put(lib)
         t0 = time.perf_counter()
-        logs = _default_logs(list(specs.values()), budget.log_start, budget.log_days, workers, ray_address, progress)
-        truths: dict[str, pd.DataFrame] = {}
-        for b, spec in specs.items():
-            res = ground_truth(
-                spec,
-                lib,
-                budget.eval_start,
-                budget.eval_days,
-                budget.gt_protocol,
-                "heating",
-                zones=zones,
-                workers=workers,
-                store=store,
-                ray_address=ray_address,
-                progress=progress,
-            )
-            truths[b] = res.values
+        logs, truths = _logs_and_truth(budget, specs, lib, store, zones, workers, ray_address, progress)
         wall["logs + ground truth"] = time.perf_counter() - t0
+        ctx = _Context(budget, lib, lib_ref, specs, logs, truths, store, options, zones, workers, ray_address, progress)
 
-        # ---------------------------------------------------------------- ranking (Figure 4.2)
         if "ranking" in parts:
             t0 = time.perf_counter()
-            b = budget.ranking_building
-            items = [(lib_ref, logs[b], m, options, zones) for m in budget.ranking_methods]
-            frames = [
-                df
-                for _, df in execute(
-                    _rank_task,
-                    items,
-                    workers=workers,
-                    ray_address=ray_address,
-                    progress=progress,
-                    desc="ranking methods",
-                )
-            ]
-            scores = pd.concat(frames, ignore_index=True)
-            if store is not None:
-                metrics = metrics_table(
-                    store,
-                    building_name(specs[b]),
-                    budget.eval_start,
-                    budget.eval_days,
-                    budget.gt_protocol,
-                    "heating",
-                    scores,
-                    ks=(1, 5),
-                    digests=lib,
-                )
-            else:
-                from bsel.experiments.metrics import ranking_metrics
-
-                metrics = ranking_metrics(scores[["policy_id", "zone", "method", "score"]], truths[b], ks=(1, 5))
-            metrics["label"] = metrics["method"].map(METHOD_LABELS)
-            metrics.to_csv(out / "results_ranking.csv", index=False)
-            tables.append(str(out / "results_ranking.csv"))
-            _plot_ranking(metrics, out / "results_ranking.png")
-            figures.append(str(out / "results_ranking.png"))
-            summ = summarize_metrics(metrics)
-            summ["label"] = summ["method"].map(METHOD_LABELS)
-            table = pd.DataFrame(
-                {
-                    "method": summ["label"],
-                    "Spearman mean": summ["spearman_mean"],
-                    "Spearman std": summ["spearman_std"],
-                    "thesis Spearman mean": [THESIS_RANKING["spearman"].get(m, np.nan) for m in summ["label"]],
-                    "Regret@1 mean": summ["regret@1_mean"],
-                    "Regret@5 mean": summ["regret@5_mean"],
-                    "thesis Regret@5 mean": [THESIS_RANKING["regret@5"].get(m, np.nan) for m in summ["label"]],
-                    "zones": summ["n_zones"],
-                }
-            )
-            order = {v: i for i, v in enumerate(METHOD_LABELS.values())}
-            table = table.sort_values("method", key=lambda s: s.map(order))
-            n_pol = int(metrics["n_policies"].max()) if len(metrics) else 0
+            ranking = ranking_part(ctx)
+            write(ranking.metrics, "ranking", _plot_ranking)
             wall["ranking"] = time.perf_counter() - t0
-            sections.append(
-                "\n".join(
-                    [
-                        "## 1. Ranking methods on B_Denver (thesis Figure 4.2)",
-                        "",
-                        f"Each method scores the {n_pol} policies on each zone's logs ({budget.log_days} day(s) "
-                        f"of the default controller from {budget.log_start}); the ground truth is the "
-                        f"{budget.gt_protocol} value over {budget.eval_start} + {budget.eval_days} d (minus the "
-                        "zone's reheat, reward 3.1). Spearman is signed; Regret@k is DOPE-normalised. Thesis values "
-                        "are the means its section 4.3.3 states (blank where it states none).",
-                        "",
-                        _md_table(table),
-                        "",
-                        "![ranking](results_ranking.png)",
-                        "",
-                        "Per-zone values: `results_ranking.csv`. A blank (NaN) Spearman means that in every zone "
-                        "all policies got the same score or the same true value.",
-                    ]
-                )
-            )
+            sections.append(ranking_markdown(budget, ranking))
 
-        # ---------------------------------------------------------------- transfer (Figures 4.3-4.5)
         if "transfer" in parts:
             t0 = time.perf_counter()
-            items = []
-            for b in budget.transfer_buildings:
-                for a, bb in PAIRS:
-                    opts = {**options, "step3_method": a, "step5_method": bb}
-                    items.append((lib_ref, logs[b], opts, zones, b))
-            selections = {}
-            for item, sel in execute(
-                _select_task, items, workers=workers, ray_address=ray_address, progress=progress, desc="selections"
-            ):
-                o = item[2]
-                selections[(item[4], f"{METHOD_LABELS[o['step3_method']]}-{METHOD_LABELS[o['step5_method']]}")] = sel
-            frames = []
-            for b in budget.transfer_buildings:
-                labels = [f"{METHOD_LABELS[a]}-{METHOD_LABELS[bb]}" for a, bb in PAIRS]
-                assignments = {lbl: selections[(b, lbl)] for lbl in labels}
-                assignments["Best GT"] = Assignment(best_assignment(truths[b]))
-                df = validate_many(
-                    specs[b],
-                    lib,
-                    assignments,
-                    budget.eval_start,
-                    budget.eval_days,
-                    store,
-                    workers=workers,
-                    ray_address=ray_address,
-                    progress=progress,
-                    label=f"thesis {budget.name}",
-                )
-                df.insert(0, "building", b)
-                df.insert(1, "period", f"{budget.eval_start} + {budget.eval_days} d")
-                frames.append(df)
-            transfer = pd.concat(frames, ignore_index=True)
-            transfer.to_csv(out / "results_transfer.csv", index=False)
-            tables.append(str(out / "results_transfer.csv"))
-            _plot_transfer(transfer, out / "results_transfer.png")
-            figures.append(str(out / "results_transfer.png"))
-            rows = []
-            for r in transfer.itertuples(index=False):
-                th = THESIS_TRANSFER_MWH.get(r.building, {})
-                ref = th.get("Default")
-                tv = th.get(r.label)
-                rows.append(
-                    {
-                        "building": r.building,
-                        "controller": r.label,
-                        "HVAC electricity (MWh)": r.hvac_electricity_kwh / 1000,
-                        "gas (MWh)": r.gas_kwh / 1000,
-                        "total (MWh)": r.total_kwh / 1000,
-                        "vs Default": _pct(r.change_total_kwh),
-                        "discomfort (K*h)": r.discomfort_kh,
-                        "improvement": r.improvement if r.label != "Default" else None,
-                        "thesis (MWh)": tv if tv is not None else np.nan,
-                        "thesis vs Default": _pct((tv - ref) / ref) if tv is not None and ref else "",
-                    }
-                )
+            transfer = transfer_part(ctx)
+            write(transfer, "transfer", _plot_transfer)
+            table = transfer_table(transfer)
             wall["transfer"] = time.perf_counter() - t0
-            sections.append(
-                "\n".join(
-                    [
-                        "## 2. Transfer: GK-SNIP*, GK-GK and SNIP*-SNIP* against Default and Best GT (Figures 4.3-4.5)",
-                        "",
-                        "Two-step selections (method A for the clusters, method B within the top cluster) from "
-                        f"{budget.log_days} day(s) of default-controller logs from {budget.log_start}, simulated "
-                        f"over {budget.eval_start} + {budget.eval_days} d next to the building's own controller. "
-                        "The selections score the thesis reward 3.1 (the zone's reheat), as the thesis did. "
-                        f"Best GT: per zone the policy with the best {budget.gt_protocol} ground-truth value of the "
-                        "same period under that reward. Total = HVAC energy of every end use in every carrier, plant "
-                        "included (here electricity and natural gas; see docs/OBJECTIVE.md); *improvement* applies "
-                        "the METHOD.md 8 rule (site energy saved, discomfort within 5 %). The thesis's numbers are "
-                        "its episode-0 (before retraining) monthly HVAC energies; its models and energy accounting "
-                        "(reheat-centred) differ from ours, so compare the relative changes, not the MWh. A policy "
-                        "that is best for reheat can cost more at the meter: lower flows cut reheat and raise the "
-                        "air handler's gas heating.",
-                        "",
-                        _md_table(pd.DataFrame(rows)),
-                        "",
-                        "![transfer](results_transfer.png)",
-                    ]
-                )
-            )
+            sections.append(transfer_markdown(budget, table))
 
-        # ---------------------------------------------------------------- seasonality (Figure 5.6)
         if "seasonality" in parts and budget.seasonality is not None:
             t0 = time.perf_counter()
-            sb = dataclasses.replace(
-                budget.seasonality,
-                n_policies=None,  # the thesis subset is used as the library
-                selection={**dict(budget.seasonality.selection), **dict(budget.selection)},
-                seed=budget.seed,
-            )
-            res = seasonality_study(
-                get_building("B_Denver"),
-                lib,
-                sb,
-                store=store,
-                workers=workers,
-                ray_address=ray_address,
-                progress=progress,
-            )
-            res.rows.to_csv(out / "results_seasonality.csv", index=False)
-            tables.append(str(out / "results_seasonality.csv"))
-            _plot_seasonality(res.rows, out / "results_seasonality.png")
-            figures.append(str(out / "results_seasonality.png"))
-            s = res.summary
-            th_default = THESIS_SEASONALITY_MWH[("Default", False)][0]
-            rows = []
-            for r in s.itertuples(index=False):
-                th = THESIS_SEASONALITY_MWH.get((r.approach, bool(r.oracle)))
-                rows.append(
-                    {
-                        "approach": r.approach,
-                        "oracle": bool(r.oracle),
-                        "log months": int(r.count),
-                        "mean (MWh)": r.mean / 1000,
-                        "std (MWh)": r.std / 1000,
-                        "vs Default": _pct(r.change_vs_default),
-                        "thesis mean (MWh)": th[0] if th else np.nan,
-                        "thesis std": th[1] if th and th[1] is not None else np.nan,
-                        "thesis vs Default": _pct((th[0] - th_default) / th_default) if th else "",
-                    }
-                )
+            res, sb = seasonality_part(ctx)
+            write(res.rows, "seasonality", _plot_seasonality)
+            table = seasonality_table(res.summary)
             wall["seasonality"] = time.perf_counter() - t0
-            sections.append(
-                "\n".join(
-                    [
-                        "## 3. Seasonality: annual energy per approach (Figure 5.6)",
-                        "",
-                        f"B_Denver, {res.n_policies} policies. Default-controller logs "
-                        f"{', '.join(f'{p[0]} + {p[1]} d' for p in sb.log_periods())}; energy summed over the "
-                        "evaluated periods "
-                        f"{', '.join(f'{p[0]} + {p[1]} d' for p in res.periods)}. Oracle: per zone the best of the "
-                        f"selection's top-{sb.top_k} by ground truth ({sb.gt_protocol}; the periods' sum for fixed "
-                        "assignments, the period's own for rotation). Deployable oracle replacements: top-k ensembles "
-                        f"(mean / median action) and UCB1 over the top-k arms, switching every {sb.ucb_interval_steps} "
-                        "steps in the running building (its energy includes the exploration).",
-                        "",
-                        "Reduced compared with the thesis:",
-                        "",
-                        *[f"- {x}" for x in sb.reductions()],
-                        "- DomainAdaptation (monthly retraining) is not run",
-                        "",
-                        _md_table(pd.DataFrame(rows)),
-                        "",
-                        "![seasonality](results_seasonality.png)",
-                        "",
-                        "Per chain: `results_seasonality.csv`.",
-                    ]
-                )
-            )
+            sections.append(seasonality_markdown(res, sb, table))
 
     wall["total"] = time.perf_counter() - t_all
-    runs = library.info.get("runs", {}) if isinstance(library.info, Mapping) else {}
-    train_cmds = sorted({str(r.get("command")) for r in runs.values() if r.get("command")})
-    cmd = command or f"bsel experiments thesis --budget {budget.name} --out {out_dir}"
-    header = [
-        "# Results: the thesis's experiments, rerun by bsel",
-        "",
-        "*Generated by `bsel.experiments.thesis.run_thesis_experiments`; do not edit by hand: rerun the command.*",
-        "",
-        f"- generated: {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by {_code_version()}",
-        f"- command: `{cmd}`",
-        f"- Python: `from bsel.experiments.thesis import run_thesis_experiments; "
-        f"run_thesis_experiments({str(out_dir)!r}, {budget.name!r}, workers={workers!r}"
-        + (f", overrides={dict(overrides)!r}" if overrides else "")
-        + ")`",
-        f"- budget: `{budget.name}`; policy library `{Path(library.directory).name}` ({len(library.ids)} policies, "
-        f"{len(lib.ids)} used); parts: {', '.join(parts)}",
-        f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} Ray worker(s); wall time "
-        + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items()),
-        f"- thesis numbers are quoted from {THESIS_SOURCE} (sections 4.3.3, 4.3.4, 5.2.4) and only where its text "
-        "states them",
-        *(["- library trained with: " + "; ".join(f"`{c}`" for c in train_cmds)] if train_cmds else []),
-        "",
-        "Reduced compared with the thesis:",
-        "",
-        *[f"- {x}" for x in budget.reductions()],
-        "",
-    ]
-    text = "\n".join(header) + "\n" + "\n\n".join(sections) + "\n"
+    header = header_markdown(
+        budget, library, lib, out_dir=out_dir, parts=parts, workers=workers, overrides=overrides, wall=wall,
+        command=command,
+    )  # fmt: skip
+    text = header + "\n" + "\n\n".join(sections) + "\n"
     results = out / "RESULTS.md"
     tmp = results.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
