@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 
@@ -75,6 +76,20 @@ def test_every_reference_method_runs_one_episode(picked, tmp_path, method):
     assert record["method"] == method and set(record["controlled_zones"]) == set(sel.assignment())
     assert ("cloning" in record) == method.startswith("ws-")
     assert (out / JOINT_CHECKPOINT).exists() == (method in ("sarl", "ws-sa"))
+
+
+@pytest.mark.parametrize("method", ["marl", "sarl"])
+def test_a_curve_is_reproducible_for_a_seed(picked, tmp_path, method):
+    spec, _library, sel = picked
+    config = FinetuneConfig(episodes=1, method=method, seed=3, **DAY)
+    a = finetune(spec, sel.assignment(), None, config, tmp_path / "a")
+    b = finetune(spec, sel.assignment(), None, config, tmp_path / "b")
+    columns = [c for c in a.columns if c != "seconds"]
+    pd.testing.assert_frame_equal(a[columns], b[columns])
+    other = finetune(spec, sel.assignment(), None, dataclasses.replace(config, seed=4), tmp_path / "c")
+    assert other.loc[1, "total_kwh"] != a.loc[1, "total_kwh"]  # the seed matters
+    record = json.loads((tmp_path / "a" / "finetune.json").read_text())
+    assert record["config"]["seed"] == 3 and record["config"]["episodes"] == 1 and record["code_version"]
 
 
 def test_a_cloning_method_needs_the_logs(picked, tmp_path):
