@@ -38,11 +38,13 @@ frozen text: a later version changes the tables with a new step, never by editin
   runs, whose ``total_kwh`` was the ``Electricity:HVAC`` + ``NaturalGas:HVAC`` meters only (no plant, no boiler)
   and must not be compared with newer ones. ``zone_results`` gains ``hvac_kwh`` (the zone's share of the
   building's HVAC energy) and ``reheat_carrier``. ``ground_truth.reward`` may name any objective.
+- 3 -> 4: ``timeseries`` gains ``hvac_kwh``, the zone's share of the building's HVAC energy in the step (kWh), so
+  that the shares of a step add up to the building's metered HVAC energy of that step (``NULL`` for older runs).
 """
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 RUN_STATUSES = ("running", "done", "failed")
 GT_PROTOCOLS = ("one-zone", "all-zones")
@@ -105,6 +107,7 @@ TIMESERIES_COLUMNS = {
     "cooling_setpoint_c": "DOUBLE",
     "occupied": "BOOLEAN",
     "hvac_on": "BOOLEAN",
+    "hvac_kwh": "DOUBLE",  # the zone's share of the building's HVAC energy in the step (bsel.sim.attribution)
 }
 TIMESERIES_REQUIRED = ("timestamp", "zone")
 
@@ -272,4 +275,5 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
         "DROP TABLE ground_truth",
         "ALTER TABLE ground_truth_v3 RENAME TO ground_truth",
     ),
+    3: ('ALTER TABLE timeseries ADD COLUMN "hvac_kwh" DOUBLE',),
 }

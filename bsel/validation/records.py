@@ -32,7 +32,11 @@ def as_selection_dict(selection) -> dict[str, Any]:
 
 
 def timeseries_frame(records: pd.DataFrame) -> pd.DataFrame:
-    """The runner's records reduced to the store's time-series columns."""
+    """The runner's records reduced to the store's time-series columns, with ``hvac_kwh``: the zone's share of
+    the building's HVAC energy in the step (kWh; the sum of its carrier-group shares ``zone_<group>_kwh``)."""
+    shares = [c for c in records.columns if c.startswith("zone_") and c.endswith("_kwh")]
+    if shares and "hvac_kwh" not in records.columns:
+        records = records.assign(hvac_kwh=records[shares].sum(axis=1))
     cols = [c for c in store_schema.TIMESERIES_COLUMNS if c in records.columns]
     frame = records.loc[:, cols].copy()
     for c in ("occupied", "hvac_on"):
