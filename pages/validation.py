@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import datetime as dt
 
+import numpy as np
 import pandas as pd
 import streamlit as st
 
-from bsel.app.charts import kpi_comparison_bar, timeseries_figure, zone_energy_bar
+from bsel.app.charts import building_energy_figure, kpi_comparison_bar, timeseries_figure, zone_energy_bar
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import cancel_job, read_job, start_job
@@ -38,6 +39,7 @@ _KPI_LABELS = {
     "heat_rejection_kwh": "Heat rejection (kWh)",
     "humidification_kwh": "Humidification (kWh)",
     "heat_recovery_kwh": "Heat recovery (kWh)",
+    "not_itemised_kwh": "HVAC energy not itemised by end use (kWh)",
     "reheat_kwh": "VAV reheat coils, part of heating (kWh)",
     "total_kwh_m2": "HVAC energy per floor area (kWh/m2)",
     "discomfort_kh": "Discomfort, mean per zone (K*h)",
@@ -76,6 +78,12 @@ def _launch_form(inputs, selection) -> None:
             help="One extra simulation per zone with a policy, in parallel, and one of the kept zones; Export then "
             "ships the guarded assignment.",
         )
+        baseline = st.toggle(
+            "Reference: also simulate the same fixed minimum fraction in every zone (0.1 ... 1.0)",
+            value=False,
+            help="Ten more simulations, in parallel; the best fixed fraction is shown beside the default and the "
+            "selected policies: the headroom a simple setting already gives.",
+        )
         submitted = st.form_submit_button("Launch the validation", type="primary")
     if not submitted:
         return
@@ -92,6 +100,7 @@ def _launch_form(inputs, selection) -> None:
         "label": label or None,
         "objective": get_objective(options.reward).to_dict(),
         "guard": bool(guard) and not rotate,
+        "baseline": bool(baseline),
     }
     try:
         job_id = start_job(_jobs_root(), "validation", params)
@@ -176,22 +185,149 @@ def _job_status() -> str | None:
     return result.get("group_id")
 
 
-def _kpi_table(kpis: pd.DataFrame) -> pd.DataFrame | None:
+#: What the per-zone chart can show (zone-results column -> label); the loop's cooling is not a zone's own.
+_ZONE_METRICS = {
+    "hvac_kwh": "Share of the building's HVAC energy (kWh; the zones add up to the total)",
+    "reheat_kwh": "VAV reheat coil (kWh)",
+    "discomfort_kh": "Discomfort (K*h)",
+    "hours_outside_1k": "Hours more than 1 K outside the setpoints (h)",
+}
+
+
+def _fmt(value, digits: int = 2) -> str:
+    """A number for the page, or a stated absence (never "nan")."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return "not recorded"
+    return f"{v:,.{digits}f}" if np.isfinite(v) else "not recorded"
+
+
+def _change(value, base) -> float:
+    """Relative change in %, NaN when the reference is zero or missing."""
+    try:
+        v, b = float(value), float(base)
+    except (TypeError, ValueError):
+        return float("nan")
+    return 100 * (v - b) / abs(b) if np.isfinite(v) and np.isfinite(b) and b != 0 else float("nan")
+
+
+def _fmt_change(value, base) -> str:
+    c = _change(value, base)
+    return f"{c:+.1f} %" if np.isfinite(c) else "n/a"
+
+
+def _columns_kpis(kpis: pd.DataFrame, extras: dict[str, dict]) -> dict[str, dict[str, float]]:
+    """KPIs per controller: ``default``, ``selected`` (rotation periods summed) and the extras (guarded, best
+    fixed fraction) of the session's own launch."""
     default = kpis[kpis["controller"] == "default"]
     selected = kpis[kpis["controller"] != "default"]
     if default.empty or selected.empty:
-        return None
-    cols = [c for c in (*_ENERGY, "total_kwh_m2", *_COMFORT) if c in kpis.columns]
-    d = default[cols].iloc[0]
+        return {}
+    cols = [c for c in kpis.columns if c not in ("run_id", "controller")]
     if len(selected) > 1:
         from bsel.validation.rotation import sum_kpis
 
-        s = pd.Series(sum_kpis(selected[cols + ["floor_area_m2"]].to_dict("records")))[cols]
+        s = sum_kpis(selected[cols].to_dict("records"))
     else:
-        s = selected[cols].iloc[0]
-    out = pd.DataFrame({"kpi": cols, "default": d.to_numpy(float), "selected": s.to_numpy(float)})
-    out["change %"] = 100 * (out["selected"] - out["default"]) / out["default"].abs().where(out["default"] != 0)
+        s = selected[cols].iloc[0].to_dict()
+    return {"default": default[cols].iloc[0].to_dict(), "selected": dict(s), **extras}
+
+
+def _breakdown_rows() -> list[str]:
+    return ["total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "not_itemised_kwh", "reheat_kwh", "total_kwh_m2", *_COMFORT]
+
+
+def _with_remainder(k: dict[str, float]) -> dict[str, float]:
+    """``not_itemised_kwh``: the total minus its end uses (kWh), so that the table says what it does not itemise."""
+    out = dict(k)
+    uses = [k.get(u) for u in END_USE_KPIS]
+    if all(u is not None and np.isfinite(float(u)) for u in uses) and k.get("total_kwh") is not None:
+        out["not_itemised_kwh"] = float(k["total_kwh"]) - sum(float(u) for u in uses)
     return out
+
+
+def _kpi_table(by_controller: dict[str, dict[str, float]]) -> pd.DataFrame:
+    """The KPI table as the page shows it: one row per KPI, the value of each controller and its change vs the
+    default, all as text ("not recorded" / "n/a" for what is missing)."""
+    data = {c: _with_remainder(k) for c, k in by_controller.items()}
+    rows = []
+    for kpi in _breakdown_rows():
+        if all(kpi not in k for k in data.values()):
+            continue
+        row = {"KPI": _kpi_label(kpi)}
+        for c, k in data.items():
+            row[c] = _fmt(k.get(kpi))
+            if c != "default":
+                row["change %" if c == "selected" else f"{c}: change %"] = _fmt_change(
+                    k.get(kpi), data["default"].get(kpi)
+                )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _session_extras(group_id: str) -> tuple[dict[str, dict], list[str]]:
+    """The guarded assignment and the best fixed fraction of this session's launch of ``group_id`` (they are not
+    in the results store), with lines saying what they are."""
+    report = st.session_state.get(K_LAST_VALIDATION) or {}
+    if report.get("group_id") != group_id:
+        return {}, []
+    extras, notes = {}, []
+    guarded = report.get("guarded")
+    if guarded and guarded.get("kpis"):
+        extras["guarded"] = dict(guarded["kpis"])
+        notes.append(
+            "guarded: the assignment the guard keeps ("
+            + {"selected": "every zone's pick", "kept zones": "the zones whose pick helps", "default": "no zone"}.get(
+                guarded.get("choice"), str(guarded.get("choice"))
+            )
+            + "), what Export ships"
+        )
+    baseline = report.get("baseline")
+    if baseline:
+        best = baseline.get("best")
+        if best:
+            extras["best fixed fraction"] = dict(best)
+            notes.append(
+                f"best fixed fraction: the same minimum air-flow fraction {best['fraction']:.1f} in every zone, the "
+                f"lowest energy of the fractions 0.1 ... 1.0 that keep comfort within the tolerance of the default"
+            )
+        else:
+            notes.append(
+                "best fixed fraction: none of the fixed fractions 0.1 ... 1.0 beats the default controller over this "
+                "period (the policies have no easy headroom to beat)"
+            )
+    return extras, notes
+
+
+def _energy_chart(data: dict[str, dict[str, float]]):
+    """Total and end uses per controller (kWh); the end-use bars of a controller add up to its total bar.
+    Returns the figure and the parts left out (zero in every run)."""
+    parts = ["total_kwh", *END_USE_KPIS, "not_itemised_kwh"]
+    rows = []
+    for c, k in data.items():
+        k = _with_remainder(k)
+        rows.append({"controller": c, **{p: float(k[p]) for p in parts if p in k and k[p] is not None}})
+    frame = pd.DataFrame(rows)
+    used = [p for p in parts if p in frame and (frame[p].abs() > 1e-9).any()]
+    labels = {p: _END_USE_SHORT.get(p, p) for p in used}
+    fig = kpi_comparison_bar(
+        frame.rename(columns=labels), [labels[p] for p in used], "HVAC energy: total and end uses (kWh)", "kWh"
+    )
+    return fig, [p for p in parts if p not in used and p in frame]
+
+
+_END_USE_SHORT = {
+    "total_kwh": "Total",
+    "heating_kwh": "Heating",
+    "cooling_kwh": "Cooling",
+    "fan_kwh": "Fans",
+    "pumps_kwh": "Pumps",
+    "heat_rejection_kwh": "Heat rejection",
+    "humidification_kwh": "Humidification",
+    "heat_recovery_kwh": "Heat recovery",
+    "not_itemised_kwh": "Not itemised",
+}
 
 
 def _show_group(group_id: str) -> None:
@@ -201,12 +337,12 @@ def _show_group(group_id: str) -> None:
     if kpis.empty:
         st.info("This validation has no finished run yet.")
         return
-    table = _kpi_table(kpis)
-    if table is not None:
+    extras, notes = _session_extras(group_id)
+    data = _columns_kpis(kpis, extras)
+    if data:
         from bsel.validation import verdict
 
-        d = dict(zip(table["kpi"], table["default"], strict=True))
-        s = dict(zip(table["kpi"], table["selected"], strict=True))
+        d, s = data["default"], data["selected"]
         if "total_kwh" in d and "discomfort_kh" in d:
             v = verdict(d, s)
             (st.success if v["improvement"] else st.warning)(
@@ -214,31 +350,54 @@ def _show_group(group_id: str) -> None:
             )
         c = st.columns(4)
         for i, k in enumerate(("total_kwh", "gas_kwh", "hvac_electricity_kwh", "discomfort_kh")):
-            row = table[table["kpi"] == k]
-            if len(row):
-                r = row.iloc[0]
+            if k in s:
+                change = _change(s.get(k), d.get(k))
                 c[i].metric(
-                    _kpi_label(k), f"{r['selected']:,.1f}", f"{r['change %']:+.1f} % vs default", delta_color="inverse"
+                    _kpi_label(k),
+                    _fmt(s.get(k), 1),
+                    f"{change:+.1f} % vs default" if np.isfinite(change) else None,
+                    delta_color="inverse",
                 )
-        shown = table.assign(kpi=table["kpi"].map(_kpi_label)).rename(columns={"kpi": "KPI"})
-        st.dataframe(shown, hide_index=True, width="stretch")
-    two = kpis.assign(controller=kpis["controller"].where(kpis["controller"] == "default", "selected"))
-    two = two.groupby("controller", sort=False)[[c for c in (*_ENERGY, *_COMFORT) if c in two]].sum().reset_index()
-    c1, c2 = st.columns(2)
-    two = two.rename(columns=_KPI_LABELS)
-    energy, comfort = [_kpi_label(k) for k in _ENERGY], [_kpi_label(k) for k in _COMFORT]
-    c1.plotly_chart(kpi_comparison_bar(two, energy, "Energy (kWh)"), width="stretch")
-    c2.plotly_chart(kpi_comparison_bar(two, comfort, "Comfort (K*h, h)"), width="stretch")
+                if not np.isfinite(change):
+                    c[i].caption("change vs default: n/a (the default's value is zero)")
+        st.dataframe(_kpi_table(data), hide_index=True, width="stretch", key="validation_kpi_table")
+        st.caption(
+            "The carriers add up to the total, and so do the end uses (Heating includes the plant: a boiler's "
+            "fuel; its pumps are under Pumps); 'not itemised' is what the end uses leave of the total. VAV reheat "
+            "is the reheat coils' energy, already inside Heating, so it is not added again. "
+            + ("; ".join(notes) + "." if notes else "")
+        )
+        fig, left_out = _energy_chart(data)
+        c1, c2 = st.columns(2)
+        c1.plotly_chart(fig, width="stretch", key="validation_energy_chart")
+        if left_out:
+            c1.caption("Left out, zero in every run: " + ", ".join(_END_USE_SHORT.get(p, p) for p in left_out) + ".")
+        comfort = pd.DataFrame([{"controller": c, **{k: v.get(k) for k in _COMFORT}} for c, v in data.items()])
+        comfort = comfort.rename(columns=_KPI_LABELS)
+        c2.plotly_chart(
+            kpi_comparison_bar(comfort, [_kpi_label(k) for k in _COMFORT], "Comfort (K*h, h)"),
+            width="stretch",
+            key="validation_comfort_chart",
+        )
 
     zones = detail["zones"]
     if not zones.empty:
         zones = zones.assign(controller=zones["controller"].where(zones["controller"] == "default", "selected"))
-        value_cols = [c for c in ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k") if c in zones]
-        per_zone = zones.groupby(["zone", "controller"], sort=True)[value_cols].sum().reset_index()
-        metric = st.selectbox("Per-zone result", value_cols, format_func=_kpi_label, key="validation_zone_metric")
-        label = _kpi_label(metric)
-        chart = zone_energy_bar(per_zone.rename(columns={metric: label}), label, f"{label} per zone")
-        st.plotly_chart(chart, width="stretch")
+        value_cols = [c for c in _ZONE_METRICS if c in zones and zones[c].notna().any()]
+        per_zone = zones.groupby(["zone", "controller"], sort=True)[value_cols].sum(min_count=1).reset_index()
+        metric = st.selectbox(
+            "Per-zone result", value_cols, format_func=_ZONE_METRICS.get, key="validation_zone_metric"
+        )
+        label = _ZONE_METRICS[metric]
+        if (per_zone[metric].fillna(0).abs() < 1e-9).all():
+            st.info(f"{label}: zero in every zone over this period.")
+        else:
+            sums = per_zone.groupby("controller", sort=False)[metric].sum()
+            title = f"{label.split(' (')[0]} per zone"
+            if metric == "hvac_kwh":
+                title += " (sums: " + ", ".join(f"{c} {v:,.2f} kWh" for c, v in sums.items()) + ")"
+            chart = zone_energy_bar(per_zone.rename(columns={metric: label}), label, title)
+            st.plotly_chart(chart, width="stretch", key="validation_zone_chart")
     series = detail["timeseries"]
     if not series.empty:
         series = series.assign(controller=series["controller"].where(series["controller"] == "default", "selected"))
@@ -246,14 +405,34 @@ def _show_group(group_id: str) -> None:
         part = series[series["zone"] == zone]
         st.plotly_chart(timeseries_figure(part, ["zone_temp_c"], f"{zone}: zone temperature (degC)"), width="stretch")
         st.plotly_chart(timeseries_figure(part, ["action"], f"{zone}: minimum air-flow fraction"), width="stretch")
-        energy = [c for c in ("reheat_kwh", "cooling_kwh", "fan_kwh") if c in series]
-        total = series.groupby(["controller", "timestamp"], sort=True)[energy].sum().reset_index()
-        total["hvac_kwh"] = total[energy].sum(axis=1)
-        daily = total.set_index("timestamp").groupby("controller")["hvac_kwh"].resample("D").sum().reset_index()
-        st.plotly_chart(
-            timeseries_figure(daily, ["hvac_kwh"], "Building: daily reheat + cooling + fan energy (kWh)"),
-            width="stretch",
+        _building_over_time(series)
+
+
+def _building_over_time(series: pd.DataFrame) -> None:
+    """The building's HVAC energy over time from the zones' step shares (they add up to the metered total): per
+    hour for a run of up to two days, per day otherwise."""
+    if "hvac_kwh" not in series or series["hvac_kwh"].isna().all():
+        st.info(
+            "The building's energy over time is not shown: this run's time series were recorded without the zones' "
+            "shares of the HVAC energy (run it again to see them)."
         )
+        return
+    ts = pd.to_datetime(series["timestamp"])
+    span_days = (ts.max() - ts.min()) / pd.Timedelta(days=1)
+    hourly = span_days < 2.0
+    period, freq = ("hour", "h") if hourly else ("day", "D")
+    steps = series.assign(timestamp=ts).groupby(["controller", "timestamp"], sort=True)["hvac_kwh"].sum()
+    binned = steps.reset_index().set_index("timestamp").groupby("controller", sort=False)["hvac_kwh"].resample(freq)
+    binned = binned.sum().reset_index()
+    totals = binned.groupby("controller", sort=False)["hvac_kwh"].sum()
+    title = f"Building HVAC energy per {period} (kWh); totals: " + ", ".join(
+        f"{c} {v:,.2f} kWh" for c, v in totals.items()
+    )
+    st.plotly_chart(building_energy_figure(binned, period, title), width="stretch", key="validation_time_chart")
+    st.caption(
+        "Each bar is the sum of the zones' shares of the building's metered HVAC energy (fans, cooling and plant "
+        "shared by air flow, counted once), so the bars of a controller add up to its total in the table."
+    )
 
 
 def _history(building: str, preferred: str | None) -> None:
@@ -263,7 +442,20 @@ def _history(building: str, preferred: str | None) -> None:
     if groups.empty:
         st.info(f"No validation of {building} in the results store yet.")
         return
-    st.dataframe(groups, hide_index=True, width="stretch")
+    shown = groups.assign(
+        rotate=groups["rotate"].map({True: "yes", False: "no"}),
+        label=groups["label"].fillna(""),
+        created_at=pd.to_datetime(groups["created_at"]).dt.strftime("%Y-%m-%d %H:%M UTC"),
+    ).rename(
+        columns={
+            "group_id": "validation",
+            "created_at": "started",
+            "n_runs": "simulations",
+            "start": "first day (MM-DD)",
+            "rotate": "policy rotation",
+        }
+    )
+    st.dataframe(shown, hide_index=True, width="stretch", key="validation_history")
     finished = groups[groups["status"] == "done"]["group_id"].tolist()
     if not finished:
         return

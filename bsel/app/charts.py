@@ -10,7 +10,9 @@ import plotly.express as px
 import plotly.graph_objects as go
 
 __all__ = [
+    "CONTROLLER_COLORS",
     "agreement_heatmap",
+    "building_energy_figure",
     "cluster_scatter",
     "cluster_sizes_bar",
     "elbow_figure",
@@ -22,6 +24,13 @@ __all__ = [
 ]
 
 _LAYOUT = dict(margin=dict(l=10, r=10, t=40, b=10), legend=dict(orientation="h", y=-0.2))
+#: One colour per controller on every chart that compares them (the Validation page's bars, zones and lines).
+CONTROLLER_COLORS = {
+    "default": "#7f7f7f",
+    "selected": "#1f77b4",
+    "guarded": "#2ca02c",
+    "best fixed fraction": "#ff7f0e",
+}
 
 
 def log_zone_figure(zone_frame: pd.DataFrame, zone: str) -> go.Figure:
@@ -125,6 +134,9 @@ def score_strip(scores: pd.DataFrame, labels: dict[str, str], highlight: Sequenc
 
 
 def agreement_heatmap(matrix: pd.DataFrame, title: str = "Spearman rank correlation between methods") -> go.Figure:
+    """Rank correlation between methods, -1 ... 1; a pair without a ranking to compare reads "n/a"."""
+    values = matrix.to_numpy(dtype=float)
+    labels = np.where(np.isfinite(values), np.vectorize(lambda v: f"{v:.2f}")(np.nan_to_num(values)), "n/a")
     fig = go.Figure(
         go.Heatmap(
             z=matrix.to_numpy(dtype=float),
@@ -133,8 +145,9 @@ def agreement_heatmap(matrix: pd.DataFrame, title: str = "Spearman rank correlat
             zmin=-1,
             zmax=1,
             colorscale="RdBu",
-            text=np.round(matrix.to_numpy(dtype=float), 2),
+            text=labels,
             texttemplate="%{text}",
+            hovertemplate="%{y} vs %{x}: %{text}<extra></extra>",
         )
     )
     fig.update_yaxes(autorange="reversed")  # diagonal from top left, rows in the order of the columns
@@ -142,34 +155,74 @@ def agreement_heatmap(matrix: pd.DataFrame, title: str = "Spearman rank correlat
     return fig
 
 
-def kpi_comparison_bar(kpis: pd.DataFrame, columns: Sequence[str], title: str) -> go.Figure:
-    """Grouped bars of KPI columns, one group per controller (``kpis`` has a ``controller`` column)."""
+def kpi_comparison_bar(kpis: pd.DataFrame, columns: Sequence[str], title: str, y_title: str = "") -> go.Figure:
+    """Grouped bars of KPI columns, one group per KPI and one colour per controller (``kpis`` has a
+    ``controller`` column; colours of :data:`CONTROLLER_COLORS`)."""
     long = kpis.melt(id_vars=["controller"], value_vars=[c for c in columns if c in kpis], var_name="kpi")
-    fig = px.bar(long, x="kpi", y="value", color="controller", barmode="group", title=title)
-    fig.update_layout(height=380, **_LAYOUT)
+    fig = px.bar(
+        long,
+        x="kpi",
+        y="value",
+        color="controller",
+        barmode="group",
+        title=title,
+        color_discrete_map=CONTROLLER_COLORS,
+        text_auto=".3s",
+    )
+    fig.update_layout(height=400, xaxis_title="", yaxis_title=y_title, **_LAYOUT)
     return fig
 
 
 def zone_energy_bar(zones: pd.DataFrame, value: str, title: str) -> go.Figure:
-    """Per-zone bars of one zone-result column, one colour per controller."""
-    fig = px.bar(zones, x="zone", y=value, color="controller", barmode="group", title=title)
+    """Per-zone bars of one zone-result column, one colour per controller (:data:`CONTROLLER_COLORS`)."""
+    fig = px.bar(
+        zones, x="zone", y=value, color="controller", barmode="group", title=title, color_discrete_map=CONTROLLER_COLORS
+    )
     fig.update_layout(height=400, **_LAYOUT)
     return fig
 
 
-def timeseries_figure(series: pd.DataFrame, columns: Sequence[str], title: str) -> go.Figure:
-    """Lines over time, one per (column, controller); ``series`` has ``timestamp`` and ``controller``."""
+def building_energy_figure(series: pd.DataFrame, period: str, title: str) -> go.Figure:
+    """The building's HVAC energy per ``period`` ("hour" or "day"), bars grouped by controller.
+
+    ``series``: columns ``timestamp`` (start of the period), ``controller`` and ``hvac_kwh`` (kWh in the period).
+    """
     fig = go.Figure()
     for controller, part in series.groupby("controller", sort=False):
-        for col in columns:
+        fig.add_trace(
+            go.Bar(
+                x=part["timestamp"],
+                y=part["hvac_kwh"],
+                name=str(controller),
+                marker_color=CONTROLLER_COLORS.get(str(controller)),
+            )
+        )
+    fig.update_layout(
+        title=title,
+        barmode="group",
+        height=380,
+        yaxis_title=f"kWh per {period}",
+        xaxis=dict(tickformat="%H:%M\n%d %b" if period == "hour" else "%d %b"),
+        **_LAYOUT,
+    )
+    return fig
+
+
+def timeseries_figure(series: pd.DataFrame, columns: Sequence[str], title: str) -> go.Figure:
+    """Lines over time, one per (column, controller), coloured by controller (:data:`CONTROLLER_COLORS`);
+    ``series`` has ``timestamp`` and ``controller``."""
+    fig = go.Figure()
+    dashes = ("solid", "dot", "dash", "dashdot")
+    for controller, part in series.groupby("controller", sort=False):
+        for i, col in enumerate(columns):
             if col in part:
                 fig.add_trace(
                     go.Scatter(
                         x=part["timestamp"],
                         y=part[col],
-                        name=f"{col} ({controller})",
+                        name=str(controller) if len(columns) == 1 else f"{col} ({controller})",
                         mode="lines",
-                        line=dict(width=1),
+                        line=dict(width=1.5, color=CONTROLLER_COLORS.get(str(controller)), dash=dashes[i % 4]),
                     )
                 )
     fig.update_layout(title=title, height=380, **_LAYOUT)

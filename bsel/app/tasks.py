@@ -46,9 +46,10 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     ``params``: ``building`` (registry key) or ``model_path`` + ``weather_path``; ``selection`` (the
     ``bsel-selection/1`` dict); ``library_dir``; ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
     optional ``label``, ``objective`` (an :meth:`bsel.objective.Objective.to_dict`; ``site`` by default) and
-    ``guard`` (on by default; not with rotation). The runs with their KPIs, zone results and time series are
-    written to the store by
-    :func:`bsel.validation.validate`; the report is returned as JSON.
+    ``guard`` (on by default; not with rotation) and ``baseline`` (off by default: also simulate the same fixed
+    minimum fraction 0.1 ... 1.0 in every zone, :func:`bsel.validation.baseline.fixed_fraction_baseline`, and
+    return its ``bsel-baseline/1`` report under ``baseline``). The runs with their KPIs, zone results and time
+    series are written to the store by :func:`bsel.validation.validate`; the report is returned as JSON.
     """
     from bsel.objective import Objective
     from bsel.policies import PolicyLibrary
@@ -62,12 +63,15 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     start, days, rotate = str(params["start"]), int(params["days"]), bool(params.get("rotate", False))
     guard = bool(params.get("guard", True)) and not rotate
     objective = Objective.from_dict(params.get("objective") or {"name": "site"})
+    baseline = bool(params.get("baseline", False))
     n_phases = 3 if guard else 2
     if rotate:
         from bsel.validation.rotation import calendar_periods
 
         n_phases = 1 + len(calendar_periods(start, days))
+    n_phases += int(baseline)
     progress(0, n_phases, "preparing the EnergyPlus model")
+    phases = PhaseProgress(progress, n_phases)
     report = validate(
         spec,
         params["selection"],
@@ -76,12 +80,21 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
         days,
         store,
         rotate=rotate,
-        progress=PhaseProgress(progress, n_phases),
+        progress=phases,
         label=params.get("label"),
         objective=objective,
         guard=guard,
     )
     if hasattr(report, "to_dict"):
-        return report.to_dict()
-    out = report.to_json()
-    return json.loads(out) if isinstance(out, str) else out
+        out = report.to_dict()
+    else:
+        out = report.to_json()
+        out = json.loads(out) if isinstance(out, str) else out
+    if baseline:
+        from bsel.validation.baseline import fixed_fraction_baseline
+
+        what = "simulating the same fixed fraction 0.1 ... 1.0 in every zone (reference, 10 runs in parallel)"
+        progress(n_phases - 1, n_phases, what)  # the reference is the last phase
+        reference = fixed_fraction_baseline(spec, start, days, objective=objective, workers=2)
+        out["baseline"] = reference.to_dict()
+    return out

@@ -406,6 +406,7 @@ def _store_validation(store_path: Path) -> str:
                 "reheat_kwh": 0.1 * scale,
                 "cooling_kwh": 0.0,
                 "fan_kwh": 0.01,
+                "hvac_kwh": 100 * scale / 192,  # the zones' step shares add up to total_kwh
             }
         )
         store.finish_run(run, kpis, zones, series)
@@ -421,7 +422,11 @@ def test_validation_page_reads_the_store(env):
     kpi = at.dataframe[1].value
     assert {"KPI", "default", "selected", "change %"} <= set(kpi.columns)
     row = kpi.set_index("KPI").loc["HVAC energy, all carriers (kWh)"]
-    assert row["change %"] == pytest.approx(-20.0)
+    assert row["change %"] == "-20.0 %"
+    assert kpi.set_index("KPI").loc["  of which district heating (kWh)", "change %"] == "n/a"  # 0 in both runs
+    texts = [str(c.proto.spec) for c in at.get("plotly_chart")]
+    assert any("totals: default 100.00 kWh, selected 80.00 kWh" in t for t in texts), "building energy over time"
+    assert not any("nan" in str(v).lower() for v in kpi.to_numpy().ravel())
 
 
 def test_validation_launch_runs_energyplus_in_the_background(env):
