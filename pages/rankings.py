@@ -3,6 +3,7 @@ diagnostics, and Spearman / Regret@k against the ground truth when the store has
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import streamlit as st
 
@@ -35,7 +36,8 @@ def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str
 
 
 def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
-    """Per zone and method: rows used, median ESS (and share of rows), median coverage."""
+    """Per zone and method: rows used, median effective sample size (and share of rows), median coverage, as
+    text ("not computed" where a method has no such diagnostic)."""
     frame = rankings.assign(ess_fraction=rankings["ess"] / rankings["rows_used"])
     g = frame.groupby(["zone", "method"], sort=True)
     out = g.agg(
@@ -46,7 +48,64 @@ def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
         distinct_scores=("score", "nunique"),
     ).reset_index()
     out["method"] = out["method"].map(method_label)
-    return out
+
+    def text(values: pd.Series, fmt: str, unit: str = "") -> pd.Series:
+        return values.map(lambda v: format(v, fmt) + unit if pd.notna(v) and np.isfinite(v) else "not computed")
+
+    return pd.DataFrame(
+        {
+            "zone": out["zone"],
+            "method": out["method"],
+            "rows used": out["rows_used"].astype("Int64"),
+            "median effective sample size": text(out["median_ess"], ",.1f"),
+            "median share of the rows": text(100 * out["median_ess_fraction"], ".1f", " %"),
+            "median coverage": text(100 * out["median_coverage"], ".0f", " %"),
+            "distinct scores": out["distinct_scores"],
+        }
+    )
+
+
+def _num(v: float, fmt: str) -> str | None:
+    return format(float(v), fmt) if v is not None and np.isfinite(float(v)) else None
+
+
+def _evidence(zone_rank: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """Per method, the evidence for its best policy in one zone: effective sample size (and its share of the
+    rows), coverage of the logged actions, the estimator's interval, and a flag with the reasons when weak (the
+    thresholds of the Selection page's evidence column)."""
+    from bsel.selection.two_step import WEAK_COVERAGE, WEAK_ESS_SHARE
+
+    rows = []
+    for m in methods:
+        part = zone_rank[zone_rank["method"] == m]
+        if part.empty:
+            continue
+        best = part.sort_values("rank", kind="stable").iloc[0]
+        reasons = []
+        if part["score"].nunique() <= 1:
+            reasons.append("every policy gets the same score: no ranking")
+        n = float(best.get("rows_used") or 0)
+        ess, cov = float(best.get("ess", np.nan)), float(best.get("coverage", np.nan))
+        if np.isfinite(ess) and n > 0 and ess / n < WEAK_ESS_SHARE:
+            reasons.append(f"effective sample size {100 * ess / n:.1f} % of the rows")
+        if np.isfinite(cov) and cov < WEAK_COVERAGE:
+            reasons.append(f"covers {100 * cov:.0f} % of the logged actions")
+        lo, hi = _num(best.get("ci_low"), ".4g"), _num(best.get("ci_high"), ".4g")
+        rows.append(
+            {
+                "method": method_label(m),
+                "best policy": "none (all scores equal)" if part["score"].nunique() <= 1 else best["policy_id"],
+                "rows used": int(n),
+                "effective sample size": (
+                    f"{ess:,.1f} ({100 * ess / n:.1f} % of the rows)" if np.isfinite(ess) and n > 0 else "not computed"
+                ),
+                "coverage": f"{100 * cov:.0f} %" if np.isfinite(cov) else "not computed",
+                "interval of the score": f"{lo} .. {hi}" if lo and hi else "none (this method gives no interval)",
+                "evidence": "weak" if reasons else "supported",
+                "why weak": "; ".join(reasons),
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, top_k: int) -> None:
@@ -138,10 +197,26 @@ def _render() -> None:
     c1.plotly_chart(score_strip(zone_rank, METHOD_LABELS), width="stretch")
     agree = method_agreement(rankings, zone).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
     c2.plotly_chart(agreement_heatmap(agree, f"Agreement in {zone} (Spearman)"), width="stretch")
-    c2.caption("NaN: a method that gives every policy the same score here, so there is no ranking to compare.")
+    c2.caption("n/a: a method that gives every policy the same score here, so there is no ranking to compare.")
     with st.expander("Agreement between methods, mean over all zones"):
         mean_agree = method_agreement(rankings).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
         st.plotly_chart(agreement_heatmap(mean_agree, "Mean Spearman over zones"), width="stretch")
+
+    st.subheader(f"{zone}: evidence for each method's best policy")
+    evidence = _evidence(zone_rank, methods)
+    st.dataframe(evidence, hide_index=True, width="stretch", key="rankings_evidence")
+    weak_zones = sorted(
+        z for z in zones if (_evidence(rankings[rankings["zone"] == z], methods[:2])["evidence"] == "weak").any()
+    )
+    if weak_zones:
+        from bsel.selection.two_step import EXPLORATION_ADVICE
+
+        st.warning(
+            f"Weak evidence for the best policy of {method_label(methods[0])} or {method_label(methods[1])} in "
+            f"{len(weak_zones)} of {len(zones)} zones ({', '.join(weak_zones)}): {EXPLORATION_ADVICE}."
+        )
+    else:
+        st.success(f"The logs support the best policy of the selection's two methods in all {len(zones)} zones.")
 
     st.subheader("Diagnostics")
     st.caption(
@@ -150,11 +225,12 @@ def _render() -> None:
     )
     diag = _diagnostics(rankings)
     st.dataframe(diag[diag["zone"] == zone], hide_index=True, width="stretch")
-    if (diag["distinct_scores"] <= 1).any():
-        tied = diag.loc[diag["distinct_scores"] <= 1, ["zone", "method"]]
+    if (diag["distinct scores"] <= 1).any():
+        tied = diag.loc[diag["distinct scores"] <= 1, ["zone", "method"]]
         st.info(
             f"{len(tied)} (zone, method) pairs score every policy the same (nearly deterministic logs): those "
-            "rankings are ties. Logs with exploration, e.g. `sample_logs/B_Denver_jan_explore.csv`, help."
+            "rankings are ties. Logs recorded with exploration (the minimum fraction varied around the building's "
+            "own value) help."
         )
     with st.expander("Diagnostics of all zones"):
         st.dataframe(diag, hide_index=True, width="stretch")
