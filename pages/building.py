@@ -105,7 +105,8 @@ def _render() -> None:
     c[1].metric("Air loops", len(model.air_loops))
     c[2].metric("Floor area (m2)", f"{model.floor_area_m2:,.0f}")
     c[3].metric("Rotation (deg)", f"{spec.north_axis_deg:g}")
-    st.caption(f"Model `{spec.model_path.name}`, weather `{spec.weather_path.name}`")
+    if inputs.building.custom:  # the user's own files, by the names they uploaded
+        st.caption(f"Model and weather uploaded: {inputs.building.label.removeprefix('custom: ')}")
     zones = pd.DataFrame(
         [
             {

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 
+import pandas as pd
 import streamlit as st
 
 from bsel.app.context import load_inputs
@@ -72,6 +74,33 @@ def _options_form(current: SelectionOptions) -> None:
             st.rerun()
 
 
+def _top_k_table(top_k, method: str) -> pd.DataFrame:
+    """A zone's top-k in plain words: rank, policy, score and the estimator's diagnostics ("not computed" where the
+    method has none)."""
+
+    def num(v: float, fmt: str, unit: str = "") -> str:
+        return format(v, fmt) + unit if v is not None and math.isfinite(v) else "not computed"
+
+    return pd.DataFrame(
+        [
+            {
+                "rank": r.rank,
+                "policy": r.policy_id,
+                f"score ({method})": num(r.score, ".5g"),
+                "effective sample size": num(r.ess, ",.1f"),
+                "coverage": num(100 * r.coverage, ".0f", " %") if math.isfinite(r.coverage) else "not computed",
+                "interval of the score": (
+                    f"{r.ci_low:.4g} .. {r.ci_high:.4g}"
+                    if math.isfinite(r.ci_low) and math.isfinite(r.ci_high)
+                    else "none (this method gives no interval)"
+                ),
+                "rows used": num(r.rows_used, ",.0f"),
+            }
+            for r in top_k
+        ]
+    )
+
+
 def _render() -> None:
     st.title("Selection")
     options = get_options()
@@ -95,7 +124,7 @@ def _render() -> None:
 
     zone = st.selectbox("Top-k of a zone", list(selection.zones), key="selection_zone")
     zs = selection.zones[zone]
-    st.dataframe([r.to_dict() for r in zs.top_k], hide_index=True, width="stretch")
+    st.dataframe(_top_k_table(zs.top_k, label_b), hide_index=True, width="stretch")
     for note in zs.diagnostics.get("warnings") or []:
         st.warning(f"{zone}: {note}")
 

@@ -5,9 +5,15 @@ from __future__ import annotations
 import streamlit as st
 
 from bsel.app.loaders import library_fingerprint, load_library
-from bsel.app.state import REWARD_LABELS, get_building_choice, get_logs_choice, get_options, get_settings
+from bsel.app.state import (
+    OBJECTIVE_NAMES,
+    REWARD_LABELS,
+    get_building_choice,
+    get_logs_choice,
+    get_options,
+    get_settings,
+)
 from bsel.app.ui import error_message
-from bsel.objective import OBJECTIVE_LABELS
 from bsel.ope import method_label
 
 __all__ = ["render_sidebar"]
@@ -27,7 +33,7 @@ def render_sidebar() -> None:
         else:
             try:
                 lib = load_library(settings.library_dir)
-                trained = ", ".join(OBJECTIVE_LABELS.get(o, o) for o in lib.objectives)
+                trained = ", ".join(OBJECTIVE_NAMES.get(o, o) for o in lib.objectives)
                 st.markdown(f"**Library** {len(lib)} policies, trained for: {trained}")
             except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")

@@ -9,6 +9,7 @@ the accessors below and replace them whole.
 from __future__ import annotations
 
 import contextlib
+import re
 import shutil
 import time
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ __all__ = [
     "K_PAGE_ERROR",
     "K_SESSION_DIR",
     "K_SETTINGS",
+    "OBJECTIVE_NAMES",
     "REWARD_LABELS",
     "BuildingChoice",
     "LogsChoice",
@@ -59,7 +61,9 @@ K_PAGE_ERROR = "bsel_page_error"
 
 #: Reward names as stored (``bsel.store`` ground truth) -> label.
 #: The objectives the app offers (cost and carbon need the user's prices or factors: command line only).
-REWARD_LABELS = {k: OBJECTIVE_LABELS[k] for k in ("site", "source", "heating", "heating+cooling")}
+#: Every objective's label as the app shows it (without the thesis's reward numbers).
+OBJECTIVE_NAMES = {k: re.sub(r"\s*\(thesis reward [\d.]+\)", "", v) for k, v in OBJECTIVE_LABELS.items()}
+REWARD_LABELS = {k: OBJECTIVE_NAMES[k] for k in ("site", "source", "heating", "heating+cooling")}
 _SESSION_MAX_AGE_S = 24 * 3600
 
 
