@@ -1,14 +1,18 @@
-"""The main flow in a real browser: start ``streamlit run app.py``, upload a log, run a selection, see the
-assignment table, save a screenshot.
+"""The app in a real browser: start ``streamlit run app.py``, then (1) upload a log, run a selection, see the
+assignment table; (2) walk every page on the sample data, upload a log, try to export the unvalidated pick, run
+a one-day validation in EnergyPlus (guard and fixed-fraction reference on) and check what an engineer reads: no
+traceback, no "nan", no file names, equation numbers or server paths in the page text, the chart over time
+adding up to the KPI table's total. A screenshot of every page is saved.
 
 Needs Debian's ``chromium`` (``scripts/setup.sh`` installs it); the test fails, not skips, without it. Set
-``BSEL_SAVE_SCREENSHOT=1`` to also copy the screenshot to ``docs/screenshots/selection.png``, and
+``BSEL_SAVE_SCREENSHOT=1`` to also copy the screenshots to ``docs/screenshots/<page>.png``, and
 ``BSEL_BROWSER_LIBRARY=<dir>`` to run on another library than the tiny seeded one (e.g. the shipped one).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -150,12 +154,210 @@ def test_upload_select_and_see_the_assignment(server, tmp_path):
             assert page.locator('[data-testid="stException"]').count() == 0
             assert page.locator('[data-testid="stAlertContentError"]').count() == 0
 
-            shot = tmp_path / "selection.png"
-            page.screenshot(path=str(shot), full_page=True)
-            assert shot.stat().st_size > 10_000
-            if os.environ.get("BSEL_SAVE_SCREENSHOT") == "1":
-                target = ROOT / "docs" / "screenshots" / "selection.png"
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(shot, target)
+            _screenshot(page, tmp_path, "selection")
         finally:
             browser.close()
+
+
+# ---------------------------------------------------------------------------------------------- every page
+
+#: What must never be in the text of a page: an engineer reads numbers, units and plain words.
+FORBIDDEN = {
+    "nan": re.compile(r"(?<![\w-])[+-]?nan(?![\w-])", re.IGNORECASE),
+    "a documentation or code file": re.compile(r"\b[\w/-]+\.(?:md|py|idf|epjson|duckdb)\b", re.IGNORECASE),
+    "an equation or section number": re.compile(
+        r"\b(?:Algorithm|Equation|Eq\.|Section|method\.md)\s*\d|\b\d\.\d\s*/\s*\d\.\d\b|\breward\s+\d\.\d",
+        re.IGNORECASE,
+    ),
+    "a server path": re.compile(r"(?:^|[\s(\"'])/(?:tmp|work|home|usr|var|root|opt)/"),
+    "a command line": re.compile(r"\bbsel (?:ground-truth|rank|select|validate|library)\b|\bpython -m\b"),
+    "a raw key": re.compile(r"\b(?:total_kwh|discomfort_kh|hours_outside_1k|policy_index|selected: (?:True|False))\b"),
+}
+
+
+def _page_text(page) -> str:
+    """Everything an engineer can read: the page's text, the cells of every table (drawn on a canvas; their
+    accessible copy holds the texts), and the titles, axis labels and text of every chart."""
+    body = page.locator("body").inner_text()
+    cells = page.locator(
+        '[data-testid="stDataFrame"] [role="gridcell"], [data-testid="stDataFrame"] [role="columnheader"]'
+    )
+    charts = page.evaluate(
+        """() => Array.from(document.querySelectorAll('.js-plotly-plot')).map(el => [
+            el.layout && el.layout.title ? (el.layout.title.text || '') : '',
+            ...((el.data || []).map(t => (t.name || '') + ' '
+                + (Array.isArray(t.text) ? t.text.join(' ') : (t.text || '')))),
+        ].join(' | '))"""
+    )
+    return "\n".join([body, *cells.all_text_contents(), *charts])
+
+
+def _check_page(page, where: str) -> str:
+    """No traceback and nothing of :data:`FORBIDDEN` on the page; returns its text."""
+    assert page.locator('[data-testid="stException"]').count() == 0, f"{where}: a traceback is shown"
+    errors = page.locator('[data-testid="stAlertContentError"]').all_inner_texts()
+    assert not errors, f"{where}: errors shown: {errors}"
+    text = _page_text(page)
+    for what, pattern in FORBIDDEN.items():
+        found = sorted({m.group(0).strip() for m in pattern.finditer(text)})
+        assert not found, f"{where}: the page shows {what}: {found}"
+    return text
+
+
+def _settle(page, timeout_s: float = 150) -> None:
+    """Wait until the script run is over (Streamlit's status widget gone) and the page has drawn."""
+    deadline = time.time() + timeout_s
+    time.sleep(0.5)
+    while time.time() < deadline:
+        if page.locator('[data-testid="stStatusWidget"]').count() == 0:
+            break
+        time.sleep(0.25)
+    time.sleep(0.7)
+
+
+def _screenshot(page, folder: Path, name: str) -> None:
+    """A screenshot of the whole page, under 400 kB (palette PNG), copied to ``docs/screenshots/`` when
+    ``BSEL_SAVE_SCREENSHOT=1``."""
+    from PIL import Image
+
+    shot = folder / f"{name}.png"
+    page.screenshot(path=str(shot), full_page=True)
+    Image.open(shot).convert("RGB").quantize(colors=128).save(shot, optimize=True)
+    size = shot.stat().st_size
+    assert 10_000 < size < 400_000, f"{name}: screenshot of {size} bytes"
+    if os.environ.get("BSEL_SAVE_SCREENSHOT") == "1":
+        target = ROOT / "docs" / "screenshots" / f"{name}.png"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shot, target)
+
+
+def _go(page, title: str) -> None:
+    nav = page.locator('[data-testid="stSidebarNav"] a')
+    nav.filter(has=page.get_by_text(title, exact=True)).first.click()
+    page.get_by_role("heading", name=title).first.wait_for()
+
+
+def _table_row(page, label: str) -> dict[str, str]:
+    """Column name -> cell text of the table row whose first cell is ``label``."""
+    for table in page.locator('[data-testid="stDataFrame"]').all():
+        head = [h.strip() for h in table.locator('[role="columnheader"]').all_text_contents()]
+        for row in table.locator('[role="row"]').all():
+            cells = [c.strip() for c in row.locator('[role="gridcell"]').all_text_contents()]
+            if cells and cells[0] == label:
+                return dict(zip(head[-len(cells) :], cells, strict=True))
+    raise AssertionError(f"no table row {label!r}")
+
+
+def _chart(page, title_start: str) -> list[dict]:
+    """The traces (name, x, y) of the chart whose title starts with ``title_start`` (as plotted: the decoded
+    values of Plotly's full data)."""
+    charts = page.evaluate(
+        """() => Array.from(document.querySelectorAll('.js-plotly-plot')).map(el => ({
+            title: el.layout && el.layout.title ? (el.layout.title.text || '') : '',
+            traces: (el._fullData || el.data || []).map(t => ({
+                name: t.name || '', x: Array.from(t.x || []), y: Array.from(t.y || []),
+            })),
+        }))"""
+    )
+    found = [c for c in charts if re.sub(r"<[^>]+>", "", c["title"]).startswith(title_start)]
+    assert found, f"no chart titled {title_start!r}: {[c['title'] for c in charts]}"
+    return found[0]["traces"]
+
+
+def _two_zone_log(folder: Path) -> Path:
+    """Three working days (Monday 2 January 2017 on) of two zones of the exploration sample log."""
+    frame = pd.read_csv(UPLOAD)
+    t = pd.to_datetime(frame["timestamp"])
+    keep = frame["zone"].isin(ZONES[:2]) & (t >= "2017-01-02") & (t < "2017-01-05")
+    path = folder / "B_Denver_two_zones.csv"
+    frame[keep].to_csv(path, index=False)
+    return path
+
+
+@pytest.mark.browser
+def test_every_page_validation_and_export(server, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    url, _library, _root = server
+    t0 = time.perf_counter()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=_chromium(), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.set_default_timeout(WAIT_MS)
+            # the sample data of a fresh session: every page
+            page.goto(url)
+            page.get_by_text("Best policy per zone by each method").wait_for()
+            _settle(page)
+            text = _check_page(page, "overview")
+            assert "Selected policy per zone" in text
+            _screenshot(page, tmp_path, "overview")
+            for title, ready in (
+                ("Building", "VAV zones"),
+                ("Logs", "B_Denver_jan.csv"),
+                ("Clusters", "Clusters and their representatives"),
+                ("Rankings", "evidence for each method's best policy"),
+                ("Selection", f"Assignment: {len(ZONES)} zones"),
+            ):
+                _go(page, title)
+                page.get_by_text(ready).first.wait_for()
+                _settle(page)
+                text = _check_page(page, title)
+                _screenshot(page, tmp_path, title.lower())
+            # an uploaded log (two zones, three days) for the export and the one-day validation
+            _go(page, "Logs")
+            page.locator('[data-testid="stFileUploaderDropzoneInput"]').set_input_files(str(_two_zone_log(tmp_path)))
+            page.get_by_role("button", name="Use these logs").click()
+            page.get_by_text("Using 1 uploaded file(s)").wait_for()
+            _settle(page)
+            _check_page(page, "logs after the upload")
+            _screenshot(page, tmp_path, "logs")
+
+            _go(page, "Export")
+            page.get_by_text("has not been validated").wait_for()
+            _settle(page)
+            _check_page(page, "export before validation")
+            assert page.get_by_role("button", name="Build the zip").count() == 0, "an unchecked pick is handed out"
+            page.get_by_text("Export without validation").click()
+            page.get_by_role("button", name="Build the zip").wait_for()
+
+            _go(page, "Validation")
+            page.get_by_role("button", name="Launch the validation").wait_for()
+            _settle(page)
+            _check_page(page, "validation form")
+            days = page.get_by_label("Days")
+            days.fill("1")
+            days.press("Tab")
+            page.get_by_text("Reference: also simulate").click()
+            page.get_by_role("button", name="Launch the validation").click()
+            page.get_by_text("Validation running").first.wait_for()
+            page.get_by_text("Validation finished").first.wait_for(timeout=400_000)
+            page.get_by_text("Building HVAC energy per hour").first.wait_for()
+            _settle(page)
+            text = _check_page(page, "validation results")
+            assert "Guarded assignment" in text and "best fixed fraction" in text
+
+            # the chart over time adds up to the KPI table's total, controller by controller
+            total = _table_row(page, "HVAC energy, all carriers (kWh)")
+            traces = {t["name"]: t for t in _chart(page, "Building HVAC energy per hour")}
+            assert set(traces) == {"default", "selected"}
+            for controller in ("default", "selected"):
+                table_kwh = float(total[controller].replace(",", ""))
+                chart_kwh = sum(traces[controller]["y"])
+                assert len(traces[controller]["y"]) == 24, "a one-day run is charted per hour"
+                assert chart_kwh == pytest.approx(table_kwh, rel=0.005), f"{controller}: chart {chart_kwh} vs table"
+            energy = {t["name"]: t for t in _chart(page, "HVAC energy: total and end uses")}
+            for controller, trace in energy.items():
+                values = dict(zip(trace["x"], trace["y"], strict=True))
+                parts = sum(v for k, v in values.items() if k != "Total")
+                assert parts == pytest.approx(values["Total"], rel=0.005), f"{controller}: end uses vs total"
+            _screenshot(page, tmp_path, "validation")
+
+            _go(page, "Export")
+            page.get_by_text("Validated 1 day(s)").wait_for()
+            _settle(page)
+            _check_page(page, "export after validation")
+            _screenshot(page, tmp_path, "export")
+        finally:
+            browser.close()
+    print(f"every page, validation and export in the browser: {time.perf_counter() - t0:.0f} s")
