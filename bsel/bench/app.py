@@ -1,14 +1,24 @@
-"""App responsiveness: time from a fresh session to the Rankings page showing the default result.
+"""App responsiveness: a fresh server to the first full page in a real browser, a page switch, and (AppTest) a
+fresh session to the Rankings page showing the default result.
 
-Measured with Streamlit's ``AppTest`` (the app's scripts run in-process, as a server would run them, without a
-browser): ``cold`` is the first session of a fresh Python process (empty caches: library, building model, logs,
-every (zone, method) ranking), ``warm`` a second session in the same process (caches filled, as for the second
+**Browser** (Playwright driving Debian's ``chromium`` headless): ``browser_cold_s`` is the time from starting a
+fresh ``streamlit run app.py`` process (empty caches) to the Overview page showing its full result (the
+assignment and every method's best policy per zone) in a new browser tab; ``browser_switch_s`` the median time
+from a click on another page in the sidebar (Rankings, Selection, Clusters, then Overview again) to that page
+showing its result; ``browser_session_s`` a second browser tab on the warm server to the full Overview. Targets:
+cold < 10 s, switch < 2 s. Without chromium or Playwright the browser figures are ``null`` with the reason in
+``browser_error``.
+
+**AppTest**: measured with Streamlit's ``AppTest`` (the app's scripts run in-process, as a server would run them,
+without a browser): ``cold`` is the first session of a fresh Python process (empty caches: library, building model,
+logs, every (zone, method) ranking), ``warm`` a second session in the same process (caches filled, as for the second
 user of a running server). Both open ``pages/rankings.py`` on the defaults (B_Denver, ``sample_logs/
 B_Denver_jan.csv``, the library of ``BSEL_LIBRARY_DIR`` or ``policy_library/``) and check that the side-by-side
-ranking table is there and that no error was shown. The cold session runs in a subprocess so that it is cold
-whatever imported this module; the import of Streamlit and bsel is reported separately (``import_s``).
+ranking table is there and that no error was shown. The cold session runs in a subprocess so that it is cold whatever
+imported this module; the import of Streamlit and bsel is reported separately (``import_s``).
 
-Prints the figures, then, last, one JSON line ``{"cold_s": .., "warm_s": .., ...}`` (target warm < 5 s).
+Prints the figures, then, last, one JSON line ``{"browser_cold_s": .., "browser_switch_s": .., "cold_s": ..,
+"warm_s": .., ...}`` (AppTest target warm < 5 s).
 
     python -m bsel.bench.app [--library DIR] [--repeats N]
 """
@@ -27,6 +37,112 @@ from bsel.bench import checkout_root
 
 ROOT = checkout_root()
 TIMEOUT_S = 1800
+#: Page (sidebar title) -> a text the page shows once its result is there.
+_READY = {
+    "Overview": "Best policy per zone by each method",
+    "Rankings": "evidence for each method's best policy",
+    "Selection": "Assignment:",
+    "Clusters": "Clusters and their representatives",
+}
+_CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _idle(page, timeout_s: float = 300.0) -> None:
+    """Until Streamlit's script run is over (its status widget gone)."""
+    deadline = time.perf_counter() + timeout_s
+    while time.perf_counter() < deadline and page.locator('[data-testid="stStatusWidget"]').count():
+        time.sleep(0.05)
+
+
+def browser_timings(env: dict[str, str], switches: int = 2) -> dict:
+    """Cold start of a fresh server to the full Overview, page switches and a second session (seconds)."""
+    import shutil
+    import tempfile
+    import urllib.request
+
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    if not Path(chromium).exists():
+        raise FileNotFoundError("chromium is not installed")
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory(prefix="bsel-bench-app-") as tmp:
+        server_env = {**env, "BSEL_APP_TMP": tmp}
+        server_env.setdefault("BSEL_STORE", str(Path(tmp) / "bsel.duckdb"))
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=_CHROMIUM_ARGS)
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "streamlit", "run", str(ROOT / "app.py"), "--server.headless", "true",
+                 "--server.port", str(port), "--server.address", "127.0.0.1", "--browser.gatherUsageStats",
+                 "false", "--server.fileWatcherType", "none"],
+                cwd=ROOT,
+                env=server_env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            try:
+                while True:
+                    try:
+                        with urllib.request.urlopen(f"{url}/_stcore/health", timeout=1) as r:
+                            if r.status == 200:
+                                break
+                    except OSError:
+                        if proc.poll() is not None or time.perf_counter() - t0 > 120:
+                            raise RuntimeError("the streamlit server did not start") from None
+                        time.sleep(0.05)
+                server_s = time.perf_counter() - t0
+                page = browser.new_page(viewport={"width": 1400, "height": 1000})
+                page.set_default_timeout(TIMEOUT_S * 1000)
+                page.goto(url)
+                page.get_by_text(_READY["Overview"]).first.wait_for()
+                first_s = time.perf_counter() - t0
+                _idle(page)
+                cold_s = time.perf_counter() - t0
+                if page.locator('[data-testid="stException"], [data-testid="stAlertContentError"]').count():
+                    raise RuntimeError("the Overview page shows an error")
+                switch = []
+                for _ in range(switches):
+                    for title in ("Rankings", "Selection", "Clusters", "Overview"):
+                        t = time.perf_counter()
+                        page.locator('[data-testid="stSidebarNav"] a', has_text=title).first.click()
+                        page.get_by_role("heading", name=title if title != "Overview" else "bsel").first.wait_for()
+                        page.get_by_text(_READY[title]).first.wait_for()
+                        _idle(page)
+                        switch.append(time.perf_counter() - t)
+                t = time.perf_counter()
+                second = browser.new_page(viewport={"width": 1400, "height": 1000})
+                second.set_default_timeout(TIMEOUT_S * 1000)
+                second.goto(url)
+                second.get_by_text(_READY["Overview"]).first.wait_for()
+                _idle(second)
+                session_s = time.perf_counter() - t
+            finally:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                browser.close()
+    switch.sort()
+    return {
+        "browser_cold_s": round(cold_s, 2),
+        "browser_first_result_s": round(first_s, 2),
+        "browser_server_up_s": round(server_s, 2),
+        "browser_switch_s": round(switch[len(switch) // 2], 2),
+        "browser_switch_max_s": round(switch[-1], 2),
+        "browser_switch_all_s": [round(x, 2) for x in switch],
+        "browser_session_s": round(session_s, 2),
+    }
 
 
 def _session(tag: str) -> dict:
@@ -69,10 +185,17 @@ def main(argv: list[str] | None = None) -> dict:
         "--library", default=None, help="policy library folder (default: BSEL_LIBRARY_DIR or policy_library/)"
     )
     parser.add_argument("--repeats", type=int, default=2, help="warm sessions; the median is reported")
+    parser.add_argument("--no-browser", action="store_true", help="AppTest figures only")
     args = parser.parse_args(argv)
     env = {**os.environ, "BSEL_BENCH_REPEATS": str(args.repeats)}
     if args.library:
         env["BSEL_LIBRARY_DIR"] = str(Path(args.library).resolve())
+    browser: dict = {"browser_cold_s": None, "browser_switch_s": None}
+    if not args.no_browser:
+        try:
+            browser.update(browser_timings(env))
+        except Exception as exc:  # noqa: BLE001 - reported, the AppTest figures still count
+            browser["browser_error"] = f"{type(exc).__name__}: {exc}"
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-c", "from bsel.bench.app import _cold_child; _cold_child()"],
@@ -89,6 +212,9 @@ def main(argv: list[str] | None = None) -> dict:
     warm = sorted(child["warm_s"])
     library = env.get("BSEL_LIBRARY_DIR") or str(ROOT / "policy_library")
     result = {
+        **browser,
+        "target_browser_cold_s": 10.0,
+        "target_browser_switch_s": 2.0,
         "cold_s": round(child["wall_s"], 2),
         "warm_s": round(warm[len(warm) // 2], 2),
         "warm_all_s": [round(w, 2) for w in child["warm_s"]],
@@ -97,10 +223,19 @@ def main(argv: list[str] | None = None) -> dict:
         "n_policies": child["n_policies"],
         "building": "B_Denver",
         "logs": "sample_logs/B_Denver_jan.csv",
-        "library": library,
-        "harness": "streamlit AppTest (in-process, no browser)",
+        "library": Path(library).name,
+        "harness": "chromium + fresh streamlit server; streamlit AppTest (in-process, no browser)",
         "target_warm_s": 5.0,
     }
+    if result.get("browser_cold_s") is not None:
+        print(
+            f"browser: fresh server to the full Overview {result['browser_cold_s']:.1f} s (server up "
+            f"{result['browser_server_up_s']:.1f} s, first result {result['browser_first_result_s']:.1f} s); page "
+            f"switch {result['browser_switch_s']:.2f} s (max {result['browser_switch_max_s']:.2f} s); a new tab on "
+            f"the warm server {result['browser_session_s']:.1f} s"
+        )
+    else:
+        print(f"browser: not measured ({result.get('browser_error', 'skipped')})")
     print(f"cold session to Rankings: {result['cold_s']:.1f} s (+ {result['import_s']:.1f} s imports)")
     print(f"warm session to Rankings: {result['warm_s']:.2f} s (runs: {result['warm_all_s']})")
     print(f"{result['n_policies']} policies, 15 zones, 5 methods; {result['harness']}")
