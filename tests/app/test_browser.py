@@ -221,7 +221,17 @@ def _screenshot(page, folder: Path, name: str) -> None:
     from PIL import Image
 
     shot = folder / f"{name}.png"
+    # Streamlit scrolls inside its main panel, not the document: grow the window to the panel's height first
+    height = page.evaluate(
+        """() => { const el = document.querySelector('[data-testid="stMain"]')
+                              || document.querySelector('section.main');
+                   return el ? el.scrollHeight : document.body.scrollHeight; }"""
+    )
+    viewport = page.viewport_size
+    page.set_viewport_size({"width": viewport["width"], "height": int(min(max(height, viewport["height"]), 5000))})
+    time.sleep(1.0)  # charts redraw at the new size
     page.screenshot(path=str(shot), full_page=True)
+    page.set_viewport_size(viewport)
     Image.open(shot).convert("RGB").quantize(colors=128).save(shot, optimize=True)
     size = shot.stat().st_size
     assert 10_000 < size < 400_000, f"{name}: screenshot of {size} bytes"
@@ -352,6 +362,13 @@ def test_every_page_validation_and_export(server, tmp_path):
                 parts = sum(v for k, v in values.items() if k != "Total")
                 assert parts == pytest.approx(values["Total"], rel=0.005), f"{controller}: end uses vs total"
             _screenshot(page, tmp_path, "validation")
+
+            _go(page, "Fine-tune")
+            page.get_by_role("button", name="Launch the fine-tuning").wait_for()
+            _settle(page)
+            text = _check_page(page, "fine-tune form")
+            assert "the guarded assignment of your latest validation" in text
+            _screenshot(page, tmp_path, "finetune")
 
             _go(page, "Export")
             page.get_by_text("Validated 1 day(s)").wait_for()
