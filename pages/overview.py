@@ -7,10 +7,26 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import load_inputs
+from bsel.app.engine import rankings_status, start_background_rankings
 from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, get_options
 from bsel.app.views import current_rankings, current_selection, show_assignment
 from bsel.ope import METHOD_LABELS, method_label
+
+
+@st.fragment(run_every=1.0)
+def _rankings_progress(inputs, options) -> None:
+    """Progress of the background scoring; the whole page is drawn again once it is complete."""
+    ready, total, running = rankings_status(inputs, options)
+    if ready >= total:
+        st.rerun(scope="app")
+    if not running:
+        start_background_rankings(inputs, options)
+    st.progress(
+        ready / total if total else 0.0,
+        text=f"Scoring the library with every method in the background: {ready} of {total} zones done. "
+        "The other pages can be used meanwhile.",
+    )
 
 
 def _render() -> None:
@@ -48,10 +64,15 @@ def _render() -> None:
     )
     show_assignment(selection, inputs)
 
+    st.subheader("Best policy per zone by each method")
+    ready, total, _running = rankings_status(inputs, options)
+    if ready < total:  # every method on every zone is the heaviest work: in the background, the page stays usable
+        start_background_rankings(inputs, options)
+        _rankings_progress(inputs, options)
+        return
     rankings = current_rankings(inputs, options)
     if rankings is None:
         return
-    st.subheader("Best policy per zone by each method")
     best = rankings.sort_values(["zone", "method", "rank"]).groupby(["zone", "method"], sort=True).head(1)
     # a method that gives every policy of a zone the same score cannot rank there: say so, show no "best"
     spread = rankings.groupby(["zone", "method"])["score"].agg(lambda v: v.max() - v.min())

@@ -3,6 +3,8 @@
 Rankings and selections are cached per zone with ``st.cache_data``, keyed by the library's identity (folder +
 manifest version), the building, the logs' digests and the options as JSON; the loops over the zones run in the
 page script so that the progress bar shows real progress, and a zone that is already cached costs only its lookup.
+Rankings are also kept on disk (:mod:`bsel.app.ranking_cache`), so a restarted server finds them again, and the
+Overview fills them in the background (:func:`start_background_rankings`).
 Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all` (the function behind ``bsel rank``) and
 :func:`bsel.selection.select`.
 """
@@ -10,6 +12,7 @@ Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all` (the f
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from collections.abc import Callable, Sequence
 
@@ -17,11 +20,20 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import Inputs
+from bsel.app.ranking_cache import RankingCache, background_fill, fill_status
 from bsel.app.state import SelectionOptions
 from bsel.ope import METHODS
 from bsel.selection import SelectionConfig, rank_all, select
 
-__all__ = ["compute_rankings", "compute_selection", "method_agreement", "methods", "selection_config"]
+__all__ = [
+    "compute_rankings",
+    "compute_selection",
+    "method_agreement",
+    "methods",
+    "rankings_status",
+    "selection_config",
+    "start_background_rankings",
+]
 
 Progress = Callable[[int, int, str], None]
 
@@ -59,13 +71,53 @@ def _rank_unit(
     zone: str,
     method_list: tuple[str, ...],
     config_json: str,
+    disk_key: str,
     _library,
     _logs,
+    _disk: RankingCache,
 ) -> pd.DataFrame:
     """All methods on one zone: :func:`bsel.selection.rank_all`, as ``bsel rank`` calls it (the methods share the
-    estimators' work and rank exactly as one call per method)."""
-    config = SelectionConfig.from_dict(json.loads(config_json))
-    return rank_all(_library, _logs, list(method_list), config, zones=[zone])
+    estimators' work and rank exactly as one call per method); from the disk cache when it has the zone."""
+    frame = _disk.get(disk_key)
+    if frame is None:
+        frame = _rank_zone(_library, _logs, method_list, config_json, zone)
+        _disk.put(disk_key, frame)
+    return frame
+
+
+def _rank_zone(library, logs, method_list, config_json: str, zone: str) -> pd.DataFrame:
+    return rank_all(library, logs, list(method_list), SelectionConfig.from_dict(json.loads(config_json)), zones=[zone])
+
+
+def _disk_cache(inputs: Inputs) -> RankingCache:
+    return RankingCache(inputs.settings.store_path.parent / "cache" / "rankings")
+
+
+def _disk_keys(inputs: Inputs, zone_list: Sequence[str], method_list: Sequence[str], config_json: str) -> list[str]:
+    digest = inputs.library.digest
+    return [
+        RankingCache.key(digest, inputs.building.ident, inputs.logs_choice.key, z, method_list, config_json)
+        for z in zone_list
+    ]
+
+
+def rankings_status(inputs: Inputs, options: SelectionOptions) -> tuple[int, int, bool]:
+    """``(zones whose rankings are ready on disk, zones, a background fill is running)`` for every method."""
+    cj = _config_json(selection_config(options))
+    return fill_status(_disk_cache(inputs), _disk_keys(inputs, _zones(inputs, None), methods(), cj))
+
+
+def start_background_rankings(inputs: Inputs, options: SelectionOptions) -> None:
+    """Fill the disk cache with every method's rankings of the zones still missing, in a background thread."""
+    cj = _config_json(selection_config(options))
+    zone_list = _zones(inputs, None)
+    keys = _disk_keys(inputs, zone_list, methods(), cj)
+    library, logs, method_list = inputs.library, inputs.logs, methods()
+    work = [
+        (key, functools.partial(_rank_zone, library, logs, method_list, cj, zone))
+        for key, zone in zip(keys, zone_list, strict=True)
+    ]
+    background_fill(_disk_cache(inputs), work)
 
 
 @st.cache_data(show_spinner=False, max_entries=500)
@@ -96,8 +148,9 @@ def compute_rankings(
     cj = _config_json(config)
     method_list = list(method_list or methods())
     zone_list = _zones(inputs, zones)
+    disk = _disk_cache(inputs)
     frames = []
-    for i, zone in enumerate(zone_list):
+    for i, (zone, key) in enumerate(zip(zone_list, _disk_keys(inputs, zone_list, method_list, cj), strict=True)):
         if progress is not None:
             progress(i, len(zone_list), zone)
         frames.append(
@@ -108,8 +161,10 @@ def compute_rankings(
                 zone,
                 tuple(method_list),
                 cj,
+                key,
                 inputs.library,
                 inputs.logs,
+                disk,
             )
         )
     if progress is not None:

@@ -298,6 +298,7 @@ def test_every_page_validation_and_export(server, tmp_path):
             # the sample data of a fresh session: every page
             page.goto(url)
             page.get_by_text("Best policy per zone by each method").wait_for()
+            page.locator('[data-testid="stDataFrame"]').nth(1).wait_for()  # every method's rankings, in the background
             _settle(page)
             text = _check_page(page, "overview")
             assert "Selected policy per zone" in text

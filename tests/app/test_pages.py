@@ -81,6 +81,13 @@ def test_default_flow_every_page(env):
     side = "\n".join(m.value for m in at.sidebar.markdown)  # the frame of app.py: sidebar of a fresh session
     assert "B_Denver" in side and "B_Denver_jan.csv" in side and "30 policies" in side
     assert "Selected policy per zone" in _texts(at)
+    # every method's rankings are scored in the background (on disk): the page shows them once they are done
+    deadline = time.time() + TIMEOUT
+    while len(at.dataframe) < 2 and time.time() < deadline:
+        assert any("in the background" in p.proto.text for p in at.get("progress")) or len(at.dataframe) >= 2
+        time.sleep(0.5)
+        at.run()
+        _clean(at, "overview, rankings in the background")
     assert len(at.dataframe) >= 2  # assignment + best policy per method
     assignment = at.dataframe[0].value
     assert sorted(assignment["zone"]) == sorted(ZONES)
