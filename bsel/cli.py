@@ -800,6 +800,10 @@ def experiments_ppo_check(
     days: int = typer.Option(7, "--days", help="episode length in days"),
     episodes: int = typer.Option(40, "--episodes", help="training episodes of each learner"),
     seed: int = typer.Option(0, "--seed"),
+    learners: str = typer.Option("bsel,sb3", "--learners", help="comma-separated: bsel, sb3"),
+    log_std_init: float | None = typer.Option(
+        None, "--log-std-init", help="initial log-std of both learners (default -0.5)"
+    ),
     out: Path | None = typer.Option(None, "--out", help="write the learning curves (CSV) here"),
 ) -> None:
     """Does PPO learn the trivial optimum of one zone (minus its own reheat: the lowest fraction)? bsel's batched
@@ -808,7 +812,16 @@ def experiments_ppo_check(
 
     spec = resolve_building(building, None)
     try:
-        check = single_zone_check(spec, zone, start, days, episodes, seed)
+        check = single_zone_check(
+            spec,
+            zone,
+            start,
+            days,
+            episodes,
+            seed,
+            learners=tuple(x.strip() for x in learners.split(",") if x.strip()),
+            log_std_init=log_std_init,
+        )
     except ValueError as exc:
         _fail_exc(exc)
     typer.echo(

@@ -69,12 +69,12 @@ def _zone_result(result, zone: str) -> dict[str, float]:
     return {"reheat_kwh": float(rec["reheat_kwh"].sum()), "mean_action": float(on["action"].mean())}
 
 
-def _run_bsel(runner, zone_index: int, episodes: int, seed: int) -> tuple[list[float], object]:
+def _run_bsel(runner, zone_index: int, episodes: int, seed: int, log_std_init: float) -> tuple[list[float], object]:
     import torch
 
     from bsel.policies.ppo import BatchedPPO, PPOConfig
 
-    agent = BatchedPPO(1, PPOConfig(seed=seed))
+    agent = BatchedPPO(1, PPOConfig(seed=seed, log_std_init=log_std_init))
     with torch.no_grad():
         agent.params["actor_b3"].fill_(float(unsquash(INIT_ACTION)))
     agent._refresh_inference()
@@ -100,7 +100,7 @@ def _run_bsel(runner, zone_index: int, episodes: int, seed: int) -> tuple[list[f
     return returns, runner.run(deterministic)
 
 
-def _run_sb3(spec, zone: str, options, episodes: int, seed: int) -> tuple[list[float], object]:
+def _run_sb3(spec, zone: str, options, episodes: int, seed: int, log_std_init: float) -> tuple[list[float], object]:
     import torch
     from gymnasium.wrappers import RescaleAction
     from stable_baselines3 import PPO
@@ -135,7 +135,7 @@ def _run_sb3(spec, zone: str, options, episodes: int, seed: int) -> tuple[list[f
         policy_kwargs={
             "net_arch": {"pi": [HIDDEN, HIDDEN], "vf": [HIDDEN, HIDDEN]},
             "activation_fn": torch.nn.Tanh,
-            "log_std_init": cfg.log_std_init,
+            "log_std_init": log_std_init,
         },
     )
     with torch.no_grad():
@@ -156,10 +156,29 @@ def _run_sb3(spec, zone: str, options, episodes: int, seed: int) -> tuple[list[f
     return returns, result
 
 
+LEARNERS = ("bsel", "sb3")
+
+
 def single_zone_check(
-    spec, zone: str, start: str = "01-02", days: int = 7, episodes: int = 40, seed: int = 0
+    spec,
+    zone: str,
+    start: str = "01-02",
+    days: int = 7,
+    episodes: int = 40,
+    seed: int = 0,
+    *,
+    learners: tuple[str, ...] = LEARNERS,
+    log_std_init: float | None = None,
 ) -> PPOCheck:
-    """Run the diagnostic (see the module docstring); about ``3 * episodes`` simulations of the period."""
+    """Run the diagnostic (see the module docstring); about ``episodes + 1`` simulations of the period per
+    learner. ``log_std_init`` replaces the initial log-std of both (default: :class:`PPOConfig`'s, -0.5; bsel's
+    is in the pre-squash space, SB3's in the rescaled [-1, 1] action space)."""
+    from bsel.policies.ppo import PPOConfig
+
+    unknown = [x for x in learners if x not in LEARNERS]
+    if unknown:
+        raise ValueError(f"unknown learner(s) {', '.join(unknown)}; expected {', '.join(LEARNERS)}")
+    log_std = PPOConfig().log_std_init if log_std_init is None else float(log_std_init)
     from bsel.sim import PatchOptions, build_runner
 
     options = PatchOptions(start=start, days=days)
@@ -177,12 +196,12 @@ def single_zone_check(
 
     check.references["fixed 0.1"] = _zone_result(runner.run(fixed), zone)
     rows = []
-    for name in ("bsel", "sb3"):
+    for name in learners:
         t0 = time.perf_counter()
         if name == "bsel":
-            returns, final = _run_bsel(runner, zi, episodes, seed)
+            returns, final = _run_bsel(runner, zi, episodes, seed, log_std)
         else:
-            returns, final = _run_sb3(spec, zone, options, episodes, seed)
+            returns, final = _run_sb3(spec, zone, options, episodes, seed, log_std)
         check.learners[name] = {**_zone_result(final, zone), "wall_s": time.perf_counter() - t0}
         rows += [{"learner": name, "episode": i + 1, "return": r} for i, r in enumerate(returns)]
     check.curves = pd.DataFrame(rows)
