@@ -519,6 +519,8 @@ def finetune(
         None, "--validation", help="fine-tune the guarded assignment of this report"
     ),
     out: Path = typer.Option(Path("results/finetune"), "--out", help="folder of the runs (one per method and seed)"),
+    workers: int = typer.Option(1, "--workers", help="runs in parallel on local Ray workers (1: one after another)"),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="run on this Ray cluster"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
     library_dir: Path = typer.Option(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
@@ -528,7 +530,17 @@ def finetune(
     the same budget; a curve per episode, checkpoints and resume (run again to continue). Per-zone runs are saved
     in the library format with a selection.json that `bsel validate` and `bsel export` take (with --library
     pointing at the run folder). `bsel finetune-report` puts the curves side by side."""
-    from bsel.policies.finetune import CLONING_METHODS, METHODS, PER_ZONE_METHODS, FinetuneConfig, finetuned_selection
+    import pandas as pd
+
+    from bsel.policies.finetune import (
+        CLONING_METHODS,
+        METHODS,
+        PER_ZONE_METHODS,
+        FinetuneConfig,
+        finetune_task,
+        finetuned_selection,
+        store_evaluations,
+    )
     from bsel.policies.finetune import finetune as run_finetune
     from bsel.provenance import command_line
     from bsel.selection import Selection
@@ -553,24 +565,41 @@ def finetune(
         _fail("--logs: the cloning methods (ws-ma, ws-sa) need the building's logs", 2)
     store = ResultsStore(db)
     zone_names = spec.load().zone_names
-    for method in chosen:
-        for seed in range(seeds):
-            config = FinetuneConfig(
-                start=start, days=days, episodes=episodes, objective=objective, seed=seed, method=method
-            )
-            folder = out / f"{method}_s{seed}"
-            curve = run_finetune(
+    runs = [
+        (
+            FinetuneConfig(start=start, days=days, episodes=episodes, objective=objective, seed=seed, method=method),
+            out / f"{method}_s{seed}",
+        )
+        for method in chosen
+        for seed in range(seeds)
+    ]
+    curves: dict[Path, pd.DataFrame] = {}
+    if workers > 1 or ray_address:  # one run per worker process; the store is written here, from their records
+        from bsel.validation.sweeps import execute
+
+        library_folder = library.directory if any(c.method == "transfer" for c, _ in runs) else None
+        items = [(spec, assignment, library_folder, c, f, log_table, command_line()) for c, f in runs]
+        for item, (rows, evaluations) in execute(
+            finetune_task, items, workers=workers, ray_address=ray_address, desc="fine-tuning runs"
+        ):
+            store_evaluations(store, spec.key, item[3], assignment, item[4].name, evaluations)
+            curves[item[4]] = pd.DataFrame(rows)
+    else:
+        for config, folder in runs:
+            curves[folder] = run_finetune(
                 spec, assignment, library, config, folder, logs=log_table, store=store, command=command_line()
             )
-            if method in PER_ZONE_METHODS:
-                finetuned_selection(sel, assignment, folder, zone_names).to_json(folder / "selection.json")
-            first, last = curve.iloc[0], curve.iloc[-1]
-            typer.echo(
-                f"{method} seed {seed}: objective energy {first['objective_energy']:.1f} (episode 0) -> "
-                f"{last['objective_energy']:.1f} (episode {int(last['episode'])}); discomfort "
-                f"{first['discomfort_kh']:.2f} -> {last['discomfort_kh']:.2f} K*h; wrote {folder}"
-                + ("" if method in PER_ZONE_METHODS else " (one agent for all zones: not exportable as zone policies)")
-            )
+    for config, folder in runs:
+        curve = curves[folder]
+        if config.method in PER_ZONE_METHODS:
+            finetuned_selection(sel, assignment, folder, zone_names).to_json(folder / "selection.json")
+        first, last = curve.iloc[0], curve.iloc[-1]
+        joint = "" if config.method in PER_ZONE_METHODS else " (one agent for all zones: not exportable per zone)"
+        typer.echo(
+            f"{config.method} seed {config.seed}: objective energy {first['objective_energy']:.1f} (episode 0) -> "
+            f"{last['objective_energy']:.1f} (episode {int(last['episode'])}); discomfort "
+            f"{first['discomfort_kh']:.2f} -> {last['discomfort_kh']:.2f} K*h; wrote {folder}{joint}"
+        )
 
 
 @_command(app, "finetune-report")

@@ -39,7 +39,16 @@ from bsel.policies.ppo import BatchedPPO, PPOConfig
 from bsel.policies.train import TrainingController, ppo_settings
 from bsel.spaces import unsquash
 
-__all__ = ["FINETUNE_RUN", "JOINT_CHECKPOINT", "METHODS", "FinetuneConfig", "finetune", "finetuned_selection"]
+__all__ = [
+    "FINETUNE_RUN",
+    "JOINT_CHECKPOINT",
+    "METHODS",
+    "FinetuneConfig",
+    "finetune",
+    "finetune_task",
+    "finetuned_selection",
+    "store_evaluations",
+]
 
 #: Run id of the fine-tuned policies inside ``out_dir``.
 FINETUNE_RUN = "finetuned"
@@ -123,6 +132,7 @@ def finetune(
     *,
     logs: LogTable | None = None,
     store=None,
+    evaluations: list | None = None,
     command: str | None = None,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> pd.DataFrame:
@@ -138,6 +148,8 @@ def finetune(
     out_dir : where the policies, ``curve.csv`` and ``finetune.json`` go; a run found there is resumed.
     logs : the building's logs (needed by the cloning methods ``ws-ma`` and ``ws-sa``).
     store : a :class:`~bsel.store.ResultsStore` to record each evaluation in, or ``None``.
+    evaluations : a list to append each evaluation to instead (``{"episode", "kpis", "zones"}``, for a run in a
+        worker process whose caller records them with :func:`store_evaluations`).
 
     Returns
     -------
@@ -209,16 +221,12 @@ def finetune(
         t0 = time.perf_counter()
         result = runner.run(masked(lambda s, _info: predict(s, deterministic=True)))
         kpis = result.kpis.to_dict()
+        zones_frame = result.zone_kpis[["zone", "reheat_kwh", "cooling_kwh", "discomfort_kh", "hvac_kwh"]]
+        record = {"episode": episode, "kpis": kpis, "zones": zones_frame.to_dict("records")}
         if store is not None:
-            run_id = store.start_run(
-                "finetune",
-                spec.key,
-                config.method,
-                {"episode": episode, "config": dataclasses.asdict(config), "assignment": dict(assignment)},
-                label=out.name,
-            )
-            zones_frame = result.zone_kpis[["zone", "reheat_kwh", "cooling_kwh", "discomfort_kh", "hvac_kwh"]]
-            store.finish_run(run_id, kpis, zones_frame, None)
+            store_evaluations(store, spec.key, config, assignment, out.name, [record])
+        if evaluations is not None:
+            evaluations.append(record)
         return _curve_row(episode, kpis, objective, time.perf_counter() - t0)
 
     def save(episode: int) -> None:
@@ -262,6 +270,30 @@ def finetune(
             record["cloning"] = previous["cloning"]
     (out / "finetune.json").write_text(json.dumps(record, indent=2) + "\n")
     return pd.DataFrame(curve)
+
+
+def store_evaluations(store, building: str, config: FinetuneConfig, assignment, label: str, evaluations) -> None:
+    """Record evaluations (``{"episode", "kpis", "zones"}``) as runs of kind ``finetune`` (variant: the method,
+    label: the run folder's name)."""
+    for ev in evaluations:
+        run_id = store.start_run(
+            "finetune",
+            building,
+            config.method,
+            {"episode": ev["episode"], "config": dataclasses.asdict(config), "assignment": dict(assignment)},
+            label=label,
+        )
+        store.finish_run(run_id, ev["kpis"], pd.DataFrame(ev["zones"]), None)
+
+
+def finetune_task(item: tuple) -> tuple[list[dict], list[dict]]:
+    """One fine-tuning run in a worker process (Ray): ``item = (spec, assignment, library_dir, config, out_dir,
+    logs, command)``; returns the curve's rows and the evaluations for the caller to store."""
+    spec, assignment, library_dir, config, out_dir, logs, command = item
+    library = PolicyLibrary.load(library_dir) if library_dir is not None else None
+    evaluations: list[dict] = []
+    curve = finetune(spec, assignment, library, config, out_dir, logs=logs, evaluations=evaluations, command=command)
+    return curve.to_dict("records"), evaluations
 
 
 def _load_selected(agent: BatchedPPO, assignment, library, zones, controlled, steps: int) -> None:

@@ -92,6 +92,28 @@ def test_a_curve_is_reproducible_for_a_seed(picked, tmp_path, method):
     assert record["config"]["seed"] == 3 and record["config"]["episodes"] == 1 and record["code_version"]
 
 
+def test_runs_on_ray_workers_store_their_evaluations_from_the_driver(picked, tmp_path):
+    """Two seeds of MARL as Ray tasks: the same curves as in this process, every evaluation in the store."""
+    _spec, library, sel = picked
+    path = tmp_path / "selection.json"
+    sel.fingerprint = get_building("B_Denver").fingerprint
+    sel.to_json(path)
+    args = ["finetune", str(path), "-b", "B_Denver", "--episodes", "1", "--start", "01-03", "--days", "1"]
+    args += ["--library", str(library.directory), "--method", "marl", "--seeds", "2"]
+    serial = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "a"), "--db", str(tmp_path / "a.duckdb")])
+    assert serial.exit_code == 0, serial.output
+    ray = CliRunner().invoke(
+        app, [*args, "--out", str(tmp_path / "b"), "--db", str(tmp_path / "b.duckdb"), "--workers", "2"]
+    )
+    assert ray.exit_code == 0, ray.output
+    for seed in (0, 1):
+        a = pd.read_csv(tmp_path / "a" / f"marl_s{seed}" / "curve.csv").drop(columns="seconds")
+        b = pd.read_csv(tmp_path / "b" / f"marl_s{seed}" / "curve.csv").drop(columns="seconds")
+        pd.testing.assert_frame_equal(a, b)
+    runs = ResultsStore(tmp_path / "b.duckdb").list_runs(kind="finetune")
+    assert len(runs) == 4 and set(runs["label"]) == {"marl_s0", "marl_s1"}
+
+
 def test_a_cloning_method_needs_the_logs(picked, tmp_path):
     spec, _library, sel = picked
     with pytest.raises(ValueError, match="clones the building's logs"):
