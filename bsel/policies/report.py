@@ -53,6 +53,40 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
     return pd.DataFrame(rows)
 
 
+def action_range(library: PolicyLibrary) -> pd.DataFrame:
+    """Per diversity weight: the distribution over policies of each policy's mean deterministic action over its
+    own visited states (fraction of the maximum flow).
+
+    Columns: ``diversity_weight, n_policies, min, p10, median, p90, max`` (of the per-policy means) and
+    ``share_at_least_0.3`` / ``share_at_least_0.5`` (share of policies whose mean action reaches that fraction).
+    """
+    import torch
+
+    means = np.empty(len(library))
+    with torch.no_grad():
+        for i in range(len(library)):
+            states = torch.as_tensor(library.visited_states(i), dtype=torch.float32)
+            means[i] = float(library.bank.subset([i]).deterministic_action(states).mean())
+    m = library.manifest.reset_index(drop=True).assign(mean_action=means)
+    rows = []
+    for w, g in m.groupby("diversity_weight"):
+        a = g["mean_action"].to_numpy()
+        rows.append(
+            {
+                "diversity_weight": float(w),
+                "n_policies": len(a),
+                "min": float(a.min()),
+                "p10": float(np.quantile(a, 0.1)),
+                "median": float(np.median(a)),
+                "p90": float(np.quantile(a, 0.9)),
+                "max": float(a.max()),
+                "share_at_least_0.3": float((a >= 0.3).mean()),
+                "share_at_least_0.5": float((a >= 0.5).mean()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def learning_curves(library_dir: Path) -> pd.DataFrame:
     """All runs' per-episode returns (``run_id, episode, zone, return``) from ``curves/*.csv``."""
     files = sorted((library_dir / "curves").glob("*.csv"))
@@ -232,6 +266,15 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "",
         f"- spread grows with w at every step: {_grows(by_w['spread'])}; distance to the w = 0 policy grows with w "
         f"at every step (w > 0): {_grows(by_w['distance_to_w0'].iloc[1:])}",
+        "",
+        "## Range of the actions, per diversity weight",
+        "",
+        "Per policy, the mean of its deterministic action (minimum air-flow fraction) over the states its training "
+        "visited; per w, how those means are spread over the policies, and the share of policies that hold a "
+        "minimum of at least 0.3 (the bundled buildings' own setting) or 0.5 on average. A library that is to "
+        "serve buildings where a higher minimum pays needs policies there.",
+        "",
+        markdown_table(action_range(library), ".3f"),
         "",
     ]
     out = library_dir / "REPORT.md"
