@@ -62,6 +62,21 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert "w = 0 runs using less HVAC electricity than the default: " in report
     assert (tmp_path / "lib" / "learning_curves.png").stat().st_size > 1000
     assert (tmp_path / "lib" / "behaviour_spread.png").stat().st_size > 1000
+    # the action range: per w, the spread over policies of their mean action, which matches a direct computation
+    from bsel.policies.report import action_range
+
+    assert "## Range of the actions, per diversity weight" in report
+    lib = PolicyLibrary.load(tmp_path / "lib")
+    table = action_range(lib).set_index("diversity_weight")
+    assert table["n_policies"].sum() == len(lib)
+    import torch
+
+    i = int(np.flatnonzero(lib.manifest["diversity_weight"].to_numpy() == 0.0)[0])
+    with torch.no_grad():
+        own = float(lib.bank.subset([i]).deterministic_action(torch.as_tensor(lib.visited_states(i))).mean())
+    assert table.loc[0.0, "min"] <= own <= table.loc[0.0, "max"]
+    assert (table["min"] <= table["median"]).all() and (table["median"] <= table["max"]).all()
+    assert ((table["min"] >= 0.1) & (table["max"] <= 1.0)).all()
 
 
 def test_same_seed_gives_the_same_weights(tmp_path):
