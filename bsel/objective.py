@@ -123,6 +123,10 @@ class Objective:
     # -- runs -------------------------------------------------------------------------------------------------
     def energy(self, kpis: Mapping[str, float]) -> float:
         """Weighted HVAC energy of a run from its KPIs (thesis objectives: reheat [+ cooling], kWh)."""
+        needed = list(THESIS_OBJECTIVES[self.name]) if self.is_thesis else [GROUP_KPI[g] for g in self.weights]
+        missing = [k for k in needed if k not in kpis]
+        if missing:
+            raise ObjectiveError(f"objective {self.name!r} needs the run's {', '.join(missing)}, which it lacks")
         if self.is_thesis:
             return float(sum(float(kpis[c]) for c in THESIS_OBJECTIVES[self.name]))
         return float(sum(w * float(kpis[GROUP_KPI[g]]) for g, w in self.weights.items()))
@@ -130,7 +134,13 @@ class Objective:
     def value(self, kpis: Mapping[str, float]) -> float:
         """Objective value of a run (higher is better): minus energy minus comfort weight times the summed zone
         discomfort (``discomfort_total_kh``)."""
-        return -(self.energy(kpis) + self.comfort_weight * float(kpis.get("discomfort_total_kh", 0.0)))
+        if not self.comfort_weight:
+            return -self.energy(kpis)
+        if "discomfort_total_kh" not in kpis:
+            raise ObjectiveError(
+                f"objective {self.name!r} prices discomfort, but the run's KPIs have no discomfort_total_kh"
+            )
+        return -(self.energy(kpis) + self.comfort_weight * float(kpis["discomfort_total_kh"]))
 
     # -- per step and zone ------------------------------------------------------------------------------------
     def required_columns(self) -> tuple[str, ...]:
