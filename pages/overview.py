@@ -6,8 +6,13 @@ from __future__ import annotations
 import pandas as pd
 import streamlit as st
 
-from bsel.app.context import load_inputs
-from bsel.app.engine import rankings_status, start_background_rankings
+from bsel.app.context import load_inputs, require
+from bsel.app.engine import (
+    rankings_status,
+    selection_status,
+    start_background_defaults,
+    start_background_rankings,
+)
 from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, get_options
 from bsel.app.views import current_rankings, current_selection, show_assignment
@@ -15,13 +20,24 @@ from bsel.ope import METHOD_LABELS, method_label
 
 
 @st.fragment(run_every=1.0)
+def _selection_progress(inputs, options) -> None:
+    """Progress of the background selection; the whole page is drawn again once every zone has its pick."""
+    ready, total, state = selection_status(inputs, options)
+    if ready >= total or state == "ended":  # done (or a zone failed: the page computes it and shows why)
+        st.rerun(scope="app")
+    st.progress(
+        ready / total if total else 0.0,
+        text=f"Selecting a policy per zone in the background: {ready} of {total} zones done. "
+        "The other pages can be used meanwhile.",
+    )
+
+
+@st.fragment(run_every=1.0)
 def _rankings_progress(inputs, options) -> None:
     """Progress of the background scoring; the whole page is drawn again once it is complete."""
-    ready, total, running = rankings_status(inputs, options)
-    if ready >= total:
+    ready, total, state = rankings_status(inputs, options)
+    if ready >= total or state == "ended":  # done (or a zone failed: the page computes it and shows why)
         st.rerun(scope="app")
-    if not running:
-        start_background_rankings(inputs, options)
     st.progress(
         ready / total if total else 0.0,
         text=f"Scoring the library with every method in the background: {ready} of {total} zones done. "
@@ -54,6 +70,13 @@ def _render() -> None:
             f"{', '.join(f'{w:g}' for w in lib['diversity_weights'])}"
         )
 
+    if not require(inputs, "model", "logs", "library"):
+        return
+    ready, total, state = selection_status(inputs, options)
+    if ready < total and state != "ended":  # heavy work: in the background, the page stays usable meanwhile
+        start_background_defaults(inputs, options)
+        _selection_progress(inputs, options)
+        return
     selection = current_selection(inputs, options)
     if selection is None:
         return
@@ -65,8 +88,8 @@ def _render() -> None:
     show_assignment(selection, inputs)
 
     st.subheader("Best policy per zone by each method")
-    ready, total, _running = rankings_status(inputs, options)
-    if ready < total:  # every method on every zone is the heaviest work: in the background, the page stays usable
+    ready, total, state = rankings_status(inputs, options)
+    if ready < total and state != "ended":  # every method on every zone: in the background too
         start_background_rankings(inputs, options)
         _rankings_progress(inputs, options)
         return

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import threading
 from collections.abc import Callable, Sequence
 
 import pandas as pd
@@ -32,6 +33,8 @@ __all__ = [
     "methods",
     "rankings_status",
     "selection_config",
+    "selection_status",
+    "start_background_defaults",
     "start_background_rankings",
 ]
 
@@ -101,8 +104,9 @@ def _disk_keys(inputs: Inputs, zone_list: Sequence[str], method_list: Sequence[s
     ]
 
 
-def rankings_status(inputs: Inputs, options: SelectionOptions) -> tuple[int, int, bool]:
-    """``(zones whose rankings are ready on disk, zones, a background fill is running)`` for every method."""
+def rankings_status(inputs: Inputs, options: SelectionOptions) -> tuple[int, int, str]:
+    """``(zones whose rankings are ready on disk, zones, state of the background fill)`` for every method
+    (state as in :func:`bsel.app.ranking_cache.fill_status`)."""
     cj = _config_json(selection_config(options))
     return fill_status(_disk_cache(inputs), _disk_keys(inputs, _zones(inputs, None), methods(), cj))
 
@@ -122,8 +126,86 @@ def start_background_rankings(inputs: Inputs, options: SelectionOptions) -> None
 
 @st.cache_data(show_spinner=False, max_entries=500)
 def _select_unit(library_key: tuple, building: str, logs_key: tuple, zone: str, config_json: str, _library, _logs):
-    config = SelectionConfig.from_dict(json.loads(config_json))
-    return select(_library, _logs, config, zones=[zone], building=building)
+    key = (library_key, building, logs_key, zone, config_json)
+    return _SELECTIONS.get_or_compute(key, lambda: _select_zone(_library, _logs, config_json, zone, building))
+
+
+def _select_zone(library, logs, config_json: str, zone: str, building: str):
+    return select(library, logs, SelectionConfig.from_dict(json.loads(config_json)), zones=[zone], building=building)
+
+
+class _OncePerKey:
+    """A process-wide memo whose entries are computed once: a second caller of a key being computed waits for
+    the first (the page script and the background thread never do the same work twice)."""
+
+    def __init__(self) -> None:
+        self._values: dict = {}
+        self._locks: dict = {}
+        self._guard = threading.Lock()
+
+    def has(self, key) -> bool:
+        return key in self._values
+
+    def get_or_compute(self, key, compute):
+        if key in self._values:
+            return self._values[key]
+        with self._guard:
+            lock = self._locks.setdefault(key, threading.Lock())
+        with lock:
+            if key not in self._values:
+                self._values[key] = compute()
+        return self._values[key]
+
+
+#: The per-zone selections of this server process (``st.cache_data`` keeps its own copies per key as well).
+_SELECTIONS = _OncePerKey()
+_BACKGROUND: dict[tuple, threading.Thread] = {}
+_BACKGROUND_LOCK = threading.Lock()
+
+
+def _selection_keys(inputs: Inputs, options: SelectionOptions) -> list[tuple]:
+    cj = _config_json(selection_config(options))
+    ident, logs_key = inputs.building.ident, inputs.logs_choice.key
+    return [(inputs.library_key, ident, logs_key, z, cj) for z in _zones(inputs, None)]
+
+
+def _job(inputs: Inputs, keys: list[tuple]) -> tuple:
+    return (inputs.library_key, inputs.building.ident, inputs.logs_choice.key, keys[0][-1] if keys else "")
+
+
+def selection_status(inputs: Inputs, options: SelectionOptions) -> tuple[int, int, str]:
+    """``(zones whose selection is ready in this process, zones, state of the background work)``; the state is
+    ``"none"`` (not started), ``"running"`` or ``"ended"`` (finished; zones still missing failed there, and the
+    page computes them itself to show why)."""
+    keys = _selection_keys(inputs, options)
+    thread = _BACKGROUND.get(_job(inputs, keys))
+    state = "none" if thread is None else ("running" if thread.is_alive() else "ended")
+    return sum(_SELECTIONS.has(k) for k in keys), len(keys), state
+
+
+def start_background_defaults(inputs: Inputs, options: SelectionOptions) -> None:
+    """In one background thread: the selection of every zone still missing, then every method's rankings of
+    every zone (the Overview's heavy work), so that the page shows what is ready while it runs."""
+    keys = _selection_keys(inputs, options)
+    job = _job(inputs, keys)
+    with _BACKGROUND_LOCK:
+        if job in _BACKGROUND:  # started once per inputs and options: running, or ended
+            return
+        library, logs, building = inputs.library, inputs.logs, inputs.building.ident
+
+        def run() -> None:
+            for key in keys:
+                try:
+                    _SELECTIONS.get_or_compute(
+                        key, functools.partial(_select_zone, library, logs, key[-1], key[3], building)
+                    )
+                except Exception:  # noqa: BLE001 - the page computes the zone itself and shows the error
+                    continue
+            start_background_rankings(inputs, options)
+
+        thread = threading.Thread(target=run, name="bsel-defaults", daemon=True)
+        _BACKGROUND[job] = thread
+        thread.start()
 
 
 def _zones(inputs: Inputs, zones: Sequence[str] | None) -> list[str]:

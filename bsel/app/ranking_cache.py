@@ -23,8 +23,8 @@ import pandas as pd
 __all__ = ["RankingCache", "background_fill", "fill_status"]
 
 _LOCK = threading.Lock()
-#: Cache folder -> the background thread filling it (one at a time per folder).
-_THREADS: dict[str, threading.Thread] = {}
+#: (cache folder, keys) -> the background thread that filled or fills them.
+_THREADS: dict[tuple, threading.Thread] = {}
 
 
 @functools.lru_cache(maxsize=1)
@@ -71,23 +71,23 @@ class RankingCache:
         return self._path(key).exists()
 
 
-def fill_status(cache: RankingCache, keys: Sequence[str]) -> tuple[int, int, bool]:
-    """``(zones ready, zones in all, a background fill is running)``."""
+def fill_status(cache: RankingCache, keys: Sequence[str]) -> tuple[int, int, str]:
+    """``(zones ready, zones in all, state)`` with state ``"none"`` (no background fill of these keys was
+    started in this process), ``"running"`` or ``"ended"`` (entries still missing failed there)."""
     ready = sum(cache.has(k) for k in keys)
-    thread = _THREADS.get(str(cache.folder))
-    return ready, len(keys), thread is not None and thread.is_alive()
+    thread = _THREADS.get((str(cache.folder), tuple(keys)))
+    state = "none" if thread is None else ("running" if thread.is_alive() else "ended")
+    return ready, len(keys), state
 
 
 def background_fill(cache: RankingCache, work: Sequence[tuple[str, Callable[[], pd.DataFrame]]]) -> None:
-    """Compute, in one background thread, every ``(key, compute)`` whose entry is missing and store it. Nothing is
-    started while a fill of the same folder runs; an error in a zone leaves it missing (the page computes it itself
+    """Compute, in one background thread, every ``(key, compute)`` whose entry is missing and store it; started
+    once per set of keys in this process. An error in a zone leaves it missing (the page then computes it itself
     and shows the error there)."""
+    job = (str(cache.folder), tuple(k for k, _ in work))
     missing = [(k, fn) for k, fn in work if not cache.has(k)]
-    if not missing:
-        return
     with _LOCK:
-        running = _THREADS.get(str(cache.folder))
-        if running is not None and running.is_alive():
+        if not missing or job in _THREADS:
             return
 
         def run() -> None:
@@ -100,5 +100,5 @@ def background_fill(cache: RankingCache, work: Sequence[tuple[str, Callable[[], 
                     continue
 
         thread = threading.Thread(target=run, name="bsel-rankings", daemon=True)
-        _THREADS[str(cache.folder)] = thread
+        _THREADS[job] = thread
         thread.start()

@@ -3,9 +3,10 @@ fresh session to the Rankings page showing the default result.
 
 **Browser** (Playwright driving Debian's ``chromium`` headless): ``browser_cold_s`` is the time from starting a
 fresh ``streamlit run app.py`` process (empty caches, in memory and on disk) to the Overview page usable in a new
-browser tab (the selection and its assignment table shown; every method's rankings are then scored in the
-background with a progress bar); ``browser_complete_s`` to the Overview's full result (every method's best policy
-per zone too); ``browser_switch_s`` the median time
+browser tab (drawn with its inputs, the default selection and then every method's rankings computed in the
+background with a progress bar; every page can be opened meanwhile); ``browser_selection_s`` to the selection's
+assignment table shown; ``browser_complete_s`` to the Overview's full result (every method's best policy per zone
+too); ``browser_switch_s`` the median time
 from a click on another page in the sidebar (Rankings, Selection, Clusters, then Overview again) to that page
 showing its result; ``browser_session_s`` a second browser tab on the warm server to the full Overview. Targets:
 cold < 10 s, switch < 2 s. Without chromium or Playwright the browser figures are ``null`` with the reason in
@@ -106,9 +107,13 @@ def browser_timings(env: dict[str, str], switches: int = 2) -> dict:
                 page = browser.new_page(viewport={"width": 1400, "height": 1000})
                 page.set_default_timeout(TIMEOUT_S * 1000)
                 page.goto(url)
+                # usable: the page drawn with its inputs, the heavy work announced with its progress bar
+                page.get_by_text("Policy library").first.wait_for()
+                page.get_by_text("in the background").or_(page.get_by_text("Selected policy per zone")).first.wait_for()
+                cold_s = time.perf_counter() - t0
                 page.get_by_text("Selected policy per zone").first.wait_for()
                 page.locator('[data-testid="stDataFrame"]').first.wait_for()
-                cold_s = time.perf_counter() - t0  # usable: the selection is shown, the rest is in the background
+                selection_s = time.perf_counter() - t0
                 page.get_by_text(_READY["Overview"]).first.wait_for()
                 page.locator('[data-testid="stDataFrame"]').nth(1).wait_for()
                 _idle(page)
@@ -141,6 +146,7 @@ def browser_timings(env: dict[str, str], switches: int = 2) -> dict:
     switch.sort()
     return {
         "browser_cold_s": round(cold_s, 2),
+        "browser_selection_s": round(selection_s, 2),
         "browser_complete_s": round(first_s, 2),
         "browser_server_up_s": round(server_s, 2),
         "browser_switch_s": round(switch[len(switch) // 2], 2),
@@ -234,9 +240,9 @@ def main(argv: list[str] | None = None) -> dict:
     }
     if result.get("browser_cold_s") is not None:
         print(
-            f"browser: fresh server to the Overview usable (selection shown) {result['browser_cold_s']:.1f} s "
-            f"(server up {result['browser_server_up_s']:.1f} s; every method's rankings done in the background "
-            f"{result['browser_complete_s']:.1f} s); page "
+            f"browser: fresh server to the Overview usable {result['browser_cold_s']:.1f} s (server up "
+            f"{result['browser_server_up_s']:.1f} s; selection shown {result['browser_selection_s']:.1f} s; every "
+            f"method's rankings {result['browser_complete_s']:.1f} s, both computed in the background); page "
             f"switch {result['browser_switch_s']:.2f} s (max {result['browser_switch_max_s']:.2f} s); a new tab on "
             f"the warm server {result['browser_session_s']:.1f} s"
         )

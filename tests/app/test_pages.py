@@ -80,15 +80,20 @@ def test_default_flow_every_page(env):
     _clean(at, "overview")
     side = "\n".join(m.value for m in at.sidebar.markdown)  # the frame of app.py: sidebar of a fresh session
     assert "B_Denver" in side and "B_Denver_jan.csv" in side and "30 policies" in side
-    assert "Selected policy per zone" in _texts(at)
-    # every method's rankings are scored in the background (on disk): the page shows them once they are done
+    # the selection, then every method's rankings, are computed in the background: the page shows what is ready
+    # and a progress bar, then the assignment, then the methods' table
     deadline = time.time() + TIMEOUT
+    seen = set()
     while len(at.dataframe) < 2 and time.time() < deadline:
-        assert any("in the background" in p.proto.text for p in at.get("progress")) or len(at.dataframe) >= 2
+        bars = [p.proto.text for p in at.get("progress")]
+        assert any("in the background" in b for b in bars), bars
+        seen |= {b.split(":")[0] for b in bars}
         time.sleep(0.5)
         at.run()
-        _clean(at, "overview, rankings in the background")
+        _clean(at, "overview, work in the background")
+    assert "Selected policy per zone" in _texts(at)
     assert len(at.dataframe) >= 2  # assignment + best policy per method
+    assert "Selecting a policy per zone in the background" in seen
     assignment = at.dataframe[0].value
     assert sorted(assignment["zone"]) == sorted(ZONES)
     assert assignment["policy_id"].str.startswith("tiny_r").all()
