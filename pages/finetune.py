@@ -10,10 +10,10 @@ import streamlit as st
 
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
-from bsel.app.jobs import cancel_job, read_job, start_job
+from bsel.app.jobs import read_job, start_job
 from bsel.app.retraining import METHOD_LABELS, retraining_figure, summary_frame
 from bsel.app.state import K_LAST_VALIDATION, get_options, get_settings
-from bsel.app.ui import show_error
+from bsel.app.ui import job_progress, show_error
 from bsel.app.views import current_selection
 from bsel.objective import OBJECTIVE_LABELS
 
@@ -100,17 +100,6 @@ def _launch_form(inputs, selection) -> None:
     st.rerun()
 
 
-@st.fragment(run_every=1.0)
-def _job_progress(job_id: str) -> None:
-    status = read_job(_jobs_root(), job_id)
-    if status.finished:
-        st.rerun(scope="app")
-    st.progress(status.fraction, text=f"Fine-tuning, {100 * status.fraction:.0f} % overall: {status.message}")
-    if st.button("Stop it", key=f"stop_ft_{job_id}"):
-        cancel_job(_jobs_root(), job_id)
-        st.rerun(scope="app")
-
-
 def _show_result(result: dict) -> None:
     st.plotly_chart(retraining_figure(result), width="stretch")
     st.dataframe(summary_frame(result), hide_index=True, width="stretch")
@@ -179,7 +168,7 @@ def _render() -> None:
         except FileNotFoundError:
             st.session_state.pop(_JOB, None)
     if status is not None and not status.finished:
-        _job_progress(job_id)
+        job_progress(_jobs_root(), job_id, "Fine-tuning")
         return
     if status is not None and status.state == "failed":
         st.error(f"The fine-tuning failed: {status.error}")

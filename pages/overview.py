@@ -18,30 +18,24 @@ from bsel.app.state import REWARD_LABELS, get_options
 from bsel.app.views import current_rankings, current_selection, show_assignment
 from bsel.ope import METHOD_LABELS, method_label
 
-
-@st.fragment(run_every=1.0)
-def _selection_progress(inputs, options) -> None:
-    """Progress of the background selection; the whole page is drawn again once every zone has its pick."""
-    ready, total, state = selection_status(inputs, options)
-    if ready >= total or state == "ended":  # done (or a zone failed: the page computes it and shows why)
-        st.rerun(scope="app")
-    st.progress(
-        ready / total if total else 0.0,
-        text=f"Selecting a policy per zone in the background: {ready} of {total} zones done. "
-        "The other pages can be used meanwhile.",
-    )
+#: The background work of the Overview: what it is called on the page, and its status function.
+_WORK = {
+    "selection": ("Selecting a policy per zone", selection_status),
+    "rankings": ("Scoring the library with every method", rankings_status),
+}
 
 
 @st.fragment(run_every=1.0)
-def _rankings_progress(inputs, options) -> None:
-    """Progress of the background scoring; the whole page is drawn again once it is complete."""
-    ready, total, state = rankings_status(inputs, options)
-    if ready >= total or state == "ended":  # done (or a zone failed: the page computes it and shows why)
+def _progress(work: str, inputs, options) -> None:
+    """Progress of one part of the background work; the whole page is drawn again once it is done (or a zone
+    failed there: the page then computes that zone itself and shows why)."""
+    what, status = _WORK[work]
+    ready, total, state = status(inputs, options)
+    if ready >= total or state == "ended":
         st.rerun(scope="app")
     st.progress(
         ready / total if total else 0.0,
-        text=f"Scoring the library with every method in the background: {ready} of {total} zones done. "
-        "The other pages can be used meanwhile.",
+        text=f"{what} in the background: {ready} of {total} zones done. The other pages can be used meanwhile.",
     )
 
 
@@ -75,7 +69,7 @@ def _render() -> None:
     ready, total, state = selection_status(inputs, options)
     if ready < total and state != "ended":  # heavy work: in the background, the page stays usable meanwhile
         start_background_defaults(inputs, options)
-        _selection_progress(inputs, options)
+        _progress("selection", inputs, options)
         return
     selection = current_selection(inputs, options)
     if selection is None:
@@ -91,7 +85,7 @@ def _render() -> None:
     ready, total, state = rankings_status(inputs, options)
     if ready < total and state != "ended":  # every method on every zone: in the background too
         start_background_rankings(inputs, options)
-        _rankings_progress(inputs, options)
+        _progress("rankings", inputs, options)
         return
     rankings = current_rankings(inputs, options)
     if rankings is None:

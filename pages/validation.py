@@ -12,10 +12,10 @@ import streamlit as st
 from bsel.app.charts import building_energy_figure, kpi_comparison_bar, timeseries_figure, zone_energy_bar
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
-from bsel.app.jobs import cancel_job, read_job, start_job
+from bsel.app.jobs import read_job, start_job
 from bsel.app.loaders import validation_detail, validation_groups
 from bsel.app.state import K_JOB, K_LAST_VALIDATION, get_options, get_settings
-from bsel.app.ui import show_error
+from bsel.app.ui import job_progress, show_error
 from bsel.app.views import current_selection
 from bsel.objective import get_objective
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
@@ -131,18 +131,6 @@ def _period_warnings(start: dt.date, days: int, rotate: bool) -> list[str]:
     return out
 
 
-@st.fragment(run_every=1.0)
-def _job_progress(job_id: str) -> None:
-    """Polls the worker's progress file once a second; a full rerun when the job ends shows its results."""
-    status = read_job(_jobs_root(), job_id)
-    if status.finished:
-        st.rerun(scope="app")
-    st.progress(status.fraction, text=f"Validation running, {100 * status.fraction:.0f} % overall: {status.message}")
-    if st.button("Stop it", key=f"stop_{job_id}"):
-        cancel_job(_jobs_root(), job_id)
-        st.rerun(scope="app")
-
-
 def _job_status() -> str | None:
     """Shows the session's latest job; returns its validation group id when it finished."""
     job_id = st.session_state.get(K_JOB)
@@ -154,7 +142,7 @@ def _job_status() -> str | None:
         st.session_state.pop(K_JOB, None)
         return None
     if not status.finished:
-        _job_progress(job_id)
+        job_progress(_jobs_root(), job_id, "Validation running")
         return None
     if status.state == "failed":
         st.error(f"The validation failed: {status.error}")

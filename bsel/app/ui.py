@@ -6,7 +6,7 @@ import streamlit as st
 
 from bsel.errors import BselError
 
-__all__ = ["ProgressBar", "error_message", "show_error"]
+__all__ = ["ProgressBar", "error_message", "job_progress", "show_error"]
 
 
 def error_message(exc: BaseException) -> str:
@@ -41,3 +41,18 @@ class ProgressBar:
 
     def close(self) -> None:
         self.bar.empty()
+
+
+@st.fragment(run_every=1.0)
+def job_progress(jobs_root, job_id: str, what: str) -> None:
+    """A background job's progress, polled once a second, with a button to stop it; the whole page is drawn
+    again when the job ends (to show its result). ``what`` names the job, e.g. ``"Validation running"``."""
+    from bsel.app.jobs import cancel_job, read_job
+
+    status = read_job(jobs_root, job_id)
+    if status.finished:
+        st.rerun(scope="app")
+    st.progress(status.fraction, text=f"{what}, {100 * status.fraction:.0f} % overall: {status.message}")
+    if st.button("Stop it", key=f"stop_{job_id}"):
+        cancel_job(jobs_root, job_id)
+        st.rerun(scope="app")
