@@ -183,8 +183,12 @@ def library_train(
     batch_size: int = typer.Option(256, "--batch-size", help="PPO minibatch size per zone"),
     credit: str = typer.Option("zone", "--credit", help="zone: own share of the objective; building: shared"),
     seed_offset: int = typer.Option(0, "--seed-offset", help="first seed"),
+    ray_address: str | None = typer.Option(
+        None, "--ray-address", help="run the training runs on this Ray cluster (default: a local Ray of --workers)"
+    ),
 ) -> None:
-    """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend)."""
+    """Train the diverse library (resumes: runs already in the manifest are skipped, or extended with --extend);
+    with several workers or a Ray address the runs are Ray tasks."""
     import os
 
     from bsel.policies.train import TrainConfig, train_library
@@ -214,7 +218,7 @@ def library_train(
         )
     except ValueError as exc:
         _fail_exc(exc)
-    summaries = train_library(config, log_path=str(log) if log else None)
+    summaries = train_library(config, log_path=str(log) if log else None, ray_address=ray_address)
     typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
 
 

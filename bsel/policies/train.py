@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Sequence
@@ -345,8 +344,16 @@ def finished_runs(library_dir: str | Path) -> dict[str, int]:
     return {str(k): int(v) for k, v in frame.groupby("run_id")["episodes"].max().items()}
 
 
-def train_library(config: TrainConfig, *, log_path: str | None = None, show_progress: bool = True) -> list[dict]:
-    """Train every run of the grid that is not in the library yet (w = 0 runs first); returns run summaries."""
+def train_library(
+    config: TrainConfig, *, log_path: str | None = None, show_progress: bool = True, ray_address: str | None = None
+) -> list[dict]:
+    """Train every run of the grid that is not in the library yet (w = 0 runs first); returns run summaries.
+
+    With ``config.workers > 1`` or a ``ray_address`` the runs are Ray tasks (:func:`bsel.validation.sweeps.execute`:
+    a local Ray of ``config.workers`` CPUs, or the cluster at ``ray_address``, whose workers must see the library
+    folder); each task saves its run into the library as it finishes, so an interrupted training resumes with the
+    runs not yet saved.
+    """
     from tqdm import tqdm
 
     runs = plan_runs(config)
@@ -354,7 +361,6 @@ def train_library(config: TrainConfig, *, log_path: str | None = None, show_prog
     todo = [r for r in runs if r.run_id not in done or (config.extend and done[r.run_id] < config.episodes)]
     summaries: list[dict] = []
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc="library runs", disable=not show_progress)
-    ctx = mp.get_context("spawn")
     for phase in (
         [r for r in todo if r.weight == 0],
         [r for r in todo if r.weight > 0],
@@ -362,17 +368,25 @@ def train_library(config: TrainConfig, *, log_path: str | None = None, show_prog
         if not phase:
             continue
         workers = max(1, min(config.workers, len(phase)))
-        if workers == 1:
-            results = (train_run(config, r, log_path) for r in phase)
-            for summary in results:
+        if workers == 1 and ray_address is None:
+            for run in phase:
+                summary = train_run(config, run, log_path)
                 summaries.append(summary)
                 bar.update(1)
                 bar.set_postfix_str(summary["run_id"])
             continue
-        with ctx.Pool(workers, maxtasksperchild=1) as pool:
-            for summary in pool.imap_unordered(_train_run_star, [(config, r, log_path) for r in phase]):
-                summaries.append(summary)
-                bar.update(1)
-                bar.set_postfix_str(summary["run_id"])
+        from bsel.validation.sweeps import execute
+
+        for _item, summary in execute(
+            _train_run_star,
+            [(config, r, log_path) for r in phase],
+            workers=workers,
+            ray_address=ray_address,
+            progress=False,
+            desc="library runs",
+        ):
+            summaries.append(summary)
+            bar.update(1)
+            bar.set_postfix_str(summary["run_id"])
     bar.close()
     return summaries

@@ -91,6 +91,23 @@ def test_same_seed_gives_the_same_weights(tmp_path):
         np.testing.assert_array_equal(weights[0][key], weights[1][key], err_msg=key)
 
 
+def test_runs_as_ray_tasks_give_the_same_library_and_resume(tmp_path):
+    """Two seeds of w = 0 on a local Ray of 2 workers: the same weights as one after another in this process;
+    a second call trains nothing."""
+    config = TrainConfig(**{**TINY, "episodes": 1, "weights": (0.0,), "seeds": (0, 1)})
+    serial = dataclasses.replace(config, library_dir=str(tmp_path / "serial"), workers=1)
+    on_ray = dataclasses.replace(config, library_dir=str(tmp_path / "ray"), workers=2)
+    assert len(train_library(serial, show_progress=False)) == 2
+    assert len(train_library(on_ray, show_progress=False)) == 2
+    for run_id in ("base_w0_s0", "base_w0_s1"):
+        a = load_file(str(tmp_path / "serial" / "weights" / f"{run_id}.safetensors"))
+        b = load_file(str(tmp_path / "ray" / "weights" / f"{run_id}.safetensors"))
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{run_id} {key}")
+    assert train_library(on_ray, show_progress=False) == []
+    assert len(PolicyLibrary.load(tmp_path / "ray")) == len(PolicyLibrary.load(tmp_path / "serial")) > 0
+
+
 def test_extend_trains_a_finished_run_on_from_its_saved_policies(tmp_path):
     lib = tmp_path / "lib"
     config = TrainConfig(library_dir=str(lib), **TINY)
