@@ -66,7 +66,8 @@ class RetrainingSummary:
         last_discomfort_kh, vs_default, vs_best_fixed, lead_ends`` (the objective's cost, kWh-equivalent, unless
         named otherwise; ``last_energy`` is the objective's energy alone; ``vs_*`` are relative changes of
         ``last_mean``; ``lead_ends`` is the first episode from which the method's mean curve stays at or below the
-        transfer curve, ``None`` when it never does or for transfer itself).
+        transfer curve, ``None`` when it never does or for transfer itself; ``last_seed_min`` / ``last_seed_max``
+        the lowest and highest seed's mean over the last episodes).
     mean_curves : ``episode`` x method, the seeds' mean cost.
     default, best_fixed : the flat lines' cost (``best_fixed`` ``None`` when no fixed fraction beats the
         default); ``best_fraction`` the fraction.
@@ -80,6 +81,11 @@ class RetrainingSummary:
 
     def to_markdown(self) -> str:
         shown = self.table.copy()
+        shown["last_seeds"] = [
+            f"{lo:,.1f} .. {hi:,.1f}" if n > 1 else "-"
+            for lo, hi, n in zip(shown["last_seed_min"], shown["last_seed_max"], shown["seeds"], strict=True)
+        ]
+        shown = shown.drop(columns=["last_seed_min", "last_seed_max"])
         for c in ("episode_0", "first_mean", "last_mean", "last_energy"):
             shown[c] = shown[c].map(lambda v: f"{v:,.1f}")
         shown["last_discomfort_kh"] = shown["last_discomfort_kh"].map(lambda v: f"{v:.2f}")
@@ -98,6 +104,7 @@ class RetrainingSummary:
             "last vs default",
             "last vs best fixed",
             "transfer's lead ends at episode",
+            "last 5, range over seeds",
         ]
         fixed = (
             f"best fixed fraction {self.best_fraction:g}: {self.best_fixed:,.1f}"
@@ -133,6 +140,8 @@ def summarise_curves(curves: pd.DataFrame, baseline) -> RetrainingSummary:
         energy = per_episode["objective_cost"].mean()
         is_late = energy.index > energy.index.max() - LAST_EPISODES
         last_mean = float(energy[is_late].mean())
+        late_rows = runs[runs["episode"] > energy.index.max() - LAST_EPISODES]
+        per_seed = late_rows.groupby("seed")["objective_cost"].mean()
         rows.append(
             {
                 "method": method,
@@ -141,6 +150,8 @@ def summarise_curves(curves: pd.DataFrame, baseline) -> RetrainingSummary:
                 "episode_0": float(energy.loc[0]),
                 "first_mean": float(energy[(energy.index >= 1) & (energy.index <= FIRST_EPISODES)].mean()),
                 "last_mean": last_mean,
+                "last_seed_min": float(per_seed.min()),
+                "last_seed_max": float(per_seed.max()),
                 "last_energy": float(per_episode["objective_energy"].mean()[is_late].mean()),
                 "last_discomfort_kh": float(per_episode["discomfort_kh"].mean()[is_late].mean()),
                 "vs_default": last_mean / default - 1.0,
