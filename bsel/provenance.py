@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import shlex
 import subprocess
 import sys
@@ -13,8 +14,10 @@ from bsel import __version__
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+@functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """``bsel <version>+<git commit>[-dirty]`` of the running code (the version alone outside a git checkout)."""
+    """``bsel <version>+<git commit>[-dirty]`` of the running code (the version alone outside a git checkout);
+    asked of git once per process, since the code a process runs is the code it loaded."""
     try:
         commit = subprocess.run(
             ["git", "-C", str(REPO_ROOT), "rev-parse", "--short=12", "HEAD"],

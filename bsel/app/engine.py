@@ -1,8 +1,9 @@
 """The app's calls into :mod:`bsel.selection`, cached per unit of work.
 
-Rankings and selections are cached per zone with ``st.cache_data``, keyed by the library's identity (folder +
-manifest version), the building, the logs' digests and the options as JSON; the loops over the zones run in the
-page script so that the progress bar shows real progress, and a zone that is already cached costs only its lookup.
+Rankings (``st.cache_data``) and selections (once per server process) are cached per zone, keyed by the library's
+identity (folder + manifest version), the building, the logs' digests and the options as JSON; the loops over the
+zones run in the page script so that the progress bar shows real progress, and a zone that is already cached
+costs only its lookup.
 Rankings are also kept on disk (:mod:`bsel.app.ranking_cache`), so a restarted server finds them again, and the
 Overview fills them in the background (:func:`start_background_rankings`).
 Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all` (the function behind ``bsel rank``) and
@@ -124,8 +125,8 @@ def start_background_rankings(inputs: Inputs, options: SelectionOptions) -> None
     background_fill(_disk_cache(inputs), work)
 
 
-@st.cache_data(show_spinner=False, max_entries=500)
 def _select_unit(library_key: tuple, building: str, logs_key: tuple, zone: str, config_json: str, _library, _logs):
+    """One zone's selection, computed once per server process (shared with the background work)."""
     key = (library_key, building, logs_key, zone, config_json)
     return _SELECTIONS.get_or_compute(key, lambda: _select_zone(_library, _logs, config_json, zone, building))
 
@@ -157,7 +158,7 @@ class _OncePerKey:
         return self._values[key]
 
 
-#: The per-zone selections of this server process (``st.cache_data`` keeps its own copies per key as well).
+#: The per-zone selections of this server process, by (library, building, logs, zone, options).
 _SELECTIONS = _OncePerKey()
 _BACKGROUND: dict[tuple, threading.Thread] = {}
 _BACKGROUND_LOCK = threading.Lock()

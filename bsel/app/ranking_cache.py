@@ -10,7 +10,6 @@ Each entry is a JSON file (pandas ``orient="table"``, which keeps the column typ
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
@@ -20,18 +19,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from bsel.provenance import code_version
+
 __all__ = ["RankingCache", "background_fill", "fill_status"]
 
 _LOCK = threading.Lock()
 #: (cache folder, keys) -> the background thread that filled or fills them.
 _THREADS: dict[tuple, threading.Thread] = {}
-
-
-@functools.lru_cache(maxsize=1)
-def _code_version() -> str:
-    from bsel.provenance import code_version
-
-    return code_version()
 
 
 class RankingCache:
@@ -44,7 +38,7 @@ class RankingCache:
     def key(library_digest: str, building: str, logs_key, zone: str, methods: Sequence[str], config_json: str) -> str:
         """The entry's key: SHA-256 over everything the ranking depends on."""
         payload = json.dumps(
-            [library_digest, building, [list(x) for x in logs_key], zone, list(methods), config_json, _code_version()],
+            [library_digest, building, [list(x) for x in logs_key], zone, list(methods), config_json, code_version()],
             sort_keys=True,
         )
         return hashlib.sha256(payload.encode()).hexdigest()[:24]

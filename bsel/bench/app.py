@@ -50,12 +50,42 @@ _READY = {
 _CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1."""
     import socket
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def start_server(port: int, env: dict[str, str], stdout=subprocess.DEVNULL) -> subprocess.Popen:
+    """``streamlit run app.py`` of this checkout, headless on 127.0.0.1:``port``, without file watching."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "streamlit", "run", str(ROOT / "app.py"), "--server.headless", "true",
+         "--server.port", str(port), "--server.address", "127.0.0.1", "--browser.gatherUsageStats",
+         "false", "--server.fileWatcherType", "none"],
+        cwd=ROOT,
+        env=env,
+        stdout=stdout,
+        stderr=subprocess.STDOUT,
+    )  # fmt: skip
+
+
+def wait_until_healthy(url: str, proc: subprocess.Popen, timeout_s: float = 120.0) -> None:
+    """Poll ``<url>/_stcore/health`` until it answers 200; ``RuntimeError`` if the server exits or times out."""
+    import urllib.request
+
+    deadline = time.perf_counter() + timeout_s
+    while True:
+        try:
+            with urllib.request.urlopen(f"{url}/_stcore/health", timeout=1) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            if proc.poll() is not None or time.perf_counter() > deadline:
+                raise RuntimeError("the streamlit server did not start") from None
+            time.sleep(0.05)
 
 
 def _idle(page, timeout_s: float = 300.0) -> None:
@@ -69,14 +99,13 @@ def browser_timings(env: dict[str, str], switches: int = 2) -> dict:
     """Cold start of a fresh server to the full Overview, page switches and a second session (seconds)."""
     import shutil
     import tempfile
-    import urllib.request
 
     from playwright.sync_api import sync_playwright
 
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
     if not Path(chromium).exists():
         raise FileNotFoundError("chromium is not installed")
-    port = _free_port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory(prefix="bsel-bench-app-") as tmp:
         server_env = {**env, "BSEL_APP_TMP": tmp}
@@ -84,25 +113,9 @@ def browser_timings(env: dict[str, str], switches: int = 2) -> dict:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium, args=_CHROMIUM_ARGS)
             t0 = time.perf_counter()
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "streamlit", "run", str(ROOT / "app.py"), "--server.headless", "true",
-                 "--server.port", str(port), "--server.address", "127.0.0.1", "--browser.gatherUsageStats",
-                 "false", "--server.fileWatcherType", "none"],
-                cwd=ROOT,
-                env=server_env,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )  # fmt: skip
+            proc = start_server(port, server_env)
             try:
-                while True:
-                    try:
-                        with urllib.request.urlopen(f"{url}/_stcore/health", timeout=1) as r:
-                            if r.status == 200:
-                                break
-                    except OSError:
-                        if proc.poll() is not None or time.perf_counter() - t0 > 120:
-                            raise RuntimeError("the streamlit server did not start") from None
-                        time.sleep(0.05)
+                wait_until_healthy(url, proc)
                 server_s = time.perf_counter() - t0
                 page = browser.new_page(viewport={"width": 1400, "height": 1000})
                 page.set_default_timeout(TIMEOUT_S * 1000)

@@ -72,7 +72,9 @@ def _zone_result(result, zone: str) -> dict[str, float]:
 def _run_bsel(runner, zone_index: int, episodes: int, seed: int, log_std_init: float) -> tuple[list[float], object]:
     import torch
 
+    from bsel.objective import get_objective
     from bsel.policies.ppo import BatchedPPO, PPOConfig
+    from bsel.policies.train import last_step_rewards
 
     agent = BatchedPPO(1, PPOConfig(seed=seed, log_std_init=log_std_init))
     with torch.no_grad():
@@ -88,8 +90,8 @@ def _run_bsel(runner, zone_index: int, episodes: int, seed: int, log_std_init: f
 
     for _ in range(episodes):
         result = runner.run(controller)
-        last = result.records[result.records["timestamp"] == result.records["timestamp"].max()]
-        agent.observe(-last.set_index("zone").loc[[runner.zones[zone_index]], "reheat_kwh"].to_numpy(), done=True)
+        last = last_step_rewards(get_objective("heating"), result.records, runner.zones)
+        agent.observe(last[zone_index : zone_index + 1], done=True)
     returns = [float(r[0]) for r in agent.episode_returns]
 
     def deterministic(states, info):
@@ -101,43 +103,24 @@ def _run_bsel(runner, zone_index: int, episodes: int, seed: int, log_std_init: f
 
 
 def _run_sb3(spec, zone: str, options, episodes: int, seed: int, log_std_init: float) -> tuple[list[float], object]:
+    import dataclasses
+
     import torch
     from gymnasium.wrappers import RescaleAction
-    from stable_baselines3 import PPO
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from bsel.policies.network import HIDDEN
+    from bsel.policies.joint import sb3_ppo
     from bsel.policies.ppo import PPOConfig
+    from bsel.policies.train import ppo_settings
     from bsel.sim.env import SingleZoneEnv
     from bsel.spaces import ACTION_HIGH, ACTION_LOW
 
-    cfg = PPOConfig()
+    cfg = dataclasses.replace(PPOConfig(), log_std_init=log_std_init)
     env = SingleZoneEnv(spec, zone, options, reward="heating")
     monitor = Monitor(RescaleAction(env, -1.0, 1.0))
     venv = VecNormalize(DummyVecEnv([lambda: monitor]), norm_obs=True, norm_reward=False, gamma=cfg.gamma)
-    model = PPO(
-        "MlpPolicy",
-        venv,
-        learning_rate=cfg.learning_rate,
-        n_steps=cfg.n_steps,
-        batch_size=cfg.batch_size,
-        n_epochs=cfg.n_epochs,
-        gamma=cfg.gamma,
-        gae_lambda=cfg.gae_lambda,
-        clip_range=cfg.clip_range,
-        ent_coef=cfg.ent_coef,
-        vf_coef=cfg.vf_coef,
-        max_grad_norm=cfg.max_grad_norm,
-        seed=seed,
-        device="cpu",
-        verbose=0,
-        policy_kwargs={
-            "net_arch": {"pi": [HIDDEN, HIDDEN], "vf": [HIDDEN, HIDDEN]},
-            "activation_fn": torch.nn.Tanh,
-            "log_std_init": log_std_init,
-        },
-    )
+    model = sb3_ppo(venv, ppo_settings(cfg), seed=seed)
     with torch.no_grad():
         model.policy.action_net.bias.fill_(-1.0 + 2.0 * (INIT_ACTION - ACTION_LOW) / (ACTION_HIGH - ACTION_LOW))
     steps = env.runner.patched.n_steps

@@ -31,7 +31,7 @@ from bsel.policies.network import HIDDEN, OBS_CLIP, OBS_EPS
 from bsel.policies.train import last_step_rewards
 from bsel.spaces import STATE_DIM, squash, unsquash
 
-__all__ = ["JointAgent", "JointTrainingController", "joint_predictor"]
+__all__ = ["JointAgent", "JointTrainingController", "joint_predictor", "sb3_ppo"]
 
 
 #: Bound of the pre-squash action (SB3 needs a finite box; the squashed action is within 1e-8 of its limits here).
@@ -50,6 +50,34 @@ class _Spaces(gym.Env):
 
     def step(self, action):  # pragma: no cover
         raise RuntimeError("the joint agent is driven by the runner, not through gymnasium")
+
+
+def sb3_ppo(env, settings: dict, *, seed: int):
+    """stable-baselines3's ``PPO("MlpPolicy")`` with bsel's network (tanh MLPs of 64 x 64 for actor and critic, a
+    state-independent log-std) and PPO settings (``learning_rate, n_steps, batch_size, n_epochs, gamma,
+    log_std_init``, :func:`bsel.policies.train.ppo_settings`); the rest are SB3's defaults, which are
+    :class:`bsel.policies.ppo.PPOConfig`'s (GAE lambda 0.95, clip 0.2, no entropy bonus, value weight 0.5,
+    gradient norm 0.5)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    return PPO(
+        "MlpPolicy",
+        env,
+        learning_rate=settings["learning_rate"],
+        n_steps=settings["n_steps"],
+        batch_size=settings["batch_size"],
+        n_epochs=settings["n_epochs"],
+        gamma=settings["gamma"],
+        seed=seed,
+        device="cpu",
+        policy_kwargs={
+            "net_arch": {"pi": [HIDDEN, HIDDEN], "vf": [HIDDEN, HIDDEN]},
+            "activation_fn": torch.nn.Tanh,
+            "log_std_init": settings["log_std_init"],
+        },
+        verbose=0,
+    )
 
 
 class JointAgent:
@@ -75,28 +103,11 @@ class JointAgent:
         reward_scale: float = 1.0,
     ):
         import torch
-        from stable_baselines3 import PPO
         from stable_baselines3.common.logger import configure
 
         self.zones = tuple(zones)
         z = len(self.zones)
-        self.model = PPO(
-            "MlpPolicy",
-            _Spaces(z * STATE_DIM, z),
-            learning_rate=settings["learning_rate"],
-            n_steps=settings["n_steps"],
-            batch_size=settings["batch_size"],
-            n_epochs=settings["n_epochs"],
-            gamma=settings["gamma"],
-            seed=seed,
-            device="cpu",
-            policy_kwargs={
-                "net_arch": {"pi": [HIDDEN, HIDDEN], "vf": [HIDDEN, HIDDEN]},
-                "activation_fn": torch.nn.Tanh,
-                "log_std_init": settings["log_std_init"],
-            },
-            verbose=0,
-        )
+        self.model = sb3_ppo(_Spaces(z * STATE_DIM, z), settings, seed=seed)
         self.model.set_logger(configure(None, []))
         with torch.no_grad():
             self.model.policy.action_net.bias.fill_(float(unsquash(init_action)))

@@ -14,16 +14,14 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import socket
 import subprocess
-import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from bsel.bench.app import free_port, start_server, wait_until_healthy
 from tests.app import ZONES, make_tiny_library
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -50,17 +48,11 @@ def _chromium() -> str:
     return path
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     root = tmp_path_factory.mktemp("browser")
     library = Path(os.environ.get("BSEL_BROWSER_LIBRARY") or make_tiny_library(root / "library"))
-    port = _free_port()
+    port = free_port()
     env = {
         **os.environ,
         "BSEL_LIBRARY_DIR": str(library),
@@ -68,43 +60,14 @@ def server(tmp_path_factory):
         "BSEL_APP_TMP": str(root / "tmp"),
     }
     log = open(root / "streamlit.log", "wb")  # noqa: SIM115 - closed in the teardown
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "streamlit",
-            "run",
-            str(ROOT / "app.py"),
-            "--server.headless",
-            "true",
-            "--server.port",
-            str(port),
-            "--server.address",
-            "127.0.0.1",
-            "--browser.gatherUsageStats",
-            "false",
-            "--server.fileWatcherType",
-            "none",
-        ],
-        cwd=ROOT,
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
+    proc = start_server(port, env, stdout=log)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 60
-    while True:
-        try:
-            with urllib.request.urlopen(f"{url}/_stcore/health", timeout=2) as r:
-                if r.status == 200:
-                    break
-        except OSError:
-            pass
-        if proc.poll() is not None or time.time() > deadline:
-            proc.kill()
-            log.close()
-            pytest.fail(f"streamlit did not start: {(root / 'streamlit.log').read_text()[-2000:]}")
-        time.sleep(0.3)
+    try:
+        wait_until_healthy(url, proc, timeout_s=60)
+    except RuntimeError:
+        proc.kill()
+        log.close()
+        pytest.fail(f"streamlit did not start: {(root / 'streamlit.log').read_text()[-2000:]}")
     try:
         yield url, library, root
     finally:
