@@ -15,8 +15,8 @@ from bsel.policies.library import DEFAULT_LIBRARY_DIR, LibraryError, PolicyLibra
 def library_size():
     try:
         return len(PolicyLibrary.load(DEFAULT_LIBRARY_DIR))
-    except LibraryError:
-        pytest.skip("no policy library in this checkout")
+    except LibraryError as exc:  # the library is shipped: its absence is a failure, not a reason to skip
+        pytest.fail(f"the shipped policy library does not load: {exc}")
 
 
 def test_bank_is_padded_or_cut_to_the_policy_count(library_size):
