@@ -874,7 +874,11 @@ def experiments_ppo_check(
 def experiments_thesis(
     budget: str = typer.Option("small", "--budget", help="tiny, small, medium or full"),
     out_dir: Path = typer.Option(Path("docs"), "--out", help="folder for RESULTS.md and its plots"),
-    parts: str = typer.Option("ranking,transfer,seasonality", "--parts", help="comma-separated parts"),
+    parts: str = typer.Option(
+        "headroom,ranking,transfer,retraining,seasonality",
+        "--parts",
+        help="comma-separated parts: headroom, ranking, transfer, retraining, seasonality (the cost is always written)",
+    ),
     workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
     ray_address: str | None = typer.Option(None, "--ray-address"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file (resumable)"),
@@ -883,7 +887,8 @@ def experiments_thesis(
     ),
     policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
 ) -> None:
-    """Re-measure the thesis's results on our buildings and library; writes docs/RESULTS.md with plots."""
+    """The results document: headroom, ranking against exploration, transfer, retraining, seasonality and the cost
+    of each; writes docs/RESULTS.md with figures and CSVs. Resumable: simulations are found again in --db."""
     from bsel.experiments.thesis import run_thesis_experiments
 
     command = f"bsel experiments thesis --budget {budget} --parts {parts} --workers {workers}"
@@ -902,7 +907,9 @@ def experiments_thesis(
         parts=tuple(p.strip() for p in parts.split(",") if p.strip()),
         command=command,
     )
-    typer.echo(json.dumps({k: v for k, v in result.items() if k in ("results", "figures", "wall_s")}, default=str))
+    typer.echo(
+        json.dumps({k: v for k, v in result.items() if k in ("results", "figures", "wall_s", "cost")}, default=str)
+    )
 
 
 @_command(library_app, "info")

@@ -1,19 +1,22 @@
-"""The thesis experiments, regenerated under a compute budget: ``docs/RESULTS.md`` with PNG plots beside it.
+"""The results document, regenerated under a compute budget: ``docs/RESULTS.md`` with PNG figures and CSVs beside it.
 
 :func:`run_thesis_experiments` runs, as far as the budget allows,
 
-1. *Ranking* (thesis Figure 4.2): every OPE method (IPW, SNIPW, GK, GN*, SNIP*) ranks the library on each zone
-   of B_Denver from default-controller January logs; Spearman and normalised Regret@5 per zone against the
-   ground truth of January.
-2. *Transfer* (Figures 4.3-4.5, episode 0): the two-step selections GK-SNIP*, GK-GK and SNIP*-SNIP* on B_Denver,
-   B_SF and C, simulated next to the Default controller and the Best GT assignment.
-3. *Seasonality* (Figure 5.6): :func:`bsel.experiments.seasonality.seasonality_study` on B_Denver, with the
-   deployable replacements of the oracle.
+1. *Headroom* (:mod:`bsel.experiments.headroom`): per target building and month, the building's controller, the
+   best fixed fraction, Best GT, the GK -> SNIP* pick and the guarded pick, by the objective ``site``.
+2. *Ranking against exploration* (:mod:`bsel.experiments.exploration`, thesis Figure 4.2 at band 0): every OPE
+   method ranks the policies on logs with more or less exploration; Spearman and Regret@k against ground truth.
+3. *Transfer at episode 0* (Figures 4.3-4.5): the two-step selections GK-SNIP*, GK-GK and SNIP*-SNIP*, Best GT and
+   the guarded pick, for the objective ``site`` and the thesis reward 3.1 side by side, judged by the meter.
+4. *Retraining* (:mod:`bsel.experiments.retraining`): fine-tuned transfer against MARL, SARL, WS-MA and WS-SA.
+5. *Seasonality* (Figure 5.6): :func:`bsel.experiments.seasonality.seasonality_study` on B_Denver.
+6. *Cost*: the wall time and simulations of each part on this machine.
 
-and writes ``RESULTS.md`` (every number in it comes from this run or, marked as such, from the thesis text),
-CSV tables and the plots. Nothing in the file is written by hand: rerun the command to refresh it. Each part is
-computed by its ``*_part`` function (a :class:`RankingPart` or a DataFrame), tabulated by ``*_table`` and written
-as Markdown by ``*_markdown``; the plots are ``_plot_*``.
+and writes ``RESULTS.md`` (every number in it comes from this run, from the results store it resumes from, or,
+marked as such, from the thesis text), CSV tables and the figures. Nothing in the file is written by hand: rerun
+the command to refresh it. The simulations and the ground truth are kept in the results store and found again by
+what they simulated (:mod:`bsel.experiments.study_runs`), the retraining runs in their folders, so an interrupted
+run continues where it stopped.
 """
 
 from __future__ import annotations
@@ -32,33 +35,27 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bsel.experiments.ground_truth import (
-    best_assignment,
-    building_name,
-    ground_truth,
-    library_subset,
-    metrics_table,
-    pick_policies,
-    summarize_metrics,
-)
+from bsel.experiments import figures
+from bsel.experiments.exploration import exploration_markdown, exploration_part
+from bsel.experiments.ground_truth import best_assignment, library_subset, pick_policies
+from bsel.experiments.headroom import carrier_columns, headroom_markdown, headroom_part
+from bsel.experiments.quoted import THESIS_RANKING, THESIS_SEASONALITY_MWH, THESIS_SOURCE, THESIS_TRANSFER_MWH
+from bsel.experiments.retraining import retraining_markdown, retraining_part
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
+from bsel.experiments.study import StudyContext
+from bsel.objective import get_objective
 from bsel.ope.methods import METHOD_LABELS
-from bsel.selection import Assignment, Selection
-from bsel.validation import validate_many
-from bsel.validation.rotation import records_to_logs
-from bsel.validation.sweeps import SimTask, execute, ray_session, simulate_task
+from bsel.selection import Assignment
+from bsel.store.schema import KPI_COLUMNS
+from bsel.validation.sweeps import ray_session
+from bsel.validation.verdict import kpi_change, verdict
 
 __all__ = [
     "BUDGETS",
-    "METHOD_LABELS",
-    "THESIS_RANKING",
-    "THESIS_SEASONALITY_MWH",
-    "THESIS_TRANSFER_MWH",
-    "RankingPart",
+    "PARTS",
     "ThesisBudget",
+    "cost_markdown",
     "header_markdown",
-    "ranking_markdown",
-    "ranking_part",
     "run_thesis_experiments",
     "seasonality_markdown",
     "seasonality_part",
@@ -68,87 +65,91 @@ __all__ = [
     "transfer_table",
 ]
 
+#: The parts of the document, in order (the cost section is always written).
+PARTS: tuple[str, ...] = ("headroom", "ranking", "transfer", "retraining", "seasonality")
+#: The two-step method pairs of the transfer part (method A for the clusters, method B in the top cluster).
 PAIRS: tuple[tuple[str, str], ...] = (("gk", "snip"), ("gk", "gk"), ("snip", "snip"))
-
-# --- numbers stated in the thesis text; nothing else ----------------------------------------------------
-#: Section 4.3.3, Figure 4.2: mean Spearman per method and mean Regret@5 where the text gives it.
-THESIS_RANKING = {
-    "spearman": {"IPW": 0.71, "SNIPW": 0.12, "GK": 0.84, "GN*": 0.65, "SNIP*": 0.66},
-    "regret@5": {"GK": 0.19, "SNIP*": 0.05},
-}
-#: Section 4.3.4, Figures 4.3-4.5: monthly (January) HVAC energy at episode 0 (before retraining), MWh.
-THESIS_TRANSFER_MWH = {
-    "B_Denver": {"Default": 6.98, "GK-SNIP*": 5.41, "Best GT": 3.99},
-    "B_SF": {"Default": 3.96, "GK-SNIP*": 3.31, "Best GT": 2.01},
-    "C": {"Default": 4.83, "GK-SNIP*": 4.71, "Best GT": 4.413},
-}
-#: Section 5.2.4, Figure 5.6: annual energy, mean and standard deviation over the log months, MWh.
-THESIS_SEASONALITY_MWH = {
-    ("Default", False): (113.21, None),
-    ("SimplePolicyTransfer", False): (172.27, 72.64),
-    ("PolicyRotation", False): (250.73, 37.24),
-    ("NewReward", False): (133.67, 54.60),
-    ("PolicyRotation+NewReward", False): (241.86, 53.53),
-    ("SimplePolicyTransfer", True): (107.0, 17.63),
-    ("PolicyRotation", True): (101.25, 7.55),
-    ("NewReward", True): (98.39, 2.43),
-    ("PolicyRotation+NewReward", True): (98.82, 9.03),
-}
-#: The publication the quoted numbers come from.
-THESIS_SOURCE = "the thesis *Policy Selection for Transfer Learning in the Building Control Domain*"
+#: The one retraining method list (:data:`bsel.policies.finetune.METHODS` in the document's order).
+RETRAINING_METHODS: tuple[str, ...] = ("transfer", "marl", "ws-ma", "sarl", "ws-sa")
 
 
 @dataclass(frozen=True)
 class ThesisBudget:
-    """How much of the thesis's experiments to run.
+    """How much of the study to run.
 
     Attributes
     ----------
     name : the preset's name (recorded in RESULTS.md).
-    n_policies : library policies used throughout (``None``: all); a seeded sample when ``sample_policies``.
-    sample_policies : sample (else the first N).
+    n_policies, sample_policies : library policies used throughout (``None``: all); a seeded sample (else the
+        first N).
     gt_protocol : ground-truth protocol (thesis: ``"one-zone"``).
-    log_start, log_days : the default-controller logs the selections read (thesis: 15 days of January).
-    ranking_building, ranking_methods : Figure 4.2's building and methods.
-    eval_start, eval_days : the period of the ground truth and of the transfer runs (thesis: January).
-    transfer_buildings : Figures 4.3-4.5's buildings.
+    log_start, log_days : the logs every selection reads (the day of month is used for every month).
+    eval_start, eval_days : the period of the ground truth and of the transfer runs (thesis: January); the
+        headroom months use the same day of month and length.
+    headroom_buildings, headroom_months : part 1.
+    ranking_buildings, ranking_methods, ranking_objectives, explore_bands : part 2 (band 0: the building's own
+        controller).
+    one_zone_policies, one_zone_zones : part 2's protocol comparison on the first ranking building (0: skip).
+    transfer_buildings, transfer_objectives : part 3.
+    retraining_buildings, retraining_methods, retraining_seeds, retraining_episodes, retraining_start,
+        retraining_days : part 4 (the episode is ``retraining_start + retraining_days``).
     zones : restrict selection and ground truth to these zones (``None``: all).
-    selection : keyword options of :class:`bsel.selection.SelectionConfig` for every selection.
-    seasonality : the seasonality budget (``None``: skip Figure 5.6).
-    seed : the one seed.
+    selection : keyword options of :class:`bsel.selection.SelectionConfig` for every selection (the objective
+        and the methods are set per part).
+    seasonality : the seasonality budget (``None``: skip part 5).
+    seed : the one seed (policy sample, exploration noise, selections).
     """
 
     name: str = "small"
-    n_policies: int | None = 32
+    n_policies: int | None = 24
     sample_policies: bool = True
     gt_protocol: str = "all-zones"
     log_start: str = "01-01"
     log_days: int = 15
-    ranking_building: str = "B_Denver"
-    ranking_methods: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
     eval_start: str = "01-01"
     eval_days: int = 31
+    headroom_buildings: tuple[str, ...] = ("B_Denver", "B_SF", "C")
+    headroom_months: tuple[int, ...] = (1, 7)
+    ranking_buildings: tuple[str, ...] = ("B_Denver", "B_SF")
+    ranking_methods: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
+    ranking_objectives: tuple[str, ...] = ("heating", "site")
+    explore_bands: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
+    one_zone_policies: int = 8
+    one_zone_zones: int = 3
     transfer_buildings: tuple[str, ...] = ("B_Denver", "B_SF", "C")
+    transfer_objectives: tuple[str, ...] = ("site", "heating")
+    retraining_buildings: tuple[str, ...] = ("B_Denver", "B_SF")
+    retraining_methods: tuple[str, ...] = RETRAINING_METHODS
+    retraining_seeds: int = 2
+    retraining_episodes: int = 10
+    retraining_start: str = "01-02"
+    retraining_days: int = 7
     zones: tuple[str, ...] | None = None
-    selection: Mapping[str, Any] = field(default_factory=lambda: {"n_bootstrap": 0, "reward": "heating"})
+    selection: Mapping[str, Any] = field(default_factory=lambda: {"n_bootstrap": 0})
     seasonality: SeasonalityBudget | None = None
     seed: int = 0
 
     def reductions(self) -> list[str]:
+        """What this budget runs less of than the thesis, one sentence each."""
         out = []
         if self.n_policies is not None:
             how = "a seeded sample" if self.sample_policies else "the first"
             out.append(f"{how} of {self.n_policies} library policies everywhere (thesis: the whole library)")
         if self.gt_protocol != "one-zone":
-            out.append(f"ground truth by the {self.gt_protocol} protocol (thesis: one-zone, policies x zones runs)")
+            out.append(
+                f"ground truth by the {self.gt_protocol} protocol (thesis: one-zone, policies x zones runs; "
+                "part 2 compares the two on a subset)"
+            )
         if (self.eval_start, self.eval_days) != ("01-01", 31):
             out.append(f"evaluation period {self.eval_start} + {self.eval_days} d (thesis: January)")
         if self.log_days != 15:
             out.append(f"{self.log_days} days of logs (thesis: 15)")
         if self.zones is not None:
             out.append(f"zones {list(self.zones)} only")
-        out.append("episode 0 only: no retraining of the transferred policies (thesis: 500 episodes)")
-        out.append("no MARL / SARL trained-from-scratch baselines, no warm-started (WS-SA/WS-MA) or DomainAdaptation")
+        out.append(
+            f"retraining: {self.retraining_episodes} episodes of {self.retraining_days} days, "
+            f"{self.retraining_seeds} seed(s) (thesis: 500 episodes); no DomainAdaptation"
+        )
         return out
 
 
@@ -183,8 +184,8 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
     return SeasonalityBudget(selection={"n_bootstrap": 0, "reward": "heating"})
 
 
-#: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine),
-#: ``medium`` and ``full`` (the thesis's scale: far beyond a laptop).
+#: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine, within
+#: 45 minutes from a cold store), ``medium`` and ``full`` (the thesis's scale: far beyond a laptop).
 BUDGETS: dict[str, ThesisBudget] = {
     "tiny": ThesisBudget(
         name="tiny",
@@ -193,14 +194,43 @@ BUDGETS: dict[str, ThesisBudget] = {
         log_days=2,
         eval_start="01-03",
         eval_days=1,
-        transfer_buildings=("B_Denver",),
+        headroom_buildings=("B_Denver",),
+        headroom_months=(1,),
+        ranking_buildings=("B_Denver",),
         ranking_methods=("ipw", "gk", "snip"),
-        selection={"n_bootstrap": 0, "k_clusters": 2, "reward": "heating"},
+        explore_bands=(0.0, 0.1),
+        one_zone_policies=2,
+        one_zone_zones=2,
+        transfer_buildings=("B_Denver",),
+        retraining_buildings=("B_Denver",),
+        retraining_methods=("transfer", "sarl"),
+        retraining_seeds=1,
+        retraining_episodes=2,
+        retraining_start="01-03",
+        retraining_days=1,
+        selection={"n_bootstrap": 0, "k_clusters": 2},
         seasonality=_seasonality("tiny"),
     ),
     "small": ThesisBudget(name="small", n_policies=24, seasonality=_seasonality("small")),
-    "medium": ThesisBudget(name="medium", n_policies=120, seasonality=_seasonality("medium")),
-    "full": ThesisBudget(name="full", n_policies=None, gt_protocol="one-zone", seasonality=_seasonality("full")),
+    "medium": ThesisBudget(
+        name="medium",
+        n_policies=120,
+        retraining_seeds=3,
+        retraining_episodes=30,
+        retraining_days=31,
+        retraining_start="01-01",
+        seasonality=_seasonality("medium"),
+    ),  # fmt: skip
+    "full": ThesisBudget(
+        name="full",
+        n_policies=None,
+        gt_protocol="one-zone",
+        retraining_seeds=5,
+        retraining_episodes=500,
+        retraining_days=31,
+        retraining_start="01-01",
+        seasonality=_seasonality("full"),
+    ),  # fmt: skip
 }
 
 
@@ -214,143 +244,7 @@ def _budget(budget: ThesisBudget | str, overrides: Mapping[str, Any] | None) -> 
     return budget
 
 
-# ------------------------------------------------------------------------------------------------ tasks
-
-
-def _rank_task(item: tuple) -> pd.DataFrame:
-    import torch
-
-    from bsel.experiments.seasonality import _resolve
-    from bsel.selection import SelectionConfig, rank_all
-
-    torch.set_num_threads(1)
-    library, logs, method, options, zones = item
-    return rank_all(_resolve(library), logs, method, SelectionConfig.from_dict(dict(options)), zones=zones)
-
-
-def _select_task(item: tuple) -> Selection:
-    """A Ray task: the selection of ``(library, logs, options, zones, building)``, without its in-memory parts."""
-    import torch
-
-    from bsel.experiments.seasonality import _resolve
-    from bsel.selection import SelectionConfig, select
-
-    torch.set_num_threads(1)
-    library, logs, options, zones, building = item
-    cfg = SelectionConfig.from_dict(dict(options))
-    return Selection.from_dict(select(_resolve(library), logs, cfg, zones=zones, building=building).to_dict())
-
-
-def _default_logs(specs, start, days, workers, ray_address, progress):
-    tasks = [SimTask(key=s.key, spec=s, start=start, days=days, keep_records=True) for s in specs]
-    out = {}
-    for task, res in execute(
-        simulate_task, tasks, workers=workers, ray_address=ray_address, progress=progress, desc="default logs"
-    ):
-        out[task.key] = records_to_logs(res.records, source=f"{task.key} default {start} +{days}d")
-    return out
-
-
-# ------------------------------------------------------------------------------------------------ plots
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _plot_ranking(metrics: pd.DataFrame, path: Path) -> None:
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    methods = [m for m in METHOD_LABELS.values() if m in set(metrics["label"])]
-    rng = np.random.default_rng(0)
-    for ax, col, title in ((axes[0], "spearman", "Spearman rank correlation"), (axes[1], "regret@5", "Regret@5")):
-        for i, m in enumerate(methods):
-            vals = metrics.loc[metrics["label"] == m, col].dropna().to_numpy()
-            ax.scatter(i + rng.uniform(-0.15, 0.15, len(vals)), vals, s=14, alpha=0.7, color="tab:blue")
-            if len(vals):
-                ax.hlines(vals.mean(), i - 0.3, i + 0.3, color="black", lw=2)
-            thesis = THESIS_RANKING.get(col, {}).get(m)
-            if thesis is not None:
-                ax.scatter([i], [thesis], marker="x", s=60, color="tab:red", zorder=3)
-        ax.set_xticks(range(len(methods)), methods)
-        ax.set_title(title)
-        ax.grid(alpha=0.3)
-    axes[0].scatter([], [], marker="x", color="tab:red", label="thesis mean")
-    axes[0].hlines([], 0, 0, color="black", label="our mean")
-    axes[0].legend(loc="lower left", fontsize=8)
-    fig.suptitle("Ranking methods per zone (each dot one zone)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _plot_transfer(transfer: pd.DataFrame, path: Path) -> None:
-    plt = _plt()
-    buildings = list(dict.fromkeys(transfer["building"]))
-    fig, axes = plt.subplots(1, len(buildings), figsize=(4.2 * len(buildings), 4), squeeze=False)
-    for ax, b in zip(axes[0], buildings, strict=True):
-        t = transfer[transfer["building"] == b]
-        labels = t["label"].tolist()
-        x = np.arange(len(labels))
-        ax.bar(x - 0.2, 100 * t["change_total_kwh"].fillna(0.0), 0.4, label="bsel (this run)", color="tab:blue")
-        th = THESIS_TRANSFER_MWH.get(b, {})
-        ref = th.get("Default")
-        thesis_vals = [100 * (th[lbl] - ref) / ref if lbl in th and ref else np.nan for lbl in labels]
-        ax.bar(x + 0.2, thesis_vals, 0.4, label="thesis (episode 0)", color="tab:red", alpha=0.7)
-        ax.axhline(0, color="black", lw=0.8)
-        ax.set_xticks(x, labels, rotation=30, ha="right")
-        ax.set_ylabel("change of total HVAC energy vs Default (%)")
-        ax.set_title(f"{b}: {t['period'].iloc[0]}")
-        ax.grid(alpha=0.3, axis="y")
-    axes[0][0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _plot_seasonality(rows: pd.DataFrame, path: Path) -> None:
-    plt = _plt()
-    base = ["SimplePolicyTransfer", "PolicyRotation", "NewReward", "PolicyRotation+NewReward"]
-    panels = [
-        ("without oracle", [(a, False) for a in base]),
-        ("with top-k oracle", [(a, True) for a in base]),
-        (
-            "oracle replacements (deployable)",
-            [(a, False) for a in dict.fromkeys(rows["approach"]) if a.startswith(("Ensemble", "UCB"))],
-        ),
-    ]
-    default = rows.loc[rows["approach"] == "Default", "total_kwh"]
-    best = rows.loc[rows["approach"] == "Best GT", "total_kwh"]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), sharey=True)
-    for ax, (title, keys) in zip(axes, panels, strict=True):
-        data, labels = [], []
-        for a, o in keys:
-            v = rows.loc[(rows["approach"] == a) & (rows["oracle"] == o), "total_kwh"].dropna().to_numpy() / 1000
-            if len(v):
-                data.append(v)
-                labels.append(a.replace(" (", "\n("))
-        if data:
-            ax.boxplot(data)
-            ax.set_xticks(range(1, len(labels) + 1), labels, rotation=30, ha="right", fontsize=8)
-        if len(default):
-            ax.axhline(default.mean() / 1000, color="tab:red", ls="--", label="Default")
-        if len(best):
-            ax.axhline(best.mean() / 1000, color="tab:green", ls=":", label="Best GT")
-        ax.set_title(title)
-        ax.grid(alpha=0.3, axis="y")
-    axes[0].set_ylabel("energy over the evaluated periods (MWh)")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-# ------------------------------------------------------------------------------------------------ report
+# ------------------------------------------------------------------------------------------------ tables
 
 
 def _md_table(frame: pd.DataFrame, floatfmt: str = ".3f") -> str:
@@ -381,163 +275,104 @@ def _code_version() -> str:
     return code_version()
 
 
-@dataclass
-class _Context:
-    """What every part of a run shares: the budget, the library (and its Ray reference), logs and ground truth."""
-
-    budget: ThesisBudget
-    lib: Any
-    lib_ref: Any
-    specs: dict[str, Any]
-    logs: dict[str, Any]
-    truths: dict[str, pd.DataFrame]
-    store: Any
-    options: dict[str, Any]
-    zones: list[str] | None
-    workers: int | None
-    ray_address: str | None
-    progress: bool
+# ------------------------------------------------------------------------------------------------ part 2: thesis
 
 
-@dataclass
-class RankingPart:
-    """Figure 4.2: per-zone ranking metrics (``metrics``, one row per method and zone), the per-method summary
-    ``table`` against the thesis's means, and the number of policies ranked."""
-
-    metrics: pd.DataFrame
-    table: pd.DataFrame
-    n_policies: int
-
-
-def ranking_part(ctx: _Context) -> RankingPart:
-    """Rank the library with every method on the ranking building's zones; metrics against the ground truth."""
-    budget = ctx.budget
-    b = budget.ranking_building
-    items = [(ctx.lib_ref, ctx.logs[b], m, ctx.options, ctx.zones) for m in budget.ranking_methods]
-    frames = [
-        df
-        for _, df in execute(
-            _rank_task, items, workers=ctx.workers, ray_address=ctx.ray_address, progress=ctx.progress,
-            desc="ranking methods",
-        )
-    ]  # fmt: skip
-    scores = pd.concat(frames, ignore_index=True)
-    if ctx.store is not None:
-        metrics = metrics_table(
-            ctx.store,
-            building_name(ctx.specs[b]),
-            budget.eval_start,
-            budget.eval_days,
-            budget.gt_protocol,
-            "heating",
-            scores,
-            ks=(1, 5),
-            digests=ctx.lib,
-        )
-    else:
-        from bsel.experiments.metrics import ranking_metrics
-
-        metrics = ranking_metrics(scores[["policy_id", "zone", "method", "score"]], ctx.truths[b], ks=(1, 5))
-    metrics["label"] = metrics["method"].map(METHOD_LABELS)
-    summ = summarize_metrics(metrics)
-    summ["label"] = summ["method"].map(METHOD_LABELS)
-    table = pd.DataFrame(
+def thesis_ranking_table(part) -> pd.DataFrame:
+    """Part 2's row of the thesis's setting (B_Denver, the building's own logs, reward 3.1) next to the means the
+    thesis states (its Figure 4.2)."""
+    t = part.table
+    t = t[(t["building"] == "B_Denver") & (t["band"] == 0.0) & (t["objective"] == "heating")]
+    return pd.DataFrame(
         {
-            "method": summ["label"],
-            "Spearman mean": summ["spearman_mean"],
-            "Spearman std": summ["spearman_std"],
-            "thesis Spearman mean": [THESIS_RANKING["spearman"].get(m, np.nan) for m in summ["label"]],
-            "Regret@1 mean": summ["regret@1_mean"],
-            "Regret@5 mean": summ["regret@5_mean"],
-            "thesis Regret@5 mean": [THESIS_RANKING["regret@5"].get(m, np.nan) for m in summ["label"]],
-            "zones": summ["n_zones"],
+            "method": t["label"],
+            "Spearman mean": t["spearman"],
+            "thesis Spearman mean": [THESIS_RANKING["spearman"].get(m, np.nan) for m in t["label"]],
+            "Regret@5 mean": t["regret@5"],
+            "thesis Regret@5 mean": [THESIS_RANKING["regret@5"].get(m, np.nan) for m in t["label"]],
         }
     )
-    order = {v: i for i, v in enumerate(METHOD_LABELS.values())}
-    table = table.sort_values("method", key=lambda s: s.map(order))
-    n_pol = int(metrics["n_policies"].max()) if len(metrics) else 0
-    return RankingPart(metrics=metrics, table=table, n_policies=n_pol)
 
 
-def ranking_markdown(budget: ThesisBudget, part: RankingPart) -> str:
-    """Section 1 of RESULTS.md."""
-    return "\n".join(
-        [
-            "## 1. Ranking methods on B_Denver (thesis Figure 4.2)",
-            "",
-            f"Each method scores the {part.n_policies} policies on each zone's logs ({budget.log_days} day(s) "
-            f"of the default controller from {budget.log_start}); the ground truth is the "
-            f"{budget.gt_protocol} value over {budget.eval_start} + {budget.eval_days} d (minus the "
-            "zone's reheat, reward 3.1). Spearman is signed; Regret@k is DOPE-normalised. Thesis values "
-            "are the means its section 4.3.3 states (blank where it states none).",
-            "",
-            _md_table(part.table),
-            "",
-            "![ranking](results_ranking.png)",
-            "",
-            "Per-zone values: `results_ranking.csv`. A blank (NaN) Spearman means that in every zone "
-            "all policies got the same score or the same true value.",
-        ]
-    )
+# ------------------------------------------------------------------------------------------------ part 3: transfer
 
 
-def transfer_part(ctx: _Context) -> pd.DataFrame:
-    """The two-step selections of :data:`PAIRS` per transfer building, validated next to Default and Best GT:
-    one row per (building, controller), the columns of :func:`bsel.validation.validate_many` plus ``building``
-    and ``period``."""
+def transfer_part(ctx: StudyContext) -> pd.DataFrame:
+    """Part 3: per transfer building, the default, the selections of :data:`PAIRS`, Best GT and the guarded
+    GK-SNIP* pick for every objective of the budget, over the evaluation period. One row per (building,
+    objective, controller): the KPIs, ``change_total_kwh``, ``change_discomfort_kh``, ``objective_cost`` (site)
+    and ``improvement``, all judged by the objective ``site`` (what the building spends, and comfort)."""
     budget = ctx.budget
-    items = []
+    start, days = budget.eval_start, budget.eval_days
+    requests = [
+        ((b, budget.log_start, budget.log_days, 0.0), o, a, bb)
+        for b in budget.transfer_buildings
+        for o in budget.transfer_objectives
+        for a, bb in PAIRS
+    ]
+    selections = ctx.selections(requests)
+    site = get_objective("site")
+    rows = []
     for b in budget.transfer_buildings:
-        for a, bb in PAIRS:
-            opts = {**ctx.options, "step3_method": a, "step5_method": bb}
-            items.append((ctx.lib_ref, ctx.logs[b], opts, ctx.zones, b))
-    selections = {}
-    for item, sel in execute(
-        _select_task, items, workers=ctx.workers, ray_address=ctx.ray_address, progress=ctx.progress,
-        desc="selections",
-    ):  # fmt: skip
-        o = item[2]
-        selections[(item[4], f"{METHOD_LABELS[o['step3_method']]}-{METHOD_LABELS[o['step5_method']]}")] = sel
-    frames = []
-    for b in budget.transfer_buildings:
-        labels = [f"{METHOD_LABELS[a]}-{METHOD_LABELS[bb]}" for a, bb in PAIRS]
-        assignments = {lbl: selections[(b, lbl)] for lbl in labels}
-        assignments["Best GT"] = Assignment(best_assignment(ctx.truths[b]))
-        df = validate_many(
-            ctx.specs[b],
-            ctx.lib,
-            assignments,
-            budget.eval_start,
-            budget.eval_days,
-            ctx.store,
-            workers=ctx.workers,
-            ray_address=ctx.ray_address,
-            progress=ctx.progress,
-            label=f"thesis {budget.name}",
-        )
-        df.insert(0, "building", b)
-        df.insert(1, "period", f"{budget.eval_start} + {budget.eval_days} d")
-        frames.append(df)
-    return pd.concat(frames, ignore_index=True)
+        spec = ctx.spec(b)
+        log_key = (b, budget.log_start, budget.log_days, 0.0)
+        candidates: dict[str, Assignment] = {"Default": Assignment()}
+        for o in budget.transfer_objectives:
+            for a, bb in PAIRS:
+                label = f"{METHOD_LABELS[a]}-{METHOD_LABELS[bb]}"
+                candidates[f"{label}|{o}"] = Assignment(selections[(log_key, o, a, bb)].assignment())
+            candidates[f"Best GT|{o}"] = Assignment(best_assignment(ctx.truth(b, start, days, o)))
+        kpis = ctx.runs.kpis(spec, start, days, candidates)
+        shown: list[tuple[str, str, dict, str]] = [("-", "Default", kpis["Default"], "")]
+        for o in budget.transfer_objectives:
+            for key in candidates:
+                if key.endswith(f"|{o}"):
+                    shown.append((o, key.split("|")[0], kpis[key], ""))
+            decision = ctx.runs.guard(
+                spec, start, days, candidates[f"GK-SNIP*|{o}"], o,
+                default_kpis=kpis["Default"], selected_kpis=kpis[f"GK-SNIP*|{o}"],
+            )  # fmt: skip
+            kept = sum(p is not None for p in decision["assignment"].values())
+            detail = f"{decision['choice']}: {kept} of {len(decision['assignment'])} zones"
+            shown.append((o, "GK-SNIP* guarded", decision["kpis"], detail))
+        for objective, controller, values, detail in shown:
+            rel, _ = kpi_change(kpis["Default"], values)
+            v = verdict(kpis["Default"], values, objective=site)
+            rows.append(
+                {
+                    **{k: values.get(k) for k in KPI_COLUMNS},
+                    "building": b,
+                    "period": f"{start} + {days} d",
+                    "objective": objective,
+                    "controller": controller,
+                    "detail": detail,
+                    "objective_cost": -site.value(values),
+                    "change_total_kwh": rel["total_kwh"],
+                    "change_discomfort_kh": rel["discomfort_kh"],
+                    "improvement": None if controller == "Default" else bool(v["improvement"]),
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 def transfer_table(transfer: pd.DataFrame) -> pd.DataFrame:
-    """The transfer rows in MWh next to the thesis's episode-0 numbers (section 2's table)."""
+    """Part 3's rows in MWh, with the thesis's episode-0 numbers beside the rows of its reward (3.1)."""
+    carriers = carrier_columns(transfer)
     rows = []
-    for r in transfer.itertuples(index=False):
-        th = THESIS_TRANSFER_MWH.get(r.building, {})
+    for r in transfer.to_dict("records"):
+        th = THESIS_TRANSFER_MWH.get(r["building"], {})
         ref = th.get("Default")
-        tv = th.get(r.label)
+        tv = th.get(r["controller"]) if r["objective"] in ("heating", "-") else None
         rows.append(
             {
-                "building": r.building,
-                "controller": r.label,
-                "HVAC electricity (MWh)": r.hvac_electricity_kwh / 1000,
-                "gas (MWh)": r.gas_kwh / 1000,
-                "total (MWh)": r.total_kwh / 1000,
-                "vs Default": _pct(r.change_total_kwh),
-                "discomfort (K*h)": r.discomfort_kh,
-                "improvement": r.improvement if r.label != "Default" else None,
+                "building": r["building"],
+                "selected for": r["objective"],
+                "controller": r["controller"] + (f" ({r['detail']})" if r["detail"] else ""),
+                **{col: r[k] / 1000 for k, col in carriers.items()},
+                "total (MWh)": r["total_kwh"] / 1000,
+                "vs Default": _pct(r["change_total_kwh"]),
+                "discomfort (K*h per zone)": r["discomfort_kh"],
+                "saves, comfort kept": r["improvement"],
                 "thesis (MWh)": tv if tv is not None else np.nan,
                 "thesis vs Default": _pct((tv - ref) / ref) if tv is not None and ref else "",
             }
@@ -546,32 +381,38 @@ def transfer_table(transfer: pd.DataFrame) -> pd.DataFrame:
 
 
 def transfer_markdown(budget: ThesisBudget, table: pd.DataFrame) -> str:
-    """Section 2 of RESULTS.md."""
+    """Section 3 of RESULTS.md."""
     return "\n".join(
         [
-            "## 2. Transfer: GK-SNIP*, GK-GK and SNIP*-SNIP* against Default and Best GT (Figures 4.3-4.5)",
+            "## 3. Transfer at episode 0: GK-SNIP*, GK-GK, SNIP*-SNIP*, Best GT and the guarded pick "
+            "(thesis Figures 4.3-4.5)",
             "",
             "Two-step selections (method A for the clusters, method B within the top cluster) from "
-            f"{budget.log_days} day(s) of default-controller logs from {budget.log_start}, simulated "
-            f"over {budget.eval_start} + {budget.eval_days} d next to the building's own controller. "
-            "The selections score the thesis reward 3.1 (the zone's reheat), as the thesis did. "
-            f"Best GT: per zone the policy with the best {budget.gt_protocol} ground-truth value of the "
-            "same period under that reward. Total = HVAC energy of every end use in every carrier, plant "
-            "included (here electricity and natural gas; see docs/OBJECTIVE.md); *improvement* applies "
-            "the METHOD.md 8 rule (site energy saved, discomfort within 5 %). The thesis's numbers are "
-            "its episode-0 (before retraining) monthly HVAC energies; its models and energy accounting "
-            "(reheat-centred) differ from ours, so compare the relative changes, not the MWh. A policy "
-            "that is best for reheat can cost more at the meter: lower flows cut reheat and raise the "
-            "air handler's gas heating.",
+            f"{budget.log_days} days of the building's own logs from {budget.log_start}, simulated over "
+            f"{budget.eval_start} + {budget.eval_days} d next to the building's own controller. Each is made for "
+            "the objective `site` (what the building spends, every carrier, plus comfort) and for the thesis's "
+            "reward 3.1 (`heating`: the zone's reheat alone); Best GT is per zone the best policy of the ground "
+            "truth under the same objective, and the guard judges by it. Every row is judged at the meter: total "
+            "HVAC energy of every end use and carrier, plant included; *saves, comfort kept* is the verdict by "
+            "the objective `site` (energy saved, discomfort within 5 %). The thesis's numbers are its "
+            "episode-0 monthly HVAC energies for its reward. They differ from ours in the accounting: the thesis "
+            "counted the zones' reheat-centred energy, we count the whole HVAC meter, where lower flows that "
+            "cut reheat can raise the air handler's heating and the fans' share. Compare the relative changes, "
+            "not the MWh.",
             "",
             _md_table(table),
             "",
             "![transfer](results_transfer.png)",
+            "",
+            "Per row, every KPI: `results_transfer.csv`.",
         ]
     )
 
 
-def seasonality_part(ctx: _Context) -> tuple[Any, SeasonalityBudget]:
+# ------------------------------------------------------------------------------------------------ part 5: seasonality
+
+
+def seasonality_part(ctx: StudyContext) -> tuple[Any, SeasonalityBudget]:
     """The seasonality study on B_Denver with the run's library subset; ``(SeasonalityResult, its budget)``."""
     from bsel.buildings import get_building
 
@@ -620,7 +461,7 @@ def seasonality_markdown(res, sb: SeasonalityBudget, table: pd.DataFrame) -> str
     """Section 3 of RESULTS.md."""
     return "\n".join(
         [
-            "## 3. Seasonality: annual energy per approach (Figure 5.6)",
+            "## 5. Seasonality: annual energy per approach (thesis Figure 5.6)",
             "",
             f"B_Denver, {res.n_policies} policies. Default-controller logs "
             f"{', '.join(f'{p[0]} + {p[1]} d' for p in sb.log_periods())}; energy summed over the "
@@ -645,6 +486,37 @@ def seasonality_markdown(res, sb: SeasonalityBudget, table: pd.DataFrame) -> str
     )
 
 
+# ------------------------------------------------------------------------------------------------ part 6: cost
+
+
+def cost_markdown(cost: pd.DataFrame, workers) -> str:
+    """Section 6 of RESULTS.md: the wall time and simulations of each part."""
+    shown = cost.rename(
+        columns={
+            "part": "part",
+            "wall_s": "wall time (s)",
+            "simulated": "EnergyPlus runs made",
+            "reused": "found in the store",
+        }
+    )
+    return "\n".join(
+        [
+            "## 6. Cost of each part",
+            "",
+            f"Wall time of each part of this run on this machine ({os.cpu_count()} CPU(s), {workers} worker(s)), "
+            "with the EnergyPlus simulations it made and those it found already in the results store (a part "
+            "reuses what an earlier part or an earlier run simulated with the same weights). Retraining counts one "
+            "simulation per training episode and one per evaluation; seasonality counts one per evaluated period "
+            "of each chain it ran (and a stored chain as one found), its own ground-truth sweep not included.",
+            "",
+            _md_table(shown, floatfmt=".0f"),
+        ]
+    )
+
+
+# ------------------------------------------------------------------------------------------------ the document
+
+
 def header_markdown(
     budget: ThesisBudget, library, lib, *, out_dir, parts, workers, overrides, wall: Mapping[str, float], command
 ) -> str:
@@ -652,12 +524,14 @@ def header_markdown(
     runs = library.info.get("runs", {}) if isinstance(library.info, Mapping) else {}
     train_cmds = sorted({str(r.get("command")) for r in runs.values() if r.get("command")})
     cmd = command or f"bsel experiments thesis --budget {budget.name} --out {out_dir}"
+    version = _code_version()
     header = [
-        "# Results: the thesis's experiments, rerun by bsel",
+        "# Results: how much bsel saves, and when its answers can be trusted",
         "",
-        "*Generated by `bsel.experiments.thesis.run_thesis_experiments`; do not edit by hand: rerun the command.*",
+        "*Generated by `bsel experiments thesis`; do not edit by hand: rerun the command.*",
         "",
-        f"- generated: {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by {_code_version()}",
+        f"- generated: {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by {version}"
+        + (" (uncommitted changes in the code)" if version.endswith("-dirty") else " (clean checkout)"),
         f"- command: `{cmd}`",
         f"- Python: `from bsel.experiments.thesis import run_thesis_experiments; "
         f"run_thesis_experiments({str(out_dir)!r}, {budget.name!r}, workers={workers!r}"
@@ -665,8 +539,8 @@ def header_markdown(
         + ")`",
         f"- budget: `{budget.name}`; policy library `{Path(library.directory).name}` ({len(library.ids)} policies, "
         f"{len(lib.ids)} used); parts: {', '.join(parts)}",
-        f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} Ray worker(s); wall time "
-        + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items()),
+        f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} worker(s); total wall time "
+        f"{wall.get('total', 0.0):.0f} s (section 6)",
         f"- thesis numbers are quoted from {THESIS_SOURCE} (sections 4.3.3, 4.3.4, 5.2.4) and only where its text "
         "states them",
         *(["- library trained with: " + "; ".join(f"`{c}`" for c in train_cmds)] if train_cmds else []),
@@ -679,28 +553,6 @@ def header_markdown(
     return "\n".join(header)
 
 
-def _logs_and_truth(budget: ThesisBudget, specs, lib, store, zones, workers, ray_address, progress):
-    """The default-controller logs and the ground truth of every building of the run."""
-    logs = _default_logs(list(specs.values()), budget.log_start, budget.log_days, workers, ray_address, progress)
-    truths: dict[str, pd.DataFrame] = {}
-    for b, spec in specs.items():
-        res = ground_truth(
-            spec,
-            lib,
-            budget.eval_start,
-            budget.eval_days,
-            budget.gt_protocol,
-            "heating",
-            zones=zones,
-            workers=workers,
-            store=store,
-            ray_address=ray_address,
-            progress=progress,
-        )
-        truths[b] = res.values
-    return logs, truths
-
-
 def run_thesis_experiments(
     out_dir: str | os.PathLike[str] = "docs",
     budget: ThesisBudget | str = "small",
@@ -709,14 +561,15 @@ def run_thesis_experiments(
     library_dir: str | os.PathLike[str] | None = None,
     store=None,
     store_path: str | os.PathLike[str] | None = "results/bsel.duckdb",
+    work_dir: str | os.PathLike[str] | None = None,
     workers: int | None = 2,
     ray_address: str | None = None,
-    parts: Sequence[str] = ("ranking", "transfer", "seasonality"),
+    parts: Sequence[str] = PARTS,
     overrides: Mapping[str, Any] | None = None,
     progress: bool = True,
     command: str | None = None,
 ) -> dict[str, Any]:
-    """Run the thesis experiments under ``budget`` and write ``<out_dir>/RESULTS.md`` with its plots and CSVs.
+    """Run the study under ``budget`` and write ``<out_dir>/RESULTS.md`` with its figures and CSVs.
 
     Parameters
     ----------
@@ -724,90 +577,131 @@ def run_thesis_experiments(
     budget : a preset name of :data:`BUDGETS` (``tiny``, ``small``, ``medium``, ``full``) or a
         :class:`ThesisBudget`; ``overrides`` replaces fields of it.
     library, library_dir : the policy library (default ``policy_library/``).
-    store, store_path : the results store (ground truth is resumable through it); ``store_path=None`` and no
-        store: nothing is kept.
+    store, store_path : the results store (simulations, ground truth and selections resume through it);
+        ``store_path=None`` and no store: nothing is kept.
+    work_dir : the retraining runs' folders (default: ``study-<budget>`` beside the store, or in ``out_dir``).
     workers, ray_address : Ray (``workers=0``: no Ray, everything in this process).
-    parts : which of ``"ranking"``, ``"transfer"``, ``"seasonality"`` to run.
+    parts : which of :data:`PARTS` to run.
     progress : tqdm bars.
     command : the command line to record (the CLI passes its own).
 
     Returns
     -------
-    dict ``{"results": path, "figures": [paths], "tables": [paths], "wall_s": {part: seconds}, ...}``.
+    dict ``{"results": path, "figures": [paths], "tables": [paths], "wall_s": {part: seconds}, "cost": rows,
+    "budget", "n_policies"}``.
     """
-    from bsel.buildings import get_building
     from bsel.policies import DEFAULT_LIBRARY_DIR, PolicyLibrary
     from bsel.store import ResultsStore
 
     t_all = time.perf_counter()
     budget = _budget(budget, overrides)
-    unknown = sorted(set(parts) - {"ranking", "transfer", "seasonality"})
+    unknown = sorted(set(parts) - set(PARTS))
     if unknown:
-        raise ValueError(f"unknown parts {unknown}")
+        raise ValueError(f"unknown parts {unknown}; expected some of {list(PARTS)}")
+    parts = [p for p in PARTS if p in parts]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if library is None:
         library = PolicyLibrary.load(library_dir or DEFAULT_LIBRARY_DIR)
     if store is None and store_path is not None:
         store = ResultsStore(store_path)
+    if work_dir is None:
+        work_dir = (Path(store.path).parent if store is not None else out) / f"study-{budget.name}"
     idx = pick_policies(library, budget.n_policies, sample=budget.sample_policies, seed=budget.seed)
     lib = library_subset(library, idx) if len(idx) < len(library.ids) else library
     options = {**dict(budget.selection), "seed": budget.seed}
     zones = list(budget.zones) if budget.zones else None
     wall: dict[str, float] = {}
+    cost: list[dict[str, Any]] = []
     sections: list[str] = []
-    figures: list[str] = []
+    figure_paths: list[str] = []
     tables: list[str] = []
     use_ray = not (workers == 0 and ray_address is None)
 
-    buildings = []
-    if "ranking" in parts:
-        buildings.append(budget.ranking_building)
-    if "transfer" in parts:
-        buildings += [b for b in budget.transfer_buildings if b not in buildings]
-    specs = {b: get_building(b) for b in buildings}
-
-    def write(frame: pd.DataFrame, name: str, plot) -> None:
+    def write(frame: pd.DataFrame, name: str, plot=None) -> None:
         frame.to_csv(out / f"results_{name}.csv", index=False)
         tables.append(str(out / f"results_{name}.csv"))
-        plot(frame, out / f"results_{name}.png")
-        figures.append(str(out / f"results_{name}.png"))
+        if plot is not None:
+            plot(frame, out / f"results_{name}.png")
+            figure_paths.append(str(out / f"results_{name}.png"))
 
     with ray_session(workers, ray_address) if use_ray else contextlib.nullcontext():
         lib_ref = lib
-        if use_ray and buildings:
+        if use_ray:
             import ray
 
             lib_ref = ray.put(lib)
-        t0 = time.perf_counter()
-        logs, truths = _logs_and_truth(budget, specs, lib, store, zones, workers, ray_address, progress)
-        wall["logs + ground truth"] = time.perf_counter() - t0
-        ctx = _Context(budget, lib, lib_ref, specs, logs, truths, store, options, zones, workers, ray_address, progress)
+        ctx = StudyContext(budget, lib, lib_ref, {}, store, options, zones, workers, ray_address, progress)
+
+        def timed(name: str, fn):
+            t0, sim0, reused0, gt0 = time.perf_counter(), ctx.runs.simulated, ctx.runs.reused, ctx.gt_runs
+            result = fn()
+            wall[name] = time.perf_counter() - t0
+            cost.append(
+                {
+                    "part": name,
+                    "wall_s": wall[name],
+                    "simulated": ctx.runs.simulated - sim0 + ctx.gt_runs - gt0 + extra.pop(name, 0),
+                    "reused": ctx.runs.reused - reused0 + extra_reused.pop(name, 0),
+                }
+            )
+            return result
+
+        extra: dict[str, int] = {}  # simulations a part counts itself (retraining episodes, seasonality chains)
+        extra_reused: dict[str, int] = {}
+        if "headroom" in parts:
+            rows = timed("headroom", lambda: headroom_part(ctx))
+            write(rows, "headroom", figures.plot_headroom)
+            sections.append(headroom_markdown(budget, rows))
 
         if "ranking" in parts:
-            t0 = time.perf_counter()
-            ranking = ranking_part(ctx)
-            write(ranking.metrics, "ranking", _plot_ranking)
-            wall["ranking"] = time.perf_counter() - t0
-            sections.append(ranking_markdown(budget, ranking))
+            part = timed("ranking", lambda: exploration_part(ctx))
+            write(part.metrics, "exploration", figures.plot_exploration)
+            thesis_rows = thesis_ranking_table(part)
+            sections.append(
+                exploration_markdown(budget, part)
+                + "\n\nIn the thesis's setting (B_Denver, the building's own logs, reward 3.1), next to the means "
+                "its section 4.3.3 states:\n\n" + _md_table(thesis_rows) + "\n\n![exploration](results_exploration.png)"
+            )
 
         if "transfer" in parts:
-            t0 = time.perf_counter()
-            transfer = transfer_part(ctx)
-            write(transfer, "transfer", _plot_transfer)
-            table = transfer_table(transfer)
-            wall["transfer"] = time.perf_counter() - t0
-            sections.append(transfer_markdown(budget, table))
+            transfer = timed("transfer", lambda: transfer_part(ctx))
+            write(transfer, "transfer", figures.plot_transfer)
+            sections.append(transfer_markdown(budget, transfer_table(transfer)))
+
+        if "retraining" in parts:
+
+            def retrain():
+                part = retraining_part(ctx, Path(work_dir) / "retraining")
+                extra["retraining"] = part.simulated
+                return part
+
+            part = timed("retraining", retrain)
+            curves = pd.concat([c.assign(building=b) for b, c in part.curves.items()], ignore_index=True)
+            flat = {b: (s.default, s.best_fixed) for b, s in part.summaries.items()}
+            write(curves, "retraining", lambda f, p: figures.plot_retraining(f, p, flat))
+            sections.append(retraining_markdown(budget, part))
 
         if "seasonality" in parts and budget.seasonality is not None:
-            t0 = time.perf_counter()
-            res, sb = seasonality_part(ctx)
-            write(res.rows, "seasonality", _plot_seasonality)
-            table = seasonality_table(res.summary)
-            wall["seasonality"] = time.perf_counter() - t0
-            sections.append(seasonality_markdown(res, sb, table))
+
+            def seasons():
+                res, sb = seasonality_part(ctx)
+                stored = [c for c in res.chains if "from_store" in c.get("extra", {})]
+                extra["seasonality"] = sum(len(c.get("period_kpis", [])) for c in res.chains if c not in stored)
+                extra_reused["seasonality"] = len(stored)
+                return res, sb
+
+            res, sb = timed("seasonality", seasons)
+            write(res.rows, "seasonality", figures.plot_seasonality)
+            sections.append(seasonality_markdown(res, sb, seasonality_table(res.summary)))
 
     wall["total"] = time.perf_counter() - t_all
+    cost.append(
+        {"part": "total", "wall_s": wall["total"], **{k: sum(c[k] for c in cost) for k in ("simulated", "reused")}}
+    )
+    cost_frame = pd.DataFrame(cost)
+    write(cost_frame, "cost")
+    sections.append(cost_markdown(cost_frame, workers))
     header = header_markdown(
         budget, library, lib, out_dir=out_dir, parts=parts, workers=workers, overrides=overrides, wall=wall,
         command=command,
@@ -817,12 +711,12 @@ def run_thesis_experiments(
     tmp = results.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(results)
-    summary = {
+    return {
         "results": str(results),
-        "figures": figures,
+        "figures": figure_paths,
         "tables": tables,
         "wall_s": wall,
+        "cost": cost,
         "budget": budget.name,
         "n_policies": len(lib.ids),
     }
-    return summary

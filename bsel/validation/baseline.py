@@ -18,7 +18,7 @@ from bsel.selection import Assignment
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
 
-__all__ = ["DEFAULT_FRACTIONS", "BaselineReport", "fixed_fraction_baseline"]
+__all__ = ["DEFAULT_FRACTIONS", "BaselineReport", "baseline_report", "fixed_fraction_baseline"]
 
 #: The grid of fixed minimum fractions, 0.1 ... 1.0.
 DEFAULT_FRACTIONS: tuple[float, ...] = tuple(round(x, 1) for x in np.arange(0.1, 1.01, 0.1))
@@ -84,6 +84,38 @@ class BaselineReport:
             raise ValueError(f"bsel-baseline/1 report: missing or malformed field {exc}") from None
 
 
+def baseline_report(
+    building: str,
+    start: str,
+    days: int,
+    objective: str | Objective,
+    default_kpis: Mapping[str, float],
+    fixed_kpis: Mapping[float, Mapping[str, float]],
+    *,
+    tolerance: float = 0.05,
+    discomfort_abs_tol_kh: float = 0.0,
+) -> BaselineReport:
+    """The report of simulated runs: ``default_kpis`` of the building's controller and ``fixed_kpis`` (fraction
+    -> KPIs) of the fixed fractions over one period; judges each fraction and finds the best (see
+    :class:`BaselineReport`)."""
+    objective = get_objective(objective)
+    default = dict(default_kpis)
+    default["objective_energy"] = objective.energy(default)
+    report = BaselineReport(building, start, int(days), objective, default)
+    best, best_energy = None, None
+    for f, values in sorted(fixed_kpis.items()):
+        kpis = dict(values)
+        kpis["objective_energy"] = objective.energy(kpis)
+        v = verdict(
+            default, kpis, objective=objective, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh
+        )
+        report.fixed[float(f)] = {**kpis, "improvement": v["improvement"], "energy_change": v["energy_change"]}
+        if v["improvement"] and (best_energy is None or kpis["objective_energy"] < best_energy):
+            best, best_energy = float(f), kpis["objective_energy"]
+    report.best = best
+    return report
+
+
 def fixed_fraction_baseline(
     spec,
     start: str = "01-01",
@@ -117,19 +149,15 @@ def fixed_fraction_baseline(
         workers=workers,
         ray_address=ray_address,
     )
-    default = dict(outputs["default"].kpis)
-    default["objective_energy"] = objective.energy(default)
-    report = BaselineReport(spec.key, start, int(days), objective, default)
-    best, best_energy = None, None
-    for f in fractions:
-        kpis = dict(outputs[f"{float(f):.2f}"].kpis)
-        kpis["objective_energy"] = objective.energy(kpis)
-        v = verdict(
-            default, kpis, objective=objective, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh
-        )
-        report.fixed[float(f)] = {**kpis, "improvement": v["improvement"], "energy_change": v["energy_change"]}
-        if v["improvement"] and (best_energy is None or kpis["objective_energy"] < best_energy):
-            best, best_energy = float(f), kpis["objective_energy"]
-    report.best = best
+    report = baseline_report(
+        spec.key,
+        start,
+        days,
+        objective,
+        outputs["default"].kpis,
+        {float(f): outputs[f"{float(f):.2f}"].kpis for f in fractions},
+        tolerance=tolerance,
+        discomfort_abs_tol_kh=discomfort_abs_tol_kh,
+    )
     report.wall_s = time.perf_counter() - t0
     return report

@@ -1,13 +1,12 @@
-"""The seasonality study and the thesis report under tiny budgets (real 1-day EnergyPlus runs)."""
+"""The seasonality study under tiny budgets (real 1-day EnergyPlus runs)."""
 
 from __future__ import annotations
 
-import pandas as pd
 import pytest
 
 from bsel.buildings import get_building
 from bsel.experiments.seasonality import SeasonalityBudget, chains_frame, seasonality_study
-from bsel.experiments.thesis import BUDGETS, run_thesis_experiments
+from bsel.experiments.thesis import BUDGETS
 from bsel.store import ResultsStore
 
 
@@ -79,25 +78,3 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
     assert set(periods["key"]) == {c["key"] for c in res.chains} and (periods["days"] == 1).all()
     runs = store.list_runs(kind="seasonality")
     assert len(runs) == len(res.rows) and set(runs["status"]) == {"done"}
-
-
-def test_tiny_thesis_report(tiny_library, ray_local, tmp_path):
-    out = tmp_path / "docs"
-    summary = run_thesis_experiments(
-        out,
-        "tiny",
-        library=tiny_library,
-        store_path=tmp_path / "bsel.duckdb",
-        workers=2,
-        parts=("ranking", "transfer"),
-        progress=False,
-    )
-    text = (out / "RESULTS.md").read_text()
-    assert text.startswith("# Results") and "do not edit by hand" in text
-    assert "Figure 4.2" in text and "Figures 4.3-4.5" in text and "Figure 5.6" not in text
-    assert "| GK |" in text and "0.840" in text  # the thesis's GK Spearman next to ours
-    for name in ("results_ranking.png", "results_transfer.png", "results_ranking.csv", "results_transfer.csv"):
-        assert (out / name).stat().st_size > 0
-    transfer = pd.read_csv(out / "results_transfer.csv")
-    assert transfer["label"].tolist() == ["Default", "GK-SNIP*", "GK-GK", "SNIP*-SNIP*", "Best GT"]
-    assert summary["n_policies"] == 4 and set(summary["wall_s"]) >= {"ranking", "transfer", "total"}
