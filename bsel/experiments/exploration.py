@@ -156,6 +156,27 @@ def _band_name(band: float) -> str:
     return "own controller" if band == 0 else f"+-{band:g}"
 
 
+def _product_default(table: pd.DataFrame) -> list[str]:
+    """Sentences that hold the product's default pair (:class:`~bsel.selection.SelectionConfig`'s methods) against
+    the table: in how many settings its step-3 method ranks better than its step-5 method, and where it stands."""
+    from bsel.selection import SelectionConfig
+
+    config = SelectionConfig()
+    a, b = METHOD_LABELS[config.step3_method], METHOD_LABELS[config.step5_method]
+    wide = table.pivot_table(index=["building", "band", "objective"], columns="label", values="spearman")
+    if a not in wide or b not in wide:
+        return []
+    both = wide[[a, b]].dropna()
+    ahead = int((both[a] > both[b]).sum())
+    top = wide.idxmax(axis=1).dropna()
+    return [
+        f"- the product's default pair ranks the clusters with {a} and the policies of the top cluster with {b}: "
+        f"{a} has the higher mean Spearman in {ahead} of {len(both)} settings (building, logs, objective); "
+        f"{b} is the best method in {int((top == b).sum())} of {len(top)} settings, {a} in "
+        f"{int((top == a).sum())}"
+    ]
+
+
 def exploration_markdown(budget, part: ExplorationPart) -> str:
     """Section 2 of RESULTS.md."""
     t = part.table
@@ -182,6 +203,7 @@ def exploration_markdown(budget, part: ExplorationPart) -> str:
         )
         for r in part.best.itertuples(index=False)
     ]
+    best += _product_default(t)
     proto = []
     if part.protocols is not None:
         for objective, g in part.protocols.groupby("objective", sort=False):

@@ -135,6 +135,15 @@ def headroom_markdown(budget, rows: pd.DataFrame) -> str:
             f"({fixed['detail']}), {_pct(guarded['change_total_kwh'])} with the guarded pick "
             f"({'a saving with comfort kept' if guarded['improvement'] else 'no saving with comfort kept'})."
         )
+    guarded = rows[rows["controller"] == "GK-SNIP* guarded"]
+    fixed = rows[rows["controller"] == "Best fixed fraction"]
+    worse = guarded[guarded["objective_cost"] > rows.loc[rows["controller"] == "Default", "objective_cost"].to_numpy()]
+    behind = int((guarded["objective_cost"].to_numpy() > fixed["objective_cost"].to_numpy()).sum())
+    lines.append(
+        f"- Over the {len(guarded)} building-months the guarded pick saves with comfort kept in "
+        f"{int(guarded['improvement'].sum())}, costs more than the building's own controller (objective `site`) "
+        f"in {len(worse)}, and costs more than the best fixed fraction in {behind}."
+    )
     return "\n".join(
         [
             "## 1. Headroom: what each building leaves on the table, and how much of it a pick takes",
