@@ -64,7 +64,7 @@ class ExplorationPart:
 
 def exploration_part(ctx: StudyContext) -> ExplorationPart:
     """Rank with every method on logs of every band, against the ground truth (see the module docstring)."""
-    from bsel.validation.sweeps import execute
+    from bsel.validation.sweeps import execute_in_order
 
     budget = ctx.budget
     start, days = budget.eval_start, budget.eval_days
@@ -81,13 +81,11 @@ def exploration_part(ctx: StudyContext) -> ExplorationPart:
             items.append(
                 (ctx.lib_ref, logs[key], budget.ranking_methods, {**ctx.options, "reward": objective}, ctx.zones)
             )
-    done = execute(
+    ranked = execute_in_order(
         rank_task, items, workers=ctx.workers, ray_address=ctx.ray_address, progress=ctx.progress, desc="rankings"
     )
-    by_item = {id(item): frame for item, frame in done}
     frames = []
-    for (key, objective), item in zip(requests, items, strict=True):
-        scores = by_item[id(item)]
+    for (key, objective), scores in zip(requests, ranked, strict=True):
         truth = ctx.truth(key[0], start, days, objective)
         m = ranking_metrics(scores[["policy_id", "zone", "method", "score"]], truth, ks=(1, 5))
         evidence = scores.groupby(["zone", "method"])[["ess", "coverage"]].mean().reset_index()

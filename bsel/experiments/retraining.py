@@ -40,7 +40,7 @@ def retraining_part(ctx: StudyContext, folder: str | Path) -> RetrainingPart:
     """Fine-tune and train the references in every retraining building (runs below ``folder/<building>``)."""
     from bsel.policies.finetune import FinetuneConfig, finetune_task, store_evaluations
     from bsel.provenance import command_line
-    from bsel.validation.sweeps import execute
+    from bsel.validation.sweeps import execute_in_order
 
     budget = ctx.budget
     start, days = budget.retraining_start, budget.retraining_days
@@ -63,14 +63,12 @@ def retraining_part(ctx: StudyContext, folder: str | Path) -> RetrainingPart:
                 meta.append((b, assignment))
     if any(method == "transfer" for method in budget.retraining_methods) and library_dir is None:
         raise ValueError("the transfer method needs a library saved in a folder")
-    done = execute(
+    results = execute_in_order(
         finetune_task, items, workers=ctx.workers, ray_address=ctx.ray_address, progress=ctx.progress,
         desc="retraining runs",
     )  # fmt: skip
-    by_item = {id(item): result for item, result in done}
     simulated = 0
-    for item, (b, assignment) in zip(items, meta, strict=True):
-        _rows, evaluations = by_item[id(item)]
+    for item, (b, assignment), (_rows, evaluations) in zip(items, meta, results, strict=True):
         simulated += sum(1 if ev["episode"] == 0 else 2 for ev in evaluations)
         if ctx.store is not None and evaluations:
             store_evaluations(ctx.store, ctx.spec(b).key, item[3], assignment, item[4].name, evaluations)

@@ -107,19 +107,15 @@ class StudyContext:
 
     def logs(self, keys: Iterable[LogKey]) -> dict[LogKey, Any]:
         """The logs of every key, simulated in parallel where this run has not made them yet."""
-        from bsel.validation.sweeps import execute
+        from bsel.validation.sweeps import execute_in_order
 
         keys = list(dict.fromkeys(keys))
         todo = [k for k in keys if k not in self._logs]
         items = [(self.spec(b), s, d, float(band), self.budget.seed) for b, s, d, band in todo]
-        if items:
-            done = execute(
-                log_task, items, workers=self.workers, ray_address=self.ray_address, progress=self.progress,
-                desc="logs",
-            )  # fmt: skip
-            by_item = {id(item): table for item, table in done}
-            for key, item in zip(todo, items, strict=True):
-                self._logs[key] = by_item[id(item)]
+        tables = execute_in_order(
+            log_task, items, workers=self.workers, ray_address=self.ray_address, progress=self.progress, desc="logs"
+        )
+        self._logs.update(zip(todo, tables, strict=True))
         return {k: self._logs[k] for k in keys}
 
     # ----------------------------------------------------------------------------------------- ground truth
@@ -152,7 +148,7 @@ class StudyContext:
     def selections(self, requests: Sequence[tuple[LogKey, str, str, str]]) -> dict[tuple, Selection]:
         """Two-step selections of ``(log key, objective, method A, method B)`` (method A ranks the clusters, B
         the policies in the top cluster), made in parallel where this run has not made them yet."""
-        from bsel.validation.sweeps import execute
+        from bsel.validation.sweeps import execute_in_order
 
         requests = list(dict.fromkeys(requests))
         logs = self.logs([r[0] for r in requests])
@@ -161,12 +157,9 @@ class StudyContext:
         for log_key, objective, step3, step5 in todo:
             opts = {**self.options, "reward": objective, "step3_method": step3, "step5_method": step5}
             items.append((self.lib_ref, logs[log_key], opts, self.zones, log_key[0]))
-        if items:
-            done = execute(
-                _select_task, items, workers=self.workers, ray_address=self.ray_address, progress=self.progress,
-                desc="selections",
-            )  # fmt: skip
-            by_item = {id(item): sel for item, sel in done}
-            for request, item in zip(todo, items, strict=True):
-                self._selections[request] = by_item[id(item)]
+        made = execute_in_order(
+            _select_task, items, workers=self.workers, ray_address=self.ray_address, progress=self.progress,
+            desc="selections",
+        )  # fmt: skip
+        self._selections.update(zip(todo, made, strict=True))
         return {r: self._selections[r] for r in requests}

@@ -220,7 +220,7 @@ BUDGETS: dict[str, ThesisBudget] = {
         retraining_days=31,
         retraining_start="01-01",
         seasonality=_seasonality("medium"),
-    ),  # fmt: skip
+    ),
     "full": ThesisBudget(
         name="full",
         n_policies=None,
@@ -230,7 +230,7 @@ BUDGETS: dict[str, ThesisBudget] = {
         retraining_days=31,
         retraining_start="01-01",
         seasonality=_seasonality("full"),
-    ),  # fmt: skip
+    ),
 }
 
 

@@ -34,6 +34,7 @@ __all__ = [
     "SweepError",
     "TaskOutput",
     "execute",
+    "execute_in_order",
     "local_parallel",
     "ray_init",
     "ray_session",
@@ -424,6 +425,14 @@ def execute(fn, items, *, workers: int | None = None, ray_address: str | None = 
         kwargs.pop("max_in_flight", None)
         return local_parallel(fn, items, **kwargs)
     return run_parallel(fn, items, workers=workers, ray_address=ray_address, **kwargs)
+
+
+def execute_in_order(fn, items, **kwargs) -> list[Any]:
+    """:func:`execute` of ``fn`` over ``items``, returning the results in the order of ``items`` (the tasks still
+    run in parallel and finish in any order)."""
+    items = list(items)
+    done = {id(item): result for item, result in execute(fn, items, **kwargs)}
+    return [done[id(item)] for item in items]
 
 
 def stack_policies(bank, indices: Sequence[int]) -> tuple[dict[str, Any], tuple[str, ...]]:
