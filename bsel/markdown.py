@@ -19,3 +19,8 @@ def markdown_table(frame: pd.DataFrame, floatfmt: str = ".2f") -> str:
     rule = "|" + "|".join("---" for _ in frame.columns) + "|"
     body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
     return "\n".join([header, rule, *body])
+
+
+def percent(x) -> str:
+    """A relative change as ``+12.3 %``; ``""`` for ``None`` or a non-finite value."""
+    return "" if x is None or not math.isfinite(float(x)) else f"{100 * float(x):+.1f} %"

@@ -10,30 +10,49 @@ use in every carrier, plant included, plus the comfort weight times the discomfo
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 
+from bsel.energy import CARRIER_GROUPS, GROUP_KPI
 from bsel.experiments.ground_truth import best_assignment
 from bsel.experiments.study import StudyContext, month_period
-from bsel.markdown import markdown_table
+from bsel.markdown import markdown_table, percent
 from bsel.objective import get_objective
 from bsel.selection import Assignment
 from bsel.validation.baseline import DEFAULT_FRACTIONS, baseline_report
 from bsel.validation.verdict import kpi_change, verdict
 
-__all__ = ["HEADROOM_CONTROLLERS", "carrier_columns", "headroom_markdown", "headroom_part", "headroom_rows"]
+__all__ = [
+    "HEADROOM_CONTROLLERS",
+    "carrier_columns",
+    "headroom_markdown",
+    "headroom_part",
+    "headroom_rows",
+    "judgement",
+]
 
 #: The rows of each (building, month), in order.
 HEADROOM_CONTROLLERS = ("Default", "Best fixed fraction", "Best GT", "GK-SNIP*", "GK-SNIP* guarded")
 
-#: KPI -> column of the tables (MWh), in order; a carrier no building of the run uses is left out.
+#: Short column names of the carrier groups that differ from their display labels.
+_SHORT = {"electricity": "HVAC electricity", "natural_gas": "gas"}
+#: KPI -> column of the tables (MWh), in :data:`~bsel.energy.GROUP_KPI`'s order; a carrier no building of the run
+#: uses is left out (:func:`carrier_columns`).
 _CARRIERS = {
-    "hvac_electricity_kwh": "HVAC electricity (MWh)",
-    "gas_kwh": "gas (MWh)",
-    "district_heating_kwh": "district heating (MWh)",
-    "district_cooling_kwh": "district cooling (MWh)",
-    "other_fuels_kwh": "other fuels (MWh)",
+    kpi: f"{_SHORT.get(group, CARRIER_GROUPS[group].split(' (')[0].lower())} (MWh)" for group, kpi in GROUP_KPI.items()
 }
+
+
+def judgement(default: dict, values: dict, objective, *, is_default: bool = False) -> dict:
+    """How a run compares with the building's own controller: ``objective_cost`` (kWh-equivalent, lower is
+    better), ``change_total_kwh``, ``change_discomfort_kh`` (relative) and ``improvement`` (the verdict by
+    ``objective``; ``None`` for the default's own row)."""
+    rel, _ = kpi_change(default, values)
+    return {
+        "objective_cost": -objective.value(values),
+        "change_total_kwh": rel["total_kwh"],
+        "change_discomfort_kh": rel["discomfort_kh"],
+        "improvement": None if is_default else bool(verdict(default, values, objective=objective)["improvement"]),
+    }
 
 
 def carrier_columns(rows: pd.DataFrame) -> dict[str, str]:
@@ -78,8 +97,6 @@ def headroom_rows(ctx: StudyContext, building: str, month: int, objective: str =
     rows = []
     for controller in HEADROOM_CONTROLLERS:
         values, detail = shown[controller]
-        rel, _ = kpi_change(kpis["Default"], values)
-        v = verdict(kpis["Default"], values, objective=obj)
         rows.append(
             {
                 "building": building,
@@ -88,10 +105,7 @@ def headroom_rows(ctx: StudyContext, building: str, month: int, objective: str =
                 "controller": controller,
                 "detail": detail,
                 **{k: values.get(k) for k in ("total_kwh", "discomfort_kh", *_CARRIERS)},
-                "objective_cost": -obj.value(values),
-                "change_total_kwh": rel["total_kwh"],
-                "change_discomfort_kh": rel["discomfort_kh"],
-                "improvement": None if controller == "Default" else bool(v["improvement"]),
+                **judgement(kpis["Default"], values, obj, is_default=controller == "Default"),
             }
         )
     return pd.DataFrame(rows)
@@ -102,10 +116,6 @@ def headroom_part(ctx: StudyContext) -> pd.DataFrame:
     budget = ctx.budget
     frames = [headroom_rows(ctx, b, m) for b in budget.headroom_buildings for m in budget.headroom_months]
     return pd.concat(frames, ignore_index=True)
-
-
-def _pct(x) -> str:
-    return "" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:+.1f} %"
 
 
 def headroom_markdown(budget, rows: pd.DataFrame) -> str:
@@ -119,7 +129,7 @@ def headroom_markdown(budget, rows: pd.DataFrame) -> str:
             "what": rows["detail"],
             **{col: rows[k] / 1000 for k, col in carriers.items()},
             "total (MWh)": rows["total_kwh"] / 1000,
-            "vs default": rows["change_total_kwh"].map(_pct),
+            "vs default": rows["change_total_kwh"].map(percent),
             "discomfort (K*h per zone)": rows["discomfort_kh"],
             "objective (MWh-eq.)": rows["objective_cost"] / 1000,
             "saves, comfort kept": rows["improvement"].map(lambda v: "" if v is None else ("yes" if v else "no")),
@@ -131,8 +141,8 @@ def headroom_markdown(budget, rows: pd.DataFrame) -> str:
         fixed, guarded = get.loc["Best fixed fraction"], get.loc["GK-SNIP* guarded"]
         room = fixed["change_total_kwh"] if fixed["improvement"] else 0.0
         lines.append(
-            f"- {b}, {period}: HVAC energy {_pct(room) or '+0.0 %'} with the best fixed fraction "
-            f"({fixed['detail']}), {_pct(guarded['change_total_kwh'])} with the guarded pick "
+            f"- {b}, {period}: HVAC energy {percent(room) or '+0.0 %'} with the best fixed fraction "
+            f"({fixed['detail']}), {percent(guarded['change_total_kwh'])} with the guarded pick "
             f"({'a saving with comfort kept' if guarded['improvement'] else 'no saving with comfort kept'})."
         )
     guarded = rows[rows["controller"] == "GK-SNIP* guarded"]

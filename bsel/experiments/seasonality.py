@@ -299,19 +299,17 @@ def run_chain(chain: Chain) -> dict[str, Any]:
     }
 
 
-def _select_task(item: tuple) -> Selection:
-    """A Ray task: the selection of ``(library, log frame, SelectionConfig options)``, without its in-memory
-    parts (clustering, raw estimator results: light to send back)."""
+def select_task(item: tuple) -> Selection:
+    """A Ray task: the selection of ``(library, logs, SelectionConfig options, zones, building)`` (``zones``
+    ``None``: all), without its in-memory parts (clustering, raw estimator results: light to send back)."""
     import torch
 
     from bsel.selection import SelectionConfig, select
 
     torch.set_num_threads(1)
-    library, logs, options, building = item
-    library = _resolve(library)
-    return Selection.from_dict(
-        select(library, logs, SelectionConfig.from_dict(dict(options)), building=building).to_dict()
-    )
+    library, logs, options, zones, building = item
+    config = SelectionConfig.from_dict(dict(options))
+    return Selection.from_dict(select(_resolve(library), logs, config, zones=zones, building=building).to_dict())
 
 
 @dataclass
@@ -421,11 +419,13 @@ def seasonality_study(
             | {_REWARD[b] for b in budget.replacement_bases if budget.replacements}
         )
         sel_items = [
-            (lib_ref, logs[m], {**options, "reward": r}, building) for m in budget.log_months for r in wanted_rewards
+            (lib_ref, logs[m], {**options, "reward": r}, None, building)
+            for m in budget.log_months
+            for r in wanted_rewards
         ]
         selections = {}
         for item, sel in execute(
-            _select_task, sel_items, workers=workers, ray_address=ray_address, progress=progress, desc="selections"
+            select_task, sel_items, workers=workers, ray_address=ray_address, progress=progress, desc="selections"
         ):
             month = int(item[1].start.month)
             selections[(month, item[2]["reward"])] = sel

@@ -16,6 +16,7 @@ from typing import Any
 import pandas as pd
 
 from bsel.experiments.ground_truth import ground_truth
+from bsel.experiments.seasonality import select_task
 from bsel.experiments.study_runs import StudyRuns
 from bsel.selection import Selection
 
@@ -44,19 +45,6 @@ def log_task(item: tuple) -> Any:
     result = runner.run(controller)
     how = "default" if band == 0 else f"default + uniform(+-{band:g})"
     return records_to_logs(result.records, source=f"{spec.key} {how} {start} +{days}d")
-
-
-def _select_task(item: tuple) -> Selection:
-    """A Ray task: the selection of ``(library, logs, options, zones, building)``, without its in-memory parts."""
-    import torch
-
-    from bsel.experiments.seasonality import _resolve
-    from bsel.selection import SelectionConfig, select
-
-    torch.set_num_threads(1)
-    library, logs, options, zones, building = item
-    cfg = SelectionConfig.from_dict(dict(options))
-    return Selection.from_dict(select(_resolve(library), logs, cfg, zones=zones, building=building).to_dict())
 
 
 @dataclass
@@ -158,7 +146,7 @@ class StudyContext:
             opts = {**self.options, "reward": objective, "step3_method": step3, "step5_method": step5}
             items.append((self.lib_ref, logs[log_key], opts, self.zones, log_key[0]))
         made = execute_in_order(
-            _select_task, items, workers=self.workers, ray_address=self.ray_address, progress=self.progress,
+            select_task, items, workers=self.workers, ray_address=self.ray_address, progress=self.progress,
             desc="selections",
         )  # fmt: skip
         self._selections.update(zip(todo, made, strict=True))

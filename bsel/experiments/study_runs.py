@@ -34,6 +34,18 @@ def _canonical(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, default=str)
 
 
+def _kpi_dict(values: Mapping[str, Any]) -> dict[str, float | None]:
+    """The store's KPI columns of a run, as a fresh run's and a stored run's KPIs alike (``None``: absent); the
+    store's ``energy_accounting`` marker, which only stored runs carry, is left out."""
+    out = {}
+    for k in KPI_COLUMNS:
+        if k == "energy_accounting":
+            continue
+        v = values.get(k)
+        out[k] = None if v is None or v != v else float(v)
+    return out
+
+
 @dataclass
 class StudyRuns:
     """Simulate candidates of one library in the study's buildings, through the results store.
@@ -45,7 +57,6 @@ class StudyRuns:
     workers, ray_address : parallel simulations (see :func:`bsel.validation.sweeps.execute`).
     progress : tqdm bars.
     simulated, reused : counts of simulations run by this object and found in the store.
-    sim_seconds : EnergyPlus wall seconds of the simulations run (from their KPIs).
     """
 
     library: Any
@@ -55,7 +66,6 @@ class StudyRuns:
     progress: bool = False
     simulated: int = 0
     reused: int = 0
-    sim_seconds: float = 0.0
     _digest: dict[str, str] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -99,8 +109,7 @@ class StudyRuns:
         if found:
             frame = self.store.kpis(list(found.values())).set_index("run_id")
             for label, run_id in found.items():
-                row = frame.loc[run_id]
-                out[label] = {k: (None if row[k] != row[k] else float(row[k])) for k in KPI_COLUMNS if k in row}
+                out[label] = _kpi_dict(frame.loc[run_id])
                 self.reused += 1
         todo = {label: c for label, c in candidates.items() if label not in out}
         tasks = candidate_tasks(
@@ -118,9 +127,8 @@ class StudyRuns:
             return self.store.start_run(STUDY_KIND, spec.key, task.key, {"key": keys[task.key]}, label=task.key)
 
         def on_done(task, result, run_id):
-            out[task.key] = dict(result.kpis)
+            out[task.key] = _kpi_dict(result.kpis)
             self.simulated += 1
-            self.sim_seconds += float(result.wall_s)
             if self.store is not None:
                 from bsel.validation import zone_frame_from_kpis
 

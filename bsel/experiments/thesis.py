@@ -38,17 +38,17 @@ import pandas as pd
 from bsel.experiments import figures
 from bsel.experiments.exploration import exploration_markdown, exploration_part
 from bsel.experiments.ground_truth import best_assignment, library_subset, pick_policies
-from bsel.experiments.headroom import carrier_columns, headroom_markdown, headroom_part
+from bsel.experiments.headroom import carrier_columns, headroom_markdown, headroom_part, judgement
 from bsel.experiments.quoted import THESIS_RANKING, THESIS_SEASONALITY_MWH, THESIS_SOURCE, THESIS_TRANSFER_MWH
 from bsel.experiments.retraining import retraining_markdown, retraining_part
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
 from bsel.experiments.study import StudyContext
+from bsel.markdown import percent
 from bsel.objective import get_objective
 from bsel.ope.methods import METHOD_LABELS
 from bsel.selection import Assignment
 from bsel.store.schema import KPI_COLUMNS
 from bsel.validation.sweeps import ray_session
-from bsel.validation.verdict import kpi_change, verdict
 
 __all__ = [
     "BUDGETS",
@@ -265,10 +265,6 @@ def _md_table(frame: pd.DataFrame, floatfmt: str = ".3f") -> str:
     return "\n".join(lines)
 
 
-def _pct(x) -> str:
-    return "" if x is None or not np.isfinite(x) else f"{100 * x:+.1f} %"
-
-
 def _code_version() -> str:
     from bsel.provenance import code_version
 
@@ -336,20 +332,15 @@ def transfer_part(ctx: StudyContext) -> pd.DataFrame:
             detail = f"{decision['choice']}: {kept} of {len(decision['assignment'])} zones"
             shown.append((o, "GK-SNIP* guarded", decision["kpis"], detail))
         for objective, controller, values, detail in shown:
-            rel, _ = kpi_change(kpis["Default"], values)
-            v = verdict(kpis["Default"], values, objective=site)
             rows.append(
                 {
-                    **{k: values.get(k) for k in KPI_COLUMNS},
+                    **{k: values.get(k) for k in KPI_COLUMNS if k != "energy_accounting"},
                     "building": b,
                     "period": f"{start} + {days} d",
                     "objective": objective,
                     "controller": controller,
                     "detail": detail,
-                    "objective_cost": -site.value(values),
-                    "change_total_kwh": rel["total_kwh"],
-                    "change_discomfort_kh": rel["discomfort_kh"],
-                    "improvement": None if controller == "Default" else bool(v["improvement"]),
+                    **judgement(kpis["Default"], values, site, is_default=controller == "Default"),
                 }
             )
     return pd.DataFrame(rows)
@@ -370,11 +361,11 @@ def transfer_table(transfer: pd.DataFrame) -> pd.DataFrame:
                 "controller": r["controller"] + (f" ({r['detail']})" if r["detail"] else ""),
                 **{col: r[k] / 1000 for k, col in carriers.items()},
                 "total (MWh)": r["total_kwh"] / 1000,
-                "vs Default": _pct(r["change_total_kwh"]),
+                "vs Default": percent(r["change_total_kwh"]),
                 "discomfort (K*h per zone)": r["discomfort_kh"],
                 "saves, comfort kept": r["improvement"],
                 "thesis (MWh)": tv if tv is not None else np.nan,
-                "thesis vs Default": _pct((tv - ref) / ref) if tv is not None and ref else "",
+                "thesis vs Default": percent((tv - ref) / ref) if tv is not None and ref else "",
             }
         )
     return pd.DataFrame(rows)
@@ -448,10 +439,10 @@ def seasonality_table(summary: pd.DataFrame) -> pd.DataFrame:
                 "log months": int(r.count),
                 "mean (MWh)": r.mean / 1000,
                 "std (MWh)": r.std / 1000,
-                "vs Default": _pct(r.change_vs_default),
+                "vs Default": percent(r.change_vs_default),
                 "thesis mean (MWh)": th[0] if th else np.nan,
                 "thesis std": th[1] if th and th[1] is not None else np.nan,
-                "thesis vs Default": _pct((th[0] - th_default) / th_default) if th else "",
+                "thesis vs Default": percent((th[0] - th_default) / th_default) if th else "",
             }
         )
     return pd.DataFrame(rows)

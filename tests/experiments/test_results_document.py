@@ -62,8 +62,11 @@ def test_one_row_of_each_table_matches_the_cli(document, tiny_library, tmp_path)
     headroom = pd.read_csv(docs / "results_headroom.csv").set_index("controller")
     default = headroom.loc["Default"]
     assert default["total_kwh"] == pytest.approx(baseline["default"]["total_kwh"], rel=1e-9)
-    if baseline["best"] is not None:
-        row = headroom.loc["Best fixed fraction"]
+    row = headroom.loc["Best fixed fraction"]
+    if baseline["best"] is None:  # none beats the default: the row repeats the default's
+        assert row["detail"].startswith("none beats the default")
+        assert row["total_kwh"] == pytest.approx(baseline["default"]["total_kwh"], rel=1e-9)
+    else:
         assert row["detail"].startswith(f"{baseline['best']['fraction']:g} ")
         assert row["total_kwh"] == pytest.approx(baseline["best"]["total_kwh"], rel=1e-9)
     # 2. ranking: the own-controller logs, GK, reward 3.1, per zone as `bsel metrics` gives it
