@@ -37,6 +37,19 @@ def _fail(message: str, code: int = 1) -> None:
     raise typer.Exit(code)
 
 
+def _parse_floats(text: str, option: str) -> tuple[float, ...]:
+    """A comma-separated list of numbers given to ``option``; a clear error names the item that is not one."""
+    values = []
+    for item in (x.strip() for x in text.split(",")):
+        if not item:
+            continue
+        try:
+            values.append(float(item))
+        except ValueError:
+            _fail(f"{option}: {item!r} is not a number (expected comma-separated numbers such as 0.1,0.3)", 2)
+    return tuple(values)
+
+
 def _fail_exc(exc: BaseException) -> None:
     """``_fail`` with an exception's message and its class's exit code (2, bad input, for plain ``ValueError``,
     ``KeyError`` and missing files)."""
@@ -177,6 +190,11 @@ def library_train(
     learning_rate: float = typer.Option(1e-3, "--learning-rate", help="PPO learning rate"),
     log_std_init: float = typer.Option(-0.5, "--log-std-init", help="initial log-std of the Gaussian policy"),
     init_action: float = typer.Option(0.3, "--init-action", help="initial mean action (minimum fraction)"),
+    init_actions: str = typer.Option(
+        "",
+        "--init-actions",
+        help="comma-separated initial mean actions, one per seed position (cycled); overrides --init-action",
+    ),
     reward_scale: float = typer.Option(1.0, "--reward-scale", help="factor applied to the zone rewards"),
     n_steps: int = typer.Option(1024, "--n-steps", help="PPO transitions per zone between updates"),
     n_epochs: int = typer.Option(5, "--n-epochs", help="PPO passes over each rollout"),
@@ -200,7 +218,7 @@ def library_train(
             days=days,
             episodes=episodes,
             variants=tuple(v.strip() for v in variants.split(",") if v.strip()),
-            weights=tuple(float(w) for w in weights.split(",") if w.strip()),
+            weights=_parse_floats(weights, "--weights"),
             seeds=tuple(range(seed_offset, seed_offset + seeds)),
             workers=workers or max(1, os.cpu_count() or 1),
             library_dir=str(library_dir),
@@ -210,6 +228,7 @@ def library_train(
             learning_rate=learning_rate,
             log_std_init=log_std_init,
             init_action=init_action,
+            init_actions=_parse_floats(init_actions, "--init-actions"),
             reward_scale=reward_scale,
             n_steps=n_steps,
             n_epochs=n_epochs,
@@ -716,7 +735,7 @@ def baseline(
     spec = resolve_building(building, weather)
     goal = _objective(objective, weights, comfort)
     try:
-        grid = tuple(float(x) for x in fractions.split(",") if x.strip())
+        grid = _parse_floats(fractions, "--fractions")
         report = fixed_fraction_baseline(
             spec, start, days, objective=goal, fractions=grid, tolerance=tolerance, workers=workers
         )

@@ -25,7 +25,7 @@ from bsel.logs.schema import STEP_MINUTES
 from bsel.objective import Objective, get_objective
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
-from bsel.spaces import unsquash
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, unsquash
 
 #: Environment variants of the source building (METHOD.md 2): patch options of each.
 VARIANTS: dict[str, dict[str, bool]] = {
@@ -57,6 +57,9 @@ class TrainConfig:
         :attr:`bsel.policies.ppo.PPOConfig.diversity_through_std`; off by default).
     init_action : the actor's output bias is initialised so that the initial mean action is this fraction (the
         source building's own minimum, 0.3): training starts near the default controller instead of at 0.55.
+    init_actions : one initial mean action per seed position (the run of the i-th seed of ``seeds`` starts at
+        ``init_actions[i % len(init_actions)]``), so that the runs start in several basins of the objective
+        (docs/TRAINING.md: on A the objective is not monotone in the fraction); empty: every run at ``init_action``.
     objective : what the policies are trained for (:mod:`bsel.objective`): the thesis reward ``heating`` (the
         shipped set) or a whole-building objective such as ``site``; recorded per policy in the manifest.
     reward_scale : :attr:`bsel.policies.ppo.PPOConfig.reward_scale` (1 keeps the thesis set's training).
@@ -81,6 +84,7 @@ class TrainConfig:
     gamma: float = 0.99
     log_std_init: float = -0.5
     init_action: float = 0.3
+    init_actions: tuple[float, ...] = ()
     diversity_through_std: bool = False
     extend: bool = False
     objective: str = "heating"
@@ -94,6 +98,9 @@ class TrainConfig:
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
         object.__setattr__(self, "objective", get_objective(self.objective).name)
+        bad = [a for a in (self.init_action, *self.init_actions) if not ACTION_LOW < a < ACTION_HIGH]
+        if bad:
+            raise ValueError(f"initial actions {bad} must lie strictly between {ACTION_LOW} and {ACTION_HIGH}")
         if self.credit not in ("zone", "building"):
             raise ValueError(f"credit must be 'zone' or 'building', got {self.credit!r}")
 
@@ -105,6 +112,8 @@ class RunSpec:
     variant: str
     weight: float
     seed: int
+    init_action: float = 0.3
+    """The actor's initial mean action (minimum fraction)."""
 
     @property
     def run_id(self) -> str:
@@ -113,7 +122,7 @@ class RunSpec:
     @property
     def reference_id(self) -> str:
         """The ``w = 0`` run this run is pushed away from."""
-        return RunSpec(self.variant, 0.0, self.seed).run_id
+        return RunSpec(self.variant, 0.0, self.seed, self.init_action).run_id
 
     def ppo_seed(self) -> int:
         return self.seed * 1000 + list(VARIANTS).index(self.variant)
@@ -121,7 +130,13 @@ class RunSpec:
 
 def plan_runs(config: TrainConfig) -> list[RunSpec]:
     """All runs of the grid, ``w = 0`` runs first."""
-    runs = [RunSpec(v, float(w), int(s)) for w in config.weights for v in config.variants for s in config.seeds]
+    starts = config.init_actions or (config.init_action,)
+    runs = [
+        RunSpec(v, float(w), int(s), float(starts[i % len(starts)]))
+        for w in config.weights
+        for v in config.variants
+        for i, s in enumerate(config.seeds)
+    ]
     return sorted(runs, key=lambda r: r.weight > 0)
 
 
@@ -202,7 +217,7 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
         agent.load_policies(prior["bank"], prior["episodes"] * runner.patched.n_steps, prior["states"])
     else:
         with torch.no_grad():
-            agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
+            agent.params["actor_b3"].fill_(float(unsquash(run.init_action)))
         agent._refresh_inference()
     if run.weight > 0:
         refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")

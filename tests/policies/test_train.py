@@ -34,6 +34,15 @@ def test_plan_puts_reference_runs_first():
     assert RunSpec("blinds", 1.0, 1).reference_id == "blinds_w0_s1"
 
 
+def test_init_actions_follow_the_seed_position():
+    config = TrainConfig(variants=("base",), weights=(0.0, 1.0), seeds=(3, 4, 5), init_actions=(0.101, 0.3))
+    starts = {(r.weight, r.seed): r.init_action for r in plan_runs(config)}
+    assert starts == {(0.0, 3): 0.101, (0.0, 4): 0.3, (0.0, 5): 0.101, (1.0, 3): 0.101, (1.0, 4): 0.3, (1.0, 5): 0.101}
+    assert {r.init_action for r in plan_runs(TrainConfig(variants=("base",), init_action=0.2))} == {0.2}
+    with pytest.raises(ValueError, match="strictly between 0.1 and 1.0"):
+        TrainConfig(init_actions=(0.1,))
+
+
 def test_tiny_library_end_to_end_and_resume(tmp_path):
     config = TrainConfig(library_dir=str(tmp_path / "lib"), **TINY)
     summaries = train_library(config, show_progress=False)
