@@ -241,14 +241,42 @@ def library_train(
     typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
 
 
-def _load_library(library_dir: Path):
+LIBRARY_HELP = "library folder (default: the set(s) of --library-set)"
+LIBRARY_SET_HELP = (
+    "library set(s), comma-separated: heating (the thesis set), site, or all (default: the set of the "
+    "objective; for a selection file, the sets it was made from)"
+)
+
+
+def _load_library(
+    library_dir: Path | None, library_set: str = "", objective: str = "site", selection: Path | None = None
+):
+    """The library of ``--library DIR`` or of ``--library-set`` (default: the set trained for ``objective``, or
+    the sets the ``selection`` file records)."""
     from bsel.policies import PolicyLibrary
     from bsel.policies.library import LibraryError
+    from bsel.policies.sets import load_library_sets, parse_library_sets, sets_of_record
 
+    if library_dir is not None and library_set:
+        _fail("give --library or --library-set, not both", 2)
     try:
-        return PolicyLibrary.load(library_dir)
-    except LibraryError as exc:
+        if library_dir is not None:
+            return PolicyLibrary.load(library_dir)
+        if not library_set and selection is not None:
+            names = sets_of_record(_selection_library_record(selection))
+        else:
+            names = parse_library_sets(library_set, objective)
+        return load_library_sets(names)
+    except (LibraryError, ValueError) as exc:
         _fail_exc(exc)
+
+
+def _selection_library_record(path: Path) -> dict:
+    """The ``library`` record of a selection file ({} when the file cannot be read: its command reports that)."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8")).get("library") or {}
+    except (OSError, ValueError, AttributeError):
+        return {}
 
 
 def _load_logs(files: list[Path], spec):
@@ -303,9 +331,8 @@ def rank(
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
     top: int = typer.Option(5, "--top", help="policies shown per zone"),
     seed: int = typer.Option(0, "--seed"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
     out: Path | None = typer.Option(None, "--out", help="write the full ranking as CSV"),
 ) -> None:
     """Rank the whole library for every zone of the logs with one OPE method."""
@@ -313,7 +340,7 @@ def rank(
 
     spec = resolve_building(building, weather)
     table = _load_logs(logs, spec)
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, objective=reward)
     config = _selection_config(reward=reward, seed=seed)
     try:
         ranking = rank_all(library, table, method, config, zones=zone or None)
@@ -339,9 +366,8 @@ def select(
     clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),
     seed: int = typer.Option(0, "--seed"),
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
     out: Path = typer.Option(Path("selection.json"), "--out", help="selection file to write"),
 ) -> None:
     """Cluster the library and select a policy per zone (two-step selection); writes selection.json."""
@@ -349,7 +375,7 @@ def select(
 
     spec = resolve_building(building, weather)
     table = _load_logs(logs, spec)
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, objective=reward)
     config = _selection_config(
         step3_method=step3, step5_method=step5, reward=reward, top_k=k, k_clusters=clusters, seed=seed
     )
@@ -386,9 +412,8 @@ def export(
     out: Path = typer.Option(Path("policies.zip"), "--out", help="zip to write"),
     validation: Path | None = typer.Option(None, "--validation", help="validation report (bsel validate --out)"),
     unvalidated: bool = typer.Option(False, "--unvalidated", help="export without validation (the manifest says so)"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
 ) -> None:
     """Export the selected zone policies as ONNX models with a manifest (runs with onnxruntime alone).
 
@@ -397,7 +422,7 @@ def export(
     """
     from bsel.selection import export_selection
 
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, selection=selection)
     report = None
     if validation is not None:
         try:
@@ -430,9 +455,8 @@ def validate(
         False, "--baseline", help="also simulate the fixed fractions 0.1 ... 1.0 and show the best next to the pick"
     ),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
     tolerance: float = typer.Option(0.05, "--tolerance", help="allowed relative rise of discomfort"),
     out: Path | None = typer.Option(None, "--out", help="write the validation report (JSON; bsel export uses it)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
@@ -447,7 +471,7 @@ def validate(
     from bsel.validation import validate as run_validate
 
     spec = resolve_building(building, weather)
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, selection=selection)
     goal = _objective(objective, weights, comfort)
     try:
         chosen = Selection.from_json(selection)
@@ -545,9 +569,8 @@ def finetune(
     workers: int = typer.Option(1, "--workers", help="runs in parallel on local Ray workers (1: one after another)"),
     ray_address: str | None = typer.Option(None, "--ray-address", help="run on this Ray cluster"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
 ) -> None:
     """Per-zone PPO in the target building, warm-started from the selected policies, or a reference method with
     the same budget; a curve per episode, checkpoints and resume (run again to continue). Per-zone runs are saved
@@ -574,7 +597,7 @@ def finetune(
     if unknown:
         _fail(f"--method: unknown method(s) {', '.join(unknown)}; expected one of {', '.join(METHODS)}", 2)
     spec = resolve_building(building, weather)
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, selection=selection)
     sel = Selection.from_json(selection)
     sel.check_building(spec)
     sel.check_library(library)
@@ -600,8 +623,8 @@ def finetune(
     if workers > 1 or ray_address:  # one run per worker process; the store is written here, from their records
         from bsel.validation.sweeps import execute
 
-        library_folder = library.directory if any(c.method == "transfer" for c, _ in runs) else None
-        items = [(spec, assignment, library_folder, c, f, log_table, command_line()) for c, f in runs]
+        library_folders = library.folders if any(c.method == "transfer" for c, _ in runs) else None
+        items = [(spec, assignment, library_folders, c, f, log_table, command_line()) for c, f in runs]
         for item, (rows, evaluations) in execute(
             finetune_task, items, workers=workers, ray_address=ray_address, desc="fine-tuning runs"
         ):
@@ -779,16 +802,15 @@ def ground_truth_cmd(
     workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
     ray_address: str | None = typer.Option(None, "--ray-address", help="address of an existing Ray cluster"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
 ) -> None:
     """Simulate policies in the target building and store their true values (resumable sweep on Ray)."""
     from bsel.experiments.ground_truth import ground_truth_summary
     from bsel.store import ResultsStore
 
     spec = resolve_building(building, weather)
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, objective=reward)
     try:
         summary = ground_truth_summary(
             spec,
@@ -819,9 +841,8 @@ def metrics(
     protocol: str = typer.Option("all-zones", "--protocol"),
     reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
     out: Path | None = typer.Option(None, "--out", help="write the per-zone table as CSV"),
 ) -> None:
     """Spearman and normalised Regret@k of every method against the stored ground truth, per zone."""
@@ -829,7 +850,7 @@ def metrics(
     from bsel.store import ResultsStore
 
     spec = resolve_building(building, weather)
-    library = _load_library(library_dir)
+    library = _load_library(library_dir, library_set, objective=reward)
     table_of_logs = _load_logs([logs], spec)
     try:
         table = metrics_for_logs(spec, library, ResultsStore(db), table_of_logs, start, days, protocol, reward)
@@ -857,6 +878,9 @@ def experiments_ppo_check(
         None, "--log-std-init", help="initial log-std of both learners (default -0.5)"
     ),
     out: Path | None = typer.Option(None, "--out", help="write the learning curves (CSV) here"),
+    table_out: Path | None = typer.Option(
+        None, "--table", help="write the final table (CSV; bsel library report shows a ppo_check.csv it finds)"
+    ),
 ) -> None:
     """Does PPO learn the trivial optimum of one zone (minus its own reheat: the lowest fraction)? bsel's batched
     PPO against stable-baselines3's PPO with the same budget and settings, next to the default and a fixed 0.1."""
@@ -887,6 +911,12 @@ def experiments_ppo_check(
         out.parent.mkdir(parents=True, exist_ok=True)
         check.curves.to_csv(out, index=False)
         typer.echo(f"wrote {out}")
+    if table_out is not None:
+        table_out.parent.mkdir(parents=True, exist_ok=True)
+        check.table().assign(building=spec.key, zone=zone, start=start, days=days, episodes=episodes, seed=seed).to_csv(
+            table_out, index=False
+        )
+        typer.echo(f"wrote {table_out}")
 
 
 @_command(experiments_app, "thesis")
@@ -968,10 +998,15 @@ def library_report(
         DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
     ),
 ) -> None:
-    """Write REPORT.md (learning curves, energy vs the default controller, behaviour spread vs w) with plots."""
+    """Write REPORT.md (learning curves, energy vs the default controller and, with a baseline.json in the
+    folder, vs the best fixed fraction; behaviour spread vs w) with plots."""
+    from bsel.policies.library import LibraryError
     from bsel.policies.report import write_report
 
-    out = write_report(library_dir)
+    try:
+        out = write_report(library_dir)
+    except (LibraryError, ValueError) as exc:
+        _fail_exc(exc)
     typer.echo(f"wrote {out}")
 
 

@@ -12,7 +12,7 @@ from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import read_job, start_job
 from bsel.app.retraining import METHOD_LABELS, retraining_figure, summary_frame
-from bsel.app.state import K_LAST_VALIDATION, get_options, get_settings
+from bsel.app.state import K_LAST_VALIDATION, get_options, get_settings, selection_library_folders
 from bsel.app.ui import job_progress, show_error
 from bsel.app.views import current_selection
 from bsel.objective import OBJECTIVE_LABELS
@@ -81,7 +81,7 @@ def _launch_form(inputs, selection) -> None:
         **inputs.building.task_params(),
         "selection": selection.to_dict(),
         "assignment": assignment,
-        "library_dir": str(settings.library_dir),
+        "library_folders": selection_library_folders(selection, settings),
         "store_path": str(settings.store_path),
         "out_dir": str(out_dir),
         "start": f"{start.month:02d}-{start.day:02d}",

@@ -16,8 +16,18 @@ from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection, show_assignment
 from bsel.ope import method_label
+from bsel.policies.sets import ALL_SETS, LIBRARY_SETS
 
 _SAVED = "bsel_saved_selection"
+
+
+#: How the Library set choice reads.
+SET_LABELS = {
+    "": "the objective's set",
+    "heating": "heating (thesis reward)",
+    "site": "site (whole building)",
+    ALL_SETS: "all sets",
+}
 
 
 def _options_form(current: SelectionOptions) -> None:
@@ -51,6 +61,15 @@ def _options_form(current: SelectionOptions) -> None:
         n_reps = c[3].number_input("Representatives per cluster", 1, 50, int(current.n_representatives))
         c = st.columns(4)
         n_states = c[0].number_input("Feature states m", 2, 100, int(current.n_states))
+        set_choices = ["", *LIBRARY_SETS, ALL_SETS]
+        library_set = c[2].selectbox(
+            "Library set",
+            set_choices,
+            index=set_choices.index(current.library_set) if current.library_set in set_choices else 0,
+            format_func=lambda x: SET_LABELS.get(x, x),
+            help="Which set of the library is searched: by default the set trained for the chosen objective; "
+            "'all' searches both (ids prefixed by the set). Ignored when BSEL_LIBRARY_DIR names a folder.",
+        )
         rotate = c[1].toggle(
             "Policy rotation in validation",
             value=current.rotate,
@@ -68,6 +87,7 @@ def _options_form(current: SelectionOptions) -> None:
                     k_clusters=int(k_clusters),
                     n_representatives=int(n_reps),
                     n_states=int(n_states),
+                    library_set=str(library_set),
                 )
             )
             st.session_state.pop(_SAVED, None)
@@ -117,7 +137,8 @@ def _render() -> None:
     label_b = method_label(options.method_b)
     st.subheader(f"Assignment: {len(selection.zones)} zones")
     st.caption(
-        f"{label_a} then {label_b}, objective: {REWARD_LABELS[options.reward]}, seed {options.seed}, "
+        f"{label_a} then {label_b}, objective: {REWARD_LABELS[options.reward]}, "
+        f"library {inputs.library.name} ({len(inputs.library)} policies), seed {options.seed}, "
         f"{len(inputs.library)} policies, logs {inputs.logs_choice.label}."
     )
     show_assignment(selection, inputs)

@@ -12,7 +12,14 @@ import streamlit as st
 
 from bsel.app.loaders import cached_logs, cached_model, load_library
 from bsel.app.settings import AppSettings
-from bsel.app.state import BuildingChoice, LogsChoice, get_building_choice, get_logs_choice, get_settings
+from bsel.app.state import (
+    BuildingChoice,
+    LogsChoice,
+    get_building_choice,
+    get_logs_choice,
+    get_settings,
+    library_folders,
+)
 from bsel.app.ui import error_message
 from bsel.logs import LogTable
 from bsel.policies import PolicyLibrary
@@ -34,6 +41,8 @@ class Inputs:
     model: BuildingModel | None = None
     logs: LogTable | None = None
     library: PolicyLibrary | None = None
+    #: ``(name, folder)`` pairs of the library (:func:`bsel.app.state.library_folders`)
+    library_folders: tuple[tuple[str, str], ...] = ()
     errors: dict[str, BaseException] | None = None
 
     @property
@@ -43,16 +52,18 @@ class Inputs:
     @property
     def library_key(self) -> tuple:
         """Hashable identity of the loaded library (its folder and manifest version)."""
-        from bsel.app.loaders import library_fingerprint
+        from bsel.app.loaders import folders_fingerprint
 
-        return (str(self.settings.library_dir), library_fingerprint(self.settings.library_dir))
+        return (self.library_folders, folders_fingerprint(self.library_folders))
 
 
 def load_inputs(*what: str) -> Inputs:
     """Load ``"model"``, ``"logs"`` and/or ``"library"`` (all three by default); logs need the model."""
     what = what or ("model", "logs", "library")
     settings = get_settings()
-    inputs = Inputs(settings, get_building_choice(), get_logs_choice(), errors={})
+    inputs = Inputs(
+        settings, get_building_choice(), get_logs_choice(), errors={}, library_folders=library_folders(settings)
+    )
     if "model" in what or "logs" in what:
         try:
             inputs.model = cached_model(str(inputs.building.spec().model_path))
@@ -68,16 +79,16 @@ def load_inputs(*what: str) -> Inputs:
                 inputs.errors["logs"] = exc
     if "library" in what:
         try:
-            inputs.library = load_library(settings.library_dir)
+            inputs.library = load_library(inputs.library_folders)
         except Exception as exc:  # noqa: BLE001
             inputs.errors["library"] = exc
     return inputs
 
 
 def _no_library_yet(inputs: Inputs) -> bool:
-    from bsel.app.loaders import library_fingerprint
+    from bsel.app.loaders import folders_fingerprint
 
-    return library_fingerprint(inputs.settings.library_dir) is None
+    return folders_fingerprint(inputs.library_folders) is None
 
 
 def require(inputs: Inputs, *what: str) -> bool:

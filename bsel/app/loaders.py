@@ -17,6 +17,7 @@ from bsel.app.uploads import LogSource, load_log_sources
 from bsel.logs import LogTable
 from bsel.policies import PolicyLibrary
 from bsel.policies.library import LibraryError
+from bsel.policies.sets import load_library_folders
 from bsel.sim.model import BuildingModel, load_model
 from bsel.store import ResultsStore
 
@@ -24,6 +25,7 @@ __all__ = [
     "cached_library",
     "cached_logs",
     "cached_model",
+    "folders_fingerprint",
     "library_digests",
     "library_fingerprint",
     "load_library",
@@ -59,15 +61,30 @@ def cached_library(directory: str, fingerprint: tuple[int, int] | None) -> Polic
     return PolicyLibrary.load(directory)
 
 
-def load_library(directory: str | Path) -> PolicyLibrary:
-    """The current library; a helpful :class:`LibraryError` if there is none yet (e.g. still training)."""
-    fp = library_fingerprint(directory)
-    if fp is None:
-        raise LibraryError(
-            f"no policy library in {directory} yet (no manifest.csv). Train one with `bsel library train`; "
-            "policies appear as training runs finish."
-        )
-    return cached_library(str(directory), fp)
+def folders_fingerprint(folders: tuple[tuple[str, str], ...]) -> tuple | None:
+    """:func:`library_fingerprint` of every ``(name, folder)``; None if any folder has no library yet."""
+    prints = tuple(library_fingerprint(folder) for _, folder in folders)
+    return None if any(p is None for p in prints) else prints
+
+
+@st.cache_resource(show_spinner="Combining the library sets...", max_entries=2)
+def _cached_folders(folders: tuple[tuple[str, str], ...], fingerprint: tuple) -> PolicyLibrary:
+    def load(folder):
+        return cached_library(str(folder), library_fingerprint(folder))
+
+    return load_library_folders(folders, loader=load)
+
+
+def load_library(folders: tuple[tuple[str, str], ...]) -> PolicyLibrary:
+    """The current library of ``(name, folder)`` pairs (:func:`bsel.app.state.library_folders`), several sets
+    combined; a helpful :class:`LibraryError` if a folder has none yet (e.g. still training)."""
+    for _, folder in folders:
+        if library_fingerprint(folder) is None:
+            raise LibraryError(
+                f"no policy library in {folder} yet (no manifest.csv). Train one with `bsel library train`; "
+                "policies appear as training runs finish."
+            )
+    return _cached_folders(tuple((str(n), str(f)) for n, f in folders), folders_fingerprint(folders))
 
 
 @st.cache_resource(show_spinner="Reading the building model...", max_entries=8)

@@ -21,8 +21,6 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from bsel.policies.library import DEFAULT_LIBRARY_DIR
-
 __all__ = ["REPO_ROOT", "SAMPLE_LOGS", "AppSettings"]
 
 #: The checkout's root (``app.py``, ``sample_logs/``, ``results/``).
@@ -49,14 +47,15 @@ class AppSettings:
 
     Attributes
     ----------
-    library_dir : the policy library folder (read only).
+    library_dir : a policy library folder that replaces the shipped sets (``BSEL_LIBRARY_DIR``; read only), or
+        None: the sets of :mod:`bsel.policies.sets`, chosen on the Selection page.
     store_path : the DuckDB results store.
     tmp_root : parent of the per-session upload folders.
     max_csv_mb : largest accepted log CSV, MB.
     max_model_mb : largest accepted model (IDF/epJSON) or weather file (EPW), MB.
     """
 
-    library_dir: Path
+    library_dir: Path | None
     store_path: Path
     tmp_root: Path
     max_csv_mb: float = 50.0
@@ -65,7 +64,7 @@ class AppSettings:
     @classmethod
     def from_env(cls) -> AppSettings:
         return cls(
-            library_dir=Path(os.environ.get("BSEL_LIBRARY_DIR") or DEFAULT_LIBRARY_DIR),
+            library_dir=Path(os.environ["BSEL_LIBRARY_DIR"]) if os.environ.get("BSEL_LIBRARY_DIR") else None,
             store_path=Path(os.environ.get("BSEL_STORE") or (REPO_ROOT / "results" / "bsel.duckdb")),
             tmp_root=Path(os.environ.get("BSEL_APP_TMP") or tempfile.gettempdir()),
             max_csv_mb=_float_env("BSEL_MAX_CSV_MB", 50.0),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from bsel.app.loaders import library_fingerprint, load_library
+from bsel.app.loaders import folders_fingerprint, load_library
 from bsel.app.state import (
     OBJECTIVE_NAMES,
     REWARD_LABELS,
@@ -12,6 +12,7 @@ from bsel.app.state import (
     get_logs_choice,
     get_options,
     get_settings,
+    library_folders,
 )
 from bsel.app.ui import error_message
 from bsel.ope import method_label
@@ -28,13 +29,15 @@ def render_sidebar() -> None:
         st.markdown("### Session")
         st.markdown(f"**Building** `{building.label}`")
         st.markdown(f"**Logs** {logs.label}")
-        if library_fingerprint(settings.library_dir) is None:
+        folders = library_folders(settings, options)
+        if folders_fingerprint(folders) is None:
             st.markdown("**Library** none yet")
         else:
             try:
-                lib = load_library(settings.library_dir)
+                lib = load_library(folders)
                 trained = ", ".join(OBJECTIVE_NAMES.get(o, o) for o in lib.objectives)
-                st.markdown(f"**Library** {len(lib)} policies, trained for: {trained}")
+                which = f"set {lib.name}" if lib.sets else f"folder {lib.name}"
+                st.markdown(f"**Library** {which}: {len(lib)} policies, trained for: {trained}")
             except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")
         st.markdown(

@@ -28,6 +28,8 @@ __all__ = [
     "K_JOB",
     "K_LOGS",
     "K_OPTIONS",
+    "library_folders",
+    "selection_library_folders",
     "K_PAGE_ERROR",
     "K_SESSION_DIR",
     "K_SETTINGS",
@@ -143,6 +145,7 @@ class SelectionOptions:
     k_clusters: int = 0  # 0: elbow of the inertia curve
     n_representatives: int = 5
     n_states: int = 10
+    library_set: str = ""  # "": the set trained for the objective; else names of bsel.policies.sets, or "all"
 
 
 def _sample_digest(path: Path) -> str:
@@ -221,6 +224,29 @@ def set_logs_choice(choice: LogsChoice) -> None:
 
 def get_options() -> SelectionOptions:
     return st.session_state.get(K_OPTIONS) or SelectionOptions()
+
+
+def library_folders(settings: AppSettings | None = None, options: SelectionOptions | None = None):
+    """``(name, folder)`` pairs of the library the session uses: ``BSEL_LIBRARY_DIR`` when set, else the sets
+    chosen on the Selection page (by default the set trained for the chosen objective)."""
+    from bsel.policies.sets import parse_library_sets, set_folders
+
+    settings = settings or get_settings()
+    options = options or get_options()
+    if settings.library_dir is not None:
+        return ((settings.library_dir.name, str(settings.library_dir)),)
+    return set_folders(parse_library_sets(options.library_set, options.reward))
+
+
+def selection_library_folders(selection, settings: AppSettings | None = None) -> list[list[str]]:
+    """``[name, folder]`` pairs of the library a selection was made from (the sets its record names, or
+    ``BSEL_LIBRARY_DIR``): what the validation and fine-tuning tasks load."""
+    from bsel.policies.sets import set_folders, sets_of_record
+
+    settings = settings or get_settings()
+    if settings.library_dir is not None:
+        return [[settings.library_dir.name, str(settings.library_dir)]]
+    return [list(pair) for pair in set_folders(sets_of_record(selection.library))]
 
 
 def set_options(options: SelectionOptions) -> None:

@@ -44,7 +44,8 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     """EnergyPlus validation of a selection next to the building's default controller.
 
     ``params``: ``building`` (registry key) or ``model_path`` + ``weather_path``; ``selection`` (the
-    ``bsel-selection/1`` dict); ``library_dir``; ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
+    ``bsel-selection/1`` dict); ``library_folders`` (``[name, folder]`` pairs,
+    :func:`bsel.policies.sets.load_library_folders`); ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
     optional ``label``, ``objective`` (an :meth:`bsel.objective.Objective.to_dict`; ``site`` by default) and
     ``guard`` (on by default; not with rotation) and ``baseline`` (off by default: also simulate the same fixed
     minimum fraction 0.1 ... 1.0 in every zone, :func:`bsel.validation.baseline.fixed_fraction_baseline`, and
@@ -52,14 +53,14 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     series are written to the store by :func:`bsel.validation.validate`; the report is returned as JSON.
     """
     from bsel.objective import Objective
-    from bsel.policies import PolicyLibrary
+    from bsel.policies.sets import load_library_folders
     from bsel.selection import Selection
     from bsel.store import ResultsStore
     from bsel.validation import validate
 
     progress(0, 0, "loading the building model and the policy library")
     spec = _building(params)
-    library = PolicyLibrary.load(Path(params["library_dir"]))
+    library = load_library_folders(params["library_folders"])
     store = ResultsStore(Path(params["store_path"]))
     start, days, rotate = str(params["start"]), int(params["days"]), bool(params.get("rotate", False))
     guard = bool(params.get("guard", True)) and not rotate
@@ -105,7 +106,7 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
     """Fine-tuning in the building, the chosen references with the same budget, the flat lines and the guard.
 
     ``params``: the building (as for :func:`run_validation`); ``selection`` (``bsel-selection/1`` dict);
-    ``assignment`` (zone -> policy id: the guarded one when the selection was validated); ``library_dir``;
+    ``assignment`` (zone -> policy id: the guarded one when the selection was validated); ``library_folders``;
     ``store_path``; ``out_dir`` (the run folders go there, one per method); ``start`` (``MM-DD``); ``days``;
     ``episodes``; ``seed``; ``methods`` (names of :data:`bsel.policies.finetune.METHODS`; ``transfer`` first);
     ``objective`` (a name); ``logs_path`` (a log CSV, for the cloning methods).
@@ -117,6 +118,7 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
     from bsel.policies import PolicyLibrary
     from bsel.policies.curves import load_curves, summarise_curves
     from bsel.policies.finetune import FinetuneConfig, finetune, finetuned_selection
+    from bsel.policies.sets import load_library_folders
     from bsel.selection import Selection
     from bsel.store import ResultsStore
     from bsel.validation import validate
@@ -124,7 +126,7 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
 
     progress(0, 0, "loading the building model, the policy library and the logs")
     spec = _building(params)
-    library = PolicyLibrary.load(Path(params["library_dir"]))
+    library = load_library_folders(params["library_folders"])
     store = ResultsStore(Path(params["store_path"]))
     selection = Selection.from_dict(params["selection"])
     assignment = {z: p for z, p in dict(params["assignment"]).items() if p}

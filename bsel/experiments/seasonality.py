@@ -18,7 +18,10 @@ periods. Approaches:
   selections: ``Ensemble-mean`` / ``Ensemble-median`` (the top-k's mean / median deterministic action,
   :class:`~bsel.validation.controllers.EnsembleController`) and ``UCB`` (a per-zone UCB1 bandit over the top-k arms
   switching daily in the running building, warm-started in the order of the selection's scores,
-  :class:`~bsel.validation.controllers.UCBController`; its energy includes the exploration it costs).
+  :class:`~bsel.validation.controllers.UCBController`; its energy includes the exploration it costs), and
+  ``Guard`` (the product's guard, :func:`bsel.validation.guard.guard_assignment`, run over the logs' own period
+  and judged by the ``site`` objective: zones whose policy does not help there go back to the default controller,
+  and the guarded assignment is kept all year).
 
 Ground truth comes from :func:`bsel.experiments.ground_truth.ground_truth` (all-zones protocol by default), one
 setting per evaluated period, summed per (policy, zone) for the annual value. Every chain (one approach for one
@@ -58,7 +61,16 @@ __all__ = [
 ]
 
 APPROACHES = ("SimplePolicyTransfer", "PolicyRotation", "NewReward", "PolicyRotation+NewReward")
-REPLACEMENTS = ("Ensemble-mean", "Ensemble-median", "UCB")
+REPLACEMENTS = ("Ensemble-mean", "Ensemble-median", "UCB", "Guard")
+#: Chain mode of each replacement.
+_REPLACEMENT_MODE = {
+    "Ensemble-mean": "ensemble-mean",
+    "Ensemble-median": "ensemble-median",
+    "UCB": "ucb",
+    "Guard": "guarded",
+}
+#: What the guard judges by: the product's objective (what the building spends, plus comfort).
+GUARD_OBJECTIVE = "site"
 _REWARD = {
     "SimplePolicyTransfer": "heating",
     "PolicyRotation": "heating",
@@ -153,7 +165,7 @@ class Chain:
     approach: str
     oracle: bool
     log_month: int | None
-    mode: str  # "default" | "fixed" | "transfer" | "rotation" | "ensemble-mean" | "ensemble-median" | "ucb"
+    mode: str  # "default" | "fixed" | "transfer" | "rotation" | "ensemble-mean" | "ensemble-median" | "ucb" | "guarded"
     spec: Any
     library: Any  # PolicyLibrary, or a Ray ObjectRef to one
     periods: tuple[tuple[str, int], ...]
@@ -165,6 +177,7 @@ class Chain:
     top_k: int = 5
     ucb_c: float = 1.0
     ucb_interval_steps: int = 96
+    guard_period: tuple[str, int] | None = None  # "guarded": the period the guard simulates (the logs' own)
 
     def config(self) -> dict[str, Any]:
         """What identifies the chain's result (stored with its run; equal configs are not run twice)."""
@@ -180,6 +193,7 @@ class Chain:
             "initial": self.initial.assignment() if self.initial is not None else None,
             "top_k": self.top_k,
             "ucb": [self.ucb_c, self.ucb_interval_steps] if self.mode == "ucb" else None,
+            **({"guard": [list(self.guard_period), GUARD_OBJECTIVE]} if self.mode == "guarded" else {}),
             "policies": sorted(_library_ids(self.library)) if not _is_ref(self.library) else None,
         }
 
@@ -225,6 +239,44 @@ def _simulate_periods(spec, controller, periods) -> list[Any]:
     return results
 
 
+def _guarded_assignment(chain: Chain, library, zones: list[str]) -> tuple[Assignment, dict[str, Any]]:
+    """The guard over the logs' own period (what an engineer can simulate before deploying): the selection's
+    assignment and the default simulated there, then :func:`bsel.validation.guard.guard_assignment` judged by
+    :data:`GUARD_OBJECTIVE`, in this process. Returns the guarded assignment and what the guard decided."""
+    from bsel.validation.candidates import simulate_candidates
+    from bsel.validation.guard import guard_assignment
+
+    start, days = chain.guard_period
+    picked = Assignment(chain.initial.assignment())
+    base = simulate_candidates(
+        chain.spec,
+        start,
+        int(days),
+        assignments={"default": Assignment({z: None for z in zones}), "selected": picked},
+        library=library,
+        workers=0,
+    )
+    guard = guard_assignment(
+        chain.spec,
+        library,
+        picked,
+        dict(base["default"].kpis),
+        dict(base["selected"].kpis),
+        start,
+        int(days),
+        objective=GUARD_OBJECTIVE,
+        workers=0,
+    )
+    decided = {
+        "period": [start, int(days)],
+        "choice": guard.choice,
+        "zones_reverted": len(guard.reverted),
+        "zones_kept": sum(p is not None for p in guard.assignment.values()),
+        "runs": guard.runs + 2,
+    }
+    return Assignment(guard.assignment), decided
+
+
 def run_chain(chain: Chain) -> dict[str, Any]:
     """Simulate one chain; returns ``{"key", "kpis" (summed), "period_kpis" [dict], "assignments", "extra"}``."""
     import torch
@@ -259,6 +311,13 @@ def run_chain(chain: Chain) -> dict[str, Any]:
                 rotate=chain.mode == "rotation",
             )
             results, assignments = rot.results, rot.assignments
+    elif chain.mode == "guarded":
+        guarded, extra["guard"] = _guarded_assignment(chain, library, zones)
+        config = SelectionConfig.from_dict(
+            {**dict(chain.selection_options), "reward": chain.reward, "top_k": chain.top_k}
+        )
+        rot = rotate_policies(chain.spec, library, periods=periods, initial=guarded, config=config, rotate=False)
+        results, assignments = rot.results, rot.assignments
     else:
         top = _top_k(chain.initial, chain.top_k)
         index_of = {pid: i for i, pid in enumerate(library.ids)}
@@ -430,6 +489,7 @@ def seasonality_study(
             month = int(item[1].start.month)
             selections[(month, item[2]["reward"])] = sel
         # 4. the chains
+        log_period = dict(zip(budget.log_months, budget.log_periods(), strict=True))
         chains = []
         common = {
             "spec": spec,
@@ -472,7 +532,7 @@ def seasonality_study(
                     )
             for base in budget.replacement_bases:
                 for rep in budget.replacements:
-                    mode = {"Ensemble-mean": "ensemble-mean", "Ensemble-median": "ensemble-median", "UCB": "ucb"}[rep]
+                    mode = _REPLACEMENT_MODE[rep]
                     chains.append(
                         Chain(
                             key=f"{rep}({base}) m{m:02d}",
@@ -484,6 +544,7 @@ def seasonality_study(
                             initial=selections[(m, _REWARD[base])],
                             ucb_c=budget.ucb_c,
                             ucb_interval_steps=budget.ucb_interval_steps,
+                            guard_period=log_period[m] if mode == "guarded" else None,
                             **common,
                         )
                     )

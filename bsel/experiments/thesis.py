@@ -163,7 +163,7 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
             first_day="monday",
             top_k=2,
             approaches=("SimplePolicyTransfer",),
-            replacements=("Ensemble-mean",),
+            replacements=("Ensemble-mean", "Guard"),
             replacement_bases=("SimplePolicyTransfer",),
             selection={"n_bootstrap": 0, "reward": "heating"},
             ucb_interval_steps=24,
@@ -460,8 +460,9 @@ def seasonality_markdown(res, sb: SeasonalityBudget, table: pd.DataFrame) -> str
             f"{', '.join(f'{p[0]} + {p[1]} d' for p in res.periods)}. Oracle: per zone the best of the "
             f"selection's top-{sb.top_k} by ground truth ({sb.gt_protocol}; the periods' sum for fixed "
             "assignments, the period's own for rotation). Deployable oracle replacements: top-k ensembles "
-            f"(mean / median action) and UCB1 over the top-k arms, switching every {sb.ucb_interval_steps} "
-            "steps in the running building (its energy includes the exploration).",
+            f"(mean / median action), UCB1 over the top-k arms, switching every {sb.ucb_interval_steps} "
+            "steps in the running building (its energy includes the exploration), and the guard (run over the "
+            "logs' own period, judged by the `site` objective; the zones it keeps hold their policy all year).",
             "",
             "Reduced compared with the thesis:",
             "",

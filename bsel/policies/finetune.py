@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -287,10 +288,18 @@ def store_evaluations(store, building: str, config: FinetuneConfig, assignment, 
 
 
 def finetune_task(item: tuple) -> tuple[list[dict], list[dict]]:
-    """One fine-tuning run in a worker process (Ray): ``item = (spec, assignment, library_dir, config, out_dir,
-    logs, command)``; returns the curve's rows and the evaluations for the caller to store."""
-    spec, assignment, library_dir, config, out_dir, logs, command = item
-    library = PolicyLibrary.load(library_dir) if library_dir is not None else None
+    """One fine-tuning run in a worker process (Ray): ``item = (spec, assignment, library, config, out_dir,
+    logs, command)`` where ``library`` is a folder, ``(name, folder)`` pairs (:attr:`PolicyLibrary.folders`) or
+    None; returns the curve's rows and the evaluations for the caller to store."""
+    from bsel.policies.sets import load_library_folders
+
+    spec, assignment, source, config, out_dir, logs, command = item
+    if source is None:
+        library = None
+    elif isinstance(source, str | os.PathLike):
+        library = PolicyLibrary.load(source)
+    else:
+        library = load_library_folders(source)
     evaluations: list[dict] = []
     curve = finetune(spec, assignment, library, config, out_dir, logs=logs, evaluations=evaluations, command=command)
     return curve.to_dict("records"), evaluations

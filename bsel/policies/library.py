@@ -27,7 +27,7 @@ import os
 import re
 import subprocess
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -320,10 +320,56 @@ class PolicyLibrary:
 
     def __init__(self, directory: Path, manifest: pd.DataFrame, bank: PolicyBank, info: dict[str, Any]):
         self.directory = directory
+        #: the library's name in selection records: its folder's name, or the sets' names joined by "+"
+        self.name = Path(directory).name
+        #: the named sets (:mod:`bsel.policies.sets`) this library is made of; empty for a folder loaded by path
+        self.sets: tuple[str, ...] = ()
+        #: ``(name, folder)`` of each part: what :func:`bsel.policies.sets.load_library_folders` loads again
+        self.folders: tuple[tuple[str, str], ...] = ((self.name, str(directory)),)
         self.manifest = manifest
         self.bank = bank
         self.info = info
         self._states: dict[str, np.ndarray] = {}
+        #: run id -> (library folder, run id there), for runs whose states are not under ``directory``
+        self._run_homes: dict[str, tuple[Path, str]] = {}
+
+    @classmethod
+    def combine(cls, libraries: Mapping[str, PolicyLibrary]) -> PolicyLibrary:
+        """One library of several named sets (``--library-set heating,site``), in the order given.
+
+        Each policy id and run id is prefixed with its set's name (``site:base_w0_s0/0``) so that the sets' ids
+        stay distinct; the manifest gains the column ``library_set``. Visited states are read from each set's own
+        folder. A single set is returned as it is (ids unprefixed).
+        """
+        if not libraries:
+            raise ValueError("combine() needs at least one library set")
+        if len(libraries) == 1:
+            return next(iter(libraries.values()))
+        parts, tensors, homes, ids = [], {k: [] for k in STACKED_KEYS}, {}, []
+        for name, library in libraries.items():
+            m = library.manifest.copy()
+            m["library_set"] = name
+            m["policy_id"] = name + ":" + m["policy_id"].astype(str)
+            for run_id in m["run_id"].astype(str).unique():
+                homes[f"{name}:{run_id}"] = library._run_homes.get(run_id, (library.directory, run_id))
+            m["run_id"] = name + ":" + m["run_id"].astype(str)
+            parts.append(m)
+            ids.extend(m["policy_id"])
+            for k in STACKED_KEYS:
+                tensors[k].append(library.bank.tensors[k])
+        bank = PolicyBank({k: torch.cat(v) for k, v in tensors.items()}, ids)
+        info = {
+            "format": "bsel-policy-library",
+            "format_version": LIBRARY_FORMAT_VERSION,
+            "sets": {name: library.info for name, library in libraries.items()},
+        }
+        first = next(iter(libraries.values()))
+        combined = cls(first.directory, pd.concat(parts, ignore_index=True), bank, info)
+        combined._run_homes = homes
+        combined.name = "+".join(libraries)
+        combined.sets = tuple(s for library in libraries.values() for s in library.sets)
+        combined.folders = tuple((name, str(library.directory)) for name, library in libraries.items())
+        return combined
 
     @classmethod
     def load(cls, library_dir: str | os.PathLike = DEFAULT_LIBRARY_DIR) -> PolicyLibrary:
@@ -454,9 +500,13 @@ class PolicyLibrary:
         return tuple(digests)
 
     # -- visited states --------------------------------------------------------------------------------------
+    def _states_path(self, run_id: str) -> Path:
+        folder, own_id = self._run_homes.get(run_id, (self.directory, run_id))
+        return folder / "states" / f"{own_id}.safetensors"
+
     def _run_states(self, run_id: str) -> np.ndarray:
         if run_id not in self._states:
-            path = self.directory / "states" / f"{run_id}.safetensors"
+            path = self._states_path(run_id)
             tensors, _ = _load_tensors(path)
             if "states" not in tensors:
                 raise LibraryError(f"policy library file {path} lacks tensor 'states'")
@@ -472,8 +522,7 @@ class PolicyLibrary:
         k = int(self.manifest["index_in_file"].iat[i])
         if k >= arr.shape[0]:
             raise LibraryError(
-                f"{self.directory / 'states' / (run_id + '.safetensors')} has {arr.shape[0]} rows, "
-                f"policy {self.ids[i]!r} needs row {k}"
+                f"{self._states_path(run_id)} has {arr.shape[0]} rows, policy {self.ids[i]!r} needs row {k}"
             )
         return arr[k]
 

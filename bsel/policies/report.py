@@ -15,7 +15,9 @@ import numpy as np
 import pandas as pd
 
 from bsel.markdown import markdown_table
+from bsel.objective import get_objective
 from bsel.policies.library import PolicyLibrary
+from bsel.validation.baseline import BaselineReport
 
 
 def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0) -> pd.DataFrame:
@@ -53,12 +55,13 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
     return pd.DataFrame(rows)
 
 
-def action_range(library: PolicyLibrary) -> pd.DataFrame:
+def action_range(library: PolicyLibrary, starts: pd.Series | None = None) -> pd.DataFrame:
     """Per diversity weight: the distribution over policies of each policy's mean deterministic action over its
     own visited states (fraction of the maximum flow).
 
     Columns: ``diversity_weight, n_policies, min, p10, median, p90, max`` (of the per-policy means) and
     ``share_at_least_0.3`` / ``share_at_least_0.5`` (share of policies whose mean action reaches that fraction).
+    With ``starts`` (run id -> initial mean action) there is a row per weight and initial action.
     """
     import torch
 
@@ -68,12 +71,16 @@ def action_range(library: PolicyLibrary) -> pd.DataFrame:
             states = torch.as_tensor(library.visited_states(i), dtype=torch.float32)
             means[i] = float(library.bank.subset([i]).deterministic_action(states).mean())
     m = library.manifest.reset_index(drop=True).assign(mean_action=means)
+    keys = ["diversity_weight"]
+    if starts is not None:
+        m["init_action"] = m["run_id"].map(starts)
+        keys.append("init_action")
     rows = []
-    for w, g in m.groupby("diversity_weight"):
+    for key, g in m.groupby(keys):
         a = g["mean_action"].to_numpy()
         rows.append(
             {
-                "diversity_weight": float(w),
+                **{k: float(v) for k, v in zip(keys, key, strict=True)},
                 "n_policies": len(a),
                 "min": float(a.min()),
                 "p10": float(np.quantile(a, 0.1)),
@@ -95,10 +102,13 @@ def learning_curves(library_dir: Path) -> pd.DataFrame:
     return pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
 
 
-def _run_table(manifest: pd.DataFrame) -> pd.DataFrame:
+def _run_table(manifest: pd.DataFrame, info: dict | None = None) -> pd.DataFrame:
+    """One row per run: its grid point, initial action (from ``library.json``) and evaluation on the source."""
     cols = [
         "source_hvac_kwh",
         "default_hvac_kwh",
+        "source_total_kwh",
+        "default_total_kwh",
         "source_gas_kwh",
         "default_gas_kwh",
         "source_mean_discomfort_kh",
@@ -106,9 +116,63 @@ def _run_table(manifest: pd.DataFrame) -> pd.DataFrame:
     ]
     cols = [c for c in cols if c in manifest.columns]
     runs = manifest.groupby(["run_id", "variant", "diversity_weight", "seed"], as_index=False)[cols].first()
+    starts = {
+        run_id: (record.get("config", {}).get("run", {}).get("init_action"))
+        or record.get("config", {}).get("train", {}).get("init_action")
+        for run_id, record in (info or {}).get("runs", {}).items()
+    }
+    runs.insert(4, "init_action", [starts.get(r, np.nan) for r in runs["run_id"]])
     if "source_hvac_kwh" in runs:
         runs["hvac_change_pct"] = 100 * (runs["source_hvac_kwh"] / runs["default_hvac_kwh"] - 1)
+    if "source_total_kwh" in runs:
+        runs["total_change_pct"] = 100 * (runs["source_total_kwh"] / runs["default_total_kwh"] - 1)
     return runs.sort_values(["diversity_weight", "variant", "seed"])
+
+
+def _exact_starts(table: pd.DataFrame) -> pd.DataFrame:
+    """The table with its ``init_action`` written in full (0.101, not 0.1 as a one-decimal format would)."""
+    return table.assign(init_action=table["init_action"].map(lambda a: "" if pd.isna(a) else f"{a:g}"))
+
+
+#: The simple references of the source building, as ``bsel baseline ... --json`` writes them (its last line),
+#: read by the report when the library folder holds it.
+BASELINE_FILE = "baseline.json"
+#: The learner check against stable-baselines3 (``bsel experiments ppo-check --table``), shown when present.
+PPO_CHECK_FILE = "ppo_check.csv"
+
+
+def against_references(runs: pd.DataFrame, baseline: BaselineReport) -> pd.DataFrame:
+    """Each ``w = 0`` run against the default controller and the best fixed fraction of ``baseline``.
+
+    The baseline simulates the source building as it is, so only runs of the variant ``base`` (the same model)
+    are held against its best fixed fraction; a variant changes the model (blinds, no lunch dip), so its runs are
+    compared with their own default only (``vs_best_fixed_pct`` and ``meets_best_fixed`` left blank). Site
+    energy in kWh; ``meets_best_fixed``: at or below the best fixed fraction's energy with discomfort (mean K*h
+    per zone) at or below the default's.
+    """
+    if baseline.best is None:
+        best_energy, best_fraction = baseline.default["objective_energy"], None
+    else:
+        best_fraction = baseline.best
+        best_energy = baseline.fixed[best_fraction]["objective_energy"]
+    w0 = runs[runs["diversity_weight"] == 0]
+    same_model = (w0["variant"] == "base").to_numpy()
+    out = pd.DataFrame(
+        {
+            "run_id": w0["run_id"].to_numpy(),
+            "variant": w0["variant"].to_numpy(),
+            "init_action": w0["init_action"].to_numpy(),
+            "total_kwh": w0["source_total_kwh"].to_numpy(),
+            "vs_own_default_pct": (100 * (w0["source_total_kwh"] / w0["default_total_kwh"] - 1)).to_numpy(),
+            "vs_best_fixed_pct": np.where(same_model, 100 * (w0["source_total_kwh"] / best_energy - 1), np.nan),
+            "discomfort_kh": w0["source_mean_discomfort_kh"].to_numpy(),
+            "default_discomfort_kh": w0["default_mean_discomfort_kh"].to_numpy(),
+        }
+    )
+    meets = (out["total_kwh"] <= best_energy) & (out["discomfort_kh"] <= out["default_discomfort_kh"])
+    out["meets_best_fixed"] = pd.Series(np.where(same_model, meets, None), dtype=object)
+    out.attrs.update(best_fraction=best_fraction, best_energy=best_energy)
+    return out
 
 
 def _grows(values: pd.Series) -> str:
@@ -130,7 +194,15 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
     manifest = library.manifest
     info = json.loads((library_dir / "library.json").read_text())
     curves = learning_curves(library_dir)
-    runs = _run_table(manifest)
+    runs = _run_table(manifest, info)
+    objectives = library.objectives
+    baseline_path = library_dir / BASELINE_FILE
+    baseline = None
+    if baseline_path.exists():
+        try:
+            baseline = BaselineReport.from_dict(json.loads(baseline_path.read_text()))
+        except ValueError as exc:
+            raise ValueError(f"{baseline_path}: {exc}") from None
     spread = behaviour_spread(library, n_states=n_states)
 
     # 1. learning curves: mean over zones of the episode return, one line per run, coloured by w
@@ -153,7 +225,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
     for w in weights:
         ax.plot([], [], color=colours[w], label=f"w = {w:g}")
     ax.set_xlabel("episode (January month)")
-    ax.set_ylabel("mean zone return (-kWh reheat)")
+    ax.set_ylabel(f"mean zone return ({', '.join(get_objective(o).describe() for o in objectives)})"[:70])
     ax.set_title("Learning curves on building A")
     ax.legend()
     fig.tight_layout()
@@ -190,6 +262,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "",
         f"- policies: {len(manifest)} ({manifest['zone'].nunique()} zones x {manifest['variant'].nunique()} variants"
         f" x {len(weights)} weights x {manifest['seed'].nunique()} seeds)",
+        f"- trained for: {', '.join(objectives)}",
         f"- training commands: {sorted({r.get('command', '?') for r in info.get('runs', {}).values()})}",
         f"- code versions: {sorted({str(r.get('git_commit', '?')) for r in info.get('runs', {}).values()})}",
         "",
@@ -247,10 +320,56 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             "the gas columns before calling a policy better.",
             "",
         ]
+    if baseline is not None and "source_total_kwh" in runs and (runs["diversity_weight"] == 0).any():
+        table = against_references(runs, baseline)
+        best = table.attrs["best_fraction"]
+        best_text = f"fixed {best:g} in every zone" if best is not None else "no fixed fraction (the default)"
+        lines += [
+            "## The w = 0 policies against the simple references",
+            "",
+            f"`{BASELINE_FILE}` in this folder holds the default controller and every fixed minimum fraction on "
+            f"{baseline.building}, {baseline.days} days from {baseline.start}, objective "
+            f"{baseline.objective.describe()} (`bsel baseline -b {baseline.building} --start {baseline.start} "
+            f"--days {baseline.days} --json`, its last line). The best reference is {best_text}: "
+            f"{table.attrs['best_energy']:.1f} kWh against the default's {baseline.default['objective_energy']:.1f}. "
+            "Each run's deterministic policy, evaluated over the same period (`total_kwh`: site energy, every HVAC "
+            "end use and carrier; discomfort: mean over zones, K*h):",
+            "",
+            markdown_table(_exact_starts(table), ".1f"),
+            "",
+            f"- w = 0 runs of the same model (variant `base`) at or below the best fixed fraction with discomfort "
+            f"at or below the default's: {int((table['meets_best_fixed'] == True).sum())} of "  # noqa: E712
+            f"{int(table['meets_best_fixed'].notna().sum())}; nearest: "
+            f"{table['vs_best_fixed_pct'].min():+.2f} % from it.",
+            "- Per initial action, every variant, against its own default (mean of the runs, %): "
+            + ", ".join(
+                f"start {a:g}: {g['vs_own_default_pct'].mean():+.1f} % ({len(g)} runs)"
+                for a, g in table.groupby("init_action")
+            )
+            + ".",
+            "",
+        ]
+    check_path = library_dir / PPO_CHECK_FILE
+    if check_path.exists():
+        check = pd.read_csv(check_path)
+        first = check.iloc[0]
+        lines += [
+            "## The learner against stable-baselines3's PPO",
+            "",
+            f"`{PPO_CHECK_FILE}` (`bsel experiments ppo-check -b {first['building']} --zone {first['zone']} "
+            f"--start {first['start']} --days {int(first['days'])} --episodes {int(first['episodes'])} --seed "
+            f"{int(first['seed'])} --table {PPO_CHECK_FILE}`): one zone controlled, every other zone on the "
+            "building's own controller, reward minus the zone's reheat (optimum: the lowest fraction), the same "
+            "budget and PPO settings for bsel's batched PPO and stable-baselines3's `PPO`; the zone's reheat over "
+            "the period (kWh) and its mean minimum fraction:",
+            "",
+            markdown_table(check[["controller", "reheat_kwh", "mean_action"]], ".3f"),
+            "",
+        ]
     lines += [
         "## All runs",
         "",
-        markdown_table(runs, ".1f"),
+        markdown_table(_exact_starts(runs), ".1f"),
         "",
         "## Spread of policy behaviour against w",
         "",
@@ -275,6 +394,16 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "serve buildings where a higher minimum pays needs policies there.",
         "",
         markdown_table(action_range(library), ".3f"),
+        "",
+        *(
+            [
+                "Per diversity weight and initial action of the run:",
+                "",
+                markdown_table(action_range(library, runs.set_index("run_id")["init_action"]), ".3f"),
+            ]
+            if runs["init_action"].nunique() > 1
+            else []
+        ),
         "",
     ]
     out = library_dir / "REPORT.md"

@@ -66,6 +66,8 @@ class TrainConfig:
     credit : ``"zone"`` (default): each zone's agent gets its own zone reward (its share of the objective);
         ``"building"``: every agent gets the building's objective of the step divided by the number of zones
         (the true signal, shared: no agent is rewarded for moving energy onto another zone's share).
+    command : the command that trains the library, recorded with every run (:func:`train_library` fills it in
+        the calling process: a worker process runs under another command line).
     """
 
     building: str = "A"
@@ -90,6 +92,7 @@ class TrainConfig:
     objective: str = "heating"
     reward_scale: float = 1.0
     credit: str = "zone"
+    command: str = ""
 
     def __post_init__(self):
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -291,7 +294,7 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
         policies,
         rows,
         agent.visited_states(),
-        command=command_line(),
+        command=config.command or command_line(),
         git_commit=code_version(),
         config=run_config,
     )
@@ -371,6 +374,9 @@ def train_library(
     """
     from tqdm import tqdm
 
+    from bsel.provenance import command_line
+
+    config = dataclasses.replace(config, command=config.command or command_line())
     runs = plan_runs(config)
     done = finished_runs(config.library_dir)
     todo = [r for r in runs if r.run_id not in done or (config.extend and done[r.run_id] < config.episodes)]

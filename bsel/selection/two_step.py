@@ -749,7 +749,12 @@ def select(
         created_utc=created_utc,
         code_version=code_version,
         logs=_logs_record(logs),
-        library={"name": Path(library.directory).name, "n_policies": len(library), "digest": library.digest},
+        library={
+            "name": library.name,
+            "n_policies": len(library),
+            "digest": library.digest,
+            **({"sets": list(library.sets)} if library.sets else {}),
+        },
         config=config,
         zones=out,
         fingerprint=dict(fingerprint or {}),

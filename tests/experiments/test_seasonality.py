@@ -48,7 +48,7 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
         first_day="monday",
         top_k=2,
         approaches=("SimplePolicyTransfer",),
-        replacements=("Ensemble-median", "UCB"),
+        replacements=("Ensemble-median", "UCB", "Guard"),
         replacement_bases=("SimplePolicyTransfer",),
         ucb_interval_steps=24,
         selection={"n_bootstrap": 0, "k_clusters": 2, "n_representatives": 1},
@@ -63,6 +63,7 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
         ("SimplePolicyTransfer", True),
         ("Ensemble-median (SimplePolicyTransfer)", False),
         ("UCB (SimplePolicyTransfer)", False),
+        ("Guard (SimplePolicyTransfer)", False),
     }
     assert res.rows["total_kwh"].gt(0).all()
     default = res.summary.set_index(["approach", "oracle"]).loc[("Default", False)]
@@ -74,6 +75,16 @@ def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
     assert chain["assignments"][0] == best
     ucb = next(c for c in res.chains if c["key"].startswith("UCB"))
     assert set(ucb["extra"]["ucb_best"]) == set(best)
+    # the guard ran over the logs' own period, which is here the evaluated one: never worse than the default there
+    guarded = next(c for c in res.chains if c["key"].startswith("Guard"))
+    transfer = next(c for c in res.chains if c["key"].startswith("SimplePolicyTransfer m"))
+    decided = guarded["extra"]["guard"]
+    assert decided["choice"] in ("selected", "kept zones", "default") and decided["period"] == ["01-02", 1]
+    picked = transfer["assignments"][0]
+    assert all(p is None or p == picked[z] for z, p in guarded["assignments"][0].items())
+    assert decided["zones_kept"] == sum(p is not None for p in guarded["assignments"][0].values())
+    rows = res.rows.set_index("approach")
+    assert rows.loc["Guard (SimplePolicyTransfer)", "total_kwh"] <= rows.loc["Default", "total_kwh"] + 1e-6
     periods = chains_frame(res)
     assert set(periods["key"]) == {c["key"] for c in res.chains} and (periods["days"] == 1).all()
     runs = store.list_runs(kind="seasonality")

@@ -62,7 +62,7 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert train_library(config, show_progress=False) == []
     assert len(PolicyLibrary.load(tmp_path / "lib")) == 30
     # the report of that library: sections, tables and plots from the files in the folder
-    from bsel.policies.report import write_report
+    from bsel.policies.report import _run_table, write_report
 
     report = write_report(tmp_path / "lib", n_states=20).read_text()
     for part in ("## Learning curves", "## Energy of the w = 0 policies", "## Spread of policy behaviour against w"):
@@ -71,6 +71,26 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert "w = 0 runs using less HVAC electricity than the default: " in report
     assert (tmp_path / "lib" / "learning_curves.png").stat().st_size > 1000
     assert (tmp_path / "lib" / "behaviour_spread.png").stat().st_size > 1000
+    # with the source building's simple references in the folder, each w = 0 run is held against them
+    from bsel.buildings import get_building
+    from bsel.policies.report import against_references
+    from bsel.validation.baseline import fixed_fraction_baseline
+
+    baseline = fixed_fraction_baseline(get_building("A"), "01-10", 1, fractions=(0.1, 0.5), workers=1)
+    (tmp_path / "lib" / "baseline.json").write_text(json.dumps(baseline.to_dict()))
+    report = write_report(tmp_path / "lib", n_states=20).read_text()
+    assert "## The w = 0 policies against the simple references" in report
+    w0 = m[m["diversity_weight"] == 0].iloc[0]
+    table = against_references(_run_table(m, json.loads((tmp_path / "lib" / "library.json").read_text())), baseline)
+    assert list(table["run_id"]) == ["base_w0_s0"] and table["init_action"].iloc[0] == 0.3
+    assert table["total_kwh"].iloc[0] == w0["source_total_kwh"]
+    default_energy = baseline.default["objective_energy"]
+    assert abs(default_energy - w0["default_total_kwh"]) < 1e-6 * default_energy  # the same default run
+    best = baseline.fixed[baseline.best]["objective_energy"] if baseline.best is not None else default_energy
+    assert table["vs_best_fixed_pct"].iloc[0] == pytest.approx(100 * (w0["source_total_kwh"] / best - 1))
+    meets = bool(w0["source_total_kwh"] <= best and w0["source_mean_discomfort_kh"] <= w0["default_mean_discomfort_kh"])
+    assert table["meets_best_fixed"].iloc[0] == meets
+    assert f"at or below the default's: {int(meets)} of 1; nearest: " in report
     # the action range: per w, the spread over policies of their mean action, which matches a direct computation
     from bsel.policies.report import action_range
 
@@ -115,6 +135,11 @@ def test_runs_as_ray_tasks_give_the_same_library_and_resume(tmp_path):
             np.testing.assert_array_equal(a[key], b[key], err_msg=f"{run_id} {key}")
     assert train_library(on_ray, show_progress=False) == []
     assert len(PolicyLibrary.load(tmp_path / "ray")) == len(PolicyLibrary.load(tmp_path / "serial")) > 0
+    # every run records the command that trained the library, not the command line of the worker that ran it
+    from bsel.provenance import command_line
+
+    runs = PolicyLibrary.load(tmp_path / "ray").info["runs"]
+    assert {r["command"] for r in runs.values()} == {command_line()}
 
 
 def test_extend_trains_a_finished_run_on_from_its_saved_policies(tmp_path):
