@@ -32,6 +32,14 @@ WEIGHTS_HELP = "carrier weights, e.g. electricity=0.3,natural_gas=0.08 (per kWh;
 COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the whole-building objectives)"
 
 
+FOLDER_HELP = "library folder (default: the thesis set, policy_library; the site set is policy_library/site)"
+LIBRARY_HELP = "library folder (default: the set(s) of --library-set)"
+LIBRARY_SET_HELP = (
+    "library set(s), comma-separated: heating (the thesis set), site, or all (default: the set of the "
+    "objective; for a selection file, the sets it was made from)"
+)
+
+
 def _fail(message: str, code: int = 1) -> None:
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code)
@@ -171,9 +179,7 @@ def library_train(
     variants: str = typer.Option("base,blinds,nolunch,both", help="comma-separated environment variants"),
     weights: str = typer.Option("0,0.1,1,10", help="comma-separated diversity weights"),
     workers: int = typer.Option(0, help="parallel runs (0: one per core)"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
     building: str = typer.Option("A", "--building", "-b", help="source building"),
     start: str = typer.Option("01-01", help="episode start MM-DD"),
     days: int = typer.Option(31, help="episode length in days"),
@@ -239,13 +245,6 @@ def library_train(
         _fail_exc(exc)
     summaries = train_library(config, log_path=str(log) if log else None, ray_address=ray_address)
     typer.echo(f"trained {len(summaries)} run(s) into {library_dir}")
-
-
-LIBRARY_HELP = "library folder (default: the set(s) of --library-set)"
-LIBRARY_SET_HELP = (
-    "library set(s), comma-separated: heating (the thesis set), site, or all (default: the set of the "
-    "objective; for a selection file, the sets it was made from)"
-)
 
 
 def _load_library(
@@ -931,9 +930,7 @@ def experiments_thesis(
     workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
     ray_address: str | None = typer.Option(None, "--ray-address"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file (resumable)"),
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
     policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
 ) -> None:
     """The results document: headroom, ranking against exploration, transfer, retraining, seasonality and the cost
@@ -963,9 +960,7 @@ def experiments_thesis(
 
 @_command(library_app, "info")
 def library_info(
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
 ) -> None:
     """Summarise the policy library (policies per zone, variants, weights, seeds, provenance)."""
@@ -994,9 +989,7 @@ def library_info(
 
 @_command(library_app, "report")
 def library_report(
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
 ) -> None:
     """Write REPORT.md (learning curves, energy vs the default controller and, with a baseline.json in the
     folder, vs the best fixed fraction; behaviour spread vs w) with plots."""
@@ -1028,9 +1021,7 @@ def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; 
 
 @_command(bench_app, "ope")
 def bench_ope(
-    library_dir: Path = typer.Option(
-        DEFAULT_LIBRARY_DIR, "--library", help="library folder (default: the shipped library)"
-    ),
+    library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
     policies: int = typer.Option(960, help="bank size: the library repeated or cut to it (0: as it is)"),
     threads: int = typer.Option(2, help="torch threads: 2 on an idle 2-core machine, 1 while another job uses a core"),
 ) -> None:

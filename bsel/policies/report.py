@@ -307,7 +307,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "HVAC electricity and gas from EnergyPlus's meters; discomfort = mean over zones of occupied K*h outside the "
         "setpoints. The default controller runs on the same patched model.",
         "",
-        markdown_table(w0, ".1f") if len(w0) else "(no w = 0 runs yet)",
+        markdown_table(_exact_starts(w0), ".1f") if len(w0) else "(no w = 0 runs yet)",
         "",
     ]
     if len(w0):

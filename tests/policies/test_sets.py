@@ -72,3 +72,31 @@ def test_cli_names_a_bad_set_and_refuses_a_folder_and_a_set_together(tmp_path):
         app, ["rank", str(logs), "-b", "B_Denver", "--library-set", "site", "--library", str(tmp_path)]
     )
     assert both.exit_code == 2 and "give --library or --library-set, not both" in both.output
+
+
+def test_the_shipped_sets_together_select_and_export_with_the_sets_recorded(tmp_path):
+    """Both shipped sets searched at once for one zone of the sample logs; export finds them again from the
+    selection's record alone."""
+    import json
+    import zipfile
+
+    sizes = {name: len(PolicyLibrary.load(folder)) for name, folder in LIBRARY_SETS.items()}
+    runner = CliRunner()
+    selection = tmp_path / "sel.json"
+    logs = REPO_ROOT / "sample_logs" / "B_Denver_jan.csv"
+    args = ["select", str(logs), "-b", "B_Denver", "--library-set", "all", "--zone", "Core_mid", "--clusters", "3"]
+    picked = runner.invoke(app, [*args, "--out", str(selection)])
+    assert picked.exit_code == 0, picked.output
+    record = json.loads(selection.read_text())
+    assert record["library"]["sets"] == list(LIBRARY_SETS) and record["library"]["name"] == "+".join(LIBRARY_SETS)
+    assert record["library"]["n_policies"] == sum(sizes.values())
+    pick = record["zones"]["Core_mid"]["policy_id"]
+    assert pick.split(":", 1)[0] in LIBRARY_SETS
+    out = tmp_path / "policies.zip"
+    exported = runner.invoke(app, ["export", str(selection), "--unvalidated", "--out", str(out)])
+    assert exported.exit_code == 0, exported.output
+    with zipfile.ZipFile(out) as zf:
+        assert json.loads(zf.read("manifest.json"))["zones"]["Core_mid"]["policy_id"] == pick
+    # another set than the one recorded holds other weights: refused with the reason
+    wrong = runner.invoke(app, ["export", str(selection), "--unvalidated", "--library-set", "site", "--out", str(out)])
+    assert wrong.exit_code != 0 and "this selection was made from library" in wrong.output
