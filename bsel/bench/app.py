@@ -16,8 +16,8 @@ cold < 10 s, switch < 2 s. Without chromium or Playwright the browser figures ar
 without a browser): ``cold`` is the first session of a fresh Python process (empty caches: library, building model,
 logs, every (zone, method) ranking), ``warm`` a second session in the same process (caches filled, as for the second
 user of a running server). Both open ``pages/rankings.py`` on the defaults (B_Denver, ``sample_logs/
-B_Denver_jan.csv``, the library of ``BSEL_LIBRARY_DIR`` or ``policy_library/``) and check that the side-by-side
-ranking table is there and that no error was shown. The cold session runs in a subprocess so that it is cold whatever
+B_Denver_jan.csv``, the library of ``BSEL_LIBRARY_DIR`` or the app's default set ``site``) and check that the
+side-by-side ranking table is there and that no error was shown. The cold session runs in a subprocess so that it is cold whatever
 imported this module; the import of Streamlit and bsel is reported separately (``import_s``).
 
 Prints the figures, then, last, one JSON line ``{"browser_cold_s": .., "browser_switch_s": .., "cold_s": ..,
@@ -206,7 +206,7 @@ def _cold_child() -> None:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--library", default=None, help="policy library folder (default: BSEL_LIBRARY_DIR or policy_library/)"
+        "--library", default=None, help="policy library folder (default: BSEL_LIBRARY_DIR, else the site set)"
     )
     parser.add_argument("--repeats", type=int, default=2, help="warm sessions; the median is reported")
     parser.add_argument("--no-browser", action="store_true", help="AppTest figures only")
@@ -234,7 +234,9 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"benchmark session failed:\n{proc.stderr[-3000:]}")
     child = json.loads(proc.stdout.strip().splitlines()[-1])
     warm = sorted(child["warm_s"])
-    library = env.get("BSEL_LIBRARY_DIR") or str(ROOT / "policy_library")
+    from bsel.policies.sets import LIBRARY_SETS, default_set
+
+    library = env.get("BSEL_LIBRARY_DIR") or str(LIBRARY_SETS[default_set("site")])
     result = {
         **browser,
         "target_browser_cold_s": 10.0,
@@ -247,7 +249,7 @@ def main(argv: list[str] | None = None) -> dict:
         "n_policies": child["n_policies"],
         "building": "B_Denver",
         "logs": "sample_logs/B_Denver_jan.csv",
-        "library": Path(library).name,
+        "library": str(Path(library).relative_to(ROOT)) if Path(library).is_relative_to(ROOT) else Path(library).name,
         "harness": "chromium + fresh streamlit server; streamlit AppTest (in-process, no browser)",
         "target_warm_s": 5.0,
     }
