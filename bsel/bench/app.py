@@ -17,8 +17,8 @@ without a browser): ``cold`` is the first session of a fresh Python process (emp
 logs, every (zone, method) ranking), ``warm`` a second session in the same process (caches filled, as for the second
 user of a running server). Both open ``pages/rankings.py`` on the defaults (B_Denver, ``sample_logs/
 B_Denver_jan.csv``, the library of ``BSEL_LIBRARY_DIR`` or the app's default set ``site``) and check that the
-side-by-side ranking table is there and that no error was shown. The cold session runs in a subprocess so that it is cold whatever
-imported this module; the import of Streamlit and bsel is reported separately (``import_s``).
+side-by-side ranking table is there and that no error was shown. The cold session runs in a subprocess so that it
+is cold whatever imported this module; the import of Streamlit and bsel is reported separately (``import_s``).
 
 Prints the figures, then, last, one JSON line ``{"browser_cold_s": .., "browser_switch_s": .., "cold_s": ..,
 "warm_s": .., ...}`` (AppTest target warm < 5 s).

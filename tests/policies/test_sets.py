@@ -100,3 +100,27 @@ def test_the_shipped_sets_together_select_and_export_with_the_sets_recorded(tmp_
     # another set than the one recorded holds other weights: refused with the reason
     wrong = runner.invoke(app, ["export", str(selection), "--unvalidated", "--library-set", "site", "--out", str(out)])
     assert wrong.exit_code != 0 and "this selection was made from library" in wrong.output
+
+
+def test_the_app_uses_the_objective_set_the_chosen_sets_or_its_folder(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from bsel.app.settings import AppSettings
+    from bsel.app.state import SelectionOptions, library_folders, selection_library_folders
+
+    monkeypatch.delenv("BSEL_LIBRARY_DIR", raising=False)
+    shipped = AppSettings.from_env()
+    assert shipped.library_dir is None
+    site, heating = str(LIBRARY_SETS["site"]), str(LIBRARY_SETS["heating"])
+    assert library_folders(shipped, SelectionOptions()) == (("site", site),)
+    assert library_folders(shipped, SelectionOptions(reward="heating")) == (("heating", heating),)
+    both = SelectionOptions(reward="heating", library_set="all")
+    assert library_folders(shipped, both) == (("heating", heating), ("site", site))
+    made = SimpleNamespace(library={"sets": ["site"]})  # the part of a Selection the function reads
+    assert selection_library_folders(made, shipped) == [["site", site]]
+    older = SimpleNamespace(library={"name": "policy_library"})
+    assert selection_library_folders(older, shipped) == [["heating", heating]]
+    monkeypatch.setenv("BSEL_LIBRARY_DIR", str(tmp_path / "lib"))
+    own = AppSettings.from_env()
+    assert library_folders(own, both) == (("lib", str(tmp_path / "lib")),)
+    assert selection_library_folders(made, own) == [["lib", str(tmp_path / "lib")]]
