@@ -69,10 +69,8 @@ def folders_fingerprint(folders: tuple[tuple[str, str], ...]) -> tuple | None:
 
 @st.cache_resource(show_spinner="Combining the library sets...", max_entries=2)
 def _cached_folders(folders: tuple[tuple[str, str], ...], fingerprint: tuple) -> PolicyLibrary:
-    def load(folder):
-        return cached_library(str(folder), library_fingerprint(folder))
-
-    return load_library_folders(folders, loader=load)
+    prints = {folder: fp for (_, folder), fp in zip(folders, fingerprint, strict=True)}
+    return load_library_folders(folders, loader=lambda folder: cached_library(str(folder), prints[folder]))
 
 
 def load_library(folders: tuple[tuple[str, str], ...]) -> PolicyLibrary:

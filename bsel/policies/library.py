@@ -18,6 +18,7 @@ concurrent writers and crashed runs never leave the manifest pointing to a missi
 from __future__ import annotations
 
 import contextlib
+import copy
 import fcntl
 import functools
 import hashlib
@@ -332,6 +333,13 @@ class PolicyLibrary:
         self._states: dict[str, np.ndarray] = {}
         #: run id -> (library folder, run id there), for runs whose states are not under ``directory``
         self._run_homes: dict[str, tuple[Path, str]] = {}
+
+    def named(self, name: str, sets: tuple[str, ...] = ()) -> PolicyLibrary:
+        """This library under another name (and the sets it is), as a shallow copy: the loaded weights and
+        manifest are shared, the original (a cached object, in the app) is left as it is."""
+        view = copy.copy(self)
+        view.name, view.sets, view.folders = name, tuple(sets), ((name, str(self.directory)),)
+        return view
 
     @classmethod
     def combine(cls, libraries: Mapping[str, PolicyLibrary]) -> PolicyLibrary:

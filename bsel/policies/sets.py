@@ -21,6 +21,7 @@ from bsel.objective import THESIS_OBJECTIVES, canonical_objective_name
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary
 
 __all__ = [
+    "ALL_SETS",
     "LIBRARY_SETS",
     "default_set",
     "load_library_folders",
@@ -72,11 +73,8 @@ def load_library_folders(folders: Iterable[tuple[str, str | Path]], loader=Polic
     cached loader). ``LibraryError`` names a folder that is missing or unreadable."""
     libraries = {}
     for name, folder in folders:
-        library = loader(folder)
         is_set = LIBRARY_SETS.get(name) == Path(folder)
-        library.name, library.sets = name, ((name,) if is_set else ())
-        library.folders = ((name, str(folder)),)
-        libraries[name] = library
+        libraries[name] = loader(folder).named(name, (name,) if is_set else ())
     return PolicyLibrary.combine(libraries)
 
 

@@ -59,6 +59,10 @@ def test_combined_sets_keep_every_policy_its_weights_and_states(tmp_path):
     assert again.digest == combined.digest
     single = load_library_folders([("a", tmp_path / "a")])
     assert single.ids == first.ids and single.digest == first.digest and single.sets == ()
+    # a loaded library (a cached one, in the app) keeps its own name when a set view is made of it
+    view = load_library_folders([("x", tmp_path / "a")], loader=lambda folder: first)
+    assert view.name == "x" and first.name == "a" and first.folders == (("a", str(tmp_path / "a")),)
+    assert view.bank is first.bank and view.digest == first.digest
     with pytest.raises(ValueError, match="at least one"):
         PolicyLibrary.combine({})
 
