@@ -55,14 +55,9 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
     return pd.DataFrame(rows)
 
 
-def action_range(library: PolicyLibrary, starts: pd.Series | None = None) -> pd.DataFrame:
-    """Per diversity weight: the distribution over policies of each policy's mean deterministic action over its
-    own visited states (fraction of the maximum flow).
-
-    Columns: ``diversity_weight, n_policies, min, p10, median, p90, max`` (of the per-policy means) and
-    ``share_at_least_0.3`` / ``share_at_least_0.5`` (share of policies whose mean action reaches that fraction).
-    With ``starts`` (run id -> initial mean action) there is a row per weight and initial action.
-    """
+def mean_actions(library: PolicyLibrary) -> np.ndarray:
+    """``[P]``: each policy's mean deterministic action over its own visited states (fraction of the maximum
+    flow)."""
     import torch
 
     means = np.empty(len(library))
@@ -70,6 +65,21 @@ def action_range(library: PolicyLibrary, starts: pd.Series | None = None) -> pd.
         for i in range(len(library)):
             states = torch.as_tensor(library.visited_states(i), dtype=torch.float32)
             means[i] = float(library.bank.subset([i]).deterministic_action(states).mean())
+    return means
+
+
+def action_range(
+    library: PolicyLibrary, starts: pd.Series | None = None, means: np.ndarray | None = None
+) -> pd.DataFrame:
+    """Per diversity weight: the distribution over policies of each policy's mean deterministic action over its
+    own visited states (fraction of the maximum flow).
+
+    Columns: ``diversity_weight, n_policies, min, p10, median, p90, max`` (of the per-policy means) and
+    ``share_at_least_0.3`` / ``share_at_least_0.5`` (share of policies whose mean action reaches that fraction).
+    With ``starts`` (run id -> initial mean action) there is a row per weight and initial action. ``means``:
+    :func:`mean_actions` when the caller has them already.
+    """
+    means = mean_actions(library) if means is None else means
     m = library.manifest.reset_index(drop=True).assign(mean_action=means)
     keys = ["diversity_weight"]
     if starts is not None:
@@ -204,6 +214,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         except ValueError as exc:
             raise ValueError(f"{baseline_path}: {exc}") from None
     spread = behaviour_spread(library, n_states=n_states)
+    means = mean_actions(library)
 
     # 1. learning curves: mean over zones of the episode return, one line per run, coloured by w
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -393,13 +404,13 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "minimum of at least 0.3 (the bundled buildings' own setting) or 0.5 on average. A library that is to "
         "serve buildings where a higher minimum pays needs policies there.",
         "",
-        markdown_table(action_range(library), ".3f"),
+        markdown_table(action_range(library, means=means), ".3f"),
         "",
         *(
             [
                 "Per diversity weight and initial action of the run:",
                 "",
-                markdown_table(action_range(library, runs.set_index("run_id")["init_action"]), ".3f"),
+                markdown_table(action_range(library, runs.set_index("run_id")["init_action"], means), ".3f"),
             ]
             if runs["init_action"].nunique() > 1
             else []
