@@ -34,6 +34,7 @@ COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the wh
 
 FOLDER_HELP = "library folder (default: the thesis set, policy_library; the site set is policy_library/site)"
 LIBRARY_HELP = "library folder (default: the set(s) of --library-set)"
+STUDY_SET_HELP = "library set(s), comma-separated: heating (the thesis set; the default), site, or all"
 LIBRARY_SET_HELP = (
     "library set(s), comma-separated: heating (the thesis set), site, or all (default: the set of the "
     "objective; for a selection file, the sets it was made from)"
@@ -930,7 +931,8 @@ def experiments_thesis(
     workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
     ray_address: str | None = typer.Option(None, "--ray-address"),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file (resumable)"),
-    library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=STUDY_SET_HELP),
     policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
 ) -> None:
     """The results document: headroom, ranking against exploration, transfer, retraining, seasonality and the cost
@@ -938,15 +940,18 @@ def experiments_thesis(
     from bsel.experiments.thesis import run_thesis_experiments
 
     command = f"bsel experiments thesis --budget {budget} --parts {parts} --workers {workers}"
+    if library_set:
+        command += f" --library-set {library_set}"
     overrides = None
     if policies is not None:
         command += f" --policies {policies}"
         overrides = {"n_policies": policies}
+    library = _load_library(library_dir, library_set, objective="heating")
     result = run_thesis_experiments(
         out_dir,
         budget,
         overrides=overrides,
-        library_dir=library_dir,
+        library=library,
         store_path=db,
         workers=workers,
         ray_address=ray_address,
@@ -955,6 +960,61 @@ def experiments_thesis(
     )
     typer.echo(
         json.dumps({k: v for k, v in result.items() if k in ("results", "figures", "wall_s", "cost")}, default=str)
+    )
+
+
+@_command(experiments_app, "seasonality")
+def experiments_seasonality(
+    building: str = typer.Option("B_Denver", "--building", "-b", help=BUILDING_HELP),
+    weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
+    budget: str = typer.Option("small", "--budget", help="tiny, small, medium or full (as bsel experiments thesis)"),
+    workers: int = typer.Option(2, "--workers", help="local Ray workers (0: no Ray)"),
+    ray_address: str | None = typer.Option(None, "--ray-address"),
+    db: Path | None = typer.Option(None, "--db", help="DuckDB results file (resumable; default: nothing kept)"),
+    library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
+    library_set: str = typer.Option("", "--library-set", help=STUDY_SET_HELP),
+    policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
+    out: Path | None = typer.Option(None, "--out", help="write the per-chain rows (CSV) here"),
+) -> None:
+    """Part 5 of the results document on its own: the seasonality study (annual energy per approach, the oracle
+    and its deployable replacements) under a budget of `bsel experiments thesis`, on the same policies. Prints
+    the summary, then one JSON line with it."""
+    from bsel.experiments.seasonality import seasonality_study
+    from bsel.experiments.thesis import resolve_budget, seasonality_budget, study_library
+    from bsel.store import ResultsStore
+
+    spec = resolve_building(building, weather)
+    try:
+        thesis_budget = resolve_budget(budget, {"n_policies": policies} if policies is not None else None)
+        sb = seasonality_budget(thesis_budget)
+    except ValueError as exc:
+        _fail_exc(exc)
+    library = study_library(_load_library(library_dir, library_set, objective="heating"), thesis_budget)
+    store = ResultsStore(db) if db is not None else None
+    res = seasonality_study(spec, library, sb, store=store, workers=workers, ray_address=ray_address)
+    summary = res.summary.assign(mean_mwh=res.summary["mean"] / 1000)
+    typer.echo(
+        f"{spec.key}, {res.n_policies} policies, budget {thesis_budget.name}: logs "
+        f"{', '.join(f'{s} + {d} d' for s, d in sb.log_periods())}; energy summed over "
+        f"{', '.join(f'{s} + {d} d' for s, d in res.periods)} ({res.wall_s:.0f} s)"
+    )
+    shown = summary[["approach", "oracle", "count", "mean_mwh", "change_vs_default"]]
+    typer.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        res.rows.to_csv(out, index=False)
+        typer.echo(f"wrote {out}")
+    typer.echo(
+        json.dumps(
+            {
+                "building": spec.key,
+                "budget": thesis_budget.name,
+                "n_policies": res.n_policies,
+                "periods": [list(p) for p in res.periods],
+                "summary": summary.drop(columns="mean_mwh").to_dict(orient="records"),
+            },
+            default=float,
+        )
     )
 
 
@@ -1032,11 +1092,16 @@ def bench_ope(
 
 
 @_command(bench_app, "sweep")
-def bench_sweep(policies: int = typer.Option(8, help="policies in the ground-truth sweep")) -> None:
-    """A ground-truth sweep with 1 and then 2 Ray workers (speed-up)."""
+def bench_sweep(
+    policies: int = typer.Option(8, help="policies in the ground-truth sweep"),
+    start: str = typer.Option("01-03", "--start", help="first simulated day MM-DD"),
+    days: int = typer.Option(2, "--days", help="simulated days per run"),
+) -> None:
+    """A ground-truth sweep with 1 and then 2 Ray workers (speed-up), and one policy run against the bare
+    simulation of the same model and period (ratio per run)."""
     from bsel.bench.sweep import main
 
-    main(policies)
+    main(policies, days=days, start=start)
 
 
 @_command(bench_app, "validate")

@@ -43,7 +43,7 @@ from bsel.experiments.quoted import THESIS_RANKING, THESIS_SEASONALITY_MWH, THES
 from bsel.experiments.retraining import retraining_markdown, retraining_part
 from bsel.experiments.seasonality import SeasonalityBudget, seasonality_study
 from bsel.experiments.study import StudyContext
-from bsel.markdown import percent
+from bsel.markdown import markdown_table, percent
 from bsel.objective import get_objective
 from bsel.ope.methods import METHOD_LABELS
 from bsel.selection import Assignment
@@ -58,7 +58,11 @@ __all__ = [
     "header_markdown",
     "run_thesis_experiments",
     "seasonality_markdown",
+    "SEASONALITY_BUILDING",
+    "resolve_budget",
+    "seasonality_budget",
     "seasonality_part",
+    "study_library",
     "seasonality_table",
     "transfer_markdown",
     "transfer_part",
@@ -234,7 +238,16 @@ BUDGETS: dict[str, ThesisBudget] = {
 }
 
 
-def _budget(budget: ThesisBudget | str, overrides: Mapping[str, Any] | None) -> ThesisBudget:
+def study_library(library, budget: ThesisBudget):
+    """The policies every part of the study uses: ``budget.n_policies`` of ``library`` (a seeded sample or the
+    first N, :func:`~bsel.experiments.ground_truth.pick_policies`), or the whole library."""
+    idx = pick_policies(library, budget.n_policies, sample=budget.sample_policies, seed=budget.seed)
+    return library_subset(library, idx) if len(idx) < len(library.ids) else library
+
+
+def resolve_budget(budget: ThesisBudget | str, overrides: Mapping[str, Any] | None = None) -> ThesisBudget:
+    """A preset of :data:`BUDGETS` by name (or a :class:`ThesisBudget`), with ``overrides`` replacing fields;
+    ``ValueError`` names an unknown preset."""
     if isinstance(budget, str):
         if budget not in BUDGETS:
             raise ValueError(f"budget must be one of {sorted(BUDGETS)} or a ThesisBudget, got {budget!r}")
@@ -248,21 +261,9 @@ def _budget(budget: ThesisBudget | str, overrides: Mapping[str, Any] | None) -> 
 
 
 def _md_table(frame: pd.DataFrame, floatfmt: str = ".3f") -> str:
-    cols = list(frame.columns)
-    lines = ["| " + " | ".join(str(c) for c in cols) + " |", "|" + "---|" * len(cols)]
-    for row in frame.itertuples(index=False):
-        cells = []
-        for v in row:
-            if isinstance(v, bool | np.bool_):
-                cells.append("yes" if v else "no")
-            elif isinstance(v, float | np.floating):
-                cells.append("" if not np.isfinite(v) else format(float(v), floatfmt))
-            elif v is None:
-                cells.append("")
-            else:
-                cells.append(str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    """The document's tables: :func:`bsel.markdown.markdown_table` with empty cells for missing values and
+    yes / no for booleans."""
+    return markdown_table(frame, floatfmt, missing="", booleans=("yes", "no"))
 
 
 def _code_version() -> str:
@@ -403,19 +404,32 @@ def transfer_markdown(budget: ThesisBudget, table: pd.DataFrame) -> str:
 # ------------------------------------------------------------------------------------------------ part 5: seasonality
 
 
-def seasonality_part(ctx: StudyContext) -> tuple[Any, SeasonalityBudget]:
-    """The seasonality study on B_Denver with the run's library subset; ``(SeasonalityResult, its budget)``."""
-    from bsel.buildings import get_building
+#: The building of part 5.
+SEASONALITY_BUILDING = "B_Denver"
 
-    budget = ctx.budget
-    sb = dataclasses.replace(
+
+def seasonality_budget(budget: ThesisBudget) -> SeasonalityBudget:
+    """Part 5's budget under ``budget``: its seasonality preset with the budget's selection options and seed, on
+    the study's policies (:func:`study_library`; hence ``n_policies=None``). ``ValueError`` when the budget has
+    no seasonality part."""
+    if budget.seasonality is None:
+        raise ValueError(f"budget {budget.name!r} has no seasonality part")
+    return dataclasses.replace(
         budget.seasonality,
-        n_policies=None,  # the thesis subset is used as the library
+        n_policies=None,  # the study's subset is used as the library
         selection={**dict(budget.seasonality.selection), **dict(budget.selection)},
         seed=budget.seed,
     )
+
+
+def seasonality_part(ctx: StudyContext) -> tuple[Any, SeasonalityBudget]:
+    """The seasonality study on :data:`SEASONALITY_BUILDING` with the run's library subset; ``(SeasonalityResult,
+    its budget)``."""
+    from bsel.buildings import get_building
+
+    sb = seasonality_budget(ctx.budget)
     res = seasonality_study(
-        get_building("B_Denver"),
+        get_building(SEASONALITY_BUILDING),
         ctx.lib,
         sb,
         store=ctx.store,
@@ -513,8 +527,11 @@ def header_markdown(
     budget: ThesisBudget, library, lib, *, out_dir, parts, workers, overrides, wall: Mapping[str, float], command
 ) -> str:
     """The head of RESULTS.md: how it was generated, on what, and what is reduced compared with the thesis."""
-    runs = library.info.get("runs", {}) if isinstance(library.info, Mapping) else {}
-    train_cmds = sorted({str(r.get("command")) for r in runs.values() if r.get("command")})
+    infos = [library.info] if isinstance(library.info, Mapping) else []
+    infos = [s for i in infos for s in (i.get("sets") or {"": i}).values() if isinstance(s, Mapping)]
+    runs = [r for i in infos for r in (i.get("runs") or {}).values()]
+    train_cmds = sorted({str(r.get("command")) for r in runs if r.get("command")})
+    what = f"set `{'`, `'.join(library.sets)}`" if library.sets else f"`{Path(library.directory).name}`"
     cmd = command or f"bsel experiments thesis --budget {budget.name} --out {out_dir}"
     version = _code_version()
     header = [
@@ -529,7 +546,7 @@ def header_markdown(
         f"run_thesis_experiments({str(out_dir)!r}, {budget.name!r}, workers={workers!r}"
         + (f", overrides={dict(overrides)!r}" if overrides else "")
         + ")`",
-        f"- budget: `{budget.name}`; policy library `{Path(library.directory).name}` ({len(library.ids)} policies, "
+        f"- budget: `{budget.name}`; policy library {what} ({len(library.ids)} policies, "
         f"{len(lib.ids)} used); parts: {', '.join(parts)}",
         f"- machine: {platform.machine()}, {os.cpu_count()} CPU(s), {workers} worker(s); total wall time "
         f"{wall.get('total', 0.0):.0f} s (section 6)",
@@ -586,7 +603,7 @@ def run_thesis_experiments(
     from bsel.store import ResultsStore
 
     t_all = time.perf_counter()
-    budget = _budget(budget, overrides)
+    budget = resolve_budget(budget, overrides)
     unknown = sorted(set(parts) - set(PARTS))
     if unknown:
         raise ValueError(f"unknown parts {unknown}; expected some of {list(PARTS)}")
@@ -599,8 +616,7 @@ def run_thesis_experiments(
         store = ResultsStore(store_path)
     if work_dir is None:
         work_dir = (Path(store.path).parent if store is not None else out) / f"study-{budget.name}"
-    idx = pick_policies(library, budget.n_policies, sample=budget.sample_policies, seed=budget.seed)
-    lib = library_subset(library, idx) if len(idx) < len(library.ids) else library
+    lib = study_library(library, budget)
     options = {**dict(budget.selection), "seed": budget.seed}
     zones = list(budget.zones) if budget.zones else None
     wall: dict[str, float] = {}

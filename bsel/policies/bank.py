@@ -18,9 +18,9 @@ import numpy as np
 import torch
 
 from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, normalize_obs
-from bsel.spaces import STATE_DIM, log_abs_det_jacobian, squash, unsquash
+from bsel.spaces import ACTION_LOW, ACTION_SPAN, STATE_DIM, log_abs_det_jacobian, squash, unsquash
 
-__all__ = ["ACTOR_KEYS", "CRITIC_KEYS", "STACKED_KEYS", "PolicyBank"]
+__all__ = ["ACTOR_KEYS", "CRITIC_KEYS", "STACKED_KEYS", "PolicyBank", "RowActor"]
 
 #: Stacked actor tensors: weights ``[P,64,6], [P,64,64], [P,1,64]`` and biases ``[P,64], [P,64], [P,1]``.
 ACTOR_KEYS: tuple[str, ...] = ("actor_w1", "actor_b1", "actor_w2", "actor_b2", "actor_w3", "actor_b3")
@@ -225,6 +225,12 @@ class PolicyBank:
         """Mean of each policy's pre-squash Gaussian, ``[P, N]``."""
         return self._forward("actor", obs)
 
+    def row_actor(self) -> RowActor:
+        """The deterministic actors as NumPy arrays, evaluated one observation per policy (:class:`RowActor`)."""
+        with torch.no_grad():
+            arrays = {k: self.tensors[k].detach().double().numpy() for k in (*ACTOR_KEYS, "obs_mean", "obs_var")}
+        return RowActor(**arrays)
+
     def deterministic_action(self, obs) -> torch.Tensor:
         """``squash(mean)``: each policy's deterministic action in [0.1, 1], ``[P, N]``."""
         return squash(self.mean_pre_action(obs))
@@ -260,3 +266,32 @@ class PolicyBank:
     def value(self, obs) -> torch.Tensor:
         """Each policy's critic value ``[P, N]`` (units of its training reward)."""
         return self._forward("critic", obs)
+
+
+class RowActor:
+    """Deterministic actions of P policies, policy ``p`` at its own observation ``obs[p]``, in NumPy float64.
+
+    The control loop's form: a validation or ground-truth run asks for 15 actions per zone timestep, where the
+    batched torch pass (:meth:`PolicyBank.deterministic_action`) costs more in per-call overhead than in
+    arithmetic. The same function as the torch pass (normalise and clip with each policy's statistics, two
+    tanh layers of 64, the linear head, :func:`bsel.spaces.squash`), equal to it up to float32 rounding.
+
+    Parameters: the stacked actor arrays of :data:`ACTOR_KEYS` (``w1 [P,64,6]``, ``b1 [P,64]``, ``w2 [P,64,64]``,
+    ``b2 [P,64]``, ``w3 [P,1,64]``, ``b3 [P,1]``) and ``obs_mean``, ``obs_var`` ``[P,6]``.
+    """
+
+    def __init__(self, actor_w1, actor_b1, actor_w2, actor_b2, actor_w3, actor_b3, obs_mean, obs_var):
+        self.w1, self.b1, self.w2, self.b2 = actor_w1, actor_b1, actor_w2, actor_b2
+        self.w3, self.b3 = actor_w3[:, 0, :], actor_b3[:, 0]
+        self.mean, self.scale = obs_mean, np.sqrt(obs_var + OBS_EPS)
+
+    def __len__(self) -> int:
+        return len(self.b3)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``[P]`` in [0.1, 1] (fraction of the maximum flow) for observations ``[P, 6]``."""
+        x = np.clip((np.asarray(obs, dtype=float) - self.mean) / self.scale, -OBS_CLIP, OBS_CLIP)
+        h = np.tanh(np.einsum("pij,pj->pi", self.w1, x) + self.b1)
+        h = np.tanh(np.einsum("pij,pj->pi", self.w2, h) + self.b2)
+        pre = np.einsum("pj,pj->p", self.w3, h) + self.b3
+        return ACTION_LOW + ACTION_SPAN * 0.5 * (1.0 + np.tanh(0.5 * pre))  # sigmoid without overflow

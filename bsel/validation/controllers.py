@@ -110,6 +110,7 @@ class AssignmentController:
             if a >= len(ids):
                 raise IndexError(f"policy index {a} outside the bank of {len(ids)} policies")
         self._bank = bank.subset(picks) if picks else None
+        self._actor = self._bank.row_actor() if picks else None
         self.policy_ids: list[str | None] = [None if a is None else ids[a] for a in self.assignment]
 
     @classmethod
@@ -118,10 +119,9 @@ class AssignmentController:
         return cls(bank_or_library, resolve_assignment(bank_or_library, selection, zones))
 
     def actions(self, states: np.ndarray) -> np.ndarray:
-        """Deterministic actions ``[Zc]`` of the controlled zones for states ``[Z, 6]``."""
-        obs = torch.as_tensor(np.asarray(states, dtype=np.float32)[self._controlled]).reshape(-1, 1, STATE_DIM)
-        with torch.no_grad():
-            return self._bank.deterministic_action(obs)[:, 0].numpy().astype(float)
+        """Deterministic actions ``[Zc]`` of the controlled zones for states ``[Z, 6]`` (NumPy,
+        :class:`~bsel.policies.bank.RowActor`: one observation per policy is too small a batch for torch)."""
+        return self._actor(np.asarray(states, dtype=float)[self._controlled].reshape(-1, STATE_DIM))
 
     def __call__(self, states: np.ndarray, info: StepInfo) -> np.ndarray:
         out = np.array(info.default_action, dtype=float, copy=True)

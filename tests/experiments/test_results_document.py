@@ -15,10 +15,11 @@ from bsel.experiments.thesis import PARTS, run_thesis_experiments
 cli = CliRunner()
 
 
-def _invoke(args):
+def _invoke(args, stdout_only: bool = False):
+    """The command's output (``stdout_only``: without the progress bars it writes to stderr)."""
     result = cli.invoke(app, [str(a) for a in args])
     assert result.exit_code == 0, result.output
-    return result.output
+    return result.stdout if stdout_only else result.output
 
 
 @pytest.fixture(scope="module")
@@ -97,3 +98,28 @@ def test_one_row_of_each_table_matches_the_cli(document, tiny_library, tmp_path)
     )
     line = next(x for x in out.splitlines() if x.startswith("| transfer "))
     assert line in (docs / "RESULTS.md").read_text()
+
+
+def test_the_seasonality_table_matches_the_cli(document, tiny_library, tmp_path):
+    """Part 5 recomputed by `bsel experiments seasonality` from a fresh store: the same annual energy per chain,
+    and the document's "vs Default" column is the CLI's change."""
+    root, _ = document
+    out = _invoke(["experiments", "seasonality", "-b", "B_Denver", "--budget", "tiny", "--library",
+                   tiny_library.directory, "--db", tmp_path / "s.duckdb", "--out", tmp_path / "s.csv"],
+                  stdout_only=True)  # fmt: skip
+    printed = json.loads(out.splitlines()[-1])
+    assert printed["budget"] == "tiny" and printed["n_policies"] == len(tiny_library.ids)
+    cli_summary = pd.DataFrame(printed["summary"]).set_index(["approach", "oracle"])
+    ours = pd.read_csv(root / "docs" / "results_seasonality.csv")
+    assert {"Default", "Best GT", "Guard (SimplePolicyTransfer)"} <= set(ours["approach"])
+    theirs = pd.read_csv(tmp_path / "s.csv")
+    key = ["approach", "oracle", "log_month"]
+    joined = ours.merge(theirs, on=key, suffixes=("", "_cli"), validate="one_to_one")
+    assert len(joined) == len(ours) == len(theirs)
+    pd.testing.assert_series_equal(joined["total_kwh"], joined["total_kwh_cli"], check_names=False, rtol=1e-9)
+    text = (root / "docs" / "RESULTS.md").read_text()
+    section = text[text.index("## 5. Seasonality") : text.index("## 6. Cost")]
+    guard = cli_summary.loc[("Guard (SimplePolicyTransfer)", False)]
+    row = next(x for x in section.splitlines() if x.startswith("| Guard (SimplePolicyTransfer) | no |"))
+    assert f" {100 * guard['change_vs_default']:+.1f} % " in row
+    assert f" {guard['mean'] / 1000:.3f} " in row

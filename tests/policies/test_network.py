@@ -125,6 +125,15 @@ def test_bank_matches_per_policy_loop(extreme):
             torch.testing.assert_close(lp_p[i], pol.log_prob(obs_p[i], acts_p[i]), rtol=1e-4, atol=1e-4)
     assert bank.normalize(obs).shape == (5, 40, 6)
     assert len(bank) == 5 and bank.ids == [f"p{i}" for i in range(5)]
+    # the control loop's NumPy form: policy p at its own observation, clipped rows included when extreme
+    rows = obs_p[:, 0].clone()
+    if extreme:
+        rows[1, 1] = -1e6
+    actor = bank.row_actor()
+    got = actor(rows.numpy().astype(float))
+    assert got.shape == (5,) and len(actor) == 5
+    for i, pol in enumerate(pols):
+        assert got[i] == pytest.approx(float(pol.act(rows[i : i + 1])[0]), abs=1e-6)
 
 
 def test_bank_per_policy_gradients_in_one_backward():
