@@ -55,6 +55,72 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
     return pd.DataFrame(rows)
 
 
+#: Why each training setting has its value: one sentence per setting of ``library.json``'s ``config.train`` and
+#: ``config.ppo`` that :func:`training_settings` shows. The evidence is in docs/TRAINING.md (its one-week
+#: diagnostic, its fixed-fraction sweep on A and its single-zone check against stable-baselines3).
+SETTING_REASONS: dict[str, str] = {
+    "objective": "what the set is for: the thesis reward (`heating`) or what the building spends plus comfort (`site`)",
+    "credit": "`zone` (each zone's share of the objective): the building's objective shared by all 15 agents gave "
+    "almost no learning signal in the one-week diagnostic; the share is biased (a zone gains by moving energy into "
+    "the other zones' shares), which is why the energy tables above judge the building's total",
+    "building, start, days": "the source building and its training month, January (the thesis's episode)",
+    "episodes": "the budget (the `site` set: within 2.5 hours on 2 cores); runs started at the bound are flat from "
+    "the first episode, and the learning curves above show where the others stand",
+    "init_actions": "the objective on A is not monotone in the fraction (the fixed-fraction sweep): the saving is at "
+    "the lower bound, and a learner starting at the default's 0.3 is pushed back up before it sees it; one seed "
+    "starts in each basin",
+    "init_action": "the default controller's fraction on A, the start of runs without `init_actions`",
+    "learning_rate": "three times stable-baselines3's default (3e-4) for a short budget of about three updates per "
+    "monthly episode; 3e-3 changed the speed, not the direction, in the one-week diagnostic",
+    "n_steps, batch_size, n_epochs": "stable-baselines3's order of magnitude per update; four times as many "
+    "updates (256 steps) changed the speed, not the direction, in the one-week diagnostic",
+    "gamma, gae_lambda": "stable-baselines3's defaults; an episode is a month of 15-minute steps, so the return "
+    "looks about a day ahead",
+    "clip_range, vf_coef, max_grad_norm, ent_coef": "stable-baselines3's PPO defaults, also used by the "
+    "single-zone check against it (gradient clipping per zone, so zones stay independent)",
+    "log_std_init": "exploration of about +-0.09 of the fraction around 0.3; +0.5 helped from the default's start "
+    "in the one-week diagnostic but with more discomfort, so the set keeps -0.5 and starts one seed next to the "
+    "bound instead",
+    "normalize_obs, normalize_advantage": "as stable-baselines3's `VecNormalize` and PPO: the states (degC, W/m2, "
+    "hours, %, 0/1) differ by orders of magnitude",
+    "reward_scale": "returns in kWh (1: unscaled), as in the thesis set",
+    "rho_max, diversity_eps, diversity_through_std": "the diversity term of the method (docs/METHOD.md): the "
+    "density ratio capped at `rho_max`, acting on the action mean only; the cap saturates about two standard "
+    "deviations apart, which is why runs from the bound barely move (the action-range tables below)",
+    "n_visited_states": "the per-zone sample of visited states kept for clustering and the report",
+}
+
+
+def training_settings(info: dict, objectives: tuple[str, ...] = ()) -> pd.DataFrame:
+    """The training settings of a library (``library.json`` as a dict), one row per :data:`SETTING_REASONS` key:
+    ``setting``, ``values`` (the distinct values over the runs, ``not recorded`` for runs from before the setting
+    existed) and ``why``. ``objectives`` (:attr:`PolicyLibrary.objectives`) stands in for runs that did not record
+    theirs."""
+    runs = list((info.get("runs") or {}).values())
+    rows = []
+    for key, why in SETTING_REASONS.items():
+        values = []
+        for run in runs:
+            cfg = run.get("config") or {}
+            merged = {**(cfg.get("ppo") or {}), **(cfg.get("train") or {})}
+            parts = [merged.get(k.strip(), "not recorded") for k in key.split(",")]
+            text = " / ".join(_setting_text(v) for v in parts)
+            if text not in values:
+                values.append(text)
+        if key == "objective" and values == ["not recorded"] and objectives:
+            values = [f"{', '.join(objectives)} (from the manifest; the runs' config predates the setting)"]
+        rows.append({"setting": key, "values": "; ".join(values) if values else "not recorded", "why": why})
+    return pd.DataFrame(rows)
+
+
+def _setting_text(value) -> str:
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_setting_text(v) for v in value) + "]" if value else "[]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
 def mean_actions(library: PolicyLibrary) -> np.ndarray:
     """``[P]``: each policy's mean deterministic action over its own visited states (fraction of the maximum
     flow)."""
@@ -378,6 +444,13 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             "",
         ]
     lines += [
+        "## Training settings, and why",
+        "",
+        "From `library.json` (every run's `config`; several values: the runs differ). The evidence for each choice "
+        "is in docs/TRAINING.md.",
+        "",
+        markdown_table(training_settings(info, tuple(objectives))),
+        "",
         "## All runs",
         "",
         markdown_table(_exact_starts(runs), ".1f"),

@@ -71,6 +71,17 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert "w = 0 runs using less HVAC electricity than the default: " in report
     assert (tmp_path / "lib" / "learning_curves.png").stat().st_size > 1000
     assert (tmp_path / "lib" / "behaviour_spread.png").stat().st_size > 1000
+    # the training settings, read from library.json, each with its reason
+    from bsel.policies.report import SETTING_REASONS, training_settings
+
+    settings = training_settings(json.loads((tmp_path / "lib" / "library.json").read_text())).set_index("setting")
+    assert list(settings.index) == list(SETTING_REASONS) and settings["why"].str.len().min() > 20
+    assert settings.loc["learning_rate", "values"] == f"{config.learning_rate:g}"
+    assert settings.loc["n_steps, batch_size, n_epochs", "values"] == (
+        f"{config.n_steps} / {config.batch_size} / {config.n_epochs}"
+    )
+    assert settings.loc["episodes", "values"] == str(config.episodes)
+    assert "## Training settings, and why" in report and "| learning_rate | " in report
     # with the source building's simple references in the folder, each w = 0 run is held against them
     from bsel.buildings import get_building
     from bsel.policies.report import against_references
