@@ -360,7 +360,11 @@ def select(
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     step3: str = typer.Option("gk", "--step3", help="method ranking the clusters"),
-    step5: str = typer.Option("snip", "--step5", help="method ranking the top cluster's members"),
+    step5: str = typer.Option(
+        "auto",
+        "--step5",
+        help="method ranking the top cluster's members; auto: per zone, SNIPW on logs that explore, else SNIP*",
+    ),
     reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
     k: int = typer.Option(5, "--k", help="top-k kept per zone"),
     clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),

@@ -15,7 +15,7 @@ from bsel.app.engine import (
 )
 from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, get_options
-from bsel.app.views import current_rankings, current_selection, show_assignment
+from bsel.app.views import current_rankings, current_selection, method_b_text, show_assignment
 from bsel.ope import METHOD_LABELS, method_label
 
 #: The background work of the Overview: what it is called on the page, and its status function.
@@ -76,7 +76,7 @@ def _render() -> None:
         return
     st.subheader("Selected policy per zone")
     st.caption(
-        f"{method_label(options.method_a)} ranks the clusters, {method_label(options.method_b)} the best "
+        f"{method_label(options.method_a)} ranks the clusters, {method_b_text(selection)} the best "
         f"cluster's policies; objective: {REWARD_LABELS[options.reward]}; seed {options.seed}."
     )
     show_assignment(selection, inputs)

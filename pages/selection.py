@@ -9,12 +9,12 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.context import load_inputs
-from bsel.app.engine import methods
+from bsel.app.engine import methods, step5_choices
 from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
-from bsel.app.views import current_selection, show_assignment
+from bsel.app.views import current_selection, method_b_text, show_assignment
 from bsel.ope import method_label
 from bsel.policies.sets import ALL_SETS, LIBRARY_SETS
 
@@ -44,11 +44,14 @@ def _options_form(current: SelectionOptions) -> None:
             index=ms.index(current.method_a) if current.method_a in ms else 0,
             format_func=method_label,
         )
+        bs = list(step5_choices())
         b = c[1].selectbox(
             "Method B (rank the best cluster)",
-            ms,
-            index=ms.index(current.method_b) if current.method_b in ms else 0,
+            bs,
+            index=bs.index(current.method_b) if current.method_b in bs else 0,
             format_func=method_label,
+            help="auto: per zone, SNIPW when its logs explore the minimum fraction (a band of +-0.075 or more), "
+            "else SNIP*; the ranking study of the results document found each the better pick there.",
         )
         rewards = list(REWARD_LABELS)
         reward = c[2].radio(
@@ -134,10 +137,9 @@ def _render() -> None:
     if selection is None:
         return
     label_a = method_label(options.method_a)
-    label_b = method_label(options.method_b)
     st.subheader(f"Assignment: {len(selection.zones)} zones")
     st.caption(
-        f"{label_a} then {label_b}, objective: {REWARD_LABELS[options.reward]}, "
+        f"{label_a} then {method_b_text(selection)}, objective: {REWARD_LABELS[options.reward]}, "
         f"library {inputs.library.name} ({len(inputs.library)} policies), seed {options.seed}, "
         f"{len(inputs.library)} policies, logs {inputs.logs_choice.label}."
     )
@@ -145,6 +147,7 @@ def _render() -> None:
 
     zone = st.selectbox("Top-k of a zone", list(selection.zones), key="selection_zone")
     zs = selection.zones[zone]
+    label_b = method_label(zs.diagnostics.get("step5_method", options.method_b))
     st.dataframe(_top_k_table(zs.top_k, label_b), hide_index=True, width="stretch")
     for note in zs.diagnostics.get("warnings") or []:
         st.warning(f"{zone}: {note}")

@@ -26,6 +26,7 @@ from bsel.app.ranking_cache import RankingCache, background_fill, fill_status
 from bsel.app.state import SelectionOptions
 from bsel.ope import METHODS
 from bsel.selection import SelectionConfig, rank_all, select
+from bsel.selection.config import AUTO_METHOD
 
 __all__ = [
     "compute_rankings",
@@ -43,10 +44,15 @@ Progress = Callable[[int, int, str], None]
 
 
 def methods() -> tuple[str, ...]:
-    """The OPE methods in display order: the default methods A and B first, then the others of
-    :data:`bsel.ope.METHODS`."""
+    """The OPE methods in display order: the default methods A and B first (B when it is a method, not
+    ``"auto"``), then the others of :data:`bsel.ope.METHODS`."""
     defaults = SelectionOptions()
-    return tuple(dict.fromkeys((defaults.method_a, defaults.method_b, *METHODS)))
+    return tuple(dict.fromkeys(m for m in (defaults.method_a, defaults.method_b, *METHODS) if m in METHODS))
+
+
+def step5_choices() -> tuple[str, ...]:
+    """What method B can be: ``"auto"`` (chosen per zone from its logs) or one of :func:`methods`."""
+    return (AUTO_METHOD, *methods())
 
 
 def selection_config(options: SelectionOptions) -> SelectionConfig:

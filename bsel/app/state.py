@@ -134,10 +134,11 @@ class LogsChoice:
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """The options of the Selection page; defaults are the thesis's method pair, judged by the site objective."""
+    """The options of the Selection page; defaults: GK ranks the clusters, method B is chosen per zone from its logs
+    (SNIP*, the thesis's method B, or SNIPW on logs that explore), judged by the site objective."""
 
     method_a: str = "gk"
-    method_b: str = "snip"
+    method_b: str = "auto"
     reward: str = "site"
     rotate: bool = False
     top_k: int = 5

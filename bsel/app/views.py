@@ -11,6 +11,7 @@ from bsel.app.engine import compute_rankings, compute_selection
 from bsel.app.state import SelectionOptions, get_options
 from bsel.app.ui import ProgressBar
 from bsel.ope import method_label
+from bsel.selection.config import AUTO_METHOD
 
 __all__ = [
     "assignment_table",
@@ -50,14 +51,30 @@ def policy_metadata(inputs: Inputs) -> pd.DataFrame:
     return m[cols].rename(columns={"zone": "trained for zone"})
 
 
+def method_b_text(selection) -> str:
+    """Method B as the selection used it: its label, or for ``"auto"`` the methods it chose and in how many zones
+    (``"SNIP* in 12 zones, SNIPW in 3 zones (method B auto)"``)."""
+    if selection.config.step5_method != AUTO_METHOD:
+        return method_label(selection.config.step5_method)
+    used = pd.Series([s.diagnostics.get("step5_method", "") for s in selection.zones.values()], dtype=object)
+    counts = used.map(method_label).value_counts(sort=False)
+    parts = [f"{label} in {n} zone{'s' if n != 1 else ''}" for label, n in counts.items()]
+    return f"{', '.join(parts)} (method B auto)"
+
+
 def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     """One row per zone: the selected policy, its metadata, score, cluster and the estimator diagnostics."""
     table = selection.table()
     table = table.merge(policy_metadata(inputs), on="policy_id", how="left")
     opts = selection.config
+    score_label = f"score ({method_label(opts.step5_method)})"
+    if opts.step5_method == AUTO_METHOD:  # method B chosen per zone: name it per zone
+        used = {z: method_label(s.diagnostics.get("step5_method", "")) for z, s in selection.zones.items()}
+        table.insert(table.columns.get_loc("score"), "method B", table["zone"].map(used))
+        score_label = "score (method B)"
     table = table.rename(
         columns={
-            "score": f"score ({method_label(opts.step5_method)})",
+            "score": score_label,
             "n_clusters": "k",
             "rows_used": "rows used",
         }

@@ -154,25 +154,59 @@ def _band_name(band: float) -> str:
     return "own controller" if band == 0 else f"+-{band:g}"
 
 
+#: Regret@1 this close to the best method's counts as "about as good" in :func:`_product_default`.
+NEAR_REGRET = 0.02
+
+
 def _product_default(table: pd.DataFrame) -> list[str]:
-    """Sentences that hold the product's default pair (:class:`~bsel.selection.SelectionConfig`'s methods) against
-    the table: in how many settings its step-3 method ranks better than its step-5 method, and where it stands."""
+    """Sentences that hold the product's default pair (:class:`~bsel.selection.SelectionConfig`) against the table,
+    by each method's role: method A ranks the clusters (judged by Spearman), method B picks within the top cluster
+    (judged by Regret@1, the pick's shortfall). Per band, over buildings and objectives and for `site` alone: the
+    best method for each role and the one the product uses (method B ``"auto"``: the rule of
+    :func:`bsel.selection.config.auto_step5_method` for logs of that band)."""
     from bsel.selection import SelectionConfig
+    from bsel.selection.config import AUTO_METHOD, EXPLORING_BAND
 
     config = SelectionConfig()
-    a, b = METHOD_LABELS[config.step3_method], METHOD_LABELS[config.step5_method]
-    wide = table.pivot_table(index=["building", "band", "objective"], columns="label", values="spearman")
-    if a not in wide or b not in wide:
-        return []
-    both = wide[[a, b]].dropna()
-    ahead = int((both[a] > both[b]).sum())
-    top = wide.idxmax(axis=1).dropna()
-    return [
-        f"- the product's default pair ranks the clusters with {a} and the policies of the top cluster with {b}: "
-        f"{a} has the higher mean Spearman in {ahead} of {len(both)} settings (building, logs, objective); "
-        f"{b} is the best method in {int((top == b).sum())} of {len(top)} settings, {a} in "
-        f"{int((top == a).sum())}"
+    a = METHOD_LABELS[config.step3_method]
+
+    def method_b(band: float) -> str:
+        if config.step5_method != AUTO_METHOD:
+            return METHOD_LABELS[config.step5_method]
+        return METHOD_LABELS["snipw" if band >= EXPLORING_BAND else "snip"]  # a band's logs: many distinct actions
+
+    out = [
+        f"- the product's default: {a} ranks the clusters; method B is {METHOD_LABELS[config.step5_method]} "
+        "(per zone from its logs). Per band, the best method for each role (mean over the settings):"
     ]
+    agree = {"all": [0, 0, 0], "site": [0, 0, 0]}
+    for scope, rows in (("all", table), ("site", table[table["objective"] == "site"])):
+        for band, g in rows.groupby("band", sort=True):
+            spearman = g.groupby("label", sort=False)["spearman"].mean().dropna()
+            regret = g.groupby("label", sort=False)["regret@1"].mean().dropna()
+            if regret.empty:
+                continue
+            used = method_b(float(band))
+            agree[scope][1] += 1
+            agree[scope][0] += int(regret.idxmin() == used)
+            agree[scope][2] += int(regret.get(used, np.inf) <= regret.min() + NEAR_REGRET)
+            ranks = (
+                f"clusters: {spearman.idxmax()} (Spearman {spearman.max():.2f}; {a} {spearman.get(a, np.nan):.2f})"
+                if not spearman.empty
+                else "clusters: no method ranks"
+            )
+            out.append(
+                f"  - {'every objective' if scope == 'all' else 'site only'}, logs {_band_name(float(band))}: "
+                f"{ranks}; the pick: {regret.idxmin()} (Regret@1 {regret.min():.3f}); the product's method B "
+                f"{used}: " + (f"{regret[used]:.3f}" if used in regret else "not run at this budget")
+            )
+    for scope, (hit, n, near) in agree.items():
+        what = "over every objective" if scope == "all" else "for site alone"
+        out.append(
+            f"- the product's method B is the best pick {what} in {hit} of {n} bands, and within {NEAR_REGRET:g} "
+            f"of the best's Regret@1 in {near} of {n}"
+        )
+    return out
 
 
 def exploration_markdown(budget, part: ExplorationPart) -> str:

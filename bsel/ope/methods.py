@@ -8,7 +8,14 @@ __all__ = ["METHODS", "METHOD_LABELS", "canonical_method", "method_label"]
 #: Method names, in the thesis's order.
 METHODS: tuple[str, ...] = ("ipw", "snipw", "gk", "gn", "snip")
 #: Method name -> label shown in tables, charts and the app.
-METHOD_LABELS: dict[str, str] = {"ipw": "IPW", "snipw": "SNIPW", "gk": "GK", "gn": "GN*", "snip": "SNIP*"}
+METHOD_LABELS: dict[str, str] = {
+    "ipw": "IPW",
+    "snipw": "SNIPW",
+    "gk": "GK",
+    "gn": "GN*",
+    "snip": "SNIP*",
+    "auto": "auto (SNIP*, or SNIPW on exploring logs)",  # method B chosen per zone, bsel.selection.config
+}
 _ALIASES = {"gn*": "gn", "snip*": "snip", "gradnorm": "gn", "sn-ipw": "snipw", "sipw": "snipw", "kernel": "gk"}
 
 

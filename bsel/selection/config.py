@@ -16,10 +16,47 @@ from typing import Any
 from bsel.objective import OBJECTIVES, canonical_objective_name
 from bsel.ope.methods import METHODS
 
-__all__ = ["REWARDS", "SelectionConfig"]
+__all__ = [
+    "AUTO_METHOD",
+    "EXPLORING_BAND",
+    "EXPLORING_DISTINCT",
+    "REWARDS",
+    "STEP5_CHOICES",
+    "SelectionConfig",
+    "auto_step5_method",
+    "exploration_band",
+]
 
 #: Objectives a selection can score by (one home: :data:`bsel.objective.OBJECTIVES`).
 REWARDS: tuple[str, ...] = OBJECTIVES
+
+#: Method B chosen per zone from its logs (:func:`auto_step5_method`).
+AUTO_METHOD = "auto"
+#: What step 5 (method B) accepts: an OPE method or :data:`AUTO_METHOD`.
+STEP5_CHOICES: tuple[str, ...] = (*METHODS, AUTO_METHOD)
+#: A zone's logs count as exploring when the band their actions span, :func:`exploration_band`, is at least this
+#: (fraction of the maximum flow) ...
+EXPLORING_BAND = 0.075
+#: ... and they hold at least this many distinct actions (a building's own controller logs one or a few).
+EXPLORING_DISTINCT = 20
+
+
+def exploration_band(action_std: float) -> float:
+    """The half-width of the uniform band around a fixed fraction whose standard deviation is ``action_std``:
+    ``sqrt(3) * std`` (``bsel logs generate --explore B`` gives about ``B``)."""
+    return 3.0**0.5 * float(action_std)
+
+
+def auto_step5_method(action_std: float, distinct: int) -> str:
+    """Method B for a zone whose logged actions have standard deviation ``action_std`` and ``distinct`` values.
+
+    The rule follows the ranking study of docs/RESULTS.md (section 2, Regret@1 of the top pick per exploration
+    band): on a building's own logs and on logs exploring about +-0.05, SNIP* (``snip``) picks best within the
+    top cluster, IPW and SNIPW have nothing to weigh; on logs exploring +-0.1 or more, SNIPW (``snipw``) picks
+    better than SNIP*. The threshold :data:`EXPLORING_BAND` lies between the bands the study measured.
+    """
+    exploring = int(distinct) >= EXPLORING_DISTINCT and exploration_band(action_std) >= EXPLORING_BAND
+    return "snipw" if exploring else "snip"
 
 
 @dataclass(frozen=True)
@@ -33,8 +70,9 @@ class SelectionConfig:
     step3_method: str = "gk"
     """OPE method A, used in step 3 to rank the clusters by the mean score of their representatives [gk]."""
 
-    step5_method: str = "snip"
-    """OPE method B, used in step 5 to rank the members of the top cluster [snip]."""
+    step5_method: str = AUTO_METHOD
+    """OPE method B, used in step 5 to rank the members of the top cluster, or ``"auto"``: per zone from its logs,
+    SNIP* on logs without exploration and SNIPW on logs that explore (:func:`auto_step5_method`) [auto]."""
 
     reward: str = "site"
     """The objective the estimators score (:mod:`bsel.objective`): ``"site"`` by default; the thesis rewards
@@ -86,10 +124,10 @@ class SelectionConfig:
     """Further keyword options for method B, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
 
     def __post_init__(self) -> None:
-        for name in ("step3_method", "step5_method"):
+        for name, choices in (("step3_method", METHODS), ("step5_method", STEP5_CHOICES)):
             value = getattr(self, name)
-            if value not in METHODS:
-                raise ValueError(f"{name} must be one of {', '.join(METHODS)}; got {value!r}")
+            if value not in choices:
+                raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
         if self.elbow_on not in ("inertia", "log_inertia"):
             raise ValueError(f"elbow_on must be 'inertia' or 'log_inertia'; got {self.elbow_on!r}")
         object.__setattr__(self, "reward", canonical_objective_name(self.reward))  # "3.1" -> "heating"
@@ -128,20 +166,31 @@ class SelectionConfig:
     # -- OPE keyword options -----------------------------------------------------------------------------------
     def _estimator_options(self, method: str, steps: tuple[int, ...]) -> dict[str, Any]:
         """The one place the estimators' keyword options are built: ``bandwidth`` for ``gk``, then the options of
-        each step in ``steps`` whose method is ``method``."""
+        each step in ``steps`` whose method is ``method`` (for an ``"auto"`` step 5: either method it chooses)."""
         opts: dict[str, Any] = {}
         if method == "gk":
             opts["bandwidth"] = float(self.bandwidth)
         for step in steps:
-            if method == (self.step3_method if step == 3 else self.step5_method):
+            step_method = self.step3_method if step == 3 else self.step5_method
+            auto_choice = step == 5 and step_method == AUTO_METHOD and method in ("snip", "snipw")
+            if method == step_method or auto_choice:
                 opts.update(self.step3_options if step == 3 else self.step5_options)
         return opts
 
-    def options_for(self, step: int) -> dict[str, Any]:
-        """Keyword options for :func:`bsel.ope.score_policies` in step 3 (method A) or step 5 (method B)."""
+    def options_for(self, step: int, method: str | None = None) -> dict[str, Any]:
+        """Keyword options for :func:`bsel.ope.score_policies` in step 3 (method A) or step 5 (method B; ``method``:
+        the zone's method when method B is ``"auto"``)."""
         if step not in (3, 5):
             raise ValueError(f"step must be 3 or 5; got {step!r}")
-        return self._estimator_options(self.step3_method if step == 3 else self.step5_method, (step,))
+        if method is None:
+            method = self.step3_method if step == 3 else self.step5_method
+        return self._estimator_options(method, (step,))
+
+    def step5_for(self, action_std: float, distinct: int) -> str:
+        """Method B for a zone with these logged actions: :attr:`step5_method`, or the auto rule's choice."""
+        if self.step5_method == AUTO_METHOD:
+            return auto_step5_method(action_std, distinct)
+        return self.step5_method
 
     def method_options(self, method: str) -> dict[str, Any]:
         """Keyword options for ``method`` outside the two steps (:func:`bsel.selection.rank_all`): ``bandwidth``

@@ -308,6 +308,7 @@ def export_selection(
     man = library.manifest
     models: dict[str, bytes] = {}
     zones_out: dict[str, Any] = {}
+    cfg_step5 = sel.config.step5_method  # selections from before per-zone methods were recorded
     for zone in wanted:
         zs = sel.zones[zone]
         idx = _resolve_index(library, zone, zs.policy_id, zs.policy_index)
@@ -332,6 +333,7 @@ def export_selection(
             "cluster": zs.cluster,
             "n_clusters": zs.n_clusters,
             "rows_used": zs.diagnostics.get("rows_used"),
+            "step5_method": zs.diagnostics.get("step5_method", cfg_step5),
             "obs_mean": [float(v) for v in policy.obs_mean.tolist()],
             "obs_var": [float(v) for v in policy.obs_var.tolist()],
             "source_zone": _jsonable(row.get("zone")),

@@ -41,7 +41,7 @@ from bsel.policies.bank import PolicyBank
 from bsel.policies.library import PolicyLibrary
 from bsel.selection.assignment import Assignment
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
-from bsel.selection.config import SelectionConfig
+from bsel.selection.config import AUTO_METHOD, EXPLORING_BAND, EXPLORING_DISTINCT, SelectionConfig
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
 
 __all__ = [
@@ -338,6 +338,12 @@ class ZoneSelection:
         )
 
 
+#: How an ``"auto"`` method B chose (recorded in each zone's diagnostics).
+AUTO_RULE = (
+    f"auto: SNIPW when the zone's logged actions span a band of at least +-{EXPLORING_BAND:g} (sqrt(3) x their "
+    f"standard deviation) with at least {EXPLORING_DISTINCT} distinct values, else SNIP*"
+)
+
 #: Below this share of the zone's rows as effective sample size, or this coverage, the logs barely inform the pick.
 WEAK_ESS_SHARE = 0.05
 WEAK_COVERAGE = 0.5
@@ -349,7 +355,7 @@ EXPLORATION_ADVICE = (
 )
 
 
-def _evidence(data, config, best, cluster_scores, member_scores) -> tuple[str, list[str]]:
+def _evidence(data, config, best, cluster_scores, member_scores, method_b: str) -> tuple[str, list[str]]:
     """Whether the zone's logs support its pick: ``("supported" | "weak", reasons)``.
 
     Weak when a step's method cannot tell its candidates apart (every score equal: the pick is a tie-break), when
@@ -365,13 +371,13 @@ def _evidence(data, config, best, cluster_scores, member_scores) -> tuple[str, l
     members = np.asarray(member_scores, dtype=float)
     members = members[np.isfinite(members)]
     if members.size > 1 and np.ptp(members) == 0:
-        reasons.append(f"{config.step5_method} gives every candidate the same score: the pick is a tie-break")
+        reasons.append(f"{method_b} gives every candidate the same score: the pick is a tie-break")
     n = max(len(data), 1)
     if math.isfinite(best.ess) and best.ess / n < WEAK_ESS_SHARE:
         reasons.append(f"effective sample size {best.ess:.1f} of {len(data)} rows ({100 * best.ess / n:.1f} %)")
     if math.isfinite(best.coverage) and best.coverage < WEAK_COVERAGE:
         reasons.append(f"the pick covers {100 * best.coverage:.0f} % of the logged actions")
-    if config.step5_method in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
+    if method_b in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
         from bsel.ope.rewards import compute_rewards
 
         logged = float(np.mean(compute_rewards(data, config.reward)))
@@ -608,8 +614,10 @@ def select_zone(
     # 4: the top cluster
     top = int(rank_order(cluster_scores)[0])
     members = clus.members(top)
-    # 5: its members, scored with method B
-    s5 = _score(scorer, config.step5_method, bank, members, data, config, config.options_for(5))
+    # 5: its members, scored with method B (with "auto": chosen from the zone's logged actions)
+    action_stats, warnings_ = _logged_action_notes(data)
+    method_b = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
+    s5 = _score(scorer, method_b, bank, members, data, config, config.options_for(5, method_b))
     order = rank_order(s5.scores)
     top_k = []
     for rank, j in enumerate(order[: config.top_k], start=1):
@@ -629,7 +637,6 @@ def select_zone(
         )
     best = top_k[0]
 
-    action_stats, warnings_ = _logged_action_notes(data)
     if math.isfinite(best.ess) and best.ess < LOW_ESS:
         warnings_.append(
             f"the selected policy's estimate rests on an effective sample size of {best.ess:.1f} "
@@ -640,8 +647,8 @@ def select_zone(
     if np.isnan(cluster_scores).all():
         warnings_.append(f"method {config.step3_method} gave no finite score to any representative")
     if np.isnan(s5.scores).all():
-        warnings_.append(f"method {config.step5_method} gave no finite score to any member of the top cluster")
-    evidence, reasons = _evidence(data, config, best, cluster_scores, s5.scores)
+        warnings_.append(f"method {method_b} gave no finite score to any member of the top cluster")
+    evidence, reasons = _evidence(data, config, best, cluster_scores, s5.scores, method_b)
     diagnostics = {
         "evidence": evidence,
         "evidence_reasons": reasons,
@@ -650,7 +657,8 @@ def select_zone(
         "rows_logged": len(data) + int(data.n_excluded),
         "include_hvac_off": bool(config.include_hvac_off),
         "step3_method": config.step3_method,
-        "step5_method": config.step5_method,
+        "step5_method": method_b,
+        **({"step5_rule": AUTO_RULE} if config.step5_method == AUTO_METHOD else {}),
         "reward": config.reward,
         "n_policies": len(bank),
         "k_source": clus.k_source,

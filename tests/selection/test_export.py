@@ -99,7 +99,9 @@ def test_export_manifest_and_readme(setup, tmp_path):
     assert manifest["format"] == EXPORT_FORMAT and manifest["code_version"] == "bsel x"
     assert manifest["state_names"] == list(STATE_NAMES) and manifest["state_units"] == STATE_UNITS
     assert manifest["action"]["low"] == 0.1 and manifest["action"]["high"] == 1.0
-    assert manifest["method_pair"] == {"step3": "gk", "step5": "snip"}
+    assert manifest["method_pair"] == {"step3": "gk", "step5": "auto"}  # per zone: the method it used
+    assert manifest["zones"]["Core_mid"]["step5_method"] == sel.zones["Core_mid"].diagnostics["step5_method"]
+    assert manifest["zones"]["Core_mid"]["step5_method"] in ("snip", "snipw")
     assert manifest["options"] == sel.config.to_dict() and inner == sel.to_dict()
     entry = manifest["zones"]["Core_mid"]
     zs = sel.zones["Core_mid"]

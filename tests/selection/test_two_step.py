@@ -344,3 +344,31 @@ def test_evidence_flags_a_tie_break_and_thin_support(library, logs):
     assert "every cluster the same score" in reasons and "every candidate the same score" in reasons
     good = select_zone(library, logs, "Core_mid", SelectionConfig(seed=0), scorer=KnownScorer(KNOWN))
     assert not any("tie-break" in r for r in good.diagnostics["evidence_reasons"])
+
+
+def test_auto_method_b_follows_the_logs_exploration(library):
+    """Method B "auto" (the default): SNIP* on a zone logged by the building's own controller, SNIPW on a zone whose
+    logged minimum fraction explores a band of +-0.1; each zone records the method it used and the rule."""
+    from bsel.selection.config import AUTO_METHOD, EXPLORING_BAND, auto_step5_method, exploration_band
+
+    assert SelectionConfig().step5_method == AUTO_METHOD
+    assert exploration_band(0.1 / np.sqrt(3)) == pytest.approx(0.1)
+    assert auto_step5_method(0.0, 1) == "snip" and auto_step5_method(0.2, 2) == "snip"  # a two-valued controller
+    assert auto_step5_method(EXPLORING_BAND / np.sqrt(3) * 1.01, 500) == "snipw"
+    assert auto_step5_method(EXPLORING_BAND / np.sqrt(3) * 0.99, 500) == "snip"
+    frame = build_logs().frame.copy()
+    rows = frame["zone"] == "Perimeter_bot_ZN_1"
+    rng = np.random.default_rng(0)
+    frame.loc[rows, "action"] = np.clip(frame.loc[rows, "action"] + rng.uniform(-0.1, 0.1, int(rows.sum())), 0.1, 1)
+    logs = LogTable.from_frame(frame, source="explored")
+    known = {**KNOWN, "snipw": {pid: -v for pid, v in KNOWN["snip"].items()}}  # the opposite order within g1
+    scorer = KnownScorer(known)
+    own = select_zone(library, logs, "Core_mid", SelectionConfig(seed=0), scorer=scorer)
+    explored = select_zone(library, logs, "Perimeter_bot_ZN_1", SelectionConfig(seed=0), scorer=scorer)
+    assert [c["method"] for c in scorer.calls] == ["gk", "snip", "gk", "snipw"]
+    assert own.diagnostics["step5_method"] == "snip" and explored.diagnostics["step5_method"] == "snipw"
+    assert explored.diagnostics["step5_rule"].startswith("auto: SNIPW when")
+    assert own.policy_id == "g1_p0" and explored.policy_id == "g1_p3"  # each zone's pick is its method's best
+    snip_only = SelectionConfig(seed=0, step5_method="snip")
+    fixed = select_zone(library, logs, "Perimeter_bot_ZN_1", snip_only, scorer=scorer)
+    assert fixed.diagnostics["step5_method"] == "snip" and "step5_rule" not in fixed.diagnostics
