@@ -44,10 +44,11 @@ Progress = Callable[[int, int, str], None]
 
 
 def methods() -> tuple[str, ...]:
-    """The OPE methods in display order: the default methods A and B first (B when it is a method, not
-    ``"auto"``), then the others of :data:`bsel.ope.METHODS`."""
+    """The OPE methods in display order: the default methods A and B first (for an ``"auto"`` method B, SNIP*, its
+    choice on a building's own logs), then the others of :data:`bsel.ope.METHODS`."""
     defaults = SelectionOptions()
-    return tuple(dict.fromkeys(m for m in (defaults.method_a, defaults.method_b, *METHODS) if m in METHODS))
+    method_b = "snip" if defaults.method_b == AUTO_METHOD else defaults.method_b
+    return tuple(dict.fromkeys((defaults.method_a, method_b, *METHODS)))
 
 
 def step5_choices() -> tuple[str, ...]:
