@@ -808,6 +808,9 @@ def ground_truth_cmd(
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
     library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
     library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
+    best: bool = typer.Option(
+        False, "--best", help="then simulate Best GT (each zone's best policy, all together) against the default"
+    ),
 ) -> None:
     """Simulate policies in the target building and store their true values (resumable sweep on Ray)."""
     from bsel.experiments.ground_truth import ground_truth_summary
@@ -829,9 +832,17 @@ def ground_truth_cmd(
             seed=seed,
             workers=workers,
             ray_address=ray_address,
+            best=best,
         )
     except (KeyError, ValueError, FileNotFoundError) as exc:
         _fail_exc(exc)
+    if best:
+        b = summary["best_gt"]
+        typer.echo(
+            f"Best GT: {b['total_kwh']:.1f} kWh against the default's {b['default_total_kwh']:.1f} "
+            f"({100 * b['change_total_kwh']:+.1f} %), discomfort {b['discomfort_kh']:.2f} against "
+            f"{b['default_discomfort_kh']:.2f} K*h per zone"
+        )
     typer.echo(json.dumps(summary, default=str))
 
 

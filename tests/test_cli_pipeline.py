@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import zipfile
 
+import pytest
 from typer.testing import CliRunner
 
 from bsel.cli import app
@@ -109,10 +110,17 @@ def test_ground_truth_then_metrics(tmp_path):
     build_logs().to_csv(logs)
     common = ["-b", "B_Denver", "--start", "01-03", "--days", "1", "--db", str(tmp_path / "bsel.duckdb")]
     common += ["--library", str(tmp_path / "lib")]
-    truth = runner.invoke(app, ["ground-truth", *common, "--policies", "3", "--workers", "0"])
+    truth = runner.invoke(app, ["ground-truth", *common, "--policies", "3", "--workers", "0", "--best"])
     assert truth.exit_code == 0, truth.output
     summary = json.loads(truth.output[truth.output.index('{"building"') :].splitlines()[0])  # after the bar
     assert summary["reward"] == "site" and summary["building"] == "B_Denver"
+    # Best GT: each zone's best stored policy, simulated together against the default
+    values = ResultsStore(tmp_path / "bsel.duckdb").ground_truth("B_Denver", "01-03", 1, "all-zones", "site")
+    best = values.loc[values.groupby("zone")["value"].idxmax()].set_index("zone")["policy_id"].to_dict()
+    b = summary["best_gt"]
+    assert b["assignment"] == best and len(best) == 15
+    assert b["change_total_kwh"] == pytest.approx(b["total_kwh"] / b["default_total_kwh"] - 1)
+    assert f"Best GT: {b['total_kwh']:.1f} kWh against the default's {b['default_total_kwh']:.1f}" in truth.output
     scored = runner.invoke(app, ["metrics", str(logs), *common, "--out", str(tmp_path / "m.csv")])
     assert scored.exit_code == 0, scored.output
     assert "mean over zones" in scored.output and (tmp_path / "m.csv").exists()

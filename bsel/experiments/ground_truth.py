@@ -448,9 +448,12 @@ def ground_truth_summary(
     workers: int | None = 2,
     ray_address: str | None = None,
     progress: bool = True,
+    best: bool = False,
 ) -> dict[str, Any]:
     """``bsel ground-truth``: :func:`ground_truth` of ``library`` in ``spec`` into ``store`` (a
-    :class:`~bsel.store.ResultsStore`); returns :meth:`GroundTruthResult.summary` plus the setting."""
+    :class:`~bsel.store.ResultsStore`); returns :meth:`GroundTruthResult.summary` plus the setting, and with
+    ``best`` the ``"best_gt"`` of :func:`best_gt_check` (how much the library could give with perfect selection,
+    by this ground truth)."""
     res = ground_truth(
         spec,
         library,
@@ -467,13 +470,42 @@ def ground_truth_summary(
         seed=seed,
         progress=progress,
     )
-    return {
+    out = {
         "building": building_name(spec),
         "start": start,
         "days": int(days),
         "protocol": protocol,
         "reward": reward,
         **res.summary(),
+    }
+    if best:
+        out["best_gt"] = best_gt_check(spec, library, res.values, start, int(days), reward)
+    return out
+
+
+def best_gt_check(spec, library, truth: pd.DataFrame, start: str, days: int, objective: str) -> dict[str, Any]:
+    """Best GT simulated: per zone the policy with the highest true value (:func:`best_assignment`), all zones
+    together, against the default controller over the same period, judged by ``objective`` (no guard). The
+    combination of per-zone bests can do worse than its parts under the all-zones protocol.
+
+    Returns ``{"assignment": {zone: policy_id}, "total_kwh", "default_total_kwh", "change_total_kwh" (relative),
+    "discomfort_kh", "default_discomfort_kh", "improvement"}``; energies in kWh, discomfort in K*h per zone."""
+    from bsel.objective import THESIS_OBJECTIVES
+    from bsel.selection import Assignment
+    from bsel.validation import validate
+
+    assignment = best_assignment(truth)
+    judged_by = objective if objective not in THESIS_OBJECTIVES else "site"
+    report = validate(spec, Assignment(assignment), library, start, days, None, objective=judged_by)
+    default, selected = report.default, report.selected
+    return {
+        "assignment": assignment,
+        "total_kwh": float(selected["total_kwh"]),
+        "default_total_kwh": float(default["total_kwh"]),
+        "change_total_kwh": float(selected["total_kwh"]) / float(default["total_kwh"]) - 1.0,
+        "discomfort_kh": float(selected["discomfort_kh"]),
+        "default_discomfort_kh": float(default["discomfort_kh"]),
+        "improvement": bool(report.verdict["improvement"]),
     }
 
 
