@@ -51,13 +51,18 @@ def policy_metadata(inputs: Inputs) -> pd.DataFrame:
     return m[cols].rename(columns={"zone": "trained for zone"})
 
 
+def zone_method_labels(selection) -> dict[str, str]:
+    """Zone -> label of the method B its selection used (recorded per zone; the configured one for older files)."""
+    fallback = selection.config.step5_method
+    return {z: method_label(s.diagnostics.get("step5_method", fallback)) for z, s in selection.zones.items()}
+
+
 def method_b_text(selection) -> str:
     """Method B as the selection used it: its label, or for ``"auto"`` the methods it chose and in how many zones
     (``"SNIP* in 12 zones, SNIPW in 3 zones (method B auto)"``)."""
     if selection.config.step5_method != AUTO_METHOD:
         return method_label(selection.config.step5_method)
-    used = pd.Series([s.diagnostics.get("step5_method", "") for s in selection.zones.values()], dtype=object)
-    counts = used.map(method_label).value_counts(sort=False)
+    counts = pd.Series(zone_method_labels(selection), dtype=object).value_counts(sort=False)
     parts = [f"{label} in {n} zone{'s' if n != 1 else ''}" for label, n in counts.items()]
     return f"{', '.join(parts)} (method B auto)"
 
@@ -69,8 +74,7 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     opts = selection.config
     score_label = f"score ({method_label(opts.step5_method)})"
     if opts.step5_method == AUTO_METHOD:  # method B chosen per zone: name it per zone
-        used = {z: method_label(s.diagnostics.get("step5_method", "")) for z, s in selection.zones.items()}
-        table.insert(table.columns.get_loc("score"), "method B", table["zone"].map(used))
+        table.insert(table.columns.get_loc("score"), "method B", table["zone"].map(zone_method_labels(selection)))
         score_label = "score (method B)"
     table = table.rename(
         columns={

@@ -165,15 +165,16 @@ def _product_default(table: pd.DataFrame) -> list[str]:
     best method for each role and the one the product uses (method B ``"auto"``: the rule of
     :func:`bsel.selection.config.auto_step5_method` for logs of that band)."""
     from bsel.selection import SelectionConfig
-    from bsel.selection.config import AUTO_METHOD, EXPLORING_BAND
+    from bsel.selection.config import EXPLORING_DISTINCT
 
     config = SelectionConfig()
     a = METHOD_LABELS[config.step3_method]
 
     def method_b(band: float) -> str:
-        if config.step5_method != AUTO_METHOD:
-            return METHOD_LABELS[config.step5_method]
-        return METHOD_LABELS["snipw" if band >= EXPLORING_BAND else "snip"]  # a band's logs: many distinct actions
+        """The product's method B on logs of ``band``: uniform noise of half-width ``band`` has standard
+        deviation ``band / sqrt(3)`` and many distinct values; the controller's own logs have one."""
+        distinct = EXPLORING_DISTINCT if band > 0 else 1
+        return METHOD_LABELS[config.step5_for(band / 3**0.5, distinct)]
 
     out = [
         f"- the product's default: {a} ranks the clusters; method B is {METHOD_LABELS[config.step5_method]} "

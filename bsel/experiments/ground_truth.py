@@ -485,8 +485,9 @@ def ground_truth_summary(
 
 def best_gt_check(spec, library, truth: pd.DataFrame, start: str, days: int, objective: str) -> dict[str, Any]:
     """Best GT simulated: per zone the policy with the highest true value (:func:`best_assignment`), all zones
-    together, against the default controller over the same period, judged by ``objective`` (no guard). The
-    combination of per-zone bests can do worse than its parts under the all-zones protocol.
+    together, against the default controller over the same period, judged by ``objective`` (no guard; a thesis
+    reward, which counts part of the energy only, is judged by ``site``). The combination of per-zone bests can
+    do worse than its parts under the all-zones protocol.
 
     Returns ``{"assignment": {zone: policy_id}, "total_kwh", "default_total_kwh", "change_total_kwh" (relative),
     "discomfort_kh", "default_discomfort_kh", "improvement"}``; energies in kWh, discomfort in K*h per zone."""

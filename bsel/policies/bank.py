@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, normalize_obs
+from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, normalize_obs, rows_mlp
 from bsel.spaces import ACTION_LOW, ACTION_SPAN, STATE_DIM, log_abs_det_jacobian, squash, unsquash
 
 __all__ = ["ACTOR_KEYS", "CRITIC_KEYS", "STACKED_KEYS", "PolicyBank", "RowActor"]
@@ -227,8 +227,7 @@ class PolicyBank:
 
     def row_actor(self) -> RowActor:
         """The deterministic actors as NumPy arrays, evaluated one observation per policy (:class:`RowActor`)."""
-        with torch.no_grad():
-            arrays = {k: self.tensors[k].detach().double().numpy() for k in (*ACTOR_KEYS, "obs_mean", "obs_var")}
+        arrays = {k: self.tensors[k].detach().double().numpy() for k in (*ACTOR_KEYS, "obs_mean", "obs_var")}
         return RowActor(**arrays)
 
     def deterministic_action(self, obs) -> torch.Tensor:
@@ -281,17 +280,18 @@ class RowActor:
     """
 
     def __init__(self, actor_w1, actor_b1, actor_w2, actor_b2, actor_w3, actor_b3, obs_mean, obs_var):
-        self.w1, self.b1, self.w2, self.b2 = actor_w1, actor_b1, actor_w2, actor_b2
-        self.w3, self.b3 = actor_w3[:, 0, :], actor_b3[:, 0]
+        # the layout of rows_mlp: weights [P, in, out], biases [P, 1, out]
+        self._layers = tuple(
+            np.ascontiguousarray(a.transpose(0, 2, 1) if a.ndim == 3 else a[:, None, :])
+            for a in (actor_w1, actor_b1, actor_w2, actor_b2, actor_w3, actor_b3)
+        )
         self.mean, self.scale = obs_mean, np.sqrt(obs_var + OBS_EPS)
 
     def __len__(self) -> int:
-        return len(self.b3)
+        return len(self.mean)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``[P]`` in [0.1, 1] (fraction of the maximum flow) for observations ``[P, 6]``."""
         x = np.clip((np.asarray(obs, dtype=float) - self.mean) / self.scale, -OBS_CLIP, OBS_CLIP)
-        h = np.tanh(np.einsum("pij,pj->pi", self.w1, x) + self.b1)
-        h = np.tanh(np.einsum("pij,pj->pi", self.w2, h) + self.b2)
-        pre = np.einsum("pj,pj->p", self.w3, h) + self.b3
+        pre = rows_mlp(x, *self._layers)
         return ACTION_LOW + ACTION_SPAN * 0.5 * (1.0 + np.tanh(0.5 * pre))  # sigmoid without overflow

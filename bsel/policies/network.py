@@ -34,6 +34,7 @@ __all__ = [
     "ZonePolicy",
     "gaussian_log_prob",
     "normalize_obs",
+    "rows_mlp",
     "stacked_mlp",
 ]
 
@@ -70,6 +71,18 @@ def stacked_mlp(x: torch.Tensor, layers: Sequence[tuple[torch.Tensor, torch.Tens
         if i < last:
             h = torch.tanh(h)
     return h
+
+
+def rows_mlp(x: np.ndarray, w1t, b1, w2t, b2, w3t, b3) -> np.ndarray:
+    """P two-hidden-layer tanh MLPs in NumPy, MLP ``p`` at its own input ``x[p]``: ``[P, in] -> [P]``.
+
+    The per-step form of the control loop and of PPO's rollout, where one row per policy is too small a batch
+    for torch's per-call overhead. Layout: weights ``[P, in, out]`` (transposed ``nn.Linear``), biases
+    ``[P, 1, out]``; the dtype of the arrays is kept.
+    """
+    h = np.tanh(x[:, None, :] @ w1t + b1)
+    h = np.tanh(h @ w2t + b2)
+    return (h @ w3t + b3)[:, 0, 0]
 
 
 def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:

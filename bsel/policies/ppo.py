@@ -44,7 +44,7 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import explained_variance
 
 from bsel.policies.bank import ACTOR_KEYS, CRITIC_KEYS, STACKED_KEYS, PolicyBank
-from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, stacked_mlp
+from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, rows_mlp, stacked_mlp
 from bsel.spaces import STATE_DIM, squash
 
 __all__ = ["BatchedPPO", "PPOConfig"]
@@ -252,11 +252,7 @@ class BatchedPPO:
 
     def _mean_value(self, obs_norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Actor means ``[Z]`` (pre-squash) and critic values ``[Z]`` for normalised observations ``[Z, 6]``."""
-        w1, b1, w2, b2, w3, b3 = self._fused
-        x = np.concatenate([obs_norm, obs_norm])[:, None, :]  # [2Z, 1, 6]
-        h = np.tanh(x @ w1 + b1)
-        h = np.tanh(h @ w2 + b2)
-        out = (h @ w3 + b3)[:, 0, 0]
+        out = rows_mlp(np.concatenate([obs_norm, obs_norm]), *self._fused)  # actor rows, then critic rows
         z = self.n_zones
         return out[:z], out[z:]
 

@@ -17,7 +17,9 @@ from bsel.objective import OBJECTIVES, canonical_objective_name
 from bsel.ope.methods import METHODS
 
 __all__ = [
+    "AUTO_CHOICES",
     "AUTO_METHOD",
+    "AUTO_RULE",
     "EXPLORING_BAND",
     "EXPLORING_DISTINCT",
     "REWARDS",
@@ -41,6 +43,15 @@ EXPLORING_BAND = 0.075
 EXPLORING_DISTINCT = 20
 
 
+#: How an ``"auto"`` method B chooses (recorded in each zone's diagnostics).
+AUTO_RULE = (
+    f"auto: SNIPW when the zone's logged actions span a band of at least +-{EXPLORING_BAND:g} (sqrt(3) x their "
+    f"standard deviation) with at least {EXPLORING_DISTINCT} distinct values, else SNIP*"
+)
+#: The methods the auto rule chooses between.
+AUTO_CHOICES: tuple[str, ...] = ("snip", "snipw")
+
+
 def exploration_band(action_std: float) -> float:
     """The half-width of the uniform band around a fixed fraction whose standard deviation is ``action_std``:
     ``sqrt(3) * std`` (``bsel logs generate --explore B`` gives about ``B``)."""
@@ -56,7 +67,7 @@ def auto_step5_method(action_std: float, distinct: int) -> str:
     better than SNIP*. The threshold :data:`EXPLORING_BAND` lies between the bands the study measured.
     """
     exploring = int(distinct) >= EXPLORING_DISTINCT and exploration_band(action_std) >= EXPLORING_BAND
-    return "snipw" if exploring else "snip"
+    return AUTO_CHOICES[1] if exploring else AUTO_CHOICES[0]
 
 
 @dataclass(frozen=True)
@@ -172,7 +183,7 @@ class SelectionConfig:
             opts["bandwidth"] = float(self.bandwidth)
         for step in steps:
             step_method = self.step3_method if step == 3 else self.step5_method
-            auto_choice = step == 5 and step_method == AUTO_METHOD and method in ("snip", "snipw")
+            auto_choice = step == 5 and step_method == AUTO_METHOD and method in AUTO_CHOICES
             if method == step_method or auto_choice:
                 opts.update(self.step3_options if step == 3 else self.step5_options)
         return opts

@@ -41,7 +41,7 @@ from bsel.policies.bank import PolicyBank
 from bsel.policies.library import PolicyLibrary
 from bsel.selection.assignment import Assignment
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
-from bsel.selection.config import AUTO_METHOD, EXPLORING_BAND, EXPLORING_DISTINCT, SelectionConfig
+from bsel.selection.config import AUTO_METHOD, AUTO_RULE, SelectionConfig
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
 
 __all__ = [
@@ -337,12 +337,6 @@ class ZoneSelection:
             feature_states=[[float(v) for v in row] for row in d.get("feature_states", [])],
         )
 
-
-#: How an ``"auto"`` method B chose (recorded in each zone's diagnostics).
-AUTO_RULE = (
-    f"auto: SNIPW when the zone's logged actions span a band of at least +-{EXPLORING_BAND:g} (sqrt(3) x their "
-    f"standard deviation) with at least {EXPLORING_DISTINCT} distinct values, else SNIP*"
-)
 
 #: Below this share of the zone's rows as effective sample size, or this coverage, the logs barely inform the pick.
 WEAK_ESS_SHARE = 0.05
