@@ -207,6 +207,12 @@ def library_train(
     n_epochs: int = typer.Option(5, "--n-epochs", help="PPO passes over each rollout"),
     batch_size: int = typer.Option(256, "--batch-size", help="PPO minibatch size per zone"),
     credit: str = typer.Option("zone", "--credit", help="zone: own share of the objective; building: shared"),
+    action_map: str = typer.Option(
+        "sigmoid",
+        "--action-map",
+        help="sigmoid: the Gaussian squashed into the range (the thesis set); clip: clipped on the rescaled box "
+        "(stable-baselines3's set-up; a policy can sit on a bound)",
+    ),
     seed_offset: int = typer.Option(0, "--seed-offset", help="first seed"),
     ray_address: str | None = typer.Option(
         None, "--ray-address", help="run the training runs on this Ray cluster (default: a local Ray of --workers)"
@@ -241,6 +247,7 @@ def library_train(
             n_epochs=n_epochs,
             batch_size=batch_size,
             credit=credit,
+            action_map=action_map,
         )
     except ValueError as exc:
         _fail_exc(exc)
@@ -888,9 +895,14 @@ def experiments_ppo_check(
     days: int = typer.Option(7, "--days", help="episode length in days"),
     episodes: int = typer.Option(40, "--episodes", help="training episodes of each learner"),
     seed: int = typer.Option(0, "--seed"),
-    learners: str = typer.Option("bsel,sb3", "--learners", help="comma-separated: bsel, sb3"),
+    learners: str = typer.Option(
+        "",
+        "--learners",
+        help="comma-separated: bsel (sigmoid action map), bsel-clip (clip action map), sb3 (stable-baselines3); "
+        "default all three",
+    ),
     log_std_init: float | None = typer.Option(
-        None, "--log-std-init", help="initial log-std of both learners (default -0.5)"
+        None, "--log-std-init", help="initial log-std of every learner (default -0.5)"
     ),
     out: Path | None = typer.Option(None, "--out", help="write the learning curves (CSV) here"),
     table_out: Path | None = typer.Option(
@@ -899,7 +911,7 @@ def experiments_ppo_check(
 ) -> None:
     """Does PPO learn the trivial optimum of one zone (minus its own reheat: the lowest fraction)? bsel's batched
     PPO against stable-baselines3's PPO with the same budget and settings, next to the default and a fixed 0.1."""
-    from bsel.experiments.ppo_check import single_zone_check
+    from bsel.experiments.ppo_check import LEARNERS, single_zone_check
 
     spec = resolve_building(building, None)
     try:
@@ -910,7 +922,7 @@ def experiments_ppo_check(
             days,
             episodes,
             seed,
-            learners=tuple(x.strip() for x in learners.split(",") if x.strip()),
+            learners=tuple(x.strip() for x in learners.split(",") if x.strip()) or LEARNERS,
             log_std_init=log_std_init,
         )
     except ValueError as exc:

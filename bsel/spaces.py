@@ -14,8 +14,20 @@ idx  name                     unit    EnergyPlus source
 ===  =======================  ======  ==============================================
 
 Action: the zone VAV box minimum air-flow fraction in ``[ACTION_LOW, ACTION_HIGH]``. Policies output a Gaussian
-``x`` in an unbounded space and the action is ``ACTION_LOW + (ACTION_HIGH - ACTION_LOW) * sigmoid(x)``; every density
-of an action includes the Jacobian of that squashing (:func:`log_abs_det_jacobian`).
+``x`` in an unbounded pre-action space, mapped to the action by one of two action maps (:data:`ACTION_MAPS`), a
+property of each policy:
+
+- ``sigmoid`` (the thesis's): ``a = ACTION_LOW + (ACTION_HIGH - ACTION_LOW) * sigmoid(x)``; every density of an
+  action includes the Jacobian of that squashing (:func:`log_abs_det_jacobian`). The bounds are reached only in the
+  limit.
+- ``clip`` (stable-baselines3's set-up for a box action: the Gaussian lives on the box rescaled to [-1, 1] and its
+  samples are clipped there): ``a = ACTION_LOW + (ACTION_HIGH - ACTION_LOW) * (clip(x, -1, 1) + 1) / 2``. A policy
+  whose mean passes a bound sits exactly on it. Inside the box the map is affine (``log |da/dx| = log(span / 2)``);
+  the densities of actions use that constant, and a logged action on a bound is given the density there (the
+  same treatment as the ``sigmoid`` map's, which clips the action just inside the bound).
+
+:func:`to_action`, :func:`to_pre_action` and :func:`log_jacobian` take a flag ``clipped`` (a bool, or a bool array
+or tensor broadcasting against the values: one flag per policy) and apply the map of each.
 """
 
 from __future__ import annotations
@@ -55,16 +67,33 @@ ACTION_SPAN = ACTION_HIGH - ACTION_LOW
 #: 0.1 or 1.0 never gives an infinite pre-squash value (a defect of the published code, METHOD.md 9).
 ACTION_EPS = 1e-6
 
+#: The action maps a policy can have (module docstring); ``clipped`` flags select ``clip``.
+ACTION_MAPS: tuple[str, ...] = ("sigmoid", "clip")
+
+
+def action_map_name(clipped: bool) -> str:
+    """The name in :data:`ACTION_MAPS` of a policy's action map from its ``clipped`` flag."""
+    return "clip" if clipped else "sigmoid"
+
+
 __all__ = [
     "ACTION_EPS",
+    "ACTION_MAPS",
     "ACTION_HIGH",
     "ACTION_LOW",
     "ACTION_SPAN",
+    "LOG_BOX_JACOBIAN",
+    "action_map_name",
     "STATE_DIM",
     "STATE_NAMES",
     "STATE_UNITS",
+    "box_action",
+    "box_pre_action",
     "log_abs_det_jacobian",
+    "log_jacobian",
     "squash",
+    "to_action",
+    "to_pre_action",
     "unsquash",
 ]
 
@@ -94,3 +123,61 @@ def log_abs_det_jacobian(x):
         return math.log(ACTION_SPAN) + torch.nn.functional.logsigmoid(x) + torch.nn.functional.logsigmoid(-x)
     x = np.asarray(x, dtype=float)
     return math.log(ACTION_SPAN) - np.logaddexp(0.0, -x) - np.logaddexp(0.0, x)
+
+
+#: ``log |da/dx|`` of the ``clip`` map inside the box: the box [0.1, 1] is [-1, 1] rescaled.
+LOG_BOX_JACOBIAN = math.log(ACTION_SPAN / 2.0)
+
+
+def box_action(x):
+    """The ``clip`` map: ``ACTION_LOW + span * (clip(x, -1, 1) + 1) / 2`` (array or tensor, any shape)."""
+    if isinstance(x, torch.Tensor):
+        return ACTION_LOW + ACTION_SPAN * 0.5 * (x.clamp(-1.0, 1.0) + 1.0)
+    return ACTION_LOW + ACTION_SPAN * 0.5 * (np.clip(np.asarray(x, dtype=float), -1.0, 1.0) + 1.0)
+
+
+def box_pre_action(a):
+    """Inverse of :func:`box_action` on the box: ``2 (a - low) / span - 1``, actions clipped to [0.1, 1] first."""
+    if isinstance(a, torch.Tensor):
+        return 2.0 * (a.clamp(ACTION_LOW, ACTION_HIGH) - ACTION_LOW) / ACTION_SPAN - 1.0
+    return 2.0 * (np.clip(np.asarray(a, dtype=float), ACTION_LOW, ACTION_HIGH) - ACTION_LOW) / ACTION_SPAN - 1.0
+
+
+def _where(clipped, if_clipped, if_not):
+    """``if_clipped`` where ``clipped``, else ``if_not``; a plain bool picks one without computing a mix."""
+    if isinstance(clipped, (bool, np.bool_)):
+        return if_clipped() if clipped else if_not()
+    if isinstance(clipped, torch.Tensor):
+        if not bool(clipped.any()):
+            return if_not()
+        if bool(clipped.all()):
+            return if_clipped()
+        return torch.where(clipped, if_clipped(), if_not())
+    flags = np.asarray(clipped, dtype=bool)
+    if not flags.any():
+        return if_not()
+    if flags.all():
+        return if_clipped()
+    return np.where(flags, if_clipped(), if_not())
+
+
+def to_action(x, clipped=False):
+    """Action in [0.1, 1] of pre-actions ``x``, per the action map that ``clipped`` selects (module docstring)."""
+    return _where(clipped, lambda: box_action(x), lambda: squash(x))
+
+
+def to_pre_action(a, clipped=False):
+    """Pre-action of actions ``a`` in [0.1, 1] (:func:`unsquash` or :func:`box_pre_action`), per ``clipped``."""
+    return _where(clipped, lambda: box_pre_action(a), lambda: unsquash(a))
+
+
+def log_jacobian(x, clipped=False):
+    """``log |da/dx|`` at pre-actions ``x`` per ``clipped`` (:func:`log_abs_det_jacobian`, or the constant of the
+    ``clip`` map); the shape of ``x`` broadcast against ``clipped``."""
+
+    def box():
+        if isinstance(x, torch.Tensor):
+            return torch.full_like(x, LOG_BOX_JACOBIAN)
+        return np.full_like(np.asarray(x, dtype=float), LOG_BOX_JACOBIAN)
+
+    return _where(clipped, box, lambda: log_abs_det_jacobian(x))

@@ -9,7 +9,9 @@ hyperparameters (:class:`bsel.policies.ppo.PPOConfig` defaults: 1 024 steps per 
 action (0.3, the default controller's):
 
 - ``bsel``: :class:`~bsel.policies.ppo.BatchedPPO` with one zone, driven from the runner's callback (actions
-  squashed into [0.1, 1]);
+  squashed into [0.1, 1] by the sigmoid map);
+- ``bsel-clip``: the same learner with the ``clip`` action map (:mod:`bsel.spaces`): its Gaussian on the box
+  rescaled to [-1, 1] and clipped there, SB3's parameterisation, so that the two differ in their code only;
 - ``sb3``: stable-baselines3's ``PPO("MlpPolicy")`` on :class:`bsel.sim.env.SingleZoneEnv` with ``VecNormalize``
   observations and the action rescaled to [-1, 1] (SB3's recommended practice; its Gaussian is clipped to the
   box).
@@ -27,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from bsel.spaces import unsquash
+from bsel.spaces import to_pre_action
 
 __all__ = ["PPOCheck", "single_zone_check"]
 
@@ -69,16 +71,18 @@ def _zone_result(result, zone: str) -> dict[str, float]:
     return {"reheat_kwh": float(rec["reheat_kwh"].sum()), "mean_action": float(on["action"].mean())}
 
 
-def _run_bsel(runner, zone_index: int, episodes: int, seed: int, log_std_init: float) -> tuple[list[float], object]:
+def _run_bsel(
+    runner, zone_index: int, episodes: int, seed: int, log_std_init: float, action_map: str = "sigmoid"
+) -> tuple[list[float], object]:
     import torch
 
     from bsel.objective import get_objective
     from bsel.policies.ppo import BatchedPPO, PPOConfig
     from bsel.policies.train import last_step_rewards
 
-    agent = BatchedPPO(1, PPOConfig(seed=seed, log_std_init=log_std_init))
+    agent = BatchedPPO(1, PPOConfig(seed=seed, log_std_init=log_std_init, action_map=action_map))
     with torch.no_grad():
-        agent.params["actor_b3"].fill_(float(unsquash(INIT_ACTION)))
+        agent.params["actor_b3"].fill_(float(to_pre_action(INIT_ACTION, action_map == "clip")))
     agent._refresh_inference()
 
     def controller(states, info):
@@ -139,7 +143,9 @@ def _run_sb3(spec, zone: str, options, episodes: int, seed: int, log_std_init: f
     return returns, result
 
 
-LEARNERS = ("bsel", "sb3")
+#: The learners compared, and the action map of bsel's (``sb3`` is stable-baselines3's PPO).
+LEARNERS = ("bsel", "bsel-clip", "sb3")
+_BSEL_ACTION_MAPS = {"bsel": "sigmoid", "bsel-clip": "clip"}
 
 
 def single_zone_check(
@@ -154,8 +160,8 @@ def single_zone_check(
     log_std_init: float | None = None,
 ) -> PPOCheck:
     """Run the diagnostic (see the module docstring); about ``episodes + 1`` simulations of the period per
-    learner. ``log_std_init`` replaces the initial log-std of both (default: :class:`PPOConfig`'s, -0.5; bsel's
-    is in the pre-squash space, SB3's in the rescaled [-1, 1] action space)."""
+    learner. ``log_std_init`` replaces the initial log-std of all (default: :class:`PPOConfig`'s, -0.5; ``bsel``'s
+    is in the pre-squash space, ``bsel-clip``'s and SB3's in the rescaled [-1, 1] action space)."""
     from bsel.policies.ppo import PPOConfig
 
     unknown = [x for x in learners if x not in LEARNERS]
@@ -181,8 +187,8 @@ def single_zone_check(
     rows = []
     for name in learners:
         t0 = time.perf_counter()
-        if name == "bsel":
-            returns, final = _run_bsel(runner, zi, episodes, seed, log_std)
+        if name in _BSEL_ACTION_MAPS:
+            returns, final = _run_bsel(runner, zi, episodes, seed, log_std, _BSEL_ACTION_MAPS[name])
         else:
             returns, final = _run_sb3(spec, zone, options, episodes, seed, log_std)
         check.learners[name] = {**_zone_result(final, zone), "wall_s": time.perf_counter() - t0}

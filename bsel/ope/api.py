@@ -100,7 +100,7 @@ from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
 from bsel.ope.methods import METHODS, canonical_method
 from bsel.ope.rewards import canonical_reward, compute_rewards
 from bsel.policies.bank import PolicyBank
-from bsel.spaces import squash
+from bsel.spaces import to_action
 
 __all__ = [
     "DEFAULT_OPTIONS",
@@ -341,10 +341,19 @@ class _ZoneContext:
         """``(log w [P, N], log pi_e(bin) [P, N])`` of IPW/SNIPW, computed once per zone."""
         if self._binned_lw is None:
             beh = self.behaviour
-            xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]))
             k = beh.action_bin_of_row_
             sigma = self.bank.std.detach().double().numpy()
-            log_pe = bin_log_mass(self.mu, sigma, xe[k], xe[k + 1])
+            clipped = self.bank.clipped.numpy()
+            log_pe = None
+            for flag in np.unique(clipped):  # the edges in each action map's pre-action space
+                xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]), clipped=bool(flag))
+                if len(np.unique(clipped)) == 1:
+                    log_pe = bin_log_mass(self.mu, sigma, xe[k], xe[k + 1])
+                    break
+                rows = clipped == flag
+                if log_pe is None:
+                    log_pe = np.empty_like(self.mu)
+                log_pe[rows] = bin_log_mass(self.mu[rows], sigma[rows], xe[k], xe[k + 1])
             log_pb = np.log(beh.prob(self.states, self.actions))
             self._binned_lw = (log_pe - log_pb[None, :], log_pe)
         return self._binned_lw
@@ -390,7 +399,7 @@ class _ZoneContext:
             no_support=self.opts["no_support"],
         )
         est._validate()
-        a_e = squash(self.mu)
+        a_e = to_action(self.mu, self.bank.clipped.numpy()[:, None] if self.bank.any_clipped else False)
         log_q = self.log_q if est.behaviour == "density" else None
         log_w = gaussian_kernel_log_weights(self.actions, a_e, float(est.bandwidth), log_q)
         scores, diag = self._weighted(log_w, bool(est.self_normalized))

@@ -90,18 +90,23 @@ def bin_index(x, edges: np.ndarray) -> np.ndarray:
     return np.clip(k, 0, len(edges) - 2).astype(np.int64)
 
 
-def pre_squash_edges(edges: np.ndarray, open_ends: bool = True) -> np.ndarray:
-    """Action-bin edges mapped to the pre-squash space of the policies' Gaussians, ``[K + 1]``.
+def pre_squash_edges(edges: np.ndarray, open_ends: bool = True, clipped: bool = False) -> np.ndarray:
+    """Action-bin edges mapped to the pre-action space of the policies' Gaussians, ``[K + 1]``.
 
-    ``x = logit((e - 0.1) / 0.9)`` exactly (no clipping): an edge at or below 0.1 maps to ``-inf`` and one at or
-    above 1 to ``+inf``, so the mass of a bin below the action range is exactly 0. With ``open_ends`` the first
-    edge is ``-inf`` and the last ``+inf``: the K bins partition the whole action range and a policy's masses sum to
-    1 over them, as the behaviour probabilities do.
+    For the ``sigmoid`` map ``x = logit((e - 0.1) / 0.9)`` exactly (no clipping), for the ``clip`` map (``clipped``)
+    ``x = 2 (e - 0.1) / 0.9 - 1``; under both an edge at or below 0.1 maps to ``-inf`` and one at or above 1 to
+    ``+inf``, so the mass of a bin below the action range is exactly 0, and the first bin of the range holds the
+    clipped Gaussian's mass on the bound. With ``open_ends`` the first edge is ``-inf`` and the last ``+inf``: the K
+    bins partition the whole action range and a policy's masses sum to 1 over them, as the behaviour probabilities
+    do.
     """
     e = np.asarray(edges, dtype=float)
     u = (e - ACTION_LOW) / ACTION_SPAN
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.log(u) - np.log1p(-u)
+    if clipped:
+        x = 2.0 * u - 1.0
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = np.log(u) - np.log1p(-u)
     x = np.where(e <= ACTION_LOW, -np.inf, np.where(e >= ACTION_HIGH, np.inf, x))
     if open_ends:
         x[0], x[-1] = -np.inf, np.inf

@@ -2,10 +2,11 @@
 
 For each policy p of a bank and the logged trajectory ``(s_t, a_t, r_t)``, ``t = 1..N`` in time order:
 
-1. ``log rho[p, t] = log pi_p(a_t | s_t) - log q(a_t | s_t)``: the policy's density of the logged action, squashing
-   Jacobian included (:meth:`bsel.policies.bank.PolicyBank.log_prob` semantics), over the behaviour density
-   (:meth:`bsel.ope.behaviour.BehaviourModel.log_density`, or ``q = 1`` with ``behaviour="thesis"``). Ratios are
-   formed from log-densities only (the published code fed probabilities into ``exp(p - q)``).
+1. ``log rho[p, t] = log pi_p(a_t | s_t) - log q(a_t | s_t)``: the policy's density of the logged action, the
+   Jacobian of its action map included (:meth:`bsel.policies.bank.PolicyBank.log_prob` semantics), over the
+   behaviour density (:meth:`bsel.ope.behaviour.BehaviourModel.log_density`, or ``q = 1`` with
+   ``behaviour="thesis"``). Ratios are formed from log-densities only (the published code fed probabilities into
+   ``exp(p - q)``).
 2. Re-weighted rewards ``r^[p, t] = rho[p, t] r_t``; returns ``G[p, t] = sum_{k >= t} r^[p, k]`` (discount 1),
    normalised over t to zero mean and unit variance (all zero if G is constant, e.g. a zone without reheat).
    Normalisation makes G invariant to a common factor of a policy's ratios, so they are computed as
@@ -57,7 +58,6 @@ import torch
 from bsel.ope.base import BaseEstimator, check_1d, check_states
 from bsel.policies.bank import PolicyBank
 from bsel.policies.network import _LOG_SQRT_2PI, OBS_CLIP, OBS_EPS, gaussian_log_prob
-from bsel.spaces import log_abs_det_jacobian, unsquash
 
 __all__ = ["GradientProxy", "GradientScores", "normalised_returns"]
 
@@ -229,15 +229,18 @@ class GradientProxy(BaseEstimator):
         return _normalised_returns(lr, rewards64)
 
     def _coverage(self, x: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
-        return ((x.unsqueeze(0) - mu).abs() <= 3.0 * std.unsqueeze(1)).double().mean(1)
+        xx = x if x.dim() == 2 else x.unsqueeze(0)  # per-policy pre-actions [P, N] when the action maps differ
+        return ((xx - mu).abs() <= 3.0 * std.unsqueeze(1)).double().mean(1)
 
     # -- fused forward + analytic backward -------------------------------------------------------------------
     def _score_fused(self, bank, states, actions, rewards, log_q) -> GradientScores:
         t = bank.tensors
         p, n = len(bank), len(actions)
         obs = torch.tensor(states, dtype=torch.float32)
-        x = unsquash(torch.tensor(actions, dtype=torch.float32))  # [N]
-        jac = log_abs_det_jacobian(x)
+        # [N], or [P, N] when the policies' action maps differ (bsel.spaces)
+        x_all = bank.pre_action(torch.tensor(actions, dtype=torch.float32))
+        jac_all = bank.log_jacobian(x_all)
+        per_policy = x_all.dim() == 2
         lq = torch.as_tensor(log_q, dtype=torch.float32)
         r64 = torch.as_tensor(rewards, dtype=torch.float64)
         eps, mlr = float(self.clip_eps), float(self.max_log_ratio)
@@ -269,6 +272,7 @@ class GradientProxy(BaseEstimator):
             for lo in range(0, p, chunk):
                 hi = min(p, lo + chunk)
                 c = hi - lo
+                x, jac = (x_all[lo:hi], jac_all[lo:hi]) if per_policy else (x_all, jac_all)
                 grads = [g[:c] for g in grad_bufs]
                 m, s = t["obs_mean"][lo:hi], obs_sd_all[lo:hi]
                 xn = ((obs.unsqueeze(0) - m.unsqueeze(1)) / s.unsqueeze(1)).clamp_(-OBS_CLIP, OBS_CLIP)  # [c, N, 6]
@@ -319,7 +323,7 @@ class GradientProxy(BaseEstimator):
             snip=out_snip.numpy(),
             log_rho=out_lr.numpy(),
             mean_pre_action=out_mu.numpy(),
-            coverage=self._coverage(x.double(), out_mu, std).numpy(),
+            coverage=self._coverage(x_all.double(), out_mu, std).numpy(),
             loss=out_loss.numpy(),
         )
 
@@ -328,16 +332,16 @@ class GradientProxy(BaseEstimator):
         p = len(bank)
         # A shallow copy: new tensor objects sharing storage, so parameters_for_grad leaves `bank` untouched
         # (no data copied; for this read-only use the same guarantee as bank.clone()).
-        work = PolicyBank(dict(bank.tensors), list(bank.ids))
+        work = PolicyBank(dict(bank.tensors), list(bank.ids), bank.clipped)
         params = work.parameters_for_grad(include_biases=bool(self.include_biases))
         obs = torch.tensor(states, dtype=torch.float32)
-        x = unsquash(torch.tensor(actions, dtype=torch.float32))
+        x = work.pre_action(torch.tensor(actions, dtype=torch.float32))
         log_std = work.log_std.detach().unsqueeze(1)
         r64 = torch.as_tensor(rewards, dtype=torch.float64)
         eps, m = float(self.clip_eps), float(self.max_log_ratio)
         with torch.enable_grad():
             mu = work.mean_pre_action(obs)  # [P, N], graph to the actor weights
-            log_pi = gaussian_log_prob(x, mu, log_std) - log_abs_det_jacobian(x)
+            log_pi = gaussian_log_prob(x, mu, log_std) - work.log_jacobian(x)
             log_rho = log_pi - torch.as_tensor(log_q, dtype=torch.float32)
             with torch.no_grad():
                 g = self._returns_ratio_targets(log_rho.detach().double(), r64)

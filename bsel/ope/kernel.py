@@ -1,6 +1,7 @@
 """Kernelized IPW for continuous actions, "GK" (Kallus & Zhou 2018; METHOD.md 4).
 
-For P deterministic evaluation policies with actions ``a_e[p, t] = squash(mu_p(s_t))`` and logged ``(s_t, a_t, r_t)``::
+For P deterministic evaluation policies with actions ``a_e[p, t] = to_action(mu_p(s_t))``
+(each policy's action map, :mod:`bsel.spaces`) and logged ``(s_t, a_t, r_t)``::
 
     w[p, t] = K((a_e[p, t] - a_t) / h) / h / q_t          K the standard normal pdf, h in action units [0.3]
     GK[p]    = (1/N) sum_t w[p, t] r_t                      (self_normalized=False, the thesis's estimator)

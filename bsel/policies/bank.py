@@ -17,10 +17,18 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, normalize_obs, rows_mlp
-from bsel.spaces import ACTION_LOW, ACTION_SPAN, STATE_DIM, log_abs_det_jacobian, squash, unsquash
+from bsel.policies.network import (
+    OBS_CLIP,
+    OBS_EPS,
+    ZonePolicy,
+    gaussian_log_prob,
+    normalize_obs,
+    pre_action_log_prob,
+    rows_mlp,
+)
+from bsel.spaces import ACTION_LOW, ACTION_SPAN, STATE_DIM, box_action, log_jacobian, to_action, to_pre_action
 
-__all__ = ["ACTOR_KEYS", "CRITIC_KEYS", "STACKED_KEYS", "PolicyBank", "RowActor"]
+__all__ = ["ACTOR_KEYS", "CLIPPED_KEY", "CRITIC_KEYS", "STACKED_KEYS", "PolicyBank", "RowActor"]
 
 #: Stacked actor tensors: weights ``[P,64,6], [P,64,64], [P,1,64]`` and biases ``[P,64], [P,64], [P,1]``.
 ACTOR_KEYS: tuple[str, ...] = ("actor_w1", "actor_b1", "actor_w2", "actor_b2", "actor_w3", "actor_b3")
@@ -28,6 +36,10 @@ ACTOR_KEYS: tuple[str, ...] = ("actor_w1", "actor_b1", "actor_w2", "actor_b2", "
 CRITIC_KEYS: tuple[str, ...] = ("critic_w1", "critic_b1", "critic_w2", "critic_b2", "critic_w3", "critic_b3")
 #: Every key of :meth:`PolicyBank.to_state_dict`: also ``log_std [P]``, ``obs_mean [P,6]``, ``obs_var [P,6]``.
 STACKED_KEYS: tuple[str, ...] = ACTOR_KEYS + CRITIC_KEYS + ("log_std", "obs_mean", "obs_var")
+#: Optional key of a state dict: ``[P]`` float32, 1 for a policy with the ``clip`` action map (:mod:`bsel.spaces`),
+#: 0 for ``sigmoid``. Written only when some policy is clipped, so a library of ``sigmoid`` policies reads and
+#: digests as before the key existed.
+CLIPPED_KEY = "clipped"
 
 # ZonePolicy.state_dict() key for each stacked key (nn.Sequential indices 0, 2, 4 are the Linear layers).
 _MODULE_KEY = {
@@ -51,9 +63,16 @@ class PolicyBank:
         One tensor per key of :data:`STACKED_KEYS`, leading dimension P.
     ids : list of str, optional
         One identifier per policy (library ``policy_id``); defaults to ``"0", "1", ...``.
+    clipped : bool sequence ``[P]``, optional
+        Per policy, whether its action map is ``clip`` (:mod:`bsel.spaces`); defaults to ``tensors[CLIPPED_KEY]``
+        when present, else every policy ``sigmoid``.
+
+    Attributes
+    ----------
+    clipped : bool tensor ``[P]``
     """
 
-    def __init__(self, tensors: dict[str, torch.Tensor], ids: Sequence[str] | None = None):
+    def __init__(self, tensors: dict[str, torch.Tensor], ids: Sequence[str] | None = None, clipped=None):
         missing = [k for k in STACKED_KEYS if k not in tensors]
         if missing:
             raise KeyError(f"PolicyBank tensors lack keys {missing}")
@@ -70,6 +89,11 @@ class PolicyBank:
         self.ids: list[str] = [str(i) for i in range(p)] if ids is None else [str(i) for i in ids]
         if len(self.ids) != p:
             raise ValueError(f"{len(self.ids)} ids for {p} policies")
+        if clipped is None:
+            clipped = tensors.get(CLIPPED_KEY, torch.zeros(p))
+        self.clipped: torch.Tensor = torch.as_tensor(np.asarray(clipped, dtype=float) != 0).reshape(-1)
+        if self.clipped.shape[0] != p:
+            raise ValueError(f"{self.clipped.shape[0]} action-map flags for {p} policies")
 
     # -- construction ----------------------------------------------------------------------------------------
     @classmethod
@@ -80,7 +104,7 @@ class PolicyBank:
         sds = [pol.state_dict() for pol in policies]
         tensors = {k: torch.stack([sd[_MODULE_KEY[k]].detach() for sd in sds]) for k in STACKED_KEYS}
         tensors["log_std"] = tensors["log_std"].reshape(len(policies))
-        return cls(tensors, ids)
+        return cls(tensors, ids, [getattr(pol, "clipped", False) for pol in policies])
 
     @classmethod
     def from_state_dict(cls, state: dict[str, torch.Tensor], ids: Sequence[str] | None = None) -> PolicyBank:
@@ -91,16 +115,25 @@ class PolicyBank:
     def concat(cls, banks: Sequence[PolicyBank]) -> PolicyBank:
         """Concatenate banks along the policy axis."""
         tensors = {k: torch.cat([b.tensors[k].detach() for b in banks]) for k in STACKED_KEYS}
-        return cls(tensors, [i for b in banks for i in b.ids])
+        return cls(tensors, [i for b in banks for i in b.ids], torch.cat([b.clipped for b in banks]))
+
+    @property
+    def any_clipped(self) -> bool:
+        """Whether some policy has the ``clip`` action map."""
+        return bool(self.clipped.any())
 
     def to_state_dict(self) -> dict[str, torch.Tensor]:
-        """Stacked tensors keyed by :data:`STACKED_KEYS` (detached, contiguous; safetensors-ready)."""
-        return {k: self.tensors[k].detach().contiguous() for k in STACKED_KEYS}
+        """Stacked tensors keyed by :data:`STACKED_KEYS`, and :data:`CLIPPED_KEY` when some policy is clipped
+        (detached, contiguous; safetensors-ready)."""
+        state = {k: self.tensors[k].detach().contiguous() for k in STACKED_KEYS}
+        if self.any_clipped:
+            state[CLIPPED_KEY] = self.clipped.to(torch.float32).contiguous()
+        return state
 
     def policy(self, i: int) -> ZonePolicy:
         """Policy ``i`` as a stand-alone :class:`ZonePolicy`."""
         hidden = self.tensors["actor_w1"].shape[1]
-        pol = ZonePolicy(hidden=hidden)
+        pol = ZonePolicy(hidden=hidden, clipped=bool(self.clipped[i]))
         sd = {_MODULE_KEY[k]: self.tensors[k][i].detach().clone() for k in STACKED_KEYS}
         sd["log_std"] = sd["log_std"].reshape(1)
         pol.load_state_dict(sd)
@@ -116,16 +149,18 @@ class PolicyBank:
                 arr = np.flatnonzero(arr)
             sel = torch.as_tensor(arr.astype(np.int64).reshape(-1))
         tensors = {k: self.tensors[k].detach().index_select(0, sel) for k in STACKED_KEYS}
-        return PolicyBank(tensors, [self.ids[int(i)] for i in sel])
+        return PolicyBank(tensors, [self.ids[int(i)] for i in sel], self.clipped.index_select(0, sel))
 
     def block(self, lo: int, hi: int) -> PolicyBank:
         """The policies ``lo:hi`` as a bank of views into this one's tensors (no copy; for reading)."""
         lo, hi, _ = slice(lo, hi).indices(len(self))
-        return PolicyBank({k: t[lo:hi] for k, t in self.tensors.items()}, self.ids[lo:hi])
+        return PolicyBank({k: t[lo:hi] for k, t in self.tensors.items()}, self.ids[lo:hi], self.clipped[lo:hi])
 
     def clone(self) -> PolicyBank:
         """A deep copy (e.g. before :meth:`parameters_for_grad` on a shared, cached bank)."""
-        return PolicyBank({k: t.detach().clone() for k, t in self.tensors.items()}, list(self.ids))
+        return PolicyBank(
+            {k: t.detach().clone() for k, t in self.tensors.items()}, list(self.ids), self.clipped.clone()
+        )
 
     def __len__(self) -> int:
         return int(self.tensors["log_std"].shape[0])
@@ -228,11 +263,35 @@ class PolicyBank:
     def row_actor(self) -> RowActor:
         """The deterministic actors as NumPy arrays, evaluated one observation per policy (:class:`RowActor`)."""
         arrays = {k: self.tensors[k].detach().double().numpy() for k in (*ACTOR_KEYS, "obs_mean", "obs_var")}
-        return RowActor(**arrays)
+        return RowActor(**arrays, clipped=self.clipped.numpy().copy())
+
+    def _flags(self) -> torch.Tensor | bool:
+        """The action-map flags shaped to broadcast against ``[P, N]`` (a plain False when none is clipped)."""
+        return self.clipped.unsqueeze(1) if self.any_clipped else False
+
+    def to_action(self, x) -> torch.Tensor:
+        """Actions ``[P, N]`` of pre-actions ``x`` ``[P, N]``, each policy by its own action map."""
+        return to_action(torch.as_tensor(x), self._flags())
+
+    def pre_action(self, actions) -> torch.Tensor:
+        """Pre-actions of actions in [0.1, 1] for each policy's action map: ``[N]`` for actions ``[N]`` when every
+        policy has the same map, else ``[P, N]``."""
+        actions = torch.as_tensor(actions, dtype=torch.float32)
+        if self.any_clipped and not bool(self.clipped.all()):
+            return to_pre_action(actions, self.clipped.view(-1, 1))
+        return to_pre_action(actions, self.any_clipped)
+
+    def log_jacobian(self, x) -> torch.Tensor:
+        """``log |da/dx|`` at pre-actions ``x`` (``[N]`` or ``[P, N]``) of each policy's map, broadcast to ``[P, N]``
+        when the maps differ (``[N]`` otherwise)."""
+        x = torch.as_tensor(x)
+        if self.any_clipped and not bool(self.clipped.all()):
+            return log_jacobian(x, self.clipped.view(-1, 1))
+        return log_jacobian(x, self.any_clipped)
 
     def deterministic_action(self, obs) -> torch.Tensor:
-        """``squash(mean)``: each policy's deterministic action in [0.1, 1], ``[P, N]``."""
-        return squash(self.mean_pre_action(obs))
+        """``to_action(mean)``: each policy's deterministic action in [0.1, 1], ``[P, N]``."""
+        return self.to_action(self.mean_pre_action(obs))
 
     @property
     def log_std(self) -> torch.Tensor:
@@ -252,15 +311,16 @@ class PolicyBank:
         obs : ``[N, 6]`` or ``[P, N, 6]``
         actions : ``[N]`` (the same actions for every policy, e.g. logged ones) or ``[P, N]``.
         """
-        actions = torch.as_tensor(actions, dtype=torch.float32)
-        x = unsquash(actions)
+        x = self.pre_action(actions)
         mu = self.mean_pre_action(obs)
-        return gaussian_log_prob(x, mu, self.tensors["log_std"].unsqueeze(1)) - log_abs_det_jacobian(x)
+        return gaussian_log_prob(x, mu, self.tensors["log_std"].unsqueeze(1)) - self.log_jacobian(x)
 
     def log_prob_pre_action(self, obs, x) -> torch.Tensor:
-        """Log density ``[P, N]`` of pre-squash actions ``x`` (``[N]`` or ``[P, N]``), no Jacobian."""
+        """Log-probability ``[P, N]`` of the actions that pre-actions ``x`` (``[N]`` or ``[P, N]``) give, in
+        pre-action space (no Jacobian): the Gaussian density, and for a ``clip`` policy the mass beyond a bound for
+        a sample at or past it (:func:`~bsel.policies.network.pre_action_log_prob`)."""
         x = torch.as_tensor(x, dtype=torch.float32)
-        return gaussian_log_prob(x, self.mean_pre_action(obs), self.tensors["log_std"].unsqueeze(1))
+        return pre_action_log_prob(x, self.mean_pre_action(obs), self.tensors["log_std"].unsqueeze(1), self._flags())
 
     def value(self, obs) -> torch.Tensor:
         """Each policy's critic value ``[P, N]`` (units of its training reward)."""
@@ -273,19 +333,22 @@ class RowActor:
     The control loop's form: a validation or ground-truth run asks for 15 actions per zone timestep, where the
     batched torch pass (:meth:`PolicyBank.deterministic_action`) costs more in per-call overhead than in
     arithmetic. The same function as the torch pass (normalise and clip with each policy's statistics, two
-    tanh layers of 64, the linear head, :func:`bsel.spaces.squash`), equal to it up to float32 rounding.
+    tanh layers of 64, the linear head, each policy's action map), equal to it up to float32 rounding.
 
     Parameters: the stacked actor arrays of :data:`ACTOR_KEYS` (``w1 [P,64,6]``, ``b1 [P,64]``, ``w2 [P,64,64]``,
-    ``b2 [P,64]``, ``w3 [P,1,64]``, ``b3 [P,1]``) and ``obs_mean``, ``obs_var`` ``[P,6]``.
+    ``b2 [P,64]``, ``w3 [P,1,64]``, ``b3 [P,1]``), ``obs_mean``, ``obs_var`` ``[P,6]`` and ``clipped`` ``[P]``
+    bool (the ``clip`` action map; default none).
     """
 
-    def __init__(self, actor_w1, actor_b1, actor_w2, actor_b2, actor_w3, actor_b3, obs_mean, obs_var):
+    def __init__(self, actor_w1, actor_b1, actor_w2, actor_b2, actor_w3, actor_b3, obs_mean, obs_var, clipped=None):
         # the layout of rows_mlp: weights [P, in, out], biases [P, 1, out]
         self._layers = tuple(
             np.ascontiguousarray(a.transpose(0, 2, 1) if a.ndim == 3 else a[:, None, :])
             for a in (actor_w1, actor_b1, actor_w2, actor_b2, actor_w3, actor_b3)
         )
         self.mean, self.scale = obs_mean, np.sqrt(obs_var + OBS_EPS)
+        flags = np.zeros(len(obs_mean), bool) if clipped is None else np.asarray(clipped, bool)
+        self.clipped = flags if flags.any() else None
 
     def __len__(self) -> int:
         return len(self.mean)
@@ -294,4 +357,7 @@ class RowActor:
         """Actions ``[P]`` in [0.1, 1] (fraction of the maximum flow) for observations ``[P, 6]``."""
         x = np.clip((np.asarray(obs, dtype=float) - self.mean) / self.scale, -OBS_CLIP, OBS_CLIP)
         pre = rows_mlp(x, *self._layers)
-        return ACTION_LOW + ACTION_SPAN * 0.5 * (1.0 + np.tanh(0.5 * pre))  # sigmoid without overflow
+        action = ACTION_LOW + ACTION_SPAN * 0.5 * (1.0 + np.tanh(0.5 * pre))  # sigmoid without overflow
+        if self.clipped is not None:
+            action = np.where(self.clipped, box_action(pre), action)
+        return action

@@ -10,9 +10,9 @@ trained on with PPO. This module does the imitation for both agent layouts:
   actor fitted to the joint logged actions.
 
 Both set the observation statistics from all logged states first (what the normalisation would have seen), then
-minimise the mean squared error between the deterministic action (squashed actor mean, fraction of the maximum
-flow) and the logged action over the steps in which the zone's air loop ran (an action has no effect while it is
-off). The fit is full-batch Adam, deterministic for a seed.
+minimise the mean squared error between the deterministic action (the actor mean through its action map,
+fraction of the maximum flow) and the logged action over the steps in which the zone's air loop ran (an action has
+no effect while it is off). The fit is full-batch Adam, deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.logs.loader import LogTable
-from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_NAMES, squash
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_NAMES, squash, to_action
 
 __all__ = ["CloneFit", "LoggedSteps", "clone_joint_policy", "clone_zone_policies", "logged_steps"]
 
@@ -110,15 +110,16 @@ def logged_steps(table: LogTable, zones: Sequence[str]) -> LoggedSteps:
     return LoggedSteps(tuple(zones), states, np.clip(actions, ACTION_LOW, ACTION_HIGH), active)
 
 
-def _fit(params, mean_of, targets, mask, epochs: int, learning_rate: float) -> None:
-    """Full-batch Adam on ``params`` minimising the masked MSE of ``squash(mean_of())`` against ``targets``."""
+def _fit(params, mean_of, targets, mask, epochs: int, learning_rate: float, action_of=squash) -> None:
+    """Full-batch Adam on ``params`` minimising the masked MSE of ``action_of(mean_of())`` against ``targets``
+    (``action_of``: the action map, :func:`bsel.spaces.squash` by default)."""
     import torch
 
     optimizer = torch.optim.Adam(params, lr=learning_rate)
     weight = mask / mask.sum()
     for _ in range(epochs):
         optimizer.zero_grad()
-        loss = (weight * (squash(mean_of()) - targets) ** 2).sum()
+        loss = (weight * (action_of(mean_of()) - targets) ** 2).sum()
         loss.backward()
         optimizer.step()
 
@@ -172,7 +173,16 @@ def clone_zone_policies(
     params = [p for pair in layers for p in pair]
     targets = torch.as_tensor(targets_np, dtype=torch.float32)
     mask = torch.as_tensor(mask_np, dtype=torch.float32)
-    _fit(params, lambda: stacked_mlp(obs, layers)[..., 0], targets, mask, epochs, learning_rate)
+    flags = torch.as_tensor(agent.clipped).unsqueeze(1) if agent.clipped.any() else False  # each zone's action map
+    _fit(
+        params,
+        lambda: stacked_mlp(obs, layers)[..., 0],
+        targets,
+        mask,
+        epochs,
+        learning_rate,
+        action_of=lambda x: to_action(x, flags),
+    )
     agent.optimizer.state.clear()  # the PPO optimiser starts afresh from the cloned weights
     agent._refresh_inference()
     predicted = np.stack([agent.predict(states[:, k], deterministic=True) for k in range(t)])[:, rows]

@@ -40,7 +40,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from bsel.errors import LibraryFormatError
-from bsel.policies.bank import STACKED_KEYS, PolicyBank
+from bsel.policies.bank import CLIPPED_KEY, STACKED_KEYS, PolicyBank
 from bsel.policies.network import ZonePolicy
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM, STATE_NAMES, STATE_UNITS
 
@@ -156,6 +156,10 @@ def _new_info() -> dict[str, Any]:
             "low": ACTION_LOW,
             "high": ACTION_HIGH,
             "squashing": "low + (high - low) * sigmoid(x)",
+            "clipped_squashing": (
+                "low + (high - low) * (clip(x, -1, 1) + 1) / 2, for the policies whose weights file marks them "
+                f"in its {CLIPPED_KEY!r} tensor"
+            ),
         },
         "runs": {},
     }
@@ -353,7 +357,7 @@ class PolicyLibrary:
             raise ValueError("combine() needs at least one library set")
         if len(libraries) == 1:
             return next(iter(libraries.values()))
-        parts, tensors, homes, ids = [], {k: [] for k in STACKED_KEYS}, {}, []
+        parts, tensors, homes, ids, flags = [], {k: [] for k in STACKED_KEYS}, {}, [], []
         for name, library in libraries.items():
             m = library.manifest.copy()
             m["library_set"] = name
@@ -365,7 +369,8 @@ class PolicyLibrary:
             ids.extend(m["policy_id"])
             for k in STACKED_KEYS:
                 tensors[k].append(library.bank.tensors[k])
-        bank = PolicyBank({k: torch.cat(v) for k, v in tensors.items()}, ids)
+            flags.append(library.bank.clipped)
+        bank = PolicyBank({k: torch.cat(v) for k, v in tensors.items()}, ids, torch.cat(flags))
         info = {
             "format": "bsel-policy-library",
             "format_version": LIBRARY_FORMAT_VERSION,
@@ -421,6 +426,13 @@ class PolicyLibrary:
             if absent:
                 raise LibraryError(f"policy library file {path} lacks tensors {absent}")
             n_file = int(tensors["log_std"].shape[0])
+            if CLIPPED_KEY not in tensors:  # a file of sigmoid policies only
+                tensors[CLIPPED_KEY] = torch.zeros(n_file)
+            elif tuple(tensors[CLIPPED_KEY].shape) != (n_file,):
+                raise LibraryError(
+                    f"policy library file {path}: {CLIPPED_KEY!r} has shape "
+                    f"{tuple(tensors[CLIPPED_KEY].shape)}, expected ({n_file},)"
+                )
             file_ids = json.loads(meta["policy_ids"]) if "policy_ids" in meta else None
             for row in pos:
                 k = int(index_in_file[row])
@@ -440,7 +452,7 @@ class PolicyLibrary:
         sel = torch.as_tensor(global_idx)
         stacked = {
             k: (files[0][k] if len(files) == 1 else torch.cat([f[k] for f in files])).index_select(0, sel)
-            for k in STACKED_KEYS
+            for k in (*STACKED_KEYS, CLIPPED_KEY)
         }
         try:
             bank = PolicyBank(stacked, manifest["policy_id"].tolist())
@@ -491,7 +503,9 @@ class PolicyLibrary:
         little-endian float32 bytes. Ids name a training run, digests its weights: a retrained library keeps its
         ids and changes its digests, so what is stored per digest (ground truth in the results store) is never
         taken for another version's weights. The same weights give the same digest in any library, subset or
-        reload. Computed once per object (tens of milliseconds for 480 policies); the tuple is never mutated.
+        reload. A policy with the ``clip`` action map also hashes the key :data:`~bsel.policies.bank.CLIPPED_KEY`
+        (a ``sigmoid`` policy's digest is as it was before that map existed). Computed once per object (tens of
+        milliseconds for 480 policies); the tuple is never mutated.
         """
         n = len(self.bank)
         arrays = []
@@ -504,6 +518,8 @@ class PolicyLibrary:
             for key, flat, shape in arrays:
                 h.update(f"{key}{list(shape)}".encode())
                 h.update(flat[i].tobytes())
+            if bool(self.bank.clipped[i]):
+                h.update(CLIPPED_KEY.encode())
             digests.append(h.hexdigest()[:16])
         return tuple(digests)
 

@@ -1,8 +1,8 @@
 """One zone's actor-critic network (METHOD.md 2) and the stacked-MLP math shared with batched PPO.
 
 A policy maps the zone state (``bsel.spaces.STATE_NAMES`` order, shape ``(6,)``) to a Gaussian over the
-pre-squash action ``x`` with a state-independent standard deviation; the action is ``bsel.spaces.squash(x)``
-in [0.1, 1].
+pre-squash action ``x`` with a state-independent standard deviation; the action is ``bsel.spaces.to_action(x,
+clipped)`` in [0.1, 1], by the policy's action map (``sigmoid``, the default, or ``clip``; :mod:`bsel.spaces`).
 
 Borrowed from stable-baselines3 (SB3):
 
@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from bsel.spaces import STATE_DIM, log_abs_det_jacobian, squash, unsquash
+from bsel.spaces import STATE_DIM, log_jacobian, to_action, to_pre_action
 
 __all__ = [
     "HIDDEN",
@@ -34,6 +34,7 @@ __all__ = [
     "ZonePolicy",
     "gaussian_log_prob",
     "normalize_obs",
+    "pre_action_log_prob",
     "rows_mlp",
     "stacked_mlp",
 ]
@@ -90,6 +91,26 @@ def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
     return -0.5 * ((x - mean) * torch.exp(-log_std)) ** 2 - log_std - _LOG_SQRT_2PI
 
 
+def pre_action_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor, clipped=False) -> torch.Tensor:
+    """Log-probability of the *action* a pre-action sample ``x`` gives, in pre-action space, elementwise.
+
+    For the ``sigmoid`` map (``clipped`` False) the Gaussian's log density :func:`gaussian_log_prob`. For the
+    ``clip`` map a sample at or past a bound gives the bound, whatever its value: its log-probability is the
+    Gaussian's log mass beyond the bound, ``log Phi((-1 - mean) / std)`` or ``log Phi((mean - 1) / std)``, and the
+    density inside. Ratios of two policies of the same map are then ratios of the action distributions, so that
+    moving the mean further past a bound, which changes no action, changes no ratio. ``clipped``: a bool or a bool
+    tensor broadcasting against ``x``.
+    """
+    dens = gaussian_log_prob(x, mean, log_std)
+    if not (bool(clipped.any()) if isinstance(clipped, torch.Tensor) else bool(clipped)):
+        return dens
+    std = torch.exp(log_std)
+    below = torch.special.log_ndtr((-1.0 - mean) / std)
+    above = torch.special.log_ndtr((mean - 1.0) / std)
+    boxed = torch.where(x <= -1.0, below, torch.where(x >= 1.0, above, dens))
+    return torch.where(torch.as_tensor(clipped), boxed, dens)
+
+
 def _orthogonal_init(linear: nn.Linear, gain: float, generator: torch.Generator | None) -> None:
     nn.init.orthogonal_(linear.weight, gain=gain, generator=generator)
     nn.init.zeros_(linear.bias)
@@ -112,6 +133,9 @@ class ZonePolicy(nn.Module):
         Initial log standard deviation of the pre-squash Gaussian (SB3 default 0).
     generator : torch.Generator, optional
         Source of the initial weights; pass a seeded generator for reproducible initialisation.
+    clipped : bool
+        The action map: False the ``sigmoid`` squashing, True the ``clip`` map (:mod:`bsel.spaces`). Not part of
+        the ``state_dict``; a :class:`~bsel.policies.bank.PolicyBank` carries it per policy.
 
     Attributes
     ----------
@@ -125,8 +149,15 @@ class ZonePolicy(nn.Module):
     numpy).
     """
 
-    def __init__(self, hidden: int = HIDDEN, log_std_init: float = 0.0, generator: torch.Generator | None = None):
+    def __init__(
+        self,
+        hidden: int = HIDDEN,
+        log_std_init: float = 0.0,
+        generator: torch.Generator | None = None,
+        clipped: bool = False,
+    ):
         super().__init__()
+        self.clipped = bool(clipped)
         self.actor = nn.Sequential(
             nn.Linear(STATE_DIM, hidden),
             nn.Tanh(),
@@ -179,26 +210,26 @@ class ZonePolicy(nn.Module):
         return torch.distributions.Normal(mu, torch.exp(self.log_std).expand_as(mu))
 
     def act(self, obs, deterministic: bool = True, generator: torch.Generator | None = None):
-        """Action in [0.1, 1], shape ``obs.shape[:-1]``: ``squash(mean)`` if deterministic, else a sample."""
+        """Action in [0.1, 1], shape ``obs.shape[:-1]``: ``to_action(mean)`` if deterministic, else a sample."""
         obs_t, to_np = _as_tensor(obs)
         with torch.no_grad():
             x = self.mean_pre_action(obs_t)
             if not deterministic:
                 noise = torch.randn(x.shape, generator=generator, dtype=x.dtype)
                 x = x + torch.exp(self.log_std) * noise
-            a = squash(x)
+            a = to_action(x, self.clipped)
         return a.numpy() if to_np else a
 
     def log_prob(self, obs, action):
         """Log density of an action in [0.1, 1] (squashing Jacobian included), shape ``obs.shape[:-1]``.
 
-        ``log p(a|s) = log N(unsquash(a); mu(s), std^2) - log|da/dx|``. Actions at the interval ends are
-        clipped by :func:`bsel.spaces.unsquash` (finite log-odds).
+        ``log p(a|s) = log N(x(a); mu(s), std^2) - log|da/dx|`` with ``x(a) = to_pre_action(a)``. Actions at the
+        interval ends are clipped by :func:`bsel.spaces.unsquash` (finite log-odds) for the ``sigmoid`` map.
         """
         obs_t, to_np = _as_tensor(obs)
         act_t = torch.as_tensor(action, dtype=torch.float32)
-        x = unsquash(act_t)
-        lp = gaussian_log_prob(x, self.mean_pre_action(obs_t), self.log_std) - log_abs_det_jacobian(x)
+        x = to_pre_action(act_t, self.clipped)
+        lp = gaussian_log_prob(x, self.mean_pre_action(obs_t), self.log_std) - log_jacobian(x, self.clipped)
         return lp.detach().numpy() if to_np else lp
 
     # -- critic ----------------------------------------------------------------------------------------------

@@ -44,8 +44,16 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import explained_variance
 
 from bsel.policies.bank import ACTOR_KEYS, CRITIC_KEYS, STACKED_KEYS, PolicyBank
-from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy, gaussian_log_prob, rows_mlp, stacked_mlp
-from bsel.spaces import STATE_DIM, squash
+from bsel.policies.network import (
+    OBS_CLIP,
+    OBS_EPS,
+    ZonePolicy,
+    gaussian_log_prob,
+    pre_action_log_prob,
+    rows_mlp,
+    stacked_mlp,
+)
+from bsel.spaces import ACTION_MAPS, STATE_DIM, to_action
 
 __all__ = ["BatchedPPO", "PPOConfig"]
 
@@ -97,6 +105,10 @@ class PPOConfig:
     units; references should be trained with the same scale). Episode returns in ``history`` are unscaled."""
     log_std_init: float = 0.0
     """Initial log standard deviation of the pre-squash Gaussian."""
+    action_map: str = "sigmoid"
+    """How the Gaussian's sample becomes the action (:data:`bsel.spaces.ACTION_MAPS`): ``sigmoid`` squashing (the
+    thesis's) or ``clip``, stable-baselines3's Gaussian on the box rescaled to [-1, 1] with clipping (there a log-std
+    of -0.5 explores about +-0.27 of the fraction, and a mean past a bound sits on it)."""
     n_visited_states: int = 1000
     """Size of the per-zone uniform (reservoir) sample of visited states kept for the library."""
     seed: int = 0
@@ -117,6 +129,7 @@ class PPOConfig:
             "diversity_eps": self.diversity_eps > 0,
             "reward_scale": self.reward_scale > 0,
             "n_visited_states": self.n_visited_states >= 0,
+            "action_map": self.action_map in ACTION_MAPS,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -162,6 +175,8 @@ class BatchedPPO:
 
         init = torch.Generator().manual_seed(cfg.seed)
         bank = PolicyBank.from_policies([ZonePolicy(log_std_init=cfg.log_std_init, generator=init) for _ in range(z)])
+        #: ``[Z]`` bool: each zone's action map is ``clip`` (:attr:`PPOConfig.action_map`, or the loaded policies')
+        self.clipped = np.full(z, cfg.action_map == "clip")
         self.params: dict[str, torch.nn.Parameter] = {
             k: torch.nn.Parameter(bank.tensors[k].clone()) for k in ACTOR_KEYS + CRITIC_KEYS + ("log_std",)
         }
@@ -263,7 +278,7 @@ class BatchedPPO:
         x = mean
         if not deterministic:
             x = mean + self._std_np * self._rng.standard_normal(self.n_zones)
-        return squash(x)
+        return to_action(x, self._flags())
 
     # -- collection --------------------------------------------------------------------------------------
     def act(self, obs) -> np.ndarray:
@@ -293,7 +308,11 @@ class BatchedPPO:
         self._values[:, p] = value
         self._sample_state(obs)
         self._awaiting_reward = True
-        return squash(x.astype(np.float64))
+        return to_action(x.astype(np.float64), self._flags())
+
+    def _flags(self) -> np.ndarray | bool:
+        """The zones' action-map flags for :func:`bsel.spaces.to_action` (one bool when all zones share a map)."""
+        return bool(self.clipped[0]) if (self.clipped == self.clipped[0]).all() else self.clipped
 
     def _sample_state(self, obs: np.ndarray) -> None:
         k = self._reservoir.shape[1]
@@ -384,7 +403,9 @@ class BatchedPPO:
         cfg = self.config
         zone = self._ref_zone
         std = log_std if cfg.diversity_through_std else log_std.detach()
-        logp = gaussian_log_prob(x, mean, std.unsqueeze(1))
+        # the action's probability: for clip zones a sample past a bound counts as the bound (its mass)
+        flags = torch.as_tensor(self.clipped).unsqueeze(1) if self.clipped.any() else False
+        logp = pre_action_log_prob(x, mean, std.unsqueeze(1), flags)
         gap = (logp[zone] - ref_logp).abs().clamp(max=math.log(cfg.rho_max))
         d_ref = (torch.exp(gap) * inv_gap).mean(1)  # [R]
         return torch.zeros(self.n_zones).index_add(0, zone, d_ref) / self._ref_count.clamp(min=1)
@@ -490,10 +511,10 @@ class BatchedPPO:
     def load_policies(self, bank: PolicyBank, steps_seen: int, visited_states: np.ndarray | None = None) -> None:
         """Start from already trained policies (one per zone, in zone order) to train them on.
 
-        Copies the weights and log-std, takes the observation statistics as if ``steps_seen`` observations had
-        produced them, and refills the visited-state sample (``[Z, K, 6]``) so that the reservoir stays a uniform
-        sample over all ``steps_seen`` + new steps. The optimizer starts afresh (Adam's moments are not stored
-        with a policy), so a continued run is not bit-identical to one run of the total length.
+        Copies the weights, log-std and action maps, takes the observation statistics as if ``steps_seen``
+        observations had produced them, and refills the visited-state sample (``[Z, K, 6]``) so that the reservoir
+        stays a uniform sample over all ``steps_seen`` + new steps. The optimizer starts afresh (Adam's moments are
+        not stored with a policy), so a continued run is not bit-identical to one run of the total length.
         """
         if len(bank) != self.n_zones:
             raise ValueError(f"{len(bank)} policies for {self.n_zones} zones")
@@ -504,6 +525,7 @@ class BatchedPPO:
             if src.shape != param.shape:
                 raise ValueError(f"policy tensor {key} has shape {tuple(src.shape)}, expected {tuple(param.shape)}")
             param.copy_(src)
+        self.clipped = bank.clipped.numpy().copy()
         self.obs_rms.mean = bank.tensors["obs_mean"].double().numpy().copy()
         self.obs_rms.var = bank.tensors["obs_var"].double().numpy().copy()
         self.obs_rms.count = float(steps_seen)
@@ -526,7 +548,7 @@ class BatchedPPO:
         if not self.config.normalize_obs:
             tensors["obs_mean"].zero_()
             tensors["obs_var"].fill_(1.0)
-        return PolicyBank({k: tensors[k] for k in STACKED_KEYS}, self.zone_names)
+        return PolicyBank({k: tensors[k] for k in STACKED_KEYS}, self.zone_names, self.clipped.copy())
 
     def export_policies(self) -> list[ZonePolicy]:
         """One :class:`ZonePolicy` per zone with the observation statistics frozen at this moment."""

@@ -25,7 +25,7 @@ from bsel.logs.schema import STEP_MINUTES
 from bsel.objective import Objective, get_objective
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
-from bsel.spaces import ACTION_HIGH, ACTION_LOW, unsquash
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_MAPS, to_pre_action
 
 #: Environment variants of the source building (METHOD.md 2): patch options of each.
 VARIANTS: dict[str, dict[str, bool]] = {
@@ -63,6 +63,9 @@ class TrainConfig:
     objective : what the policies are trained for (:mod:`bsel.objective`): the thesis reward ``heating`` (the
         shipped set) or a whole-building objective such as ``site``; recorded per policy in the manifest.
     reward_scale : :attr:`bsel.policies.ppo.PPOConfig.reward_scale` (1 keeps the thesis set's training).
+    action_map : :attr:`bsel.policies.ppo.PPOConfig.action_map`: ``sigmoid`` (the thesis set's squashing) or
+        ``clip`` (stable-baselines3's clipped Gaussian on the rescaled box, which can sit on a bound; an initial
+        action may then be the bound itself).
     credit : ``"zone"`` (default): each zone's agent gets its own zone reward (its share of the objective);
         ``"building"``: every agent gets the building's objective of the step divided by the number of zones
         (the true signal, shared: no agent is rewarded for moving energy onto another zone's share).
@@ -92,6 +95,7 @@ class TrainConfig:
     objective: str = "heating"
     reward_scale: float = 1.0
     credit: str = "zone"
+    action_map: str = "sigmoid"
     command: str = ""
 
     def __post_init__(self):
@@ -101,9 +105,18 @@ class TrainConfig:
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
         object.__setattr__(self, "objective", get_objective(self.objective).name)
-        bad = [a for a in (self.init_action, *self.init_actions) if not ACTION_LOW < a < ACTION_HIGH]
+        if self.action_map not in ACTION_MAPS:
+            raise ValueError(f"action_map must be one of {list(ACTION_MAPS)}, got {self.action_map!r}")
+        if self.action_map == "clip":  # the clipped Gaussian can sit on a bound
+            bad = [a for a in (self.init_action, *self.init_actions) if not ACTION_LOW <= a <= ACTION_HIGH]
+            where = f"within [{ACTION_LOW}, {ACTION_HIGH}]"
+        else:  # the sigmoid reaches a bound only in the limit
+            bad = [a for a in (self.init_action, *self.init_actions) if not ACTION_LOW < a < ACTION_HIGH]
+            where = (
+                f"strictly between {ACTION_LOW} and {ACTION_HIGH} (the sigmoid map reaches a bound only in the limit)"
+            )
         if bad:
-            raise ValueError(f"initial actions {bad} must lie strictly between {ACTION_LOW} and {ACTION_HIGH}")
+            raise ValueError(f"initial actions {bad} must lie {where}")
         if self.credit not in ("zone", "building"):
             raise ValueError(f"credit must be 'zone' or 'building', got {self.credit!r}")
 
@@ -159,6 +172,7 @@ def _ppo_config(config: TrainConfig, run: RunSpec, start_episode: int = 0) -> PP
         diversity_weight=run.weight,
         diversity_through_std=config.diversity_through_std,
         reward_scale=config.reward_scale,
+        action_map=config.action_map,
         seed=run.ppo_seed() + 1_000_003 * start_episode,
     )
 
@@ -220,7 +234,7 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
         agent.load_policies(prior["bank"], prior["episodes"] * runner.patched.n_steps, prior["states"])
     else:
         with torch.no_grad():
-            agent.params["actor_b3"].fill_(float(unsquash(run.init_action)))
+            agent.params["actor_b3"].fill_(float(to_pre_action(run.init_action, config.action_map == "clip")))
         agent._refresh_inference()
     if run.weight > 0:
         refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")

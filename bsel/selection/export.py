@@ -3,8 +3,9 @@
 Each ONNX model maps raw observations ``obs`` (float32 ``[N, 6]``, state order and units of
 :data:`bsel.spaces.STATE_NAMES` / :data:`bsel.spaces.STATE_UNITS`) to the deterministic action ``action``
 (float32 ``[N, 1]``, VAV minimum air-flow fraction in [0.1, 1]). The policy's frozen observation normalisation
-``clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`` and the squashing ``0.1 + 0.9 * sigmoid(x)`` are part of
-the graph, so a BMS integration needs nothing but onnxruntime.
+``clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`` and the policy's action map (the squashing
+``0.1 + 0.9 * sigmoid(x)``, or for a policy with the ``clip`` map ``0.1 + 0.9 * (clip(x, -1, 1) + 1) / 2``; the
+manifest names each zone's) are part of the graph, so a BMS integration needs nothing but onnxruntime.
 
 Zip layout::
 
@@ -42,7 +43,7 @@ from torch import nn
 from bsel.policies.library import PolicyLibrary
 from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy
 from bsel.selection.two_step import Selection, _jsonable
-from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_SPAN, STATE_DIM, STATE_NAMES, STATE_UNITS
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_SPAN, STATE_DIM, STATE_NAMES, STATE_UNITS, action_map_name
 
 __all__ = ["EXPORT_FORMAT", "EXPORT_TOLERANCE", "ONNX_OPSET", "DeployedPolicy", "export_selection", "policy_to_onnx"]
 
@@ -97,17 +98,21 @@ class DeployedPolicy(nn.Module):
     """A policy's deterministic action as one module: raw ``obs [N, 6]`` -> ``action [N, 1]`` in [0.1, 1].
 
     ``action = 0.1 + 0.9 * sigmoid(actor(clip((obs - mean) / sqrt(var + 1e-8), -10, 10)))``, the policy's
-    frozen normalisation statistics as constants.
+    frozen normalisation statistics as constants; for a policy with the ``clip`` action map
+    ``0.1 + 0.9 * (clip(actor(...), -1, 1) + 1) / 2`` instead.
     """
 
     def __init__(self, policy: ZonePolicy):
         super().__init__()
+        self.clipped = bool(policy.clipped)
         self.actor = copy.deepcopy(policy.actor).float().eval()
         self.register_buffer("obs_mean", policy.obs_mean.detach().clone().float().reshape(1, STATE_DIM))
         self.register_buffer("obs_var", policy.obs_var.detach().clone().float().reshape(1, STATE_DIM))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = torch.clamp((obs - self.obs_mean) / torch.sqrt(self.obs_var + OBS_EPS), -OBS_CLIP, OBS_CLIP)
+        if self.clipped:
+            return ACTION_LOW + ACTION_SPAN * 0.5 * (torch.clamp(self.actor(x), -1.0, 1.0) + 1.0)
         return ACTION_LOW + ACTION_SPAN * torch.sigmoid(self.actor(x))
 
 
@@ -334,6 +339,7 @@ def export_selection(
             "n_clusters": zs.n_clusters,
             "rows_used": zs.diagnostics.get("rows_used"),
             "step5_method": zs.diagnostics.get("step5_method", cfg_step5),
+            "action_map": action_map_name(policy.clipped),
             "obs_mean": [float(v) for v in policy.obs_mean.tolist()],
             "obs_var": [float(v) for v in policy.obs_var.tolist()],
             "source_zone": _jsonable(row.get("zone")),
@@ -365,6 +371,8 @@ def export_selection(
             "low": ACTION_LOW,
             "high": ACTION_HIGH,
             "formula": f"{ACTION_LOW} + {ACTION_SPAN:g} * sigmoid(actor(normalised obs))",
+            "formula_clip": f"{ACTION_LOW} + {ACTION_SPAN:g} * (clip(actor(normalised obs), -1, 1) + 1) / 2",
+            "formula_of_zone": "the zone's action_map: sigmoid -> formula, clip -> formula_clip",
         },
         "normalisation": {
             "formula": f"clip((obs - obs_mean) / sqrt(obs_var + {OBS_EPS:g}), -{OBS_CLIP:g}, {OBS_CLIP:g})",

@@ -4,7 +4,8 @@ A controller is called at the start of every 15-minute step with the per-zone st
 ``runner.zones``) and a :class:`~bsel.sim.runner.StepInfo`, and returns the per-zone minimum fractions ``[Z]``.
 
 - :class:`AssignmentController`: one library policy per zone (the output of a selection), deterministic actions
-  ``squash(mean)``, all zones in one batched forward pass per step (per-policy observations ``[Z, 1, 6]``).
+  (the actor mean through each policy's action map, :mod:`bsel.spaces`), all zones in one batched forward pass per
+  step (per-policy observations ``[Z, 1, 6]``).
   Zones without a policy keep the model's own minimum (``info.default_action``).
 - :class:`EnsembleController`: several policies per zone (e.g. the top-k of a selection) whose deterministic
   actions are combined by their mean, their median, or a vote over action bins (METHOD.md 7, beyond the thesis).

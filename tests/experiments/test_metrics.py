@@ -149,8 +149,8 @@ def test_ranking_metrics_rejects_bad_tables(scores, truth, match):
         ranking_metrics(scores, truth)
 
 
-def test_ppo_check_runs_both_learners_next_to_the_references():
-    """The single-zone PPO diagnostic on one day: both learners control their zone (their actions are theirs,
+def test_ppo_check_runs_every_learner_next_to_the_references():
+    """The single-zone PPO diagnostic on one day: every learner controls its zone (their actions are theirs,
     not the bounds), the fixed 0.1 reference uses less reheat than the default, one curve point per episode."""
     from bsel.buildings import get_building
     from bsel.experiments.ppo_check import single_zone_check
@@ -161,8 +161,8 @@ def test_ppo_check_runs_both_learners_next_to_the_references():
     assert refs["default"]["mean_action"] == pytest.approx(0.3) and refs["fixed 0.1"]["mean_action"] == pytest.approx(
         0.1
     )
-    for name in ("bsel", "sb3"):
+    for name in ("bsel", "bsel-clip", "sb3"):
         assert 0.15 < learners[name]["mean_action"] < 0.5, (name, learners[name])  # near its initial 0.3
-    assert check.curves.groupby("learner").size().to_dict() == {"bsel": 2, "sb3": 2}
+    assert check.curves.groupby("learner").size().to_dict() == {"bsel": 2, "bsel-clip": 2, "sb3": 2}
     with pytest.raises(ValueError, match="not a VAV zone"):
         single_zone_check(get_building("A"), "Attic", "01-03", 1, 1)
