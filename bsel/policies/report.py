@@ -17,6 +17,7 @@ import pandas as pd
 from bsel.markdown import markdown_table
 from bsel.objective import get_objective
 from bsel.policies.library import PolicyLibrary
+from bsel.spaces import action_map_name
 from bsel.validation.baseline import BaselineReport
 
 
@@ -60,15 +61,20 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
 #: diagnostic, its fixed-fraction sweep on A and its single-zone check against stable-baselines3).
 SETTING_REASONS: dict[str, str] = {
     "objective": "what the set is for: the thesis reward (`heating`) or what the building spends plus comfort (`site`)",
-    "credit": "`zone` (each zone's share of the objective): the building's objective shared by all 15 agents gave "
-    "almost no learning signal in the one-week diagnostic; the share is biased (a zone gains by moving energy into "
-    "the other zones' shares), which is why the energy tables above judge the building's total",
+    "action_map": "`clip` (stable-baselines3's Gaussian on the box rescaled to [-1, 1], clipped there) for the `site` "
+    "set: on A the saving sits on the lower bound, which the thesis's `sigmoid` map reaches only in the limit; in a "
+    "30-episode trial of the two w = 0 runs of `base` (docs/TRAINING.md) the run from the default's 0.3 ended "
+    "+4.6 % above the fixed 0.1 with `clip` (log-std -1), and +28.4 % with `sigmoid` (log-std -0.5, 30 episodes)",
+    "credit": "`zone` (each zone's share of the objective): with the building's objective shared by all 15 agents "
+    "the same trial's stochastic episodes stood at 49 213 / 53 754 kWh after 14 episodes (starts 0.1 / 0.3) against "
+    "43 878 / 47 979 with the zone credit; the share is biased (a zone gains by moving energy into the other zones' "
+    "shares), which is why the energy tables above judge the building's total",
     "building, start, days": "the source building and its training month, January (the thesis's episode)",
-    "episodes": "the budget (the `site` set: within 2.5 hours on 2 cores); runs started at the bound are flat from "
-    "the first episode, and the learning curves above show where the others stand",
+    "episodes": "the budget (the `site` set: within 2.5 hours on 2 cores); the learning curves above show where "
+    "the runs stand",
     "init_actions": "the objective on A is not monotone in the fraction (the fixed-fraction sweep): the saving is at "
-    "the lower bound, and a learner starting at the default's 0.3 is pushed back up before it sees it; one seed "
-    "starts in each basin",
+    "the lower bound, and a learner starting at the default's 0.3 must cross a rise first; one seed starts on the "
+    "bound (which the `clip` map can sit on), one at the default's 0.3",
     "init_action": "the default controller's fraction on A, the start of runs without `init_actions`",
     "learning_rate": "three times stable-baselines3's default (3e-4) for a short budget of about three updates per "
     "monthly episode; 3e-3 changed the speed, not the direction, in the one-week diagnostic",
@@ -78,15 +84,16 @@ SETTING_REASONS: dict[str, str] = {
     "looks about a day ahead",
     "clip_range, vf_coef, max_grad_norm, ent_coef": "stable-baselines3's PPO defaults, also used by the "
     "single-zone check against it (gradient clipping per zone, so zones stay independent)",
-    "log_std_init": "exploration of about +-0.09 of the fraction around 0.3; +0.5 helped from the default's start "
-    "in the one-week diagnostic but with more discomfort, so the set keeps -0.5 and starts one seed next to the "
-    "bound instead",
+    "log_std_init": "with the `clip` map -1 explores about +-0.17 of the fraction (-0.5: +-0.27, stable-baselines3's "
+    "start); in the 30-episode trial -1 ended at 42 116 / 43 574 kWh (starts 0.1 / 0.3) against 42 358 / 43 760 "
+    "with -0.5. With the `sigmoid` map (the `heating` set) -0.5 explores about +-0.09 around 0.3",
     "normalize_obs, normalize_advantage": "as stable-baselines3's `VecNormalize` and PPO: the states (degC, W/m2, "
     "hours, %, 0/1) differ by orders of magnitude",
     "reward_scale": "returns in kWh (1: unscaled), as in the thesis set",
     "rho_max, diversity_eps, diversity_through_std": "the diversity term of the method (docs/METHOD.md): the "
-    "density ratio capped at `rho_max`, acting on the action mean only; the cap saturates about two standard "
-    "deviations apart, which is why runs from the bound barely move (the action-range tables below)",
+    "density ratio capped at `rho_max`, acting on the action mean only (for `clip` policies on the probabilities of "
+    "the actions, so a mean pushed past a bound gains nothing); the cap saturates about two standard deviations "
+    "apart",
     "n_visited_states": "the per-zone sample of visited states kept for clustering and the report",
 }
 
@@ -109,8 +116,17 @@ def training_settings(info: dict, objectives: tuple[str, ...] = ()) -> pd.DataFr
                 values.append(text)
         if key == "objective" and values == ["not recorded"] and objectives:
             values = [f"{', '.join(objectives)} (from the manifest; the runs' config predates the setting)"]
+        if key == "action_map" and values == ["not recorded"]:
+            values = ["sigmoid (the only map when the runs were trained)"]
         rows.append({"setting": key, "values": "; ".join(values) if values else "not recorded", "why": why})
     return pd.DataFrame(rows)
+
+
+def _action_maps(library: PolicyLibrary) -> str:
+    """The action maps of a library's policies, with counts when they differ (``clip``, ``sigmoid``)."""
+    clipped = library.bank.clipped.numpy()
+    names = {action_map_name(bool(f)): int((clipped == f).sum()) for f in np.unique(clipped)}
+    return next(iter(names)) if len(names) == 1 else ", ".join(f"{k} ({v} policies)" for k, v in names.items())
 
 
 def _setting_text(value) -> str:
@@ -340,6 +356,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         f"- policies: {len(manifest)} ({manifest['zone'].nunique()} zones x {manifest['variant'].nunique()} variants"
         f" x {len(weights)} weights x {manifest['seed'].nunique()} seeds)",
         f"- trained for: {', '.join(objectives)}",
+        f"- action map: {_action_maps(library)} (docs/METHOD.md section 1)",
         f"- training commands: {sorted({r.get('command', '?') for r in info.get('runs', {}).values()})}",
         f"- code versions: {sorted({str(r.get('git_commit', '?')) for r in info.get('runs', {}).values()})}",
         "",
@@ -461,9 +478,10 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "",
         "Per w, means over zones: `spread` = standard deviation across that zone's policies (variants x seeds) of "
         "the deterministic action, averaged over the states; `distance_to_w0` = mean |a - a(w = 0)| to the w = 0 "
-        "policy of the same zone, variant and seed; `policy_std` = standard deviation of the pre-squash Gaussian "
-        "(the diversity term acts on the action mean only unless `--diversity-through-std` is given: otherwise "
-        "it narrows the Gaussian instead of changing what the policy does).",
+        "policy of the same zone, variant and seed; `policy_std` = standard deviation of the pre-action Gaussian "
+        "(in its own space: log-odds for the `sigmoid` map, the box rescaled to [-1, 1] for `clip`, where 1 is 0.45 "
+        "of the fraction; the diversity term acts on the action mean only unless `--diversity-through-std` is "
+        "given: otherwise it narrows the Gaussian instead of changing what the policy does).",
         "",
         markdown_table(by_w.reset_index(), ".4f"),
         "",

@@ -208,3 +208,25 @@ def test_diversity_under_the_clip_map_is_not_gained_by_moving_past_a_bound():
     np.testing.assert_allclose(d.detach().numpy(), 1.0, atol=1e-4)  # ratio 1: no diversity
     d.sum().backward()
     assert mean.grad.abs().max() < 1e-3
+
+
+def test_continuing_and_cloning_keep_each_zones_action_map():
+    """Fine-tuning starts PPO from library policies: the agent takes each policy's map (here mixed), acts by it,
+    exports it; cloning to logged actions fits through each zone's map."""
+    from bsel.policies.cloning import LoggedSteps, clone_zone_policies
+
+    bank = _mixed_bank().subset([0, 1, 3])  # sigmoid, clip, clip
+    agent = BatchedPPO(3, PPOConfig(n_steps=8, batch_size=4, n_epochs=1))
+    agent.load_policies(bank, steps_seen=100)
+    assert agent.clipped.tolist() == [False, True, True]
+    obs = np.repeat(OBS[None, :3], 3, axis=0)[0].astype(float)
+    np.testing.assert_allclose(agent.predict(obs), bank.row_actor()(obs), atol=1e-5)
+    assert agent.export_bank().clipped.tolist() == [False, True, True]
+    t = 30
+    states = np.repeat(OBS[:t, None, :], 3, axis=1).astype(float)
+    targets = np.tile(np.array([0.1, 0.1, 0.6]), (t, 1))
+    logs = LoggedSteps(("0", "1", "2"), states, targets, np.ones((t, 3), bool))
+    fit = clone_zone_policies(agent, logs, epochs=300)
+    # the clipped zone fits the bound exactly, the sigmoid zone only approaches it
+    zone_mae = fit.zone_mae
+    assert zone_mae["1"] < 1e-6 < zone_mae["0"] < 0.05 and zone_mae["2"] < 0.05

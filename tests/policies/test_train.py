@@ -68,6 +68,7 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     for part in ("## Learning curves", "## Energy of the w = 0 policies", "## Spread of policy behaviour against w"):
         assert part in report
     assert "policy_std" in report and "spread grows with w at every step: " in report
+    assert "- action map: sigmoid (" in report
     assert "w = 0 runs using less HVAC electricity than the default: " in report
     assert (tmp_path / "lib" / "learning_curves.png").stat().st_size > 1000
     assert (tmp_path / "lib" / "behaviour_spread.png").stat().st_size > 1000
