@@ -61,7 +61,8 @@ def _render() -> None:
         return
     st.markdown(
         "One ONNX model per zone maps the six raw state values to the zone's VAV minimum air-flow fraction "
-        "(normalisation and squashing inside the model); `manifest.json` lists zone, policy, scores and options; "
+        "(normalisation and the policy's action map inside the model); `manifest.json` lists zone, policy, action "
+        "map, scores and options; "
         "`README.txt` shows how to run them with onnxruntime."
     )
     zones = st.multiselect("Zones to export", list(selection.zones), default=list(selection.zones), key="export_zones")

@@ -70,7 +70,7 @@ its normalisation statistics, its scores and the selection options.
 Input  "obs":    float32, shape [N, 6], raw units, in this order:
 {states}
 Output "action": float32, shape [N, 1], the zone's VAV box minimum air-flow fraction in [{low}, {high}]
-                 (the deterministic action of the policy; normalisation and squashing are inside the model).
+                 (the deterministic action of the policy; normalisation and action map are inside the model).
 
 Run it (Python, needs only numpy and onnxruntime):
 
