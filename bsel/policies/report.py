@@ -454,8 +454,9 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             f"--start {first['start']} --days {int(first['days'])} --episodes {int(first['episodes'])} --seed "
             f"{int(first['seed'])} --table {PPO_CHECK_FILE}`): one zone controlled, every other zone on the "
             "building's own controller, reward minus the zone's reheat (optimum: the lowest fraction), the same "
-            "budget and PPO settings for bsel's batched PPO and stable-baselines3's `PPO`; the zone's reheat over "
-            "the period (kWh) and its mean minimum fraction:",
+            "budget and PPO settings for bsel's batched PPO (`bsel`: the `sigmoid` action map, `bsel-clip`: the "
+            "`clip` map) and stable-baselines3's `PPO` (its Gaussian clipped on the rescaled box); the zone's "
+            "reheat over the period (kWh) and its mean minimum fraction:",
             "",
             markdown_table(check[["controller", "reheat_kwh", "mean_action"]], ".3f"),
             "",
