@@ -29,8 +29,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from bsel.spaces import to_pre_action
-
 __all__ = ["PPOCheck", "single_zone_check"]
 
 #: Fraction of the maximum flow both learners start from (the bundled models' own minimum).
@@ -74,16 +72,13 @@ def _zone_result(result, zone: str) -> dict[str, float]:
 def _run_bsel(
     runner, zone_index: int, episodes: int, seed: int, log_std_init: float, action_map: str = "sigmoid"
 ) -> tuple[list[float], object]:
-    import torch
 
     from bsel.objective import get_objective
     from bsel.policies.ppo import BatchedPPO, PPOConfig
     from bsel.policies.train import last_step_rewards
 
     agent = BatchedPPO(1, PPOConfig(seed=seed, log_std_init=log_std_init, action_map=action_map))
-    with torch.no_grad():
-        agent.params["actor_b3"].fill_(float(to_pre_action(INIT_ACTION, action_map == "clip")))
-    agent._refresh_inference()
+    agent.start_at(INIT_ACTION)
 
     def controller(states, info):
         if info.step > 0:

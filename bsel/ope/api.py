@@ -344,15 +344,10 @@ class _ZoneContext:
             k = beh.action_bin_of_row_
             sigma = self.bank.std.detach().double().numpy()
             clipped = self.bank.clipped.numpy()
-            log_pe = None
+            log_pe = np.empty_like(self.mu)
             for flag in np.unique(clipped):  # the edges in each action map's pre-action space
                 xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]), clipped=bool(flag))
-                if len(np.unique(clipped)) == 1:
-                    log_pe = bin_log_mass(self.mu, sigma, xe[k], xe[k + 1])
-                    break
                 rows = clipped == flag
-                if log_pe is None:
-                    log_pe = np.empty_like(self.mu)
                 log_pe[rows] = bin_log_mass(self.mu[rows], sigma[rows], xe[k], xe[k + 1])
             log_pb = np.log(beh.prob(self.states, self.actions))
             self._binned_lw = (log_pe - log_pb[None, :], log_pe)

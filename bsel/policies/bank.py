@@ -266,7 +266,8 @@ class PolicyBank:
         return RowActor(**arrays, clipped=self.clipped.numpy().copy())
 
     def _flags(self) -> torch.Tensor | bool:
-        """The action-map flags shaped to broadcast against ``[P, N]`` (a plain False when none is clipped)."""
+        """The action-map flags shaped to broadcast against ``[P, N]`` (a plain False when none is clipped); with
+        one map for every policy :mod:`bsel.spaces` applies it without broadcasting."""
         return self.clipped.unsqueeze(1) if self.any_clipped else False
 
     def to_action(self, x) -> torch.Tensor:
@@ -276,18 +277,12 @@ class PolicyBank:
     def pre_action(self, actions) -> torch.Tensor:
         """Pre-actions of actions in [0.1, 1] for each policy's action map: ``[N]`` for actions ``[N]`` when every
         policy has the same map, else ``[P, N]``."""
-        actions = torch.as_tensor(actions, dtype=torch.float32)
-        if self.any_clipped and not bool(self.clipped.all()):
-            return to_pre_action(actions, self.clipped.view(-1, 1))
-        return to_pre_action(actions, self.any_clipped)
+        return to_pre_action(torch.as_tensor(actions, dtype=torch.float32), self._flags())
 
     def log_jacobian(self, x) -> torch.Tensor:
         """``log |da/dx|`` at pre-actions ``x`` (``[N]`` or ``[P, N]``) of each policy's map, broadcast to ``[P, N]``
         when the maps differ (``[N]`` otherwise)."""
-        x = torch.as_tensor(x)
-        if self.any_clipped and not bool(self.clipped.all()):
-            return log_jacobian(x, self.clipped.view(-1, 1))
-        return log_jacobian(x, self.any_clipped)
+        return log_jacobian(torch.as_tensor(x), self._flags())
 
     def deterministic_action(self, obs) -> torch.Tensor:
         """``to_action(mean)``: each policy's deterministic action in [0.1, 1], ``[P, N]``."""

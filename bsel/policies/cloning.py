@@ -173,7 +173,6 @@ def clone_zone_policies(
     params = [p for pair in layers for p in pair]
     targets = torch.as_tensor(targets_np, dtype=torch.float32)
     mask = torch.as_tensor(mask_np, dtype=torch.float32)
-    flags = torch.as_tensor(agent.clipped).unsqueeze(1) if agent.clipped.any() else False  # each zone's action map
     _fit(
         params,
         lambda: stacked_mlp(obs, layers)[..., 0],
@@ -181,7 +180,7 @@ def clone_zone_policies(
         mask,
         epochs,
         learning_rate,
-        action_of=lambda x: to_action(x, flags),
+        action_of=lambda x: to_action(x, agent.zone_flags),  # each zone's action map
     )
     agent.optimizer.state.clear()  # the PPO optimiser starts afresh from the cloned weights
     agent._refresh_inference()

@@ -38,7 +38,6 @@ from bsel.policies.joint import JointAgent, JointTrainingController, joint_predi
 from bsel.policies.library import PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
 from bsel.policies.train import TrainingController, ppo_settings
-from bsel.spaces import unsquash
 
 __all__ = [
     "FINETUNE_RUN",
@@ -189,9 +188,7 @@ def finetune(
         elif config.method == "transfer":
             _load_selected(agent, assignment, library, zones, controlled, steps)
         elif config.method == "marl":
-            with torch.no_grad():
-                agent.params["actor_b3"].fill_(float(unsquash(config.init_action)))
-            agent._refresh_inference()
+            agent.start_at(config.init_action)
         else:
             chosen = [z for z, c in zip(zones, controlled, strict=True) if c]
             cloning = clone_zone_policies(agent, logged_steps(logs, chosen))

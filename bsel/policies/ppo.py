@@ -53,7 +53,7 @@ from bsel.policies.network import (
     rows_mlp,
     stacked_mlp,
 )
-from bsel.spaces import ACTION_MAPS, STATE_DIM, to_action
+from bsel.spaces import ACTION_MAPS, STATE_DIM, to_action, to_pre_action
 
 __all__ = ["BatchedPPO", "PPOConfig"]
 
@@ -264,6 +264,11 @@ class BatchedPPO:
         self._fused = tuple(stack(k, k.startswith("w")) for k in ("w1", "b1", "w2", "b2", "w3", "b3"))
         self._log_std_np = p["log_std"].numpy().copy()
         self._std_np = np.exp(self._log_std_np)
+        # the zones' action maps for bsel.spaces: one bool when all zones share a map, else per zone
+        same = bool((self.clipped == self.clipped[0]).all())
+        self._action_flags = bool(self.clipped[0]) if same else self.clipped.copy()
+        #: ``[Z, 1]`` bool tensor of the clip zones for the torch losses, or False when there is none
+        self.zone_flags = torch.as_tensor(self.clipped).unsqueeze(1) if self.clipped.any() else False
 
     def _mean_value(self, obs_norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Actor means ``[Z]`` (pre-squash) and critic values ``[Z]`` for normalised observations ``[Z, 6]``."""
@@ -278,7 +283,7 @@ class BatchedPPO:
         x = mean
         if not deterministic:
             x = mean + self._std_np * self._rng.standard_normal(self.n_zones)
-        return to_action(x, self._flags())
+        return to_action(x, self._action_flags)
 
     # -- collection --------------------------------------------------------------------------------------
     def act(self, obs) -> np.ndarray:
@@ -308,11 +313,7 @@ class BatchedPPO:
         self._values[:, p] = value
         self._sample_state(obs)
         self._awaiting_reward = True
-        return to_action(x.astype(np.float64), self._flags())
-
-    def _flags(self) -> np.ndarray | bool:
-        """The zones' action-map flags for :func:`bsel.spaces.to_action` (one bool when all zones share a map)."""
-        return bool(self.clipped[0]) if (self.clipped == self.clipped[0]).all() else self.clipped
+        return to_action(x.astype(np.float64), self._action_flags)
 
     def _sample_state(self, obs: np.ndarray) -> None:
         k = self._reservoir.shape[1]
@@ -404,8 +405,7 @@ class BatchedPPO:
         zone = self._ref_zone
         std = log_std if cfg.diversity_through_std else log_std.detach()
         # the action's probability: for clip zones a sample past a bound counts as the bound (its mass)
-        flags = torch.as_tensor(self.clipped).unsqueeze(1) if self.clipped.any() else False
-        logp = pre_action_log_prob(x, mean, std.unsqueeze(1), flags)
+        logp = pre_action_log_prob(x, mean, std.unsqueeze(1), self.zone_flags)
         gap = (logp[zone] - ref_logp).abs().clamp(max=math.log(cfg.rho_max))
         d_ref = (torch.exp(gap) * inv_gap).mean(1)  # [R]
         return torch.zeros(self.n_zones).index_add(0, zone, d_ref) / self._ref_count.clamp(min=1)
@@ -505,6 +505,15 @@ class BatchedPPO:
         coef = (self.config.max_grad_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0)
         for g in grads:
             g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
+
+    @torch.no_grad()
+    def start_at(self, action: float) -> None:
+        """Set every zone's initial mean action (a minimum fraction) through the actor's output bias, by each zone's
+        action map (the output weights are near zero at initialisation, so the mean is about ``action`` in every
+        state)."""
+        pre = torch.as_tensor(to_pre_action(np.full(self.n_zones, float(action)), self._action_flags))
+        self.params["actor_b3"].copy_(pre.to(torch.float32).view_as(self.params["actor_b3"]))
+        self._refresh_inference()
 
     # -- continuing a trained run -------------------------------------------------------------------------
     @torch.no_grad()

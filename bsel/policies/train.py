@@ -25,7 +25,7 @@ from bsel.logs.schema import STEP_MINUTES
 from bsel.objective import Objective, get_objective
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
-from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_MAPS, to_pre_action
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_MAPS
 
 #: Environment variants of the source building (METHOD.md 2): patch options of each.
 VARIANTS: dict[str, dict[str, bool]] = {
@@ -233,9 +233,7 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     if prior:
         agent.load_policies(prior["bank"], prior["episodes"] * runner.patched.n_steps, prior["states"])
     else:
-        with torch.no_grad():
-            agent.params["actor_b3"].fill_(float(to_pre_action(run.init_action, config.action_map == "clip")))
-        agent._refresh_inference()
+        agent.start_at(run.init_action)
     if run.weight > 0:
         refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")
         agent.set_diversity_references([library.bank.subset([i]) for i in refs])

@@ -222,6 +222,14 @@ def test_continuing_and_cloning_keep_each_zones_action_map():
     obs = np.repeat(OBS[None, :3], 3, axis=0)[0].astype(float)
     np.testing.assert_allclose(agent.predict(obs), bank.row_actor()(obs), atol=1e-5)
     assert agent.export_bank().clipped.tolist() == [False, True, True]
+    for action_map in ("clip", "sigmoid"):  # fresh agents start where they are told, by their map
+        fresh = BatchedPPO(3, PPOConfig(action_map=action_map))
+        fresh.start_at(0.1 if action_map == "clip" else 0.3)
+        start = fresh.predict(obs)
+        target = 0.1 if action_map == "clip" else 0.3
+        np.testing.assert_allclose(start, target, atol=0.02)  # the output weights are small, not zero
+        if action_map == "clip":
+            assert (start == ACTION_LOW).any()  # where the state's term is negative: on the bound itself
     t = 30
     states = np.repeat(OBS[:t, None, :], 3, axis=1).astype(float)
     targets = np.tile(np.array([0.1, 0.1, 0.6]), (t, 1))
