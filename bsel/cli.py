@@ -195,6 +195,9 @@ def library_train(
         "heating", "--objective", help="what the policies are trained for (" + OBJECTIVE_HELP + ")"
     ),
     learning_rate: float = typer.Option(1e-3, "--learning-rate", help="PPO learning rate"),
+    gamma: float = typer.Option(
+        0.99, "--gamma", help="discount per 15-minute step (0.99: about a day ahead; 0.9: about 2.5 hours)"
+    ),
     log_std_init: float = typer.Option(-0.5, "--log-std-init", help="initial log-std of the Gaussian policy"),
     init_action: float = typer.Option(0.3, "--init-action", help="initial mean action (minimum fraction)"),
     init_actions: str = typer.Option(
@@ -239,6 +242,7 @@ def library_train(
             extend=extend,
             objective=objective,
             learning_rate=learning_rate,
+            gamma=gamma,
             log_std_init=log_std_init,
             init_action=init_action,
             init_actions=_parse_floats(init_actions, "--init-actions"),

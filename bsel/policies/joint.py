@@ -60,8 +60,9 @@ def sb3_ppo(env, settings: dict, *, seed: int):
     gradient norm 0.5)."""
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
-    return PPO(
+    model = PPO(
         "MlpPolicy",
         env,
         learning_rate=settings["learning_rate"],
@@ -78,6 +79,9 @@ def sb3_ppo(env, settings: dict, *, seed: int):
         },
         verbose=0,
     )
+    # SB3's default logger makes a log folder in the system's temporary directory on every learn(); log nowhere
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 class JointAgent:
@@ -103,12 +107,10 @@ class JointAgent:
         reward_scale: float = 1.0,
     ):
         import torch
-        from stable_baselines3.common.logger import configure
 
         self.zones = tuple(zones)
         z = len(self.zones)
         self.model = sb3_ppo(_Spaces(z * STATE_DIM, z), settings, seed=seed)
-        self.model.set_logger(configure(None, []))
         with torch.no_grad():
             self.model.policy.action_net.bias.fill_(float(unsquash(init_action)))
         self.reward_scale = float(reward_scale)

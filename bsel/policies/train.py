@@ -104,6 +104,8 @@ class TrainConfig:
             raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma must lie within [0, 1], got {self.gamma}")
         object.__setattr__(self, "objective", get_objective(self.objective).name)
         if self.action_map not in ACTION_MAPS:
             raise ValueError(f"action_map must be one of {list(ACTION_MAPS)}, got {self.action_map!r}")

@@ -149,13 +149,19 @@ def test_ranking_metrics_rejects_bad_tables(scores, truth, match):
         ranking_metrics(scores, truth)
 
 
-def test_ppo_check_runs_every_learner_next_to_the_references():
+def test_ppo_check_runs_every_learner_next_to_the_references(tmp_path, monkeypatch):
     """The single-zone PPO diagnostic on one day: every learner controls its zone (their actions are theirs,
-    not the bounds), the fixed 0.1 reference uses less reheat than the default, one curve point per episode."""
+    not the bounds), the fixed 0.1 reference uses less reheat than the default, one curve point per episode; SB3
+    writes no log folder into the temporary directory."""
+    import tempfile
+
     from bsel.buildings import get_building
     from bsel.experiments.ppo_check import single_zone_check
 
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     check = single_zone_check(get_building("A"), "Perimeter_bot_ZN_3", "01-03", 1, 2)
+    assert not list(tmp_path.glob("SB3-*"))
     refs, learners = check.references, check.learners
     assert refs["fixed 0.1"]["reheat_kwh"] < refs["default"]["reheat_kwh"]
     assert refs["default"]["mean_action"] == pytest.approx(0.3) and refs["fixed 0.1"]["mean_action"] == pytest.approx(

@@ -187,3 +187,10 @@ def test_extend_trains_a_finished_run_on_from_its_saved_policies(tmp_path):
 def test_unknown_variant_is_refused():
     with pytest.raises(ValueError, match="unknown variants"):
         TrainConfig(variants=("sunny",))
+
+
+def test_bad_settings_are_refused_with_the_field_named():
+    with pytest.raises(ValueError, match="gamma must lie within"):
+        TrainConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="credit must be"):
+        TrainConfig(credit="team")
