@@ -77,11 +77,17 @@ SETTING_REASONS: dict[str, str] = {
     "bound (which the `clip` map can sit on), one at the default's 0.3",
     "init_action": "the default controller's fraction on A, the start of runs without `init_actions`",
     "learning_rate": "three times stable-baselines3's default (3e-4) for a short budget of about three updates per "
-    "monthly episode; 3e-3 changed the speed, not the direction, in the one-week diagnostic",
+    "monthly episode; 3e-3 changed the speed, not the direction, in the one-week diagnostic, and in the 30-episode "
+    "trial of the `site` settings (gamma 0.99) it ended +0.78 % / +4.44 % above the fixed 0.1 against +1.10 % / "
+    "+4.60 % with 1e-3",
     "n_steps, batch_size, n_epochs": "stable-baselines3's order of magnitude per update; four times as many "
     "updates (256 steps) changed the speed, not the direction, in the one-week diagnostic",
-    "gamma, gae_lambda": "stable-baselines3's defaults; an episode is a month of 15-minute steps, so the return "
-    "looks about a day ahead",
+    "gamma, gae_lambda": "the `site` set: gamma 0.5 (a return about two 15-minute steps ahead): a minimum "
+    "fraction's effect on the building's energy and comfort lies almost all in its own step, and a long return "
+    "adds the other 14 learners' exploration to every advantage; in the 30-episode trial (docs/TRAINING.md) the runs "
+    "from 0.1 / 0.3 ended +0.91 % / +4.34 % above the fixed 0.1 with 0.99, +0.44 % / +1.94 % with 0.9, +0.01 % / "
+    "+0.36 % with 0.7 and +0.01 % / +0.27 % with 0.5. The `heating` set keeps stable-baselines3's 0.99 (about a day "
+    "ahead). gae_lambda: stable-baselines3's 0.95",
     "clip_range, vf_coef, max_grad_norm, ent_coef": "stable-baselines3's PPO defaults, also used by the "
     "single-zone check against it (gradient clipping per zone, so zones stay independent)",
     "log_std_init": "with the `clip` map -1 explores about +-0.17 of the fraction (-0.5: +-0.27, stable-baselines3's "
@@ -89,7 +95,9 @@ SETTING_REASONS: dict[str, str] = {
     "with -0.5. With the `sigmoid` map (the `heating` set) -0.5 explores about +-0.09 around 0.3",
     "normalize_obs, normalize_advantage": "as stable-baselines3's `VecNormalize` and PPO: the states (degC, W/m2, "
     "hours, %, 0/1) differ by orders of magnitude",
-    "reward_scale": "returns in kWh (1: unscaled), as in the thesis set",
+    "reward_scale": "returns in kWh (1: unscaled), as in the thesis set; the advantages are normalised and Adam "
+    "rescales each gradient, and in the 30-episode trial (gamma 0.99) 0.01 ended +0.91 % / +4.34 % above the fixed "
+    "0.1 against +1.10 % / +4.60 % unscaled",
     "rho_max, diversity_eps, diversity_through_std": "the diversity term of the method (docs/METHOD.md): the "
     "density ratio capped at `rho_max`, acting on the action mean only (for `clip` policies on the probabilities of "
     "the actions, so a mean pushed past a bound gains nothing); the cap saturates about two standard deviations "
@@ -238,8 +246,9 @@ def against_references(runs: pd.DataFrame, baseline: BaselineReport) -> pd.DataF
 
     The baseline simulates the source building as it is, so only runs of the variant ``base`` (the same model)
     are held against its best fixed fraction; a variant changes the model (blinds, no lunch dip), so its runs are
-    compared with their own default only (``vs_best_fixed_pct`` and ``meets_best_fixed`` left blank). Site
-    energy in kWh; ``meets_best_fixed``: at or below the best fixed fraction's energy with discomfort (mean K*h
+    compared with their own default only (``vs_best_fixed_kwh``, ``vs_best_fixed_pct`` and ``meets_best_fixed``
+    left blank). Site energy in kWh (``vs_best_fixed_kwh``: above (+) or below (-) the best fixed fraction);
+    ``meets_best_fixed``: at or below the best fixed fraction's energy with discomfort (mean K*h
     per zone) at or below the default's.
     """
     if baseline.best is None:
@@ -256,6 +265,7 @@ def against_references(runs: pd.DataFrame, baseline: BaselineReport) -> pd.DataF
             "init_action": w0["init_action"].to_numpy(),
             "total_kwh": w0["source_total_kwh"].to_numpy(),
             "vs_own_default_pct": (100 * (w0["source_total_kwh"] / w0["default_total_kwh"] - 1)).to_numpy(),
+            "vs_best_fixed_kwh": np.where(same_model, w0["source_total_kwh"] - best_energy, np.nan),
             "vs_best_fixed_pct": np.where(same_model, 100 * (w0["source_total_kwh"] / best_energy - 1), np.nan),
             "discomfort_kh": w0["source_mean_discomfort_kh"].to_numpy(),
             "default_discomfort_kh": w0["default_mean_discomfort_kh"].to_numpy(),
@@ -434,7 +444,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
             f"- w = 0 runs of the same model (variant `base`) at or below the best fixed fraction with discomfort "
             f"at or below the default's: {int((table['meets_best_fixed'] == True).sum())} of "  # noqa: E712
             f"{int(table['meets_best_fixed'].notna().sum())}; nearest: "
-            f"{table['vs_best_fixed_pct'].min():+.2f} % from it.",
+            f"{table['vs_best_fixed_pct'].min():+.2f} % ({table['vs_best_fixed_kwh'].min():+.1f} kWh) from it.",
             "- Per initial action, every variant, against its own default (mean of the runs, %): "
             + ", ".join(
                 f"start {a:g}: {g['vs_own_default_pct'].mean():+.1f} % ({len(g)} runs)"

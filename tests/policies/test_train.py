@@ -100,9 +100,11 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert abs(default_energy - w0["default_total_kwh"]) < 1e-6 * default_energy  # the same default run
     best = baseline.fixed[baseline.best]["objective_energy"] if baseline.best is not None else default_energy
     assert table["vs_best_fixed_pct"].iloc[0] == pytest.approx(100 * (w0["source_total_kwh"] / best - 1))
+    assert table["vs_best_fixed_kwh"].iloc[0] == pytest.approx(w0["source_total_kwh"] - best)
     meets = bool(w0["source_total_kwh"] <= best and w0["source_mean_discomfort_kh"] <= w0["default_mean_discomfort_kh"])
     assert table["meets_best_fixed"].iloc[0] == meets
     assert f"at or below the default's: {int(meets)} of 1; nearest: " in report
+    assert f"({table['vs_best_fixed_kwh'].iloc[0]:+.1f} kWh) from it." in report
     # the action range: per w, the spread over policies of their mean action, which matches a direct computation
     from bsel.policies.report import action_range
 
