@@ -85,7 +85,7 @@ SETTING_REASONS: dict[str, str] = {
     "gamma, gae_lambda": "the `site` set: gamma 0.5 (a return about two 15-minute steps ahead): a minimum "
     "fraction's effect on the building's energy and comfort lies almost all in its own step, and a long return "
     "adds the other 14 learners' exploration to every advantage; in the 30-episode trial (docs/TRAINING.md) the runs "
-    "from 0.1 / 0.3 ended +0.91 % / +4.34 % above the fixed 0.1 with 0.99, +0.44 % / +1.94 % with 0.9, +0.01 % / "
+    "from 0.1 / 0.3 ended +1.10 % / +4.60 % above the fixed 0.1 with 0.99, +0.44 % / +1.94 % with 0.9, +0.01 % / "
     "+0.36 % with 0.7 and +0.01 % / +0.27 % with 0.5. The `heating` set keeps stable-baselines3's 0.99 (about a day "
     "ahead). gae_lambda: stable-baselines3's 0.95",
     "clip_range, vf_coef, max_grad_norm, ent_coef": "stable-baselines3's PPO defaults, also used by the "
