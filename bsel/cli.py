@@ -586,6 +586,9 @@ def finetune(
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
     library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
     library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
+    gamma: float = typer.Option(
+        0.99, "--gamma", help="PPO discount per 15-minute step (the `site` set was trained with 0.5)"
+    ),
 ) -> None:
     """Per-zone PPO in the target building, warm-started from the selected policies, or a reference method with
     the same budget; a curve per episode, checkpoints and resume (run again to continue). Per-zone runs are saved
@@ -611,6 +614,8 @@ def finetune(
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         _fail(f"--method: unknown method(s) {', '.join(unknown)}; expected one of {', '.join(METHODS)}", 2)
+    if not 0.0 <= gamma <= 1.0:
+        _fail(f"--gamma: {gamma} lies outside [0, 1]", 2)
     spec = resolve_building(building, weather)
     library = _load_library(library_dir, library_set, selection=selection)
     sel = Selection.from_json(selection)
@@ -628,7 +633,9 @@ def finetune(
     zone_names = spec.load().zone_names
     runs = [
         (
-            FinetuneConfig(start=start, days=days, episodes=episodes, objective=objective, seed=seed, method=method),
+            FinetuneConfig(
+                start=start, days=days, episodes=episodes, objective=objective, seed=seed, method=method, gamma=gamma
+            ),
             out / f"{method}_s{seed}",
         )
         for method in chosen

@@ -104,6 +104,8 @@ class FinetuneConfig:
             raise ValueError("episodes must be >= 1")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma must lie within [0, 1], got {self.gamma}")
         object.__setattr__(self, "objective", get_objective(self.objective).name)
 
 
