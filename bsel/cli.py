@@ -614,8 +614,6 @@ def finetune(
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         _fail(f"--method: unknown method(s) {', '.join(unknown)}; expected one of {', '.join(METHODS)}", 2)
-    if not 0.0 <= gamma <= 1.0:
-        _fail(f"--gamma: {gamma} lies outside [0, 1]", 2)
     spec = resolve_building(building, weather)
     library = _load_library(library_dir, library_set, selection=selection)
     sel = Selection.from_json(selection)
@@ -631,16 +629,25 @@ def finetune(
         _fail("--logs: the cloning methods (ws-ma, ws-sa) need the building's logs", 2)
     store = ResultsStore(db)
     zone_names = spec.load().zone_names
-    runs = [
-        (
-            FinetuneConfig(
-                start=start, days=days, episodes=episodes, objective=objective, seed=seed, method=method, gamma=gamma
-            ),
-            out / f"{method}_s{seed}",
-        )
-        for method in chosen
-        for seed in range(seeds)
-    ]
+    try:
+        runs = [
+            (
+                FinetuneConfig(
+                    start=start,
+                    days=days,
+                    episodes=episodes,
+                    objective=objective,
+                    seed=seed,
+                    method=method,
+                    gamma=gamma,
+                ),
+                out / f"{method}_s{seed}",
+            )
+            for method in chosen
+            for seed in range(seeds)
+        ]
+    except ValueError as exc:
+        _fail_exc(exc)
     curves: dict[Path, pd.DataFrame] = {}
     if workers > 1 or ray_address:  # one run per worker process; the store is written here, from their records
         from bsel.validation.sweeps import execute

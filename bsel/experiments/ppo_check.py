@@ -72,7 +72,6 @@ def _zone_result(result, zone: str) -> dict[str, float]:
 def _run_bsel(
     runner, zone_index: int, episodes: int, seed: int, log_std_init: float, action_map: str = "sigmoid"
 ) -> tuple[list[float], object]:
-
     from bsel.objective import get_objective
     from bsel.policies.ppo import BatchedPPO, PPOConfig
     from bsel.policies.train import last_step_rewards

@@ -37,7 +37,7 @@ from bsel.policies.cloning import clone_joint_policy, clone_zone_policies, logge
 from bsel.policies.joint import JointAgent, JointTrainingController, joint_predictor
 from bsel.policies.library import PolicyLibrary, save_run
 from bsel.policies.ppo import BatchedPPO, PPOConfig
-from bsel.policies.train import TrainingController, ppo_settings
+from bsel.policies.train import TrainingController, check_ppo_settings, ppo_settings
 
 __all__ = [
     "FINETUNE_RUN",
@@ -104,8 +104,7 @@ class FinetuneConfig:
             raise ValueError("episodes must be >= 1")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must lie within [0, 1], got {self.gamma}")
+        check_ppo_settings(self)
         object.__setattr__(self, "objective", get_objective(self.objective).name)
 
 

@@ -104,8 +104,7 @@ class TrainConfig:
             raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must lie within [0, 1], got {self.gamma}")
+        check_ppo_settings(self)
         object.__setattr__(self, "objective", get_objective(self.objective).name)
         if self.action_map not in ACTION_MAPS:
             raise ValueError(f"action_map must be one of {list(ACTION_MAPS)}, got {self.action_map!r}")
@@ -165,6 +164,12 @@ PPO_SETTINGS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "
 def ppo_settings(config) -> dict:
     """The :data:`PPO_SETTINGS` of a :class:`TrainConfig` or :class:`~bsel.policies.finetune.FinetuneConfig`."""
     return {name: getattr(config, name) for name in PPO_SETTINGS}
+
+
+def check_ppo_settings(config) -> None:
+    """Refuse a config whose :data:`PPO_SETTINGS` :class:`PPOConfig` would refuse (a ``ValueError`` naming each
+    bad field), when the config is made rather than in a worker process later."""
+    PPOConfig(**ppo_settings(config))
 
 
 def _ppo_config(config: TrainConfig, run: RunSpec, start_episode: int = 0) -> PPOConfig:

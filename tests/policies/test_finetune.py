@@ -163,7 +163,7 @@ def test_finetune_command_then_export(picked, tmp_path):
     args = ["finetune", str(path), "-b", "B_Denver", "--episodes", "1", "--start", "01-03", "--days", "1"]
     args += ["--out", str(tmp_path / "ft"), "--db", str(tmp_path / "bsel.duckdb"), "--library", str(library.directory)]
     refused = cli.invoke(app, [*args, "--method", "marl", "--gamma", "1.5"])
-    assert refused.exit_code == 2 and "--gamma: 1.5 lies outside [0, 1]" in refused.output
+    assert refused.exit_code == 2 and "gamma=1.5" in refused.output
     result = cli.invoke(app, [*args, "--method", "transfer", "--method", "marl", "--gamma", "0.5"])
     assert result.exit_code == 0, result.output
     assert "transfer seed 0" in result.output and "marl seed 0" in result.output

@@ -192,7 +192,7 @@ def test_unknown_variant_is_refused():
 
 
 def test_bad_settings_are_refused_with_the_field_named():
-    with pytest.raises(ValueError, match="gamma must lie within"):
+    with pytest.raises(ValueError, match="gamma=1.5"):
         TrainConfig(gamma=1.5)
     with pytest.raises(ValueError, match="credit must be"):
         TrainConfig(credit="team")
