@@ -380,6 +380,12 @@ def select(
     k: int = typer.Option(5, "--k", help="top-k kept per zone"),
     clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),
     seed: int = typer.Option(0, "--seed"),
+    anchor: float | None = typer.Option(
+        None,
+        "--anchor",
+        help="pick, in every zone, the library policy that acts most like this fixed minimum fraction on the "
+        "logged steps (give the best fixed fraction of `bsel baseline`) instead of the two OPE steps",
+    ),
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
     library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
     library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
@@ -392,7 +398,13 @@ def select(
     table = _load_logs(logs, spec)
     library = _load_library(library_dir, library_set, objective=reward)
     config = _selection_config(
-        step3_method=step3, step5_method=step5, reward=reward, top_k=k, k_clusters=clusters, seed=seed
+        step3_method=step3,
+        step5_method=step5,
+        reward=reward,
+        top_k=k,
+        k_clusters=clusters,
+        seed=seed,
+        anchor=anchor,
     )
     try:
         selection = run_select(
@@ -404,9 +416,14 @@ def select(
     weak = []
     for z, sel in selection.zones.items():
         best = sel.top_k[0] if sel.top_k else None
-        score = f"{best.score:.5g}" if best is not None else "-"
+        if best is None:
+            score = "score -"
+        elif anchor is not None:
+            score = f"acts {-best.score:.4f} from {anchor:g}"
+        else:
+            score = f"score {best.score:.5g}"
         evidence = sel.diagnostics.get("evidence", "-")
-        typer.echo(f"{z:<34} -> {sel.policy_id:<28} cluster {sel.cluster}/{sel.n_clusters}  score {score}  {evidence}")
+        typer.echo(f"{z:<34} -> {sel.policy_id:<28} cluster {sel.cluster}/{sel.n_clusters}  {score}  {evidence}")
         if evidence == "weak":
             weak.append(z)
             for reason in sel.diagnostics.get("evidence_reasons", []):

@@ -17,6 +17,7 @@ from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection, method_b_text, show_assignment
 from bsel.ope import method_label
 from bsel.policies.sets import ALL_SETS, LIBRARY_SETS
+from bsel.spaces import ACTION_LOW
 
 _SAVED = "bsel_saved_selection"
 
@@ -73,12 +74,26 @@ def _options_form(current: SelectionOptions) -> None:
             help="Which set of the library is searched: by default the set trained for the chosen objective; "
             "'all' searches both (ids prefixed by the set). Ignored when BSEL_LIBRARY_DIR names a folder.",
         )
+        anchor = c[3].number_input(
+            "Act like a fixed fraction (0: off)",
+            0.0,
+            1.0,
+            float(current.anchor),
+            step=0.05,
+            help="Pick in every zone the library policy whose actions on the logged steps lie nearest this fixed "
+            "minimum fraction, instead of methods A and B. Give the best fixed fraction of the Validation page's "
+            "baseline: the logs of a building's own setting cannot tell which other behaviour saves, its "
+            "simulation can. Validation with the guard then judges the pick.",
+        )
         rotate = c[1].toggle(
             "Policy rotation in validation",
             value=current.rotate,
             help="Re-select the policies each month from the simulated logs of the previous month (Validation page).",
         )
         if st.form_submit_button("Run selection", type="primary"):
+            if 0 < anchor < ACTION_LOW:
+                st.error(f"Act like a fixed fraction: give 0 (off) or {ACTION_LOW:g} to 1, not {anchor:g}")
+                return
             set_options(
                 SelectionOptions(
                     method_a=a,
@@ -91,6 +106,7 @@ def _options_form(current: SelectionOptions) -> None:
                     n_representatives=int(n_reps),
                     n_states=int(n_states),
                     library_set=str(library_set),
+                    anchor=float(anchor),
                 )
             )
             st.session_state.pop(_SAVED, None)
@@ -138,8 +154,9 @@ def _render() -> None:
         return
     label_a = method_label(options.method_a)
     st.subheader(f"Assignment: {len(selection.zones)} zones")
+    how = f"clusters by {label_a}, then" if selection.config.anchor is not None else f"{label_a} then"
     st.caption(
-        f"{label_a} then {method_b_text(selection)}, objective: {REWARD_LABELS[options.reward]}, "
+        f"{how} {method_b_text(selection)}, objective: {REWARD_LABELS[options.reward]}, "
         f"library {inputs.library.name} ({len(inputs.library)} policies), seed {options.seed}, "
         f"{len(inputs.library)} policies, logs {inputs.logs_choice.label}."
     )

@@ -124,3 +124,25 @@ def test_ground_truth_then_metrics(tmp_path):
     scored = runner.invoke(app, ["metrics", str(logs), *common, "--out", str(tmp_path / "m.csv")])
     assert scored.exit_code == 0, scored.output
     assert "mean over zones" in scored.output and (tmp_path / "m.csv").exists()
+
+
+def test_select_anchored_at_a_fixed_fraction(tmp_path):
+    """`bsel select --anchor F`: every zone gets the library policy acting most like F on its logged steps, the
+    file records the anchor, the output says how far the pick acts from it; an anchor outside the action range
+    is refused with the field named."""
+    build_library(tmp_path / "lib")
+    logs = tmp_path / "logs.csv"
+    build_logs().to_csv(logs)
+    lib = ["--library", str(tmp_path / "lib")]
+    out = tmp_path / "anchored.json"
+    result = runner.invoke(app, ["select", str(logs), "-b", "B_Denver", "--anchor", "0.89", "--out", str(out), *lib])
+    assert result.exit_code == 0, result.output
+    assert "from 0.89" in result.output
+    selection = json.loads(out.read_text())
+    assert selection["options"]["anchor"] == 0.89
+    for zone in selection["zones"].values():
+        assert zone["policy_id"].startswith("g2")  # the group acting near 0.89
+        assert zone["diagnostics"]["step5_method"] == "anchor"
+    refused = runner.invoke(app, ["select", str(logs), "-b", "B_Denver", "--anchor", "1.5", *lib])
+    assert refused.exit_code == 2 and "anchor must be a minimum fraction" in refused.output
+    assert "Traceback" not in refused.output

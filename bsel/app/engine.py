@@ -67,6 +67,7 @@ def selection_config(options: SelectionOptions) -> SelectionConfig:
         k_clusters=int(options.k_clusters) if options.k_clusters else None,
         n_representatives=int(options.n_representatives),
         n_states=int(options.n_states),
+        anchor=float(options.anchor) if options.anchor else None,
     )
 
 

@@ -147,6 +147,7 @@ class SelectionOptions:
     n_representatives: int = 5
     n_states: int = 10
     library_set: str = ""  # "": the set trained for the objective; else names of bsel.policies.sets, or "all"
+    anchor: float = 0.0  # 0: the two OPE steps; else pick the policies acting most like this fixed fraction
 
 
 def _sample_digest(path: Path) -> str:

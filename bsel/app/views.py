@@ -60,6 +60,8 @@ def zone_method_labels(selection) -> dict[str, str]:
 def method_b_text(selection) -> str:
     """Method B as the selection used it: its label, or for ``"auto"`` the methods it chose and in how many zones
     (``"SNIP* in 12 zones, SNIPW in 3 zones (method B auto)"``)."""
+    if selection.config.anchor is not None:
+        return f"the policies acting most like the fixed fraction {selection.config.anchor:g} (anchored)"
     if selection.config.step5_method != AUTO_METHOD:
         return method_label(selection.config.step5_method)
     counts = pd.Series(zone_method_labels(selection), dtype=object).value_counts(sort=False)
@@ -73,7 +75,10 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     table = table.merge(policy_metadata(inputs), on="policy_id", how="left")
     opts = selection.config
     score_label = f"score ({method_label(opts.step5_method)})"
-    if opts.step5_method == AUTO_METHOD:  # method B chosen per zone: name it per zone
+    if opts.anchor is not None:  # anchored: the score is minus the mean distance from the anchor
+        table["score"] = -table["score"]
+        score_label = f"mean distance of its actions from {opts.anchor:g}"
+    elif opts.step5_method == AUTO_METHOD:  # method B chosen per zone: name it per zone
         table.insert(table.columns.get_loc("score"), "method B", table["zone"].map(zone_method_labels(selection)))
         score_label = "score (method B)"
     table = table.rename(

@@ -15,6 +15,7 @@ from typing import Any
 
 from bsel.objective import OBJECTIVES, canonical_objective_name
 from bsel.ope.methods import METHODS
+from bsel.spaces import ACTION_HIGH, ACTION_LOW
 
 __all__ = [
     "AUTO_CHOICES",
@@ -128,6 +129,14 @@ class SelectionConfig:
     bandwidth: float = 0.3
     """GK kernel bandwidth h, in action units (fraction of air flow); passed as ``bandwidth`` to ``gk`` [0.3]."""
 
+    anchor: float | None = None
+    """A minimum fraction the pick should act like, normally the best fixed fraction that ``bsel baseline``
+    simulated for the target building. With it, step 5 ranks every policy of the library (not only the top
+    cluster's) by how far its deterministic actions lie from ``anchor`` on the zone's logged steps, nearest
+    first; steps 1-3 are kept for display. Logs of a building's own constant setting cannot tell which of two
+    other behaviours saves more; the simulated reference can, and the policies that act like it carry its saving
+    into validation, which judges them [None: the two OPE steps]."""
+
     step3_options: Mapping[str, Any] = field(default_factory=dict)
     """Further keyword options for method A, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
 
@@ -164,6 +173,12 @@ class SelectionConfig:
             raise ValueError(f"seed must be an integer >= 0; got {self.seed!r}")
         if not self.bandwidth > 0:
             raise ValueError(f"bandwidth must be > 0; got {self.bandwidth!r}")
+        if self.anchor is not None:
+            if isinstance(self.anchor, bool) or not ACTION_LOW <= float(self.anchor) <= ACTION_HIGH:
+                raise ValueError(
+                    f"anchor must be a minimum fraction in [{ACTION_LOW}, {ACTION_HIGH}]; got {self.anchor!r}"
+                )
+            object.__setattr__(self, "anchor", float(self.anchor))
         for name in ("step3_options", "step5_options"):
             value = getattr(self, name)
             if not isinstance(value, Mapping):

@@ -9,6 +9,11 @@ For each target zone, independently:
 4. the top cluster is kept;
 5. its members are scored with method B [SNIP*]; the selection is the top-1, and the top-k list is kept.
 
+With an anchor (:attr:`SelectionConfig.anchor`, normally the best fixed fraction the target building's own
+simulation found), steps 4-5 are replaced: every policy of the library is ranked by the mean distance of its
+deterministic actions from the anchor over the zone's logged steps (:func:`anchor_distances`), nearest first,
+and the kept cluster is the pick's.
+
 Entry points: :func:`select` (all or some zones -> :class:`Selection`, written as ``bsel-selection/1`` JSON by
 :meth:`Selection.to_json`), :func:`select_zone` (one zone), :func:`rank_all` (one or several methods over the
 whole library: ``bsel rank`` and the app's rankings). Every OPE call goes through a *scorer* with the signature of
@@ -349,6 +354,34 @@ EXPLORATION_ADVICE = (
 )
 
 
+#: Step 5's name for the anchored ranking (:attr:`SelectionConfig.anchor`).
+ANCHOR_METHOD = "anchor"
+#: An anchored pick whose actions lie further than this from the anchor on average (fraction of the maximum
+#: flow) does not act like it: the library holds no such policy for the zone.
+ANCHOR_TOLERANCE = 0.02
+
+
+def anchor_distances(bank: PolicyBank, states: np.ndarray, anchor: float) -> np.ndarray:
+    """``[P]`` mean ``|a_p(s) - anchor|`` of each policy's deterministic action over ``states [N, 6]``."""
+    import torch
+
+    if len(states) == 0:
+        raise ValueError("no logged step to compare the policies with the anchor on")
+    with torch.no_grad():
+        actions = bank.deterministic_action(torch.as_tensor(np.asarray(states), dtype=torch.float32)).numpy()
+    return np.abs(actions.astype(np.float64) - anchor).mean(1)
+
+
+def _anchor_evidence(anchor: float, distance: float) -> tuple[str, list[str]]:
+    """Whether an anchored pick acts like its anchor (within :data:`ANCHOR_TOLERANCE`)."""
+    if distance <= ANCHOR_TOLERANCE:
+        return "supported", []
+    return "weak", [
+        f"the policy nearest the anchor {anchor:g} acts {distance:.3f} away from it on average over the logged "
+        "steps: the library holds no policy like it for this zone"
+    ]
+
+
 def _evidence(data, config, best, cluster_scores, member_scores, method_b: str) -> tuple[str, list[str]]:
     """Whether the zone's logs support its pick: ``("supported" | "weak", reasons)``.
 
@@ -605,30 +638,51 @@ def select_zone(
         vals = vals[~np.isnan(vals)]
         if vals.size:
             cluster_scores[c] = float(vals.mean())
-    # 4: the top cluster
-    top = int(rank_order(cluster_scores)[0])
-    members = clus.members(top)
-    # 5: its members, scored with method B (with "auto": chosen from the zone's logged actions)
     action_stats, warnings_ = _logged_action_notes(data)
-    method_b = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
-    s5 = _score(scorer, method_b, bank, members, data, config, config.options_for(5, method_b))
-    order = rank_order(s5.scores)
-    top_k = []
-    for rank, j in enumerate(order[: config.top_k], start=1):
-        d = s5.diagnostics.iloc[int(j)]
-        top_k.append(
+    if config.anchor is not None:
+        # 4-5 with an anchor: every policy, nearest to the anchor on the zone's logged steps first
+        distance = anchor_distances(bank, data.states, config.anchor)
+        order = np.argsort(distance, kind="stable")
+        top = int(clus.labels[order[0]])
+        members = order
+        method_b = ANCHOR_METHOD
+        s5 = None
+        member_scores = -distance
+        top_k = [
             RankedPolicy(
-                policy_id=ids[int(members[j])],
-                policy_index=int(members[j]),
-                score=float(s5.scores[j]),
+                policy_id=ids[int(j)],
+                policy_index=int(j),
+                score=float(-distance[j]),
                 rank=rank,
-                ess=_float(d["ess"]),
-                coverage=_float(d["coverage"]),
-                ci_low=_float(d["ci_low"]),
-                ci_high=_float(d["ci_high"]),
-                rows_used=_float(d["rows_used"]),
+                rows_used=float(len(data)),
             )
-        )
+            for rank, j in enumerate(order[: config.top_k], start=1)
+        ]
+    else:
+        # 4: the top cluster
+        top = int(rank_order(cluster_scores)[0])
+        members = clus.members(top)
+        # 5: its members, scored with method B (with "auto": chosen from the zone's logged actions)
+        method_b = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
+        s5 = _score(scorer, method_b, bank, members, data, config, config.options_for(5, method_b))
+        member_scores = s5.scores
+        order = rank_order(s5.scores)
+        top_k = []
+        for rank, j in enumerate(order[: config.top_k], start=1):
+            d = s5.diagnostics.iloc[int(j)]
+            top_k.append(
+                RankedPolicy(
+                    policy_id=ids[int(members[j])],
+                    policy_index=int(members[j]),
+                    score=float(s5.scores[j]),
+                    rank=rank,
+                    ess=_float(d["ess"]),
+                    coverage=_float(d["coverage"]),
+                    ci_low=_float(d["ci_low"]),
+                    ci_high=_float(d["ci_high"]),
+                    rows_used=_float(d["rows_used"]),
+                )
+            )
     best = top_k[0]
 
     if math.isfinite(best.ess) and best.ess < LOW_ESS:
@@ -640,9 +694,12 @@ def select_zone(
         warnings_.append("no knee in the inertia curve: k taken furthest below its chord")
     if np.isnan(cluster_scores).all():
         warnings_.append(f"method {config.step3_method} gave no finite score to any representative")
-    if np.isnan(s5.scores).all():
+    if np.isnan(member_scores).all():
         warnings_.append(f"method {method_b} gave no finite score to any member of the top cluster")
-    evidence, reasons = _evidence(data, config, best, cluster_scores, s5.scores, method_b)
+    if config.anchor is None:
+        evidence, reasons = _evidence(data, config, best, cluster_scores, member_scores, method_b)
+    else:
+        evidence, reasons = _anchor_evidence(config.anchor, -best.score)
     diagnostics = {
         "evidence": evidence,
         "evidence_reasons": reasons,
@@ -658,12 +715,13 @@ def select_zone(
         "k_source": clus.k_source,
         "n_scored_step3": int(rep_idx.size),
         "n_scored_step5": int(members.size),
+        **({"anchor": config.anchor, "anchor_distance": -best.score} if config.anchor is not None else {}),
         "ess": _json_float(best.ess),
         "coverage": _json_float(best.coverage),
         **action_stats,
         "warnings": warnings_,
         "step3_info": _jsonable(s3.info, _MAX_INFO_LIST),
-        "step5_info": _jsonable(s5.info, _MAX_INFO_LIST),
+        "step5_info": _jsonable(s5.info, _MAX_INFO_LIST) if s5 is not None else {},
     }
     return ZoneSelection(
         zone=zone,
@@ -683,7 +741,7 @@ def select_zone(
         feature_states=states.astype(np.float64).tolist(),
         clustering=clus,
         step3=s3.result,
-        step5=s5.result,
+        step5=s5.result if s5 is not None else None,
     )
 
 

@@ -364,6 +364,31 @@ def test_selection_options_form(env):
     assert any("Saved as selection" in s.value for s in at.success)
 
 
+def test_selection_anchored_at_a_fixed_fraction(env):
+    """The anchor field: a value below the action range is refused in words; 0.3 picks, in every zone, the policy
+    acting most like 0.3, and the page says so."""
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("one.csv", _subset_csv(("Core_mid",), days=3), "text/csv")).run()
+    at.button[0].click().run()
+    at.switch_page("pages/selection.py").run()
+    _clean(at, "selection")
+    anchor = next(n for n in at.number_input if n.label.startswith("Act like a fixed fraction"))
+    anchor.set_value(0.05)
+    at.button[0].click().run()
+    _no_crash(at, "anchor 0.05")
+    assert any("not 0.05" in e.value for e in at.error)
+    anchor = next(n for n in at.number_input if n.label.startswith("Act like a fixed fraction"))
+    anchor.set_value(0.3)
+    at.button[0].click().run()
+    _clean(at, "anchor 0.3")
+    caption = "\n".join(c.value for c in at.caption)
+    assert "acting most like the fixed fraction 0.3 (anchored)" in caption
+    table = at.dataframe[0].value
+    distance = table["mean distance of its actions from 0.3"]
+    assert table["zone"].tolist() == ["Core_mid"] and (distance >= 0).all()
+
+
 def test_export_builds_a_zip(env):
     at = _app()
     at.switch_page("pages/logs.py").run()

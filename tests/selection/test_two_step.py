@@ -280,6 +280,8 @@ def test_rank_all(library, logs):
         ({"bandwidth": 0.0}, "bandwidth must be > 0"),
         ({"elbow_on": "log"}, "elbow_on must be"),
         ({"step5_options": [1]}, "must be a mapping"),
+        ({"anchor": 0.05}, r"anchor must be a minimum fraction in \[0.1, 1.0\]"),
+        ({"anchor": True}, "anchor must be a minimum fraction"),
     ],
 )
 def test_config_validation(kwargs, message):
@@ -372,3 +374,32 @@ def test_auto_method_b_follows_the_logs_exploration(library):
     snip_only = SelectionConfig(seed=0, step5_method="snip")
     fixed = select_zone(library, logs, "Perimeter_bot_ZN_1", snip_only, scorer=scorer)
     assert fixed.diagnostics["step5_method"] == "snip" and "step5_rule" not in fixed.diagnostics
+
+
+@pytest.mark.parametrize("anchor", [0.21, 0.89])
+def test_an_anchor_picks_the_policy_acting_most_like_it(library, logs, anchor):
+    """With an anchor, every policy of the library is ranked by the mean distance of its actions from the anchor
+    on the zone's logged steps (the OPE scorer is used for step 3 only), and the file records it."""
+    from bsel.selection.two_step import anchor_distances
+
+    scorer = KnownScorer(KNOWN)
+    config = SelectionConfig(top_k=12, seed=0, anchor=anchor)
+    zs = select_zone(library, logs, "Core_mid", config, scorer=scorer)
+    data = to_arrays(logs, "Core_mid")
+    with torch.no_grad():
+        actions = library.bank.deterministic_action(torch.as_tensor(data.states, dtype=torch.float32)).numpy()
+    distance = np.abs(actions.astype(np.float64) - anchor).mean(1)
+    np.testing.assert_allclose(anchor_distances(library.bank, data.states, anchor), distance, rtol=1e-12)
+    assert [r.policy_index for r in zs.top_k] == list(np.argsort(distance, kind="stable"))
+    assert zs.policy_id.startswith("g0" if anchor < 0.5 else "g2")  # the groups act near 0.21 and 0.89
+    assert zs.diagnostics["step5_method"] == "anchor" and zs.diagnostics["anchor"] == anchor
+    assert zs.diagnostics["anchor_distance"] == pytest.approx(distance.min())
+    assert zs.cluster == int(zs.clustering.labels[zs.policy_index])
+    assert [c["method"] for c in scorer.calls] == ["gk"]
+    # an anchor no policy comes near is weak evidence, said in words
+    far = select_zone(library, logs, "Core_mid", dataclasses.replace(config, anchor=0.1), scorer=scorer)
+    assert far.diagnostics["anchor_distance"] > 0.02
+    assert far.diagnostics["evidence"] == "weak"
+    assert "holds no policy like it" in far.diagnostics["evidence_reasons"][0]
+    again = Selection.from_dict(select(library, logs, config, **STAMP).to_dict())
+    assert again.config.anchor == anchor
