@@ -490,16 +490,24 @@ def validate(
     library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
     library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),
     tolerance: float = typer.Option(0.05, "--tolerance", help="allowed relative rise of discomfort"),
+    validation: Path | None = typer.Option(
+        None,
+        "--validation",
+        help="simulate the guarded assignment of this validation report (`bsel validate --out`) instead of the "
+        "selection's pick, e.g. over another period with --no-guard",
+    ),
     out: Path | None = typer.Option(None, "--out", help="write the validation report (JSON; bsel export uses it)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
 ) -> None:
     """Simulate the selected assignment and the default controller; print energy and comfort side by side.
 
     With the guard (on by default), zones whose policy does not help go back to the default controller and the
-    guarded assignment is what `bsel export --validation` ships.
+    guarded assignment is what `bsel export --validation` ships. With --validation, the guarded assignment of
+    an earlier validation is simulated instead (a check over another period: the guard chose it on its own).
     """
     from bsel.selection import Selection
     from bsel.store import ResultsStore, StoreError
+    from bsel.validation import guarded_assignment
     from bsel.validation import validate as run_validate
 
     spec = resolve_building(building, weather)
@@ -507,6 +515,10 @@ def validate(
     goal = _objective(objective, weights, comfort)
     try:
         chosen = Selection.from_json(selection)
+        if validation is not None:
+            chosen.check_building(spec)
+            chosen.check_library(library)
+            chosen = guarded_assignment(validation, chosen)
         store = ResultsStore(db)
         report = run_validate(
             spec,
@@ -638,9 +650,12 @@ def finetune(
     sel.check_library(library)
     assignment = sel.assignment()
     if validation is not None:
-        report = json.loads(validation.read_text(encoding="utf-8"))
-        guarded = report.get("guarded") or {}
-        assignment = dict(guarded.get("assignment") or report.get("assignment") or assignment)
+        from bsel.validation import guarded_assignment
+
+        try:
+            assignment = guarded_assignment(validation, sel).assignment()
+        except ValueError as exc:
+            _fail_exc(exc)
     log_table = _load_logs(logs, spec) if logs else None
     if log_table is None and any(m in CLONING_METHODS for m in chosen):
         _fail("--logs: the cloning methods (ws-ma, ws-sa) need the building's logs", 2)

@@ -81,6 +81,8 @@ def test_rank_select_export_validate(tmp_path):
             str(db),
             "--baseline",
             "--json",
+            "--out",
+            str(tmp_path / "validation.json"),
             *lib,
         ],
     )
@@ -92,6 +94,20 @@ def test_rank_select_export_validate(tmp_path):
         assert report[side]["hvac_electricity_kwh"] > 0 and "discomfort_kh" in report[side]
     runs = ResultsStore(db).list_runs(kind="validation")
     assert len(runs) == 2 and set(runs["status"]) == {"done"}
+
+    # the guarded assignment of that validation, simulated over another day without a new guard
+    again = ["validate", "--selection", str(sel_path), "-b", "B_Denver", "--start", "01-17", "--days", "1"]
+    again += ["--db", str(db), "--no-guard", "--json", *lib]
+    checked = runner.invoke(app, [*again, "--validation", str(tmp_path / "validation.json")])
+    assert checked.exit_code == 0, checked.output
+    second = json.loads(checked.output.strip().splitlines()[-1])
+    assert second["assignment"] == report["guarded"]["assignment"] and second["start"] == "01-17"
+    assert "guarded" not in second or not second["guarded"]
+    bad = tmp_path / "not_a_report.json"
+    bad.write_text(json.dumps({"format": "bsel-selection/1"}))
+    refused = runner.invoke(app, [*again, "--validation", str(bad)])
+    assert refused.exit_code == 2 and "field 'format' must be 'bsel-validation/1'" in refused.output
+    assert "not_a_report.json" in refused.output and "Traceback" not in refused.output
 
 
 def test_select_with_bad_logs_fails_cleanly(tmp_path):

@@ -2,6 +2,7 @@
 objective, the guard that hands zones whose policy does not help back to the default controller, the best fixed
 fraction as a reference, and policy rotation."""
 
+from bsel.validation.guard import guarded_assignment
 from bsel.validation.records import (
     result_to_store,
     timeseries_frame,
@@ -24,6 +25,7 @@ __all__ = [
     "ENERGY_KPIS",
     "REPORTED_KPIS",
     "ValidationReport",
+    "guarded_assignment",
     "kpi_change",
     "result_to_store",
     "timeseries_frame",

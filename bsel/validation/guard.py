@@ -14,8 +14,10 @@ policy; they are listed, and keep a policy only when the runs above show it help
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from bsel.objective import Objective, get_objective
@@ -24,7 +26,10 @@ from bsel.spaces import ACTION_LOW
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
 
-__all__ = ["GuardResult", "guard_assignment"]
+__all__ = ["GuardResult", "guard_assignment", "guarded_assignment"]
+
+#: The format of the report :func:`guarded_assignment` reads (``bsel validate --out``).
+VALIDATION_FORMAT = "bsel-validation/1"
 
 
 @dataclass
@@ -167,3 +172,39 @@ def guard_assignment(
     result.kpis["objective_energy"] = objective.energy(result.kpis)
     result.wall_s = time.perf_counter() - t0
     return result
+
+
+def guarded_assignment(report_path: str | Path, selection=None) -> Assignment:
+    """The assignment a validation report (``bsel validate --out``) ships: its guarded assignment, or the
+    validated pick when it ran without the guard (``None`` zones: the default controller).
+
+    With ``selection`` (the :class:`bsel.selection.Selection` the report validated), the report must name the
+    same zones. ``ValueError`` naming the file and the field when the report is not a ``bsel-validation/1``
+    object or has no assignment.
+    """
+    path = Path(report_path)
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable validation report ({exc})") from exc
+    if not isinstance(report, dict) or report.get("format") != VALIDATION_FORMAT:
+        found = report.get("format") if isinstance(report, dict) else type(report).__name__
+        raise ValueError(f"{path}: field 'format' must be {VALIDATION_FORMAT!r} (bsel validate --out), got {found!r}")
+    guarded = report.get("guarded") or {}
+    chosen = guarded.get("assignment") if isinstance(guarded, dict) else None
+    field_name = "guarded.assignment"
+    if chosen is None:
+        chosen, field_name = report.get("assignment"), "assignment"
+    if not isinstance(chosen, dict) or not chosen:
+        raise ValueError(f"{path}: field '{field_name}' must map zones to policy ids (or null)")
+    if selection is not None:
+        expected = set(selection.assignment())
+        missing = sorted(expected - set(chosen))
+        foreign = sorted(z for z, p in chosen.items() if p is not None and z not in expected)
+        if missing or foreign:
+            raise ValueError(
+                f"{path}: field '{field_name}' "
+                + (f"lacks the selection's zones {missing}" if missing else f"assigns the zones {foreign}")
+                + " that the selection does not name: give the report of a validation of this selection"
+            )
+    return Assignment(chosen)
