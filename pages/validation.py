@@ -3,6 +3,7 @@ with real progress; energy and comfort against the default, per zone and over ti
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 
 import numpy as np
@@ -14,9 +15,16 @@ from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import read_job, start_job
 from bsel.app.loaders import validation_detail, validation_groups
-from bsel.app.state import K_JOB, K_LAST_VALIDATION, get_options, get_settings, selection_library_folders
+from bsel.app.state import (
+    K_JOB,
+    K_LAST_VALIDATION,
+    get_options,
+    get_settings,
+    selection_library_folders,
+    set_options,
+)
 from bsel.app.ui import job_progress, show_error
-from bsel.app.views import current_selection
+from bsel.app.views import anchor_offer, current_selection
 from bsel.objective import get_objective
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
 
@@ -318,6 +326,19 @@ _END_USE_SHORT = {
 }
 
 
+def _offer_anchor(data: dict[str, dict[str, float]]) -> None:
+    """When the best fixed fraction beats what the validation would ship, say so and offer to select again anchored
+    at it (docs/METHOD.md 5.6)."""
+    offer = anchor_offer(data)
+    if offer is None:
+        return
+    fraction, text = offer
+    st.info(text)
+    if st.button(f"Select again, anchored at {fraction:g}", key="validation_anchor"):
+        set_options(dataclasses.replace(get_options(), anchor=fraction))
+        st.switch_page("pages/selection.py")
+
+
 def _show_group(group_id: str) -> None:
     settings = get_settings()
     detail = validation_detail(str(settings.store_path), group_id)
@@ -355,6 +376,7 @@ def _show_group(group_id: str) -> None:
             "is the reheat coils' energy, already inside Heating, so it is not added again. "
             + ("; ".join(notes) + "." if notes else "")
         )
+        _offer_anchor(data)
         fig, left_out = _energy_chart(data)
         c1, c2 = st.columns(2)
         c1.plotly_chart(fig, width="stretch", key="validation_energy_chart")

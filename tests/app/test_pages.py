@@ -640,3 +640,20 @@ def test_check_log_uploads_keeps_nothing_on_error(tmp_path):
     assert not any(tmp_path.iterdir())
     sources, issues = check_log_uploads([("a.csv", good)], tmp_path, max_bytes=10**8, zones=ZONES)
     assert not issues and Path(sources[0].path).read_bytes() == good
+
+
+def test_the_validation_page_offers_an_anchor_only_when_the_fixed_fraction_beats_the_shipped_assignment():
+    from bsel.app.views import anchor_offer
+
+    default = {"total_kwh": 5273.6, "objective_energy": 5273.6}
+    best = {"fraction": 0.3, "total_kwh": 3987.0, "objective_energy": 3987.0}
+    worse = {"total_kwh": 4298.0, "objective_energy": 4298.0}
+    fraction, text = anchor_offer({"default": default, "selected": worse, "best fixed fraction": best})
+    assert fraction == 0.3 and "3987.0 kWh of objective energy" in text and "selected assignment's 4298.0" in text
+    # the guarded assignment is what would ship: it is the one compared
+    better = {"total_kwh": 3342.6, "objective_energy": 3342.6}
+    assert anchor_offer({"default": default, "selected": worse, "guarded": better, "best fixed fraction": best}) is None
+    assert anchor_offer({"default": default, "selected": worse}) is None
+    # without the objective's energy on both sides, HVAC energy is compared
+    offer = anchor_offer({"selected": {"total_kwh": 4298.0}, "best fixed fraction": best})
+    assert offer is not None and "of HVAC energy" in offer[1]
