@@ -344,13 +344,19 @@ def test_bundled_building_switch(env):
 # ---------------------------------------------------------------------------------------------------- options
 
 
-def test_selection_options_form(env):
+def _selection_page_on_core_mid() -> AppTest:
+    """The Selection page on three days of Core_mid's logs (uploaded), drawn without errors."""
     at = _app()
     at.switch_page("pages/logs.py").run()
     at.file_uploader(key="log_upload").set_value(("one.csv", _subset_csv(("Core_mid",), days=3), "text/csv")).run()
     at.button[0].click().run()
     at.switch_page("pages/selection.py").run()
     _clean(at, "selection")
+    return at
+
+
+def test_selection_options_form(env):
+    at = _selection_page_on_core_mid()
     at.selectbox[0].set_value("ipw")  # method A
     at.radio[0].set_value("heating+cooling")
     at.number_input[1].set_value(7)  # seed
@@ -367,12 +373,7 @@ def test_selection_options_form(env):
 def test_selection_anchored_at_a_fixed_fraction(env):
     """The anchor field: a value below the action range is refused in words; 0.3 picks, in every zone, the policy
     acting most like 0.3, and the page says so."""
-    at = _app()
-    at.switch_page("pages/logs.py").run()
-    at.file_uploader(key="log_upload").set_value(("one.csv", _subset_csv(("Core_mid",), days=3), "text/csv")).run()
-    at.button[0].click().run()
-    at.switch_page("pages/selection.py").run()
-    _clean(at, "selection")
+    at = _selection_page_on_core_mid()
     anchor = next(n for n in at.number_input if n.label.startswith("Act like a fixed fraction"))
     anchor.set_value(0.05)
     at.button[0].click().run()
