@@ -365,6 +365,35 @@ def rank(
             typer.echo(f"  {row.rank:>4.0f}. {row.policy_id:<28} score {row.score: .5g}  ess {row.ess:.1f}")
 
 
+def _anchor_value(text: str | None, spec, table, objective: str) -> float | None:
+    """The anchor of ``bsel select --anchor``: a fraction as given, or for ``best`` the best fixed fraction of the
+    building's own simulation over the logged period (``None`` when no fixed fraction beats its controller)."""
+    if text is None:
+        return None
+    if text.strip().lower() != "best":
+        try:
+            return float(text)
+        except ValueError:
+            _fail(f"--anchor: give a minimum fraction (0.1 ... 1) or 'best', not {text!r}", 2)
+    import math
+
+    from bsel.sim import SimulationError
+    from bsel.validation.baseline import fixed_fraction_baseline
+
+    start, days = table.start.strftime("%m-%d"), max(1, math.ceil(table.days))
+    period = f"{days} days from {start} (the logged period)"
+    try:
+        report = fixed_fraction_baseline(spec, start, days, objective=objective, workers=2)
+    except (ValueError, SimulationError) as exc:
+        _fail_exc(exc)
+    if report.best is None:
+        typer.echo(f"anchor: no fixed fraction beats the building's controller over {period}; the two OPE steps pick")
+        return None
+    change = report.fixed[report.best]["energy_change"]
+    typer.echo(f"anchor: the best fixed fraction over {period} is {report.best:g} ({_pct(change)} {objective} energy)")
+    return float(report.best)
+
+
 @_command(app)
 def select(
     logs: list[Path] = typer.Argument(..., help="log CSV file(s) of the target building"),
@@ -380,11 +409,12 @@ def select(
     k: int = typer.Option(5, "--k", help="top-k kept per zone"),
     clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),
     seed: int = typer.Option(0, "--seed"),
-    anchor: float | None = typer.Option(
+    anchor: str | None = typer.Option(
         None,
         "--anchor",
         help="pick, in every zone, the library policy that acts most like this fixed minimum fraction on the "
-        "logged steps (give the best fixed fraction of `bsel baseline`) instead of the two OPE steps",
+        "logged steps instead of the two OPE steps: a fraction (the best of `bsel baseline`), or 'best' to "
+        "simulate the fixed fractions over the logged period first and anchor at the best (none: no anchor)",
     ),
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
     library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
@@ -397,6 +427,7 @@ def select(
     spec = resolve_building(building, weather)
     table = _load_logs(logs, spec)
     library = _load_library(library_dir, library_set, objective=reward)
+    anchor_value = _anchor_value(anchor, spec, table, reward)
     config = _selection_config(
         step3_method=step3,
         step5_method=step5,
@@ -404,7 +435,7 @@ def select(
         top_k=k,
         k_clusters=clusters,
         seed=seed,
-        anchor=anchor,
+        anchor=anchor_value,
     )
     try:
         selection = run_select(
@@ -418,8 +449,8 @@ def select(
         best = sel.top_k[0] if sel.top_k else None
         if best is None:
             score = "score -"
-        elif anchor is not None:
-            score = f"acts {-best.score:.4f} from {anchor:g}"
+        elif anchor_value is not None:
+            score = f"acts {-best.score:.4f} from {anchor_value:g}"
         else:
             score = f"score {best.score:.5g}"
         evidence = sel.diagnostics.get("evidence", "-")

@@ -162,3 +162,28 @@ def test_select_anchored_at_a_fixed_fraction(tmp_path):
     refused = runner.invoke(app, ["select", str(logs), "-b", "B_Denver", "--anchor", "1.5", *lib])
     assert refused.exit_code == 2 and "anchor must be a minimum fraction" in refused.output
     assert "Traceback" not in refused.output
+    refused = runner.invoke(app, ["select", str(logs), "-b", "B_Denver", "--anchor", "high", *lib])
+    assert refused.exit_code == 2 and "give a minimum fraction (0.1 ... 1) or 'best', not 'high'" in refused.output
+
+
+def test_select_anchored_at_the_best_fixed_fraction_of_the_logged_period(tmp_path):
+    """`--anchor best` simulates the fixed fractions over the logs' own period (2 days from 01-02) and anchors at
+    the best one, the same that `bsel baseline` finds for that period; none beating the default means no anchor."""
+    build_library(tmp_path / "lib")
+    logs = tmp_path / "logs.csv"
+    build_logs().to_csv(logs)
+    out = tmp_path / "best.json"
+    args = ["select", str(logs), "-b", "B_Denver", "--anchor", "best", "--out", str(out)]
+    args += ["--library", str(tmp_path / "lib")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    baseline = runner.invoke(app, ["baseline", "-b", "B_Denver", "--start", "01-02", "--days", "2", "--json"])
+    assert baseline.exit_code == 0, baseline.output
+    best = json.loads(baseline.output.strip().splitlines()[-1])["best"]
+    anchor = json.loads(out.read_text())["options"]["anchor"]
+    if best is None:
+        assert anchor is None
+        assert "no fixed fraction beats the building's controller over 2 days from 01-02" in result.output
+    else:
+        assert anchor == best["fraction"]
+        assert f"the best fixed fraction over 2 days from 01-02 (the logged period) is {anchor:g}" in result.output
