@@ -574,6 +574,46 @@ def _logged_action_notes(data: ZoneArrays) -> tuple[dict[str, Any], list[str]]:
     return {"logged_action_distinct": distinct, "logged_action_std": std}, notes
 
 
+def _rank_by_anchor(bank: PolicyBank, data: ZoneArrays, config: SelectionConfig):
+    """Steps 4-5 with an anchor: ``(order [P], distance [P], top_k)``, every policy ranked by its mean distance
+    from ``config.anchor`` on the zone's logged steps, nearest first."""
+    distance = anchor_distances(bank, data.states, float(config.anchor))
+    order = np.argsort(distance, kind="stable")
+    top_k = [
+        RankedPolicy(
+            policy_id=bank.ids[int(j)],
+            policy_index=int(j),
+            score=float(-distance[j]),
+            rank=rank,
+            rows_used=float(len(data)),
+        )
+        for rank, j in enumerate(order[: config.top_k], start=1)
+    ]
+    return order, distance, top_k
+
+
+def _rank_members(scorer, method_b: str, bank: PolicyBank, members: np.ndarray, data: ZoneArrays, config):
+    """Step 5: ``(scored, top_k)``, the top cluster's ``members`` scored with method B, best first."""
+    s5 = _score(scorer, method_b, bank, members, data, config, config.options_for(5, method_b))
+    top_k = []
+    for rank, j in enumerate(rank_order(s5.scores)[: config.top_k], start=1):
+        d = s5.diagnostics.iloc[int(j)]
+        top_k.append(
+            RankedPolicy(
+                policy_id=bank.ids[int(members[j])],
+                policy_index=int(members[j]),
+                score=float(s5.scores[j]),
+                rank=rank,
+                ess=_float(d["ess"]),
+                coverage=_float(d["coverage"]),
+                ci_low=_float(d["ci_low"]),
+                ci_high=_float(d["ci_high"]),
+                rows_used=_float(d["rows_used"]),
+            )
+        )
+    return s5, top_k
+
+
 def select_zone(
     library: PolicyLibrary,
     logs: LogTable,
@@ -640,49 +680,16 @@ def select_zone(
             cluster_scores[c] = float(vals.mean())
     action_stats, warnings_ = _logged_action_notes(data)
     if config.anchor is not None:
-        # 4-5 with an anchor: every policy, nearest to the anchor on the zone's logged steps first
-        distance = anchor_distances(bank, data.states, config.anchor)
-        order = np.argsort(distance, kind="stable")
-        top = int(clus.labels[order[0]])
-        members = order
-        method_b = ANCHOR_METHOD
-        s5 = None
-        member_scores = -distance
-        top_k = [
-            RankedPolicy(
-                policy_id=ids[int(j)],
-                policy_index=int(j),
-                score=float(-distance[j]),
-                rank=rank,
-                rows_used=float(len(data)),
-            )
-            for rank, j in enumerate(order[: config.top_k], start=1)
-        ]
+        # 4-5 with an anchor: every policy, nearest the anchor first; the kept cluster is the pick's
+        members, distance, top_k = _rank_by_anchor(bank, data, config)
+        top, method_b, s5, member_scores = int(clus.labels[members[0]]), ANCHOR_METHOD, None, -distance
     else:
-        # 4: the top cluster
+        # 4: the top cluster; 5: its members, scored with method B (with "auto": chosen from the zone's logs)
         top = int(rank_order(cluster_scores)[0])
         members = clus.members(top)
-        # 5: its members, scored with method B (with "auto": chosen from the zone's logged actions)
         method_b = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
-        s5 = _score(scorer, method_b, bank, members, data, config, config.options_for(5, method_b))
+        s5, top_k = _rank_members(scorer, method_b, bank, members, data, config)
         member_scores = s5.scores
-        order = rank_order(s5.scores)
-        top_k = []
-        for rank, j in enumerate(order[: config.top_k], start=1):
-            d = s5.diagnostics.iloc[int(j)]
-            top_k.append(
-                RankedPolicy(
-                    policy_id=ids[int(members[j])],
-                    policy_index=int(members[j]),
-                    score=float(s5.scores[j]),
-                    rank=rank,
-                    ess=_float(d["ess"]),
-                    coverage=_float(d["coverage"]),
-                    ci_low=_float(d["ci_low"]),
-                    ci_high=_float(d["ci_high"]),
-                    rows_used=_float(d["rows_used"]),
-                )
-            )
     best = top_k[0]
 
     if math.isfinite(best.ess) and best.ess < LOW_ESS:
