@@ -36,7 +36,8 @@ def _options_form(current: SelectionOptions) -> None:
     with st.form("selection_options"):
         st.markdown(
             "**Two-step selection**: the library's policies are clustered, the clusters ranked by method A and the "
-            "members of the best cluster by method B."
+            "members of the best cluster by method B; with *Act like a fixed fraction*, every zone gets the policy "
+            "acting most like that fraction instead."
         )
         c = st.columns(3)
         a = c[0].selectbox(
