@@ -75,10 +75,12 @@ def _render() -> None:
     if selection is None:
         return
     st.subheader("Selected policy per zone")
-    st.caption(
-        f"{method_label(options.method_a)} ranks the clusters, {method_b_text(selection)} the best "
-        f"cluster's policies; objective: {REWARD_LABELS[options.reward]}; seed {options.seed}."
-    )
+    if selection.config.anchor is not None:
+        how = f"Anchored: each zone gets the library policy acting most like the fixed fraction {options.anchor:g}"
+    else:
+        method_a, method_b = method_label(options.method_a), method_b_text(selection)
+        how = f"{method_a} ranks the clusters, {method_b} the best cluster's policies"
+    st.caption(f"{how}; objective: {REWARD_LABELS[options.reward]}; seed {options.seed}.")
     show_assignment(selection, inputs)
 
     st.subheader("Best policy per zone by each method")

@@ -388,6 +388,10 @@ def test_selection_anchored_at_a_fixed_fraction(env):
     table = at.dataframe[0].value
     distance = table["mean distance of its actions from 0.3"]
     assert table["zone"].tolist() == ["Core_mid"] and (distance >= 0).all()
+    at.switch_page("pages/overview.py").run()
+    _clean(at, "overview, anchored")
+    overview = "\n".join(c.value for c in at.caption)
+    assert "Anchored: each zone gets the library policy acting most like the fixed fraction 0.3" in overview
 
 
 def test_export_builds_a_zip(env):
