@@ -388,8 +388,13 @@ def test_selection_anchored_at_a_fixed_fraction(env):
     table = at.dataframe[0].value
     distance = table["mean distance of its actions from 0.3"]
     assert table["zone"].tolist() == ["Core_mid"] and (distance >= 0).all()
+    # the Overview says so once its background work (the selection, then the rankings) has drawn the assignment
     at.switch_page("pages/overview.py").run()
-    _clean(at, "overview, anchored")
+    deadline = time.time() + TIMEOUT
+    while len(at.dataframe) < 2 and time.time() < deadline:
+        time.sleep(0.5)
+        at.run()
+        _clean(at, "overview, anchored")
     overview = "\n".join(c.value for c in at.caption)
     assert "Anchored: each zone gets the library policy acting most like the fixed fraction 0.3" in overview
 
