@@ -588,7 +588,7 @@ def validate(
             typer.echo(f"  note {z}: {note}")
     reference = None
     if baseline:
-        from bsel.validation.baseline import fixed_fraction_baseline
+        from bsel.validation.baseline import anchor_offer, fixed_fraction_baseline
 
         reference = fixed_fraction_baseline(spec, start, days, objective=goal, tolerance=tolerance, workers=workers)
         if reference.best is None:
@@ -599,6 +599,10 @@ def validate(
                 f"reference: a fixed fraction of {reference.best:.1f} in every zone: {_pct(b['energy_change'])} "
                 f"{goal.name} energy, discomfort {b['discomfort_kh']:.2f} K*h"
             )
+            shipped = {"selected": dict(report.selected), **({"guarded": dict(guarded.kpis)} if guarded else {})}
+            offer = anchor_offer({**shipped, "best fixed fraction": {"fraction": reference.best, **b}})
+            if offer is not None:
+                typer.echo(f"hint: {offer[1]} (bsel select LOGS -b {spec.key} --anchor {offer[0]:g})")
     typer.echo(f"stored in {db} (group {report.group_id})")
     data = report.to_dict()
     if reference is not None:

@@ -24,9 +24,10 @@ from bsel.app.state import (
     set_options,
 )
 from bsel.app.ui import job_progress, show_error
-from bsel.app.views import anchor_offer, current_selection
+from bsel.app.views import current_selection
 from bsel.objective import get_objective
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
+from bsel.validation.baseline import anchor_offer
 
 _ENERGY = ("total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "reheat_kwh")
 _COMFORT = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")

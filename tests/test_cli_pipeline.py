@@ -90,6 +90,12 @@ def test_rank_select_export_validate(tmp_path):
     assert "reference:" in validated.output
     report = json.loads(validated.output.strip().splitlines()[-1])
     assert len(report["baseline"]["fixed"]) == 10 and report["guarded"]["runs"] >= 1
+    # the hint to anchor appears exactly when the best fixed fraction needs less than what the guard ships
+    best = report["baseline"]["best"]
+    beaten = best is not None and best["objective_energy"] < report["guarded"]["kpis"]["objective_energy"]
+    assert ("hint: A fixed fraction of" in validated.output) == beaten
+    if beaten:
+        assert f"--anchor {best['fraction']:g})" in validated.output
     for side in ("default", "selected"):
         assert report[side]["hvac_electricity_kwh"] > 0 and "discomfort_kh" in report[side]
     runs = ResultsStore(db).list_runs(kind="validation")

@@ -14,7 +14,6 @@ from bsel.ope import method_label
 from bsel.selection.config import AUTO_METHOD
 
 __all__ = [
-    "anchor_offer",
     "assignment_table",
     "current_rankings",
     "current_selection",
@@ -111,25 +110,3 @@ def show_assignment(selection, inputs: Inputs) -> None:
             f"{EXPLORATION_ADVICE}."
         )
     st.dataframe(table, hide_index=True, width="stretch", height=min(38 + 35 * len(table), 1100))
-
-
-def anchor_offer(data: dict[str, dict[str, float]]) -> tuple[float, str] | None:
-    """``(fraction, text)`` when a validation's best fixed fraction uses less objective energy than the assignment
-    it would ship (the guarded one, else the selected one), ``None`` otherwise. ``data``: controller -> KPIs, with
-    ``"best fixed fraction"`` (its KPIs and ``fraction``) when the baseline ran."""
-    best = data.get("best fixed fraction")
-    name = "guarded" if "guarded" in data else "selected"
-    shipped = data.get(name)
-    if not best or "fraction" not in best or not shipped:
-        return None
-    key = "objective_energy" if "objective_energy" in best and "objective_energy" in shipped else "total_kwh"
-    if key not in best or key not in shipped or not float(best[key]) < float(shipped[key]):
-        return None
-    fraction = float(best["fraction"])
-    what = "objective energy" if key == "objective_energy" else "HVAC energy"
-    text = (
-        f"A fixed fraction of {fraction:g} in every zone needs {float(best[key]):.1f} kWh of {what}, less than the "
-        f"{name} assignment's {float(shipped[key]):.1f}. Selecting again anchored at it picks, in every zone, the "
-        "library policy that acts most like it on the logged steps; validate that pick with the guard."
-    )
-    return fraction, text

@@ -18,7 +18,7 @@ from bsel.selection import Assignment
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
 
-__all__ = ["DEFAULT_FRACTIONS", "BaselineReport", "baseline_report", "fixed_fraction_baseline"]
+__all__ = ["DEFAULT_FRACTIONS", "BaselineReport", "anchor_offer", "baseline_report", "fixed_fraction_baseline"]
 
 #: The grid of fixed minimum fractions, 0.1 ... 1.0.
 DEFAULT_FRACTIONS: tuple[float, ...] = tuple(round(x, 1) for x in np.arange(0.1, 1.01, 0.1))
@@ -161,3 +161,25 @@ def fixed_fraction_baseline(
     )
     report.wall_s = time.perf_counter() - t0
     return report
+
+
+def anchor_offer(data: Mapping[str, Mapping[str, Any]]) -> tuple[float, str] | None:
+    """``(fraction, text)`` when a validation's best fixed fraction uses less objective energy than the assignment
+    it would ship (the guarded one, else the selected one), ``None`` otherwise. ``data``: controller -> KPIs, with
+    ``"best fixed fraction"`` (its KPIs and ``fraction``) when the baseline ran."""
+    best = data.get("best fixed fraction")
+    name = "guarded" if "guarded" in data else "selected"
+    shipped = data.get(name)
+    if not best or "fraction" not in best or not shipped:
+        return None
+    key = "objective_energy" if "objective_energy" in best and "objective_energy" in shipped else "total_kwh"
+    if key not in best or key not in shipped or not float(best[key]) < float(shipped[key]):
+        return None
+    fraction = float(best["fraction"])
+    what = "objective energy" if key == "objective_energy" else "HVAC energy"
+    text = (
+        f"A fixed fraction of {fraction:g} in every zone needs {float(best[key]):.1f} kWh of {what}, less than the "
+        f"{name} assignment's {float(shipped[key]):.1f}. Selecting again anchored at it picks, in every zone, the "
+        "library policy that acts most like it on the logged steps; validate that pick with the guard."
+    )
+    return fraction, text

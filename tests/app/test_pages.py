@@ -653,7 +653,7 @@ def test_check_log_uploads_keeps_nothing_on_error(tmp_path):
 
 
 def test_the_validation_page_offers_an_anchor_only_when_the_fixed_fraction_beats_the_shipped_assignment():
-    from bsel.app.views import anchor_offer
+    from bsel.validation.baseline import anchor_offer
 
     default = {"total_kwh": 5273.6, "objective_energy": 5273.6}
     best = {"fraction": 0.3, "total_kwh": 3987.0, "objective_energy": 3987.0}
