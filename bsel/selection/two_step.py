@@ -206,7 +206,8 @@ def _scored(result: Any, indices: np.ndarray, method: str) -> _Scored:
 
 @dataclass(frozen=True)
 class RankedPolicy:
-    """One entry of a zone's top-k list (scores of method B on the zone's logs; higher is better).
+    """One entry of a zone's top-k list (scores of method B on the zone's logs, or minus the mean distance from the
+    anchor for an anchored selection; higher is better).
 
     ``ess`` is the estimator's effective sample size, ``coverage`` the share of logged actions the policy's
     kernel covers, ``ci_low``/``ci_high`` a bootstrap confidence interval of the score (NaN where the
@@ -270,7 +271,8 @@ class ZoneSelection:
         ``representative_scores`` are parallel to it (scores with method A).
     cluster_scores : mean score of each cluster's representatives with method A, ``[k]`` (NaN for a cluster
         whose scores are all NaN).
-    top_k : the top cluster's members ranked with method B, best first, at most ``config.top_k``.
+    top_k : the top cluster's members ranked with method B (with an anchor: every policy, nearest the anchor
+        first), best first, at most ``config.top_k``.
     diagnostics : rows used and excluded, methods, ESS/coverage of the selection, warnings, estimator info.
     clustering_summary : the inertia curve, k, how k was chosen, the labels of all policies.
     feature_states : the m states ``[m, 6]`` of the features (last: the zone's initial logged state).
@@ -299,7 +301,7 @@ class ZoneSelection:
 
     @property
     def score(self) -> float:
-        """Method-B score of the selected policy."""
+        """Method-B score of the selected policy (minus its mean distance from the anchor when anchored)."""
         return self.top_k[0].score if self.top_k else math.nan
 
     def to_dict(self) -> dict[str, Any]:
