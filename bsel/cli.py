@@ -205,6 +205,12 @@ def library_train(
         "--init-actions",
         help="comma-separated initial mean actions, one per seed position (cycled); overrides --init-action",
     ),
+    start_margin: float = typer.Option(
+        0.0,
+        "--start-margin",
+        help="clip map: a run starting on a bound puts its mean this many initial standard deviations past it "
+        "(its deterministic policy is the bound until learning moves it; 0: the mean on the bound)",
+    ),
     reward_scale: float = typer.Option(1.0, "--reward-scale", help="factor applied to the zone rewards"),
     n_steps: int = typer.Option(1024, "--n-steps", help="PPO transitions per zone between updates"),
     n_epochs: int = typer.Option(5, "--n-epochs", help="PPO passes over each rollout"),
@@ -246,6 +252,7 @@ def library_train(
             log_std_init=log_std_init,
             init_action=init_action,
             init_actions=_parse_floats(init_actions, "--init-actions"),
+            start_margin=start_margin,
             reward_scale=reward_scale,
             n_steps=n_steps,
             n_epochs=n_epochs,

@@ -53,7 +53,7 @@ from bsel.policies.network import (
     rows_mlp,
     stacked_mlp,
 )
-from bsel.spaces import ACTION_MAPS, STATE_DIM, to_action, to_pre_action
+from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_MAPS, STATE_DIM, to_action, to_pre_action
 
 __all__ = ["BatchedPPO", "PPOConfig"]
 
@@ -507,11 +507,25 @@ class BatchedPPO:
             g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
 
     @torch.no_grad()
-    def start_at(self, action: float) -> None:
+    def start_at(self, action: float, margin: float = 0.0) -> None:
         """Set every zone's initial mean action (a minimum fraction) through the actor's output bias, by each zone's
         action map (the output weights are near zero at initialisation, so the mean is about ``action`` in every
-        state)."""
-        pre = torch.as_tensor(to_pre_action(np.full(self.n_zones, float(action)), self._action_flags))
+        state).
+
+        ``margin`` (standard deviations of the initial Gaussian, >= 0) applies to ``clip`` zones started on a bound:
+        their mean starts that far past the bound, so that the deterministic action is the bound in every state
+        until learning moves the mean back across it, and the sampled actions fall inside the box with probability
+        ``Phi(-margin)`` (50 % at 0, 16 % at 1, 2.3 % at 2). 0 puts the mean on the bound itself.
+        """
+        if not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
+        pre = to_pre_action(np.full(self.n_zones, float(action)), self._action_flags)
+        if margin:
+            past = margin * math.exp(self.config.log_std_init)
+            on_low = self.clipped & np.isclose(float(action), ACTION_LOW)
+            on_high = self.clipped & np.isclose(float(action), ACTION_HIGH)
+            pre = np.where(on_low, pre - past, np.where(on_high, pre + past, pre))
+        pre = torch.as_tensor(pre)
         self.params["actor_b3"].copy_(pre.to(torch.float32).view_as(self.params["actor_b3"]))
         self._refresh_inference()
 

@@ -60,6 +60,9 @@ class TrainConfig:
     init_actions : one initial mean action per seed position (the run of the i-th seed of ``seeds`` starts at
         ``init_actions[i % len(init_actions)]``), so that the runs start in several basins of the objective
         (docs/TRAINING.md: on A the objective is not monotone in the fraction); empty: every run at ``init_action``.
+    start_margin : for the ``clip`` map, how many initial standard deviations past the bound a run that starts on a
+        bound puts its mean (:meth:`bsel.policies.ppo.BatchedPPO.start_at`): its deterministic policy is then the
+        bound itself until learning says otherwise; 0 (default) starts the mean on the bound. Needs ``clip``.
     objective : what the policies are trained for (:mod:`bsel.objective`): the thesis reward ``heating`` (the
         shipped set) or a whole-building objective such as ``site``; recorded per policy in the manifest.
     reward_scale : :attr:`bsel.policies.ppo.PPOConfig.reward_scale` (1 keeps the thesis set's training).
@@ -90,6 +93,7 @@ class TrainConfig:
     log_std_init: float = -0.5
     init_action: float = 0.3
     init_actions: tuple[float, ...] = ()
+    start_margin: float = 0.0
     diversity_through_std: bool = False
     extend: bool = False
     objective: str = "heating"
@@ -118,6 +122,12 @@ class TrainConfig:
             )
         if bad:
             raise ValueError(f"initial actions {bad} must lie {where}")
+        if not (np.isfinite(self.start_margin) and self.start_margin >= 0):
+            raise ValueError(f"start_margin must be a finite number >= 0, got {self.start_margin!r}")
+        if self.start_margin and self.action_map != "clip":
+            raise ValueError(
+                f"start_margin={self.start_margin!r} needs action_map='clip' (the sigmoid map cannot sit on a bound)"
+            )
         if self.credit not in ("zone", "building"):
             raise ValueError(f"credit must be 'zone' or 'building', got {self.credit!r}")
 
@@ -240,7 +250,7 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     if prior:
         agent.load_policies(prior["bank"], prior["episodes"] * runner.patched.n_steps, prior["states"])
     else:
-        agent.start_at(run.init_action)
+        agent.start_at(run.init_action, config.start_margin)
     if run.weight > 0:
         refs = _run_indices_by_zone(library, run.reference_id, zones, f"run {run.run_id}: reference run")
         agent.set_diversity_references([library.bank.subset([i]) for i in refs])

@@ -210,6 +210,33 @@ def test_diversity_under_the_clip_map_is_not_gained_by_moving_past_a_bound():
     assert mean.grad.abs().max() < 1e-3
 
 
+def test_a_start_past_the_bound_acts_on_the_bound_and_explores_the_box_less():
+    """start_at with a margin: a clip zone started on a bound puts its mean that many initial standard deviations past
+    it, so every deterministic action is the bound and sampled actions leave it with probability Phi(-margin)."""
+    obs = OBS[:20].astype(float)
+    for margin, inside in ((0.0, 0.5), (1.0, 0.159), (2.0, 0.023)):
+        agent = BatchedPPO(4, PPOConfig(action_map="clip", log_std_init=-1.0, seed=3))
+        agent.start_at(ACTION_LOW, margin)
+        expected = -1.0 - margin * math.exp(-1.0)
+        np.testing.assert_allclose(agent.params["actor_b3"].detach().numpy().ravel(), expected, atol=1e-6)
+        det = np.stack([agent.predict(o[None].repeat(4, 0)) for o in obs])
+        if margin:
+            assert (det == ACTION_LOW).all()  # on the bound in every state
+        sampled = np.stack([agent.predict(o[None].repeat(4, 0), deterministic=False) for o in obs for _ in range(50)])
+        assert abs((sampled > ACTION_LOW).mean() - inside) < 0.04
+    upper = BatchedPPO(2, PPOConfig(action_map="clip", log_std_init=-1.0))
+    upper.start_at(ACTION_HIGH, 1.0)  # the upper bound: past it upwards
+    np.testing.assert_allclose(upper.params["actor_b3"].detach().numpy().ravel(), 1.0 + math.exp(-1.0), atol=1e-6)
+    inner = BatchedPPO(2, PPOConfig(action_map="clip", log_std_init=-1.0))
+    inner.start_at(0.3, 2.0)  # inside the box the margin does nothing
+    np.testing.assert_allclose(inner.predict(obs[:2]), 0.3, atol=0.02)
+    sig = BatchedPPO(2, PPOConfig(action_map="sigmoid"))
+    sig.start_at(0.3, 2.0)  # no bound to sit on
+    np.testing.assert_allclose(sig.predict(obs[:2]), 0.3, atol=0.02)
+    with pytest.raises(ValueError, match="margin must be a finite number >= 0"):
+        agent.start_at(ACTION_LOW, -1.0)
+
+
 def test_continuing_and_cloning_keep_each_zones_action_map():
     """Fine-tuning starts PPO from library policies: the agent takes each policy's map (here mixed), acts by it,
     exports it; cloning to logged actions fits through each zone's map."""

@@ -196,3 +196,33 @@ def test_bad_settings_are_refused_with_the_field_named():
         TrainConfig(gamma=1.5)
     with pytest.raises(ValueError, match="credit must be"):
         TrainConfig(credit="team")
+    with pytest.raises(ValueError, match="start_margin must be a finite number >= 0"):
+        TrainConfig(action_map="clip", start_margin=-0.5)
+    with pytest.raises(ValueError, match="start_margin=1.0 needs action_map='clip'"):
+        TrainConfig(start_margin=1.0)
+    assert TrainConfig(action_map="clip", init_actions=(0.1,), start_margin=2.0).start_margin == 2.0
+
+
+def test_library_train_command_starts_past_the_bound_and_records_it(tmp_path):
+    """`bsel library train --start-margin`: refused without the clip map (field named); with it a real one-day run
+    starts on the bound with its mean past it, and library.json records the margin."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from bsel.cli import app
+
+    cli = CliRunner()
+    lib = tmp_path / "lib"
+    args = ["library", "train", "--episodes", "1", "--seeds", "1", "--variants", "base", "--weights", "0"]
+    args += ["--workers", "1", "--start", "01-10", "--days", "1", "--n-steps", "48", "--batch-size", "24"]
+    args += ["--library", str(lib), "--start-margin", "2"]
+    refused = cli.invoke(app, [*args, "--init-actions", "0.3"])  # the thesis's sigmoid map
+    assert refused.exit_code == 2 and "start_margin=2.0 needs action_map='clip'" in refused.output
+    result = cli.invoke(app, [*args, "--init-actions", "0.1", "--action-map", "clip", "--objective", "site"])
+    assert result.exit_code == 0, result.output
+    info = json.loads((lib / "library.json").read_text())["runs"]["base_w0_s0"]["config"]
+    assert info["train"]["start_margin"] == 2.0 and info["run"]["init_action"] == 0.1
+    library = PolicyLibrary.load(lib)
+    states = library.visited_states(library.filter(run_id="base_w0_s0"))
+    assert states.shape[0] == 15
