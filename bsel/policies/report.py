@@ -73,8 +73,15 @@ SETTING_REASONS: dict[str, str] = {
     "episodes": "the budget (the `site` set: within 2.5 hours on 2 cores); the learning curves above show where "
     "the runs stand",
     "init_actions": "the objective on A is not monotone in the fraction (the fixed-fraction sweep): the saving is at "
-    "the lower bound, and a learner starting at the default's 0.3 must cross a rise first; one seed starts on the "
-    "bound (which the `clip` map can sit on), one at the default's 0.3",
+    "the lower bound, and a learner starting at the default's 0.3 must cross a rise first. The `site` set starts "
+    "every run on the bound (which the `clip` map can sit on): the set trained at `f04163c` with seed 1 at 0.3 "
+    "ended that seed's w = 0 run of `base` 39.3 kWh above the fixed 0.1 (from the bound: 13.3), and in the "
+    "40-episode trials of docs/TRAINING.md no setting brought a run from 0.3 nearer than 31.8 kWh",
+    "start_margin": "the `site` set: 2 (a run's mean starts two initial standard deviations below the bound, so its "
+    "deterministic policy is the fixed 0.1 until learning moves it): in the 40-episode trial of the two w = 0 runs "
+    "of `base` (docs/TRAINING.md) both ended at the fixed 0.1's 41 656.8 kWh, against +13.3 kWh for the set "
+    "trained with the mean on the bound; with gamma 0.3, margins 0 / 1 / 2 ended +2.1 and +4.4 / +0.7 and +0.2 / "
+    "+0.05 and 0.0 kWh above it",
     "init_action": "the default controller's fraction on A, the start of runs without `init_actions`",
     "learning_rate": "three times stable-baselines3's default (3e-4) for a short budget of about three updates per "
     "monthly episode; 3e-3 changed the speed, not the direction, in the one-week diagnostic, and in the 30-episode "
