@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 from safetensors.numpy import load_file
 
 from bsel.policies import PolicyLibrary
@@ -224,5 +225,9 @@ def test_library_train_command_starts_past_the_bound_and_records_it(tmp_path):
     info = json.loads((lib / "library.json").read_text())["runs"]["base_w0_s0"]["config"]
     assert info["train"]["start_margin"] == 2.0 and info["run"]["init_action"] == 0.1
     library = PolicyLibrary.load(lib)
-    states = library.visited_states(library.filter(run_id="base_w0_s0"))
-    assert states.shape[0] == 15
+    idx = library.filter(run_id="base_w0_s0")
+    states = torch.as_tensor(library.visited_states(idx), dtype=torch.float32)  # [15, K, 6]
+    actions = library.bank.subset(list(idx)).deterministic_action(states.reshape(-1, 6)).numpy()
+    # after a day of training every zone still acts on the bound in every visited state (with the mean on the bound
+    # the near-zero output weights put about half of the states above it)
+    assert actions.size > 15 * 20 and (actions == 0.1).all()
