@@ -175,15 +175,20 @@ def bank24():
 
 
 @pytest.mark.parametrize("options", [{}, {"include_biases": True, "self_normalized": False, "block_length": 3}])
-def test_whole_bank_equals_per_policy_path_to_1e9(bank24, explore_zone, options):
-    """The batched path (chunks of policies, shared pieces) gives each policy what it gets scored on its own."""
+def test_whole_bank_equals_per_policy_path(bank24, explore_zone, options):
+    """The batched path (chunks of policies, shared pieces) gives each policy what it gets scored on its own.
+
+    The actors' means come from a float32 forward pass (eps 1.2e-7) whose matrix kernels sum in an order that
+    depends on the batch shape and the CPU; a mean that moves by a few float32 ulps moves a weight, an ESS or a
+    score by about 1e-7 relative. rtol 1e-5 holds on any CPU and still fails for any real difference of path
+    (a wrong policy, row or chunk offset changes these figures by percent)."""
     whole = rank_zone(METHODS, bank24, explore_zone, n_bootstrap=40, **options)
     cols = ["score", "ess", "coverage", "max_weight_share", "ci_low", "ci_high"]
     for i in range(len(bank24)):
         one = rank_zone(METHODS, bank24.subset([i]), explore_zone, n_bootstrap=40, **options)
         ref = whole[whole["policy_index"] == i].reset_index(drop=True)
         assert one["method"].tolist() == ref["method"].tolist() and (one["policy_id"] == ref["policy_id"]).all()
-        np.testing.assert_allclose(one[cols].to_numpy(float), ref[cols].to_numpy(float), rtol=1e-9, atol=0)
+        np.testing.assert_allclose(one[cols].to_numpy(float), ref[cols].to_numpy(float), rtol=1e-5, atol=1e-12)
 
 
 def test_threads_split_the_bank_without_changing_results(bank24, explore_zone, monkeypatch):
@@ -201,8 +206,12 @@ def test_threads_split_the_bank_without_changing_results(bank24, explore_zone, m
         one = score_policies("snip", bank24, explore_zone)
     finally:
         torch.set_num_threads(before)
-    pd.testing.assert_frame_equal(split, serial, check_exact=True)
-    np.testing.assert_array_equal(one.scores, serial.loc[serial["method"] == "snip", "score"].to_numpy())
+    # the same policies and rows in another split: equal up to float32 rounding of the forward pass and float64
+    # reassociation of the bootstrap sums (see test_whole_bank_equals_per_policy_path)
+    pd.testing.assert_frame_equal(split, serial, check_exact=False, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(
+        one.scores, serial.loc[serial["method"] == "snip", "score"].to_numpy(), rtol=1e-5, atol=1e-12
+    )
     with pytest.raises(ValueError, match="no_support"):
         torch.set_num_threads(2)
         try:
