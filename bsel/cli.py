@@ -852,6 +852,14 @@ def baseline(
     fractions: str = typer.Option("0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0", "--fractions", help="grid of fractions"),
     tolerance: float = typer.Option(0.05, "--tolerance", help="allowed relative rise of discomfort"),
     workers: int = typer.Option(2, "--workers", help="parallel simulations"),
+    per_zone: bool = typer.Option(
+        False,
+        "--per-zone",
+        help="the per-zone reference instead: a coordinate search of constant fractions per zone (0.1 0.2 0.3 0.4 "
+        "0.5 0.7 above each zone's ventilation floor), started from the best uniform one; the last line is JSON",
+    ),
+    max_runs: int = typer.Option(300, "--max-runs", help="run budget of --per-zone"),
+    db: Path | None = typer.Option(None, "--db", help="record every run of --per-zone in this DuckDB file"),
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
 ) -> None:
     """The same fixed minimum fraction in every zone over a grid, next to the default controller: the reference a
@@ -860,6 +868,9 @@ def baseline(
 
     spec = resolve_building(building, weather)
     goal = _objective(objective, weights, comfort)
+    if per_zone:
+        _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, db)
+        return
     try:
         grid = _parse_floats(fractions, "--fractions")
         report = fixed_fraction_baseline(
@@ -889,6 +900,63 @@ def baseline(
         typer.echo(f"best fixed fraction: {report.best:.2f} ({_pct(b['energy_change'])} objective energy)")
     if as_json:
         typer.echo(json.dumps(report.to_dict(), allow_nan=False))
+
+
+def _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, db) -> None:
+    """``bsel baseline --per-zone``: the search, a per-zone table and the JSON line."""
+    import time
+
+    from bsel.provenance import cpu_model
+    from bsel.validation.refine import per_zone_reference
+
+    store = None
+    if db is not None:
+        from bsel.store import ResultsStore
+
+        store = ResultsStore(db)
+    t0 = time.perf_counter()
+    try:
+        result, default = per_zone_reference(
+            spec,
+            start,
+            days,
+            objective=goal,
+            tolerance=tolerance,
+            workers=workers,
+            max_runs=max_runs,
+            store=store,
+            progress=lambda r, b, what: typer.echo(f"  {r}/{b} runs: {what}", err=True),
+        )
+    except ValueError as exc:
+        _fail_exc(exc)
+    wall = time.perf_counter() - t0
+    k = result.kpis
+    change = (k["objective_energy"] - default["objective_energy"]) / abs(default["objective_energy"])
+    typer.echo(f"{spec.key}, {days} days from {start}; objective: {goal.describe()}")
+    typer.echo(f"{'zone':<34}{'floor':>8}  per-zone constant")
+    floors = {z.name: z.min_flow_fraction for z in spec.load().zones}
+    for z, pid in result.assignment.items():
+        floor = floors.get(z)
+        typer.echo(f"{z:<34}{('sched.' if floor is None else f'{floor:.3f}'):>8}  {pid or 'default (the floor)'}")
+    typer.echo(
+        f"default: {default['objective_energy']:.1f} {goal.unit}, discomfort {default['discomfort_kh']:.2f} K*h; "
+        f"per-zone constants: {k['objective_energy']:.1f} ({_pct(change)}), discomfort {k['discomfort_kh']:.2f} K*h "
+        f"(limit {result.discomfort_limit_kh:.2f}); start {result.start}; {result.runs} runs, {result.sweeps} "
+        f"sweep(s), {'converged' if result.converged else 'budget spent'}, {wall:.0f} s"
+    )
+    data = {
+        "format": "bsel-per-zone-reference/1",
+        "building": spec.key,
+        "start": start,
+        "days": int(days),
+        "objective": goal.to_dict(),
+        "default": default,
+        "energy_change": change,
+        "cpu": cpu_model(),
+        **result.to_dict(),
+        "wall_s": wall,
+    }
+    typer.echo(json.dumps(data, allow_nan=False))
 
 
 @_command(app, "ground-truth")

@@ -63,6 +63,10 @@ class PatchOptions:
         runner's default controller actuates the model's own values every step (within about 0.5 % of the
         unpatched model's energy: the reheat coils are sized for the lower minimum).
     meter_report : keep an ``Output:SQLite`` with run-period meters and reheat-coil totals (for checks).
+    ventilation_floor : never let an action go below the model's own minimum fraction of the step (what the
+        default controller sets; in the ASHRAE 90.1 prototypes it is the zone's ventilation minimum): every
+        controller's action is raised to it before EnergyPlus sees it. ``False`` lowers the floor to the action
+        range's 0.1 knowingly (the thesis's set-up).
     end_use_report : write EnergyPlus's own end-use table (``eplustbl.csv``, the Annual Building Utility
         Performance Summary over the run period), the independent reference for bsel's energy accounting
         (:func:`bsel.sim.reports.read_end_use_table`).
@@ -76,6 +80,7 @@ class PatchOptions:
     no_lunch_dip: bool = False
     max_warmup_days: int = 50
     controllable: bool = True
+    ventilation_floor: bool = True
     meter_report: bool = False
     end_use_report: bool = False
 

@@ -324,6 +324,7 @@ class SimulationRunner:
         step_h = STEP_MINUTES / 60
         report_every = max(1, 24 * patched.options.timesteps_per_hour)
         actuate_default = controller is None and patched.options.controllable
+        floor_on = bool(patched.options.ventilation_floor)
         # the zone shares and discomfort of the previous step cost a split per step: only for controllers that
         # read them (``controller.needs_zone_energy``, e.g. training for a whole-building objective)
         wants_shares = bool(getattr(controller, "needs_zone_energy", False))
@@ -510,6 +511,8 @@ class SimulationRunner:
                     actions = controller(states, info)
                     if actions is not None:
                         actions = np.clip(np.asarray(actions, dtype=float).reshape(n_zones), ACTION_LOW, ACTION_HIGH)
+                        if floor_on:  # the model's own minimum of the step is the zone's ventilation floor
+                            actions = np.maximum(actions, default_values)
                         rec["action"][k] = actions
                         for i, h in enumerate(actuator_handles):
                             set_act(st, h, float(actions[i]))

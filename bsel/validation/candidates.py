@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from bsel.selection import Assignment
+from bsel.selection.assignment import is_library_id
 
 __all__ = ["candidate_tasks", "simulate_candidates"]
 
@@ -35,10 +36,14 @@ def candidate_tasks(
     for label, fraction in (fractions or {}).items():
         tasks.append(SimTask(key=str(label), spec=spec, start=start, days=int(days), fixed_fraction=float(fraction)))
     for label, record in (assignments or {}).items():
+        record = record if isinstance(record, Assignment) else Assignment(record.assignment())
         assignment = record.assignment()
-        ids = sorted({p for p in assignment.values() if p is not None})
+        fixed = record.fixed() or None
+        ids = record.library_ids()
         if not ids:
-            tasks.append(SimTask(key=str(label), spec=spec, start=start, days=int(days), controllable=controllable))
+            tasks.append(
+                SimTask(key=str(label), spec=spec, start=start, days=int(days), controllable=controllable, fixed=fixed)
+            )
             continue
         if library is None:
             raise ValueError("assignments with policies need the policy library")
@@ -47,7 +52,7 @@ def candidate_tasks(
         if unknown:
             raise KeyError(f"policies not in the library: {', '.join(unknown)}")
         state, stacked = stack_policies(library.bank, [index_of[p] for p in ids])
-        local = {z: stacked.index(p) for z, p in assignment.items() if p is not None}
+        local = {z: stacked.index(p) for z, p in assignment.items() if is_library_id(p)}
         tasks.append(
             SimTask(
                 key=str(label),
@@ -58,6 +63,7 @@ def candidate_tasks(
                 policies=state,
                 policy_ids=stacked,
                 controllable=controllable,
+                fixed=fixed,
             )
         )
     return tasks
@@ -76,6 +82,9 @@ def simulate_candidates(
     controllable: bool = True,
     progress: bool = False,
     on_done: Callable[[str, Any], None] | None = None,
+    store=None,
+    group_id: str | None = None,
+    kind: str = "candidate",
 ) -> dict[str, Any]:
     """Simulate every candidate; returns ``{label: TaskOutput}`` (KPIs as a dict, per-zone KPIs).
 
@@ -87,16 +96,39 @@ def simulate_candidates(
     fractions : label -> a minimum fraction in [0.1, 1] applied in every zone, every step.
     library : the :class:`~bsel.policies.PolicyLibrary` the policy ids belong to.
     workers : parallel simulations (``0``: in this process, one after the other).
+    store, group_id, kind : with a :class:`~bsel.store.ResultsStore`, every run is recorded there (``'running'``
+        while it simulates, ``'done'`` with its KPIs and per-zone results, ``'failed'`` with the error), named by
+        building, period and candidate label.
     """
-    from bsel.validation.sweeps import execute, simulate_task
+    from bsel.validation.records import zone_frame_from_kpis
+    from bsel.validation.sweeps import execute, fail_stored_run, simulate_task
 
     tasks = candidate_tasks(
         spec, start, days, assignments=assignments, fractions=fractions, library=library, controllable=controllable
     )
     outputs: dict[str, Any] = {}
 
-    def done(task, out, _run_id):
+    labels = {str(k): a.assignment() for k, a in (assignments or {}).items()}
+
+    def submit(task):
+        if store is None:
+            return None
+        config = {
+            "building": spec.key,
+            "start": start,
+            "days": int(days),
+            "candidate": task.key,
+            "fixed_fraction": task.fixed_fraction,
+            "assignment": labels.get(task.key),
+            "controllable": controllable,
+        }
+        label = f"{spec.key} {start} +{int(days)} d: {task.key}"
+        return store.start_run(kind, spec.key, "candidate", config, label=label, group_id=group_id)
+
+    def done(task, out, run_id):
         outputs[task.key] = out
+        if store is not None and run_id is not None:
+            store.finish_run(run_id, out.kpis, zone_frame_from_kpis(out.zone_kpis), None)
         if on_done is not None:
             on_done(task.key, out)
 
@@ -105,7 +137,9 @@ def simulate_candidates(
         tasks,
         workers=workers,
         ray_address=ray_address,
+        on_submit=submit,
         on_done=done,
+        on_error=fail_stored_run(store),
         progress=progress,
         desc=f"{spec.key} candidates",
     )

@@ -29,6 +29,7 @@ import torch
 
 from bsel.policies.bank import PolicyBank
 from bsel.selection import Assignment, Selection
+from bsel.selection.assignment import fixed_fraction, fixed_id
 from bsel.sim.runner import StepInfo
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM
 
@@ -38,6 +39,7 @@ __all__ = [
     "EnsembleController",
     "UCBController",
     "resolve_assignment",
+    "resolve_fixed",
 ]
 
 REDUCTIONS = ("mean", "median", "vote")
@@ -82,7 +84,7 @@ def resolve_assignment(
             if strict:
                 raise KeyError(f"selection names zone {zone!r}, which is not a VAV zone of this building")
             continue
-        if pid is None:
+        if pid is None or fixed_fraction(pid) is not None:  # constants: resolve_fixed
             out[name] = None
         elif pid in index_of:
             out[name] = index_of[pid]
@@ -91,18 +93,38 @@ def resolve_assignment(
     return [out.get(z) for z in zones]
 
 
+def resolve_fixed(selection: Selection | Assignment, zones: Sequence[str]) -> list[float | None]:
+    """Per-zone constant fractions (``"fixed:F"`` ids) of a selection or assignment, in the order of ``zones``
+    (``None`` where the zone runs a policy or the default controller)."""
+    by_lower = {str(z).lower(): f for z, p in selection.assignment().items() if (f := fixed_fraction(p)) is not None}
+    return [by_lower.get(z.lower()) for z in zones]
+
+
 class AssignmentController:
-    """One policy per zone, deterministic actions, one batched forward pass per step.
+    """One policy (or one constant fraction) per zone, deterministic actions, one batched forward pass per step.
 
     Parameters
     ----------
-    bank : the policies (a :class:`~bsel.policies.PolicyBank` or a library).
+    bank : the policies (a :class:`~bsel.policies.PolicyBank` or a library; ``None`` when no zone runs one).
     assignment : ``[Z]`` bank index per zone, in the runner's zone order; ``None`` (or a negative index) leaves
         the zone to the model's own minimum.
+    fixed : optional ``[Z]`` constant minimum fraction per zone (``None``: not fixed); a zone with a constant
+        must not also have a policy.
     """
 
-    def __init__(self, bank, assignment: Sequence[int | None]):
-        bank, ids = _bank_ids(bank)
+    def __init__(self, bank, assignment: Sequence[int | None], fixed: Sequence[float | None] | None = None):
+        fixed = list(fixed) if fixed is not None else [None] * len(assignment)
+        if len(fixed) != len(assignment):
+            raise ValueError(f"fixed has {len(fixed)} entries for {len(assignment)} zones")
+        clash = [i for i, (a, f) in enumerate(zip(assignment, fixed, strict=True)) if f is not None and a is not None]
+        if clash:
+            raise ValueError(f"zones {clash} have both a policy and a constant fraction")
+        self._fixed_index = np.array([i for i, f in enumerate(fixed) if f is not None], dtype=np.int64)
+        self._fixed_value = np.array([f for f in fixed if f is not None], dtype=float)
+        if bank is None and all(a is None or int(a) < 0 for a in assignment):  # constants and defaults only
+            bank, ids = None, []
+        else:
+            bank, ids = _bank_ids(bank)
         self.assignment = [None if a is None or int(a) < 0 else int(a) for a in assignment]
         self.n_zones = len(self.assignment)
         self._controlled = np.array([i for i, a in enumerate(self.assignment) if a is not None], dtype=np.int64)
@@ -112,12 +134,20 @@ class AssignmentController:
                 raise IndexError(f"policy index {a} outside the bank of {len(ids)} policies")
         self._bank = bank.subset(picks) if picks else None
         self._actor = self._bank.row_actor() if picks else None
-        self.policy_ids: list[str | None] = [None if a is None else ids[a] for a in self.assignment]
+        self.policy_ids: list[str | None] = [
+            fixed_id(f) if f is not None else (None if a is None else ids[a])
+            for a, f in zip(self.assignment, fixed, strict=True)
+        ]
 
     @classmethod
     def from_selection(cls, bank_or_library, selection: Selection | Assignment, zones: Sequence[str]):
-        """The controller of a selection (see :func:`resolve_assignment`) for a runner's ``zones``."""
-        return cls(bank_or_library, resolve_assignment(bank_or_library, selection, zones))
+        """The controller of a selection (see :func:`resolve_assignment`, :func:`resolve_fixed`) for a runner's
+        ``zones``."""
+        return cls(
+            bank_or_library,
+            resolve_assignment(bank_or_library, selection, zones),
+            resolve_fixed(selection, zones),
+        )
 
     def actions(self, states: np.ndarray) -> np.ndarray:
         """Deterministic actions ``[Zc]`` of the controlled zones for states ``[Z, 6]`` (NumPy,
@@ -128,6 +158,7 @@ class AssignmentController:
         out = np.array(info.default_action, dtype=float, copy=True)
         if self._bank is not None:
             out[self._controlled] = self.actions(states)
+        out[self._fixed_index] = self._fixed_value
         return out
 
 

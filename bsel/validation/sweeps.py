@@ -156,10 +156,11 @@ class SimTask:
         empty: the default controller everywhere.
     policies : stacked state dict of the policies used (``PolicyBank.to_state_dict()`` of a small subset).
     policy_ids : ids of those policies.
-    controllable : :class:`bsel.sim.PatchOptions` ``controllable``.
+    controllable, ventilation_floor : :class:`bsel.sim.PatchOptions` ``controllable`` and ``ventilation_floor``.
     keep_records : return the per-step records too (large: 96 rows per zone and day).
     meta : anything the driver wants back with the result.
     fixed_fraction : run this minimum fraction in every zone, every step (instead of an assignment).
+    fixed : zone name -> a constant minimum fraction for that zone (zones of ``assignment`` excluded).
     """
 
     key: str
@@ -170,9 +171,11 @@ class SimTask:
     policies: Mapping[str, Any] | None = None
     policy_ids: tuple[str, ...] = ()
     controllable: bool = True
+    ventilation_floor: bool = True
     keep_records: bool = False
     meta: Mapping[str, Any] = field(default_factory=dict)
     fixed_fraction: float | None = None
+    fixed: Mapping[str, float] | None = None
 
 
 @dataclass
@@ -195,6 +198,7 @@ def simulate_task(task: SimTask) -> TaskOutput:
     import torch
 
     from bsel.policies.bank import PolicyBank
+    from bsel.selection.assignment import fixed_id
     from bsel.sim import PatchOptions, build_runner
     from bsel.validation.controllers import AssignmentController
 
@@ -203,7 +207,12 @@ def simulate_task(task: SimTask) -> TaskOutput:
     # a runner is never garbage-collected (EnergyPlus keeps its callbacks), so a long-lived worker process would
     # otherwise collect one patched model per task in /tmp
     with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
-        options = PatchOptions(start=task.start, days=int(task.days), controllable=task.controllable)
+        options = PatchOptions(
+            start=task.start,
+            days=int(task.days),
+            controllable=task.controllable,
+            ventilation_floor=task.ventilation_floor,
+        )
         runner = build_runner(task.spec, options, work_dir)
         zones = list(runner.zones)
         controller = None
@@ -214,19 +223,23 @@ def simulate_task(task: SimTask) -> TaskOutput:
             def controller(states, info):
                 return np.full(len(states), fraction)
 
-        elif task.assignment:
-            if task.policies is None:
-                raise ValueError(f"task {task.key}: an assignment needs policies")
-            bank = PolicyBank.from_state_dict(dict(task.policies), list(task.policy_ids) or None)
+        elif task.assignment or task.fixed:
             by_lower = {z.lower(): z for z in zones}
-            local: dict[str, int] = {}
-            for zone, idx in task.assignment.items():
+
+            def zone_name(zone):
                 name = by_lower.get(str(zone).lower())
                 if name is None:
                     raise KeyError(f"task {task.key}: zone {zone!r} is not a VAV zone of {task.spec.key}")
-                local[name] = int(idx)
-            controller = AssignmentController(bank, [local.get(z) for z in zones])
+                return name
+
+            local = {zone_name(z): int(i) for z, i in (task.assignment or {}).items()}
+            constants = {zone_name(z): float(f) for z, f in (task.fixed or {}).items()}
+            if local and task.policies is None:
+                raise ValueError(f"task {task.key}: an assignment needs policies")
+            bank = PolicyBank.from_state_dict(dict(task.policies), list(task.policy_ids) or None) if local else None
+            controller = AssignmentController(bank, [local.get(z) for z in zones], [constants.get(z) for z in zones])
             ids.update({z: bank.ids[i] for z, i in local.items()})
+            ids.update({z: fixed_id(f) for z, f in constants.items()})
         result = runner.run(controller)
     zk = result.zone_kpis.copy()
     zk["policy_id"] = zk["zone"].map(ids).astype(object)

@@ -36,9 +36,10 @@ import pandas as pd
 
 from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.selection import Assignment, Selection, SelectionConfig
+from bsel.selection.assignment import fixed_id
 from bsel.sim import PatchOptions, SimulationResult, build_runner
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
-from bsel.validation.controllers import AssignmentController, resolve_assignment
+from bsel.validation.controllers import AssignmentController, resolve_assignment, resolve_fixed
 from bsel.validation.guard import GuardResult, guard_assignment
 from bsel.validation.records import result_to_store, zone_frame_from_kpis
 from bsel.validation.rotation import calendar_periods, rotate_policies, sum_kpis
@@ -290,8 +291,10 @@ def validate(
         runner = build_runner(spec, options, work_dir)
         zones = list(runner.zones)
         indices = resolve_assignment(library, selection, zones)
-        ids = list(library.ids)
-        assignment = {z: (ids[i] if i is not None else None) for z, i in zip(zones, indices, strict=True)}
+        constants = resolve_fixed(selection, zones)
+        if rotate and any(f is not None for f in constants):
+            raise ValueError("policy rotation re-selects library policies: it cannot run constant fractions")
+        assignment = _assignment_ids(library, zones, indices, constants)
         group_id = f"val-{uuid.uuid4().hex[:12]}"
         building = spec.key
         config = {
@@ -325,7 +328,7 @@ def validate(
         )
         monthly: list[dict[str, str | None]] = []
         if not rotate:
-            controller = AssignmentController(library, indices)
+            controller = AssignmentController(library, indices, constants)
             selected_result, sel_id = _run_stored(
                 store,
                 "validation",
@@ -417,6 +420,15 @@ def validate(
         return report
 
 
+def _assignment_ids(library, zones, indices, constants) -> dict[str, str | None]:
+    """Zone -> assignment id (library id, ``"fixed:F"`` or ``None``) from resolved indices and constants."""
+    ids = list(library.ids)
+    return {
+        z: fixed_id(f) if f is not None else (ids[i] if i is not None else None)
+        for z, i, f in zip(zones, indices, constants, strict=True)
+    }
+
+
 def _selection_config(selection: Selection | Assignment) -> SelectionConfig:
     """The options a rotation re-selects with: the selection's own, the defaults for a plain assignment."""
     return selection.config if isinstance(selection, Selection) else SelectionConfig()
@@ -459,11 +471,10 @@ def validate_many(
 
     zones = list(spec.load().zone_names)
     group_id = f"val-{uuid.uuid4().hex[:12]}"
-    ids = list(library.ids)
     plain = {"Default": Assignment()}
     for name, sel in assignments.items():
-        idx = resolve_assignment(library, sel, zones)
-        plain[str(name)] = Assignment({z: ids[i] for z, i in zip(zones, idx, strict=True) if i is not None})
+        chosen = _assignment_ids(library, zones, resolve_assignment(library, sel, zones), resolve_fixed(sel, zones))
+        plain[str(name)] = Assignment({z: p for z, p in chosen.items() if p is not None})
     tasks = candidate_tasks(spec, start, days, assignments=plain, library=library, controllable=controllable)
     outputs: dict[str, Any] = {}
     run_ids: dict[str, str | None] = {}
