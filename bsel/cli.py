@@ -520,7 +520,15 @@ def validate(
     guard: bool = typer.Option(
         True, "--guard/--no-guard", help="hand zones whose policy does not help back to the default controller"
     ),
-    workers: int = typer.Option(2, "--workers", help="parallel simulations of the guard"),
+    workers: int = typer.Option(2, "--workers", help="parallel simulations of the refinement and the guard"),
+    refine: bool = typer.Option(
+        True,
+        "--refine/--no-refine",
+        help="refine the pick in the model first: a coordinate search over each zone's default, constant fractions "
+        "above its ventilation floor and top-2 policies, from the best of the pick, the uniform fractions and the "
+        "default (every accepted move within the comfort tolerance)",
+    ),
+    refine_budget: int = typer.Option(300, "--refine-budget", help="most simulations the refinement may use"),
     baseline: bool = typer.Option(
         False, "--baseline", help="also simulate the fixed fractions 0.1 ... 1.0 and show the best next to the pick"
     ),
@@ -570,6 +578,9 @@ def validate(
             objective=goal,
             guard=guard and not rotate,
             guard_workers=workers,
+            refine=refine and not rotate,
+            refine_budget=refine_budget,
+            progress=_validation_progress(),
         )
     except (FileNotFoundError, KeyError, ValueError, StoreError) as exc:
         _fail_exc(exc)
@@ -587,6 +598,16 @@ def validate(
             line += f"{_num(g):>12}{_pct(rel):>9}"
         typer.echo(line)
     typer.echo(f"verdict (selected): {report.verdict.get('summary', report.verdict)}")
+    refined = report.refined
+    if refined is not None:
+        d_energy = report.default["objective_energy"]
+        r_change = (refined.kpis["objective_energy"] - d_energy) / abs(d_energy)
+        typer.echo(
+            f"refinement ({refined.runs} of {refined.budget} runs, {refined.sweeps} sweep(s), "
+            f"{'converged' if refined.converged else 'budget spent'}, {refined.wall_s:.0f} s): from {refined.start}, "
+            f"{len(refined.moves)} move(s), {_pct(r_change)} {goal.name} energy, discomfort "
+            f"{refined.kpis['discomfort_kh']:.2f} K*h (limit {refined.discomfort_limit_kh:.2f})"
+        )
     if guarded:
         typer.echo(f"guard ({guarded.runs} extra runs, {guarded.wall_s:.0f} s): {guarded.verdict.get('summary')}")
         for z, why in guarded.reverted.items():
@@ -619,6 +640,20 @@ def validate(
         typer.echo(f"wrote {out}")
     if as_json:
         typer.echo(json.dumps(data, allow_nan=False))
+
+
+def _validation_progress():
+    """A progress printer for ``bsel validate`` (stderr): the refinement's runs as they finish."""
+    seen = {"phase": None}
+
+    def progress(phase: str, step: int, total: int) -> None:
+        if phase == "refinement":
+            typer.echo(f"  refinement: {step}/{total} runs", err=True)
+        elif phase != seen["phase"]:
+            typer.echo(f"  {phase} ...", err=True)
+        seen["phase"] = phase
+
+    return progress
 
 
 def _num(x) -> str:

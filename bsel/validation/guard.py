@@ -26,7 +26,7 @@ from bsel.spaces import ACTION_LOW
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
 
-__all__ = ["GuardResult", "guard_assignment", "guarded_assignment"]
+__all__ = ["GuardResult", "guard_assignment", "guard_of_converged_search", "guarded_assignment"]
 
 #: The format of the report :func:`guarded_assignment` reads (``bsel validate --out``).
 VALIDATION_FORMAT = "bsel-validation/1"
@@ -171,6 +171,48 @@ def guard_assignment(
         )
     result.kpis["objective_energy"] = objective.energy(result.kpis)
     result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def guard_of_converged_search(
+    refined,
+    default_kpis: dict[str, float],
+    *,
+    objective: str | Objective = "site",
+    tolerance: float = 0.05,
+    discomfort_abs_tol_kh: float = 0.0,
+) -> GuardResult:
+    """The guard's decision on a refinement that converged (:class:`bsel.validation.refine.RefineResult`), with no
+    extra run: its last sweep simulated every zone handed back to the default controller and none of those runs
+    beat the assignment, which is the guard's leave-one-zone-out test. The verdict against the default decides
+    between the refined assignment and the default controller everywhere."""
+    if not refined.converged:
+        raise ValueError("only a converged refinement has tested every zone against the default controller")
+    objective = get_objective(objective)
+    kpis = dict(refined.kpis)
+    v = verdict(
+        default_kpis, kpis, objective=objective, tolerance=tolerance, discomfort_abs_tol_kh=discomfort_abs_tol_kh
+    )
+    assignment = dict(refined.assignment)
+    if not v["improvement"] or all(p is None for p in assignment.values()):
+        why = "the refined assignment is not better than the default controller"
+        v0 = verdict(
+            default_kpis,
+            default_kpis,
+            objective=objective,
+            tolerance=tolerance,
+            discomfort_abs_tol_kh=discomfort_abs_tol_kh,
+        )
+        result = GuardResult(
+            assignment={z: None for z in assignment},
+            kpis=dict(default_kpis),
+            verdict={**v0, "improvement": False, "summary": f"default controller kept: {why}"},
+            reverted={z: why for z, p in assignment.items() if p is not None},
+            choice="default",
+        )
+    else:
+        result = GuardResult(assignment=assignment, kpis=kpis, verdict=v, choice="refined")
+    result.kpis["objective_energy"] = objective.energy(result.kpis)
     return result
 
 

@@ -40,8 +40,9 @@ from bsel.selection.assignment import fixed_id
 from bsel.sim import PatchOptions, SimulationResult, build_runner
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
 from bsel.validation.controllers import AssignmentController, resolve_assignment, resolve_fixed
-from bsel.validation.guard import GuardResult, guard_assignment
+from bsel.validation.guard import GuardResult, guard_assignment, guard_of_converged_search
 from bsel.validation.records import result_to_store, zone_frame_from_kpis
+from bsel.validation.refine import RefineResult, refine_in_model
 from bsel.validation.rotation import calendar_periods, rotate_policies, sum_kpis
 from bsel.validation.verdict import _finite, kpi_change, verdict
 
@@ -110,6 +111,10 @@ class ValidationReport:
     objective : the objective the verdict judged by (the KPI dicts carry its weighted energy as
         ``objective_energy``).
     guarded : what the guard decided (:class:`~bsel.validation.guard.GuardResult`), when it ran.
+    refined : the refinement in the model (:class:`~bsel.validation.refine.RefineResult`), when it ran; the guard
+        then checked its assignment.
+    floors : zone -> the ventilation floor every action kept (the model's own constant minimum fraction; ``None``
+        for a scheduled minimum, whose value of each step was the floor).
     """
 
     building: str
@@ -129,6 +134,8 @@ class ValidationReport:
     wall_s: float = 0.0
     objective: Objective = field(default_factory=get_objective)
     guarded: GuardResult | None = None
+    refined: RefineResult | None = None
+    floors: dict[str, float | None] = field(default_factory=dict)
 
     @property
     def deliverable_assignment(self) -> dict[str, str | None]:
@@ -172,6 +179,13 @@ class ValidationReport:
                 "kpis": clean({k: self.guarded.kpis[k] for k in REPORTED_KPIS if k in self.guarded.kpis}),
                 "verdict": clean(self.guarded.verdict),
             },
+            "refined": None
+            if self.refined is None
+            else {
+                **self.refined.to_dict(),
+                "kpis": clean({k: self.refined.kpis[k] for k in REPORTED_KPIS if k in self.refined.kpis}),
+            },
+            "floors": dict(self.floors),
         }
 
     def to_json(self, path: str | os.PathLike[str] | None = None, *, indent: int | None = 2) -> str:
@@ -243,6 +257,9 @@ def validate(
     guard: bool = False,
     guard_workers: int | None = 2,
     ray_address: str | None = None,
+    refine: bool = False,
+    refine_budget: int = 300,
+    refine_top_k: int = 2,
 ) -> ValidationReport:
     """Simulate the default controller and the selected assignment over one period and compare them.
 
@@ -270,8 +287,14 @@ def validate(
     objective : what the verdict judges by (:mod:`bsel.objective`; ``site`` by default).
     guard : run the guard (:mod:`bsel.validation.guard`): zones whose policy does not help go back to the
         default controller, and the report's ``guarded`` holds the assignment that may be handed out.
-    guard_workers, ray_address : parallel simulations of the guard (processes on this machine, or a Ray
-        cluster).
+    guard_workers, ray_address : parallel simulations of the guard and the refinement (processes on this
+        machine, or a Ray cluster).
+    refine : refine the pick in the model before the guard (:mod:`bsel.validation.refine`): a coordinate search
+        over each zone's candidates (the default controller, constant fractions above the zone's floor and the
+        selection's ``refine_top_k`` best policies), started from the best of the pick, the uniform fractions and
+        the default, within ``refine_budget`` runs, every run recorded in the store. The guard then checks the
+        refined assignment (no extra run when the search converged: its last sweep tried the default in every
+        zone).
 
     Returns
     -------
@@ -368,26 +391,52 @@ def validate(
             kpis["objective_energy"] = objective.energy(kpis)
         change, difference = kpi_change(default, selected)
         guarded = None
+        refined = None
+        if refine:
+            if rotate:
+                raise ValueError("the refinement improves one assignment: it cannot be combined with policy rotation")
+            refined = refine_in_model(
+                spec,
+                library,
+                start,
+                int(days),
+                default,
+                selected=Assignment(assignment),
+                selected_kpis=selected,
+                policies=_top_policies(selection, refine_top_k),
+                default_zone_kpis=default_result.zone_kpis,
+                objective=objective,
+                tolerance=tolerance,
+                discomfort_abs_tol_kh=discomfort_abs_tol_kh,
+                max_runs=refine_budget,
+                workers=guard_workers,
+                ray_address=ray_address,
+                store=store,
+                group_id=group_id,
+                progress=(lambda r, b, _what: progress("refinement", r, b)) if progress is not None else None,
+            )
         if guard:
             if rotate:
                 raise ValueError("the guard validates one assignment: it cannot be combined with policy rotation")
             if progress is not None:
                 progress("guard", 0, 1)
-            guarded = guard_assignment(
-                spec,
-                library,
-                Assignment(assignment),
-                default,
-                selected,
-                start,
-                int(days),
-                objective=objective,
-                tolerance=tolerance,
-                discomfort_abs_tol_kh=discomfort_abs_tol_kh,
-                workers=guard_workers,
-                ray_address=ray_address,
-                controllable=controllable,
-            )
+            judge = {"tolerance": tolerance, "discomfort_abs_tol_kh": discomfort_abs_tol_kh, "objective": objective}
+            if refined is not None and refined.converged:
+                guarded = guard_of_converged_search(refined, default, **judge)
+            else:
+                guarded = guard_assignment(
+                    spec,
+                    library,
+                    Assignment(refined.assignment if refined is not None else assignment),
+                    default,
+                    refined.kpis if refined is not None else selected,
+                    start,
+                    int(days),
+                    workers=guard_workers,
+                    ray_address=ray_address,
+                    controllable=controllable,
+                    **judge,
+                )
             if progress is not None:
                 progress("guard", 1, 1)
         report = ValidationReport(
@@ -416,6 +465,8 @@ def validate(
             wall_s=time.perf_counter() - t0,
             objective=objective,
             guarded=guarded,
+            refined=refined,
+            floors={z.name: z.min_flow_fraction for z in spec.load().zones},
         )
         return report
 
@@ -427,6 +478,13 @@ def _assignment_ids(library, zones, indices, constants) -> dict[str, str | None]
         z: fixed_id(f) if f is not None else (ids[i] if i is not None else None)
         for z, i, f in zip(zones, indices, constants, strict=True)
     }
+
+
+def _top_policies(selection: Selection | Assignment, k: int) -> dict[str, list[str]]:
+    """Zone -> the ids of a selection's ``k`` best-ranked policies (nothing for a plain assignment)."""
+    if not isinstance(selection, Selection) or k <= 0:
+        return {}
+    return {z: [r.policy_id for r in zs.top_k[:k]] for z, zs in selection.zones.items()}
 
 
 def _selection_config(selection: Selection | Assignment) -> SelectionConfig:

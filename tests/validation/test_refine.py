@@ -1,0 +1,140 @@
+"""The refinement's coordinate search and the guard of a converged search, as pure functions on a fake simulator.
+
+The fake building: each zone's energy depends on its own constant (a bowl with its minimum at a zone-specific
+fraction) plus a shared-loop term that couples the zones; discomfort rises when a zone goes below a comfort
+threshold. The search must find each zone's best constant above the floor, keep the comfort limit, keep to its
+budget and say whether it converged.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from bsel.selection import Assignment
+from bsel.selection.assignment import fixed_fraction, fixed_id
+from bsel.validation.guard import guard_of_converged_search
+from bsel.validation.refine import RefineResult, coordinate_search, zone_candidates
+
+ZONES = ["a", "b", "c"]
+FLOORS = {"a": 0.15, "b": 0.25, "c": None}  # c: a scheduled minimum (0.3 in the fake default)
+DEFAULT = {"a": 0.15, "b": 0.25, "c": 0.3}
+BEST = {"a": 0.2, "b": 0.4, "c": 0.1}  # each zone's own optimum
+COMFORT_BELOW = {"a": 0.0, "b": 0.0, "c": 0.15}  # c is uncomfortable below 0.15
+
+
+def fraction_of(zone: str, pid: str | None) -> float:
+    f = fixed_fraction(pid)
+    if pid is None:
+        return DEFAULT[zone]
+    if f is None:  # a library policy: acts like 0.5
+        f = 0.5
+    floor = FLOORS[zone] if FLOORS[zone] is not None else 0.0
+    return max(f, floor)
+
+
+def fake_kpis(assignment: dict[str, str | None]) -> dict[str, float]:
+    fr = {z: fraction_of(z, assignment.get(z)) for z in ZONES}
+    energy = sum(100 * (fr[z] - BEST[z]) ** 2 for z in ZONES) + 10 * sum(fr.values())  # shared loop
+    discomfort = 1.0 + sum(5.0 for z in ZONES if fr[z] < COMFORT_BELOW[z])
+    total = 50.0 + energy
+    carriers = {"gas_kwh": 0.0, "district_heating_kwh": 0.0, "district_cooling_kwh": 0.0, "other_fuels_kwh": 0.0}
+    return {"total_kwh": total, "hvac_electricity_kwh": total, **carriers, "discomfort_kh": discomfort}
+
+
+class FakeSimulator:
+    def __init__(self):
+        self.calls = 0
+        self.batches: list[int] = []
+
+    def __call__(self, batch):
+        self.calls += len(batch)
+        self.batches.append(len(batch))
+        return {label: fake_kpis(a.assignment()) for label, a in batch.items()}
+
+
+def test_candidates_stay_above_each_zones_floor():
+    cands = zone_candidates(ZONES, FLOORS, fractions=(0.1, 0.2, 0.3, 0.4), policies={"a": ["p1", "p2"]})
+    assert cands["a"] == [None, fixed_id(0.2), fixed_id(0.3), fixed_id(0.4), "p1", "p2"]
+    assert cands["b"] == [None, fixed_id(0.3), fixed_id(0.4)]  # 0.1 and 0.2 lie below the floor 0.25
+    assert cands["c"] == [None] + [fixed_id(f) for f in (0.1, 0.2, 0.3, 0.4)]  # scheduled: the runner floors
+
+
+def _search(sim, **kw):
+    fractions = (0.1, 0.2, 0.3, 0.4, 0.5)
+    cands = zone_candidates(ZONES, FLOORS, fractions=fractions, policies=kw.pop("policies", None))
+    starts = {"default": Assignment({z: None for z in ZONES})}
+    starts.update({f"uniform {f}": Assignment({z: fixed_id(f) for z in ZONES}) for f in fractions})
+    default = fake_kpis({})
+    return coordinate_search(ZONES, cands, starts, sim, default, known={"default": default}, **kw), default
+
+
+def test_search_finds_each_zones_best_constant_within_comfort():
+    sim = FakeSimulator()
+    result, default = _search(sim, max_runs=200, max_sweeps=5)
+    assert isinstance(result, RefineResult) and result.converged
+    # the fake is separable, so the coordinate search must reach the best of all combinations (brute force);
+    # c's own optimum 0.1 is uncomfortable, so it must not be taken
+    cands = zone_candidates(ZONES, FLOORS, fractions=(0.1, 0.2, 0.3, 0.4, 0.5))
+    limit = default["discomfort_kh"] * 1.05
+    combos = [dict(zip(ZONES, c, strict=True)) for c in itertools.product(*(cands[z] for z in ZONES))]
+    best = min((c for c in combos if fake_kpis(c)["discomfort_kh"] <= limit), key=lambda c: fake_kpis(c)["total_kwh"])
+    assert result.kpis["total_kwh"] == pytest.approx(fake_kpis(best)["total_kwh"])
+    assert fraction_of("c", result.assignment["c"]) >= COMFORT_BELOW["c"]
+    assert result.kpis["discomfort_kh"] <= result.discomfort_limit_kh == pytest.approx(default["discomfort_kh"] * 1.05)
+    assert result.kpis["objective_energy"] < default["total_kwh"]
+    assert result.runs == sim.calls and result.runs <= 200
+    # every accepted move lowered the energy and kept comfort
+    energies = [m["objective_energy"] for m in result.moves]
+    assert energies == sorted(energies, reverse=True)
+    assert all(m["discomfort_kh"] <= result.discomfort_limit_kh for m in result.moves)
+    # a zone's candidates go out as one parallel batch (its other candidates), never one run at a time
+    assert max(sim.batches[1:]) > 1
+
+
+def test_search_starts_from_the_best_comfortable_start():
+    sim = FakeSimulator()
+    result, _ = _search(sim, max_runs=200)
+    start_energy = {k: v["objective_energy"] for k, v in result.starts.items() if v["feasible"]}
+    assert result.start == min(start_energy, key=start_energy.get)
+    assert not result.starts["uniform 0.1"]["feasible"]  # c below its comfort threshold
+
+
+def test_search_keeps_to_its_budget_and_says_so():
+    sim = FakeSimulator()
+    result, _ = _search(sim, max_runs=10)
+    assert result.runs <= 10 and sim.calls == result.runs and not result.converged
+
+
+def test_library_policies_compete_with_constants():
+    sim = FakeSimulator()
+    result, _ = _search(sim, max_runs=300, policies={"b": ["policy-acting-0.5"]}, max_sweeps=5)
+    assert result.converged
+    assert result.assignment["b"] != "policy-acting-0.5"  # it acts like 0.5, worse for b than 0.3 or 0.4
+    BEST["a"] = 0.55  # with the shared loop's 10 kWh per unit of fraction, a's best is now 0.5
+    try:
+        sim3 = FakeSimulator()
+        better, _ = _search(sim3, max_runs=300, policies={"a": ["policy-acting-0.5"]}, max_sweeps=5)
+    finally:
+        BEST["a"] = 0.2
+    assert better.assignment["a"] in ("policy-acting-0.5", fixed_id(0.5))  # where 0.5 is best, it is found
+
+
+def test_guard_of_a_converged_search_keeps_it_or_hands_everything_back():
+    sim = FakeSimulator()
+    result, default = _search(sim, max_runs=200, max_sweeps=5)
+    kept = guard_of_converged_search(result, {**default})
+    assert kept.choice == "refined" and kept.runs == 0 and kept.assignment == result.assignment
+    assert kept.verdict["improvement"]
+    worse = RefineResult(
+        assignment=dict(result.assignment),
+        kpis={**result.kpis, "total_kwh": default["total_kwh"] + 1, "hvac_electricity_kwh": default["total_kwh"] + 1},
+        start="default",
+        converged=True,
+    )
+    back = guard_of_converged_search(worse, {**default})
+    assert back.choice == "default" and all(p is None for p in back.assignment.values())
+    assert set(back.reverted) == {z for z, p in result.assignment.items() if p is not None}
+    with pytest.raises(ValueError, match="converged"):
+        guard_of_converged_search(RefineResult(assignment={}, kpis={}, start="x", converged=False), default)
