@@ -87,6 +87,16 @@ def _launch_form(inputs, selection) -> None:
             help="One extra simulation per zone with a policy, in parallel, and one of the kept zones; Export then "
             "ships the guarded assignment.",
         )
+        c2 = st.columns([3, 1])
+        refine = c2[0].toggle(
+            "Refine in the model: try, zone by zone, the building's own minimum, constant fractions above the zone's "
+            "ventilation floor and the zone's two best-ranked policies, keeping each change that saves energy "
+            "within the comfort tolerance",
+            value=True,
+            help="The search starts from the best of the pick, the same fraction in every zone and the default "
+            "controller; every simulation is stored. A 15-zone building needs about 100-300 month simulations.",
+        )
+        budget = c2[1].number_input("Most simulations", 10, 2000, 300, step=10)
         baseline = st.toggle(
             "Reference: also simulate the same fixed minimum fraction in every zone (0.1 ... 1.0)",
             value=False,
@@ -109,6 +119,8 @@ def _launch_form(inputs, selection) -> None:
         "label": label or None,
         "objective": get_objective(options.reward).to_dict(),
         "guard": bool(guard) and not rotate,
+        "refine": bool(refine) and not rotate,
+        "refine_budget": int(budget),
         "baseline": bool(baseline),
     }
     try:
@@ -167,11 +179,14 @@ def _job_status() -> str | None:
         (st.success if verdict.get("improvement") else st.warning)(text)
         return result.get("group_id")
     st.info(text)
+    refined = result.get("refined")
+    if refined:
+        st.info(_refinement_line(refined, result.get("default") or {}))
     g = guarded.get("verdict") or {}
     kept = sum(p is not None for p in guarded.get("assignment", {}).values())
     line = (
-        f"Guarded assignment ({kept} zone(s) keep a policy, {guarded.get('runs', 0)} extra simulations): "
-        f"{g.get('summary', '')}. This is what Export ships."
+        f"Guarded assignment ({kept} zone(s) keep a policy or a constant fraction, {guarded.get('runs', 0)} extra "
+        f"simulations): {g.get('summary', '')}. This is what Export ships."
     )
     (st.success if g.get("improvement") else st.warning)(line)
     if guarded.get("reverted") or guarded.get("notes"):
@@ -180,6 +195,19 @@ def _job_status() -> str | None:
             rows += [{"Zone": z, "Reason": note} for z, note in guarded.get("notes", {}).items()]
             st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
     return result.get("group_id")
+
+
+def _refinement_line(refined: dict, default: dict) -> str:
+    """One sentence on the refinement in the model: runs, start, moves and its energy against the default."""
+    kpis = refined.get("kpis") or {}
+    change = _fmt_change(kpis.get("objective_energy"), default.get("objective_energy"))
+    state = "converged" if refined.get("converged") else "stopped at its simulation budget"
+    return (
+        f"Refinement in the model: {refined.get('runs', 0)} of at most {refined.get('budget', 0)} simulations, "
+        f"{state}; it started from {refined.get('start')} and made {len(refined.get('moves') or [])} change(s): "
+        f"energy {change} against the default controller, discomfort {_fmt(kpis.get('discomfort_kh'))} K*h "
+        f"(limit {_fmt(refined.get('discomfort_limit_kh'))} K*h)."
+    )
 
 
 #: What the per-zone chart can show (zone-results column -> label); the loop's cooling is not a zone's own.
@@ -275,9 +303,12 @@ def _session_extras(group_id: str) -> tuple[dict[str, dict], list[str]]:
         extras["guarded"] = dict(guarded["kpis"])
         notes.append(
             "guarded: the assignment the guard keeps ("
-            + {"selected": "every zone's pick", "kept zones": "the zones whose pick helps", "default": "no zone"}.get(
-                guarded.get("choice"), str(guarded.get("choice"))
-            )
+            + {
+                "selected": "every zone's pick",
+                "kept zones": "the zones whose pick helps",
+                "refined": "the refined assignment",
+                "default": "no zone",
+            }.get(guarded.get("choice"), str(guarded.get("choice")))
             + "), what Export ships"
         )
     baseline = report.get("baseline")

@@ -80,6 +80,8 @@ def test_rank_select_export_validate(tmp_path):
             "--db",
             str(db),
             "--baseline",
+            "--refine-budget",
+            "14",
             "--json",
             "--out",
             str(tmp_path / "validation.json"),
@@ -87,9 +89,16 @@ def test_rank_select_export_validate(tmp_path):
         ],
     )
     assert validated.exit_code == 0, validated.output
-    assert "reference:" in validated.output
+    assert "reference:" in validated.output and "refinement (" in validated.output
     report = json.loads(validated.output.strip().splitlines()[-1])
-    assert len(report["baseline"]["fixed"]) == 10 and report["guarded"]["runs"] >= 1
+    assert len(report["baseline"]["fixed"]) == 10
+    refined = report["refined"]
+    assert 0 < refined["runs"] <= 14 and refined["budget"] == 14
+    # the guard checked the refined assignment: with the budget spent before convergence it simulated it
+    moved = [z for z, p in refined["assignment"].items() if p is not None]
+    assert refined["converged"] or not moved or report["guarded"]["runs"] >= len(moved)
+    assert report["guarded"]["choice"] in ("refined", "selected", "kept zones", "default")
+    assert len(ResultsStore(db).list_runs(kind="refinement")) == refined["runs"]
     # the hint to anchor appears exactly when the best fixed fraction needs less than what the guard ships
     best = report["baseline"]["best"]
     beaten = best is not None and best["objective_energy"] < report["guarded"]["kpis"]["objective_energy"]

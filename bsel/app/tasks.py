@@ -3,7 +3,6 @@ parameters and calls bsel, reporting progress through the callback it is given."
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,9 @@ class PhaseProgress:
         i = self.phases.index(phase)
         frac = min(1.0, step / n_steps) if n_steps else 0.0
         total = max(self.n_phases, len(self.phases))
+        if phase == "refinement":
+            self.progress(i + frac, total, f"refining in the model: {step} of at most {n_steps} simulations")
+            return
         what = "checking each zone's policy (guard)" if phase == "guard" else f"simulating the {phase} controller"
         self.progress(i + frac, total, f"{what} ({100 * frac:.0f} %)")
 
@@ -47,7 +49,8 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     ``bsel-selection/1`` dict); ``library_folders`` (``[name, folder]`` pairs,
     :func:`bsel.policies.sets.load_library_folders`); ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
     optional ``label``, ``objective`` (an :meth:`bsel.objective.Objective.to_dict`; ``site`` by default) and
-    ``guard`` (on by default; not with rotation) and ``baseline`` (off by default: also simulate the same fixed
+    ``guard`` (on by default; not with rotation), ``refine`` (on by default; not with rotation) with
+    ``refine_budget`` (simulations, 300 by default) and ``baseline`` (off by default: also simulate the same fixed
     minimum fraction 0.1 ... 1.0 in every zone, :func:`bsel.validation.baseline.fixed_fraction_baseline`, and
     return its ``bsel-baseline/1`` report under ``baseline``). The runs with their KPIs, zone results and time
     series are written to the store by :func:`bsel.validation.validate`; the report is returned as JSON.
@@ -66,7 +69,8 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
     guard = bool(params.get("guard", True)) and not rotate
     objective = Objective.from_dict(params.get("objective") or {"name": "site"})
     baseline = bool(params.get("baseline", False))
-    n_phases = 3 if guard else 2
+    refine = bool(params.get("refine", True)) and not rotate
+    n_phases = (3 if guard else 2) + int(refine)
     if rotate:
         from bsel.validation.rotation import calendar_periods
 
@@ -86,12 +90,10 @@ def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dic
         label=params.get("label"),
         objective=objective,
         guard=guard,
+        refine=refine,
+        refine_budget=int(params.get("refine_budget", 300)),
     )
-    if hasattr(report, "to_dict"):
-        out = report.to_dict()
-    else:
-        out = report.to_json()
-        out = json.loads(out) if isinstance(out, str) else out
+    out = report.to_dict()
     if baseline:
         from bsel.validation.baseline import fixed_fraction_baseline
 

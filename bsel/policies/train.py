@@ -239,7 +239,9 @@ def train_run(config: TrainConfig, run: RunSpec, log_path: str | None = None) ->
     torch.set_num_threads(1)
     started = time.perf_counter()
     spec = get_building(config.building)
-    options = PatchOptions(start=config.start, days=config.days, **VARIANTS[run.variant])
+    # the library is trained over the whole action range on the source building, so that it holds behaviours
+    # for any target's floor; the target's floor applies where the policies run (validation, fine-tuning, export)
+    options = PatchOptions(start=config.start, days=config.days, ventilation_floor=False, **VARIANTS[run.variant])
     runner = build_runner(spec, options)
     zones = runner.zones
     continuing = config.extend and run.run_id in finished_runs(config.library_dir)

@@ -42,6 +42,7 @@ from torch import nn
 
 from bsel.policies.library import PolicyLibrary
 from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy
+from bsel.selection.assignment import fixed_fraction
 from bsel.selection.two_step import Selection, _jsonable
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_SPAN, STATE_DIM, STATE_NAMES, STATE_UNITS, action_map_name
 
@@ -102,9 +103,10 @@ class DeployedPolicy(nn.Module):
     ``0.1 + 0.9 * (clip(actor(...), -1, 1) + 1) / 2`` instead.
     """
 
-    def __init__(self, policy: ZonePolicy):
+    def __init__(self, policy: ZonePolicy, floor: float | None = None):
         super().__init__()
         self.clipped = bool(policy.clipped)
+        self.floor = float(floor) if floor is not None else None
         self.actor = copy.deepcopy(policy.actor).float().eval()
         self.register_buffer("obs_mean", policy.obs_mean.detach().clone().float().reshape(1, STATE_DIM))
         self.register_buffer("obs_var", policy.obs_var.detach().clone().float().reshape(1, STATE_DIM))
@@ -112,18 +114,38 @@ class DeployedPolicy(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = torch.clamp((obs - self.obs_mean) / torch.sqrt(self.obs_var + OBS_EPS), -OBS_CLIP, OBS_CLIP)
         if self.clipped:
-            return ACTION_LOW + ACTION_SPAN * 0.5 * (torch.clamp(self.actor(x), -1.0, 1.0) + 1.0)
-        return ACTION_LOW + ACTION_SPAN * torch.sigmoid(self.actor(x))
+            action = ACTION_LOW + ACTION_SPAN * 0.5 * (torch.clamp(self.actor(x), -1.0, 1.0) + 1.0)
+        else:
+            action = ACTION_LOW + ACTION_SPAN * torch.sigmoid(self.actor(x))
+        return action if self.floor is None else torch.clamp(action, min=self.floor)
 
 
-def policy_to_onnx(policy: ZonePolicy, *, metadata: Mapping[str, str] | None = None) -> bytes:
+class ConstantFraction(nn.Module):
+    """A zone held at one minimum fraction (a ``"fixed:F"`` zone of a refined assignment): ``action [N, 1]`` is
+    ``F`` for every row of ``obs [N, 6]``."""
+
+    def __init__(self, fraction: float):
+        super().__init__()
+        self.fraction = float(fraction)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs[:, :1] * 0.0 + self.fraction
+
+
+def policy_to_onnx(
+    policy: ZonePolicy | float, *, metadata: Mapping[str, str] | None = None, floor: float | None = None
+) -> bytes:
     """The ONNX model (bytes) of a policy's deterministic action; input ``obs [N, 6]``, output ``action [N, 1]``.
 
-    ``metadata`` is stored in the model's ``metadata_props``.
+    ``policy`` may be a constant fraction (a float). ``floor``: the zone's ventilation floor, applied inside the
+    model (``max(action, floor)``). ``metadata`` is stored in the model's ``metadata_props``.
     """
     import onnx
 
-    module = DeployedPolicy(policy).eval()
+    if isinstance(policy, float | int):
+        module = ConstantFraction(max(float(policy), float(floor or 0.0))).eval()
+    else:
+        module = DeployedPolicy(policy, floor).eval()
     dummy = torch.zeros(2, STATE_DIM, dtype=torch.float32)
     buf = io.BytesIO()
     kwargs: dict[str, Any] = dict(
@@ -153,14 +175,20 @@ def _check_states(policy: ZonePolicy, n: int = _CHECK_STATES) -> np.ndarray:
     return (mean + std * rng.uniform(-4.0, 4.0, size=(n, STATE_DIM))).astype(np.float32)
 
 
-def _max_onnx_error(model: bytes, policy: ZonePolicy) -> float:
+def _max_onnx_error(model: bytes, policy: ZonePolicy | float, floor: float | None = None, states=None) -> float:
+    """Largest difference between onnxruntime's action and the policy's own (or the constant), floored."""
     import onnxruntime as ort
 
-    obs = _check_states(policy)
+    obs = _check_states(policy) if states is None else states
     session = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
     got = session.run(["action"], {"obs": obs})[0].reshape(-1)
-    want = policy.act(obs, deterministic=True).reshape(-1)
-    return float(np.max(np.abs(got.astype(np.float64) - want.astype(np.float64))))
+    if isinstance(policy, float | int):
+        want = np.full(len(obs), float(policy))
+    else:
+        want = policy.act(obs, deterministic=True).reshape(-1).astype(np.float64)
+    if floor is not None:
+        want = np.maximum(want, float(floor))
+    return float(np.max(np.abs(got.astype(np.float64) - want)))
 
 
 def _load_selection(selection: Selection | Mapping[str, Any] | str | os.PathLike[str]) -> Selection:
@@ -314,21 +342,44 @@ def export_selection(
     models: dict[str, bytes] = {}
     zones_out: dict[str, Any] = {}
     cfg_step5 = sel.config.step5_method  # selections from before per-zone methods were recorded
+    floors = dict(validation.get("floors") or {}) if validation is not None else {}
     for zone in wanted:
         zs = sel.zones[zone]
-        idx = _resolve_index(library, zone, zs.policy_id, zs.policy_index)
+        pid = (checked["assignment"] or {}).get(zone) or zs.policy_id
+        floor = floors.get(zone)
+        meta = {"bsel_format": EXPORT_FORMAT, "zone": zone, "policy_id": pid, "state_names": ",".join(STATE_NAMES)}
+        constant = fixed_fraction(pid)
+        if constant is not None:
+            model = policy_to_onnx(constant, metadata=meta, floor=floor)
+            err = _max_onnx_error(model, constant, floor, states=_check_states(library.policy(zs.policy_index)))
+            if not err <= EXPORT_TOLERANCE:
+                raise ValueError(f"zone {zone!r}: the ONNX model differs from {pid!r} by {err:.3g}")
+            models[files[zone]] = model
+            zones_out[zone] = {
+                "policy_id": pid,
+                "fixed_fraction": constant,
+                "selected_policy_id": zs.policy_id,
+                "refined": True,
+                "floor": floor,
+                "file": files[zone],
+                "sha256": hashlib.sha256(model).hexdigest(),
+                "check_max_abs_diff": err,
+            }
+            continue
+        idx = _resolve_index(library, zone, pid, zs.policy_index if pid == zs.policy_id else -1)
         policy = library.policy(idx)
-        meta = {"bsel_format": EXPORT_FORMAT, "zone": zone, "policy_id": zs.policy_id}
-        meta["state_names"] = ",".join(STATE_NAMES)
-        model = policy_to_onnx(policy, metadata=meta)
-        err = _max_onnx_error(model, policy)
+        model = policy_to_onnx(policy, metadata=meta, floor=floor)
+        err = _max_onnx_error(model, policy, floor)
         if not err <= EXPORT_TOLERANCE:
-            raise ValueError(f"zone {zone!r}: the ONNX model differs from policy {zs.policy_id!r} by {err:.3g}")
+            raise ValueError(f"zone {zone!r}: the ONNX model differs from policy {pid!r} by {err:.3g}")
         models[files[zone]] = model
         row = man.iloc[idx]
-        best = zs.top_k[0].to_dict() if zs.top_k else {}
+        best = zs.top_k[0].to_dict() if zs.top_k and pid == zs.policy_id else {}
         zones_out[zone] = {
-            "policy_id": zs.policy_id,
+            "policy_id": pid,
+            "selected_policy_id": zs.policy_id,
+            "refined": pid != zs.policy_id,
+            "floor": floor,
             "policy_index": int(idx),
             "file": files[zone],
             "sha256": hashlib.sha256(model).hexdigest(),
@@ -373,6 +424,10 @@ def export_selection(
             "formula": f"{ACTION_LOW} + {ACTION_SPAN:g} * sigmoid(actor(normalised obs))",
             "formula_clip": f"{ACTION_LOW} + {ACTION_SPAN:g} * (clip(actor(normalised obs), -1, 1) + 1) / 2",
             "formula_of_zone": "the zone's action_map: sigmoid -> formula, clip -> formula_clip",
+            "floor": "a zone's 'floor' (its ventilation floor, the building model's own minimum fraction) is applied "
+            "inside its model: action = max(action, floor); a zone with 'fixed_fraction' holds that constant; "
+            "a zone whose floor is null has a scheduled minimum: the runtime must not go below the building's "
+            "own minimum of the step",
         },
         "normalisation": {
             "formula": f"clip((obs - obs_mean) / sqrt(obs_var + {OBS_EPS:g}), -{OBS_CLIP:g}, {OBS_CLIP:g})",

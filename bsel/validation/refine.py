@@ -35,7 +35,7 @@ from typing import Any
 
 from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.selection import Assignment
-from bsel.selection.assignment import fixed_id
+from bsel.selection.assignment import fixed_fraction, fixed_id
 from bsel.spaces import ACTION_LOW
 
 __all__ = [
@@ -163,6 +163,9 @@ def coordinate_search(
     discomfort_abs_tol_kh: float = 0.0,
     max_runs: int = 300,
     max_sweeps: int = 3,
+    descents: int = 2,
+    floors: Mapping[str, float | None] | None = None,
+    neighbourhood: float | None = 0.1,
     order: Sequence[str] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> RefineResult:
@@ -170,15 +173,23 @@ def coordinate_search(
 
     Parameters
     ----------
-    zones : the building's zones.
+    zones : the zones that may move.
     candidates : zone -> its candidate ids (:func:`zone_candidates`).
     starts : label -> a start assignment; those in ``known`` are not simulated again.
-    evaluate : simulates ``{label: Assignment}`` and returns ``{label: KPIs}`` (``total_kwh`` or the objective's
-        carriers, ``discomfort_kh``).
+    evaluate : simulates ``{label: Assignment}`` and returns ``{label: KPIs}`` (the objective's carriers,
+        ``discomfort_kh``).
     default_kpis : the default controller's KPIs over the same period (the comfort reference).
     known : label -> KPIs of starts already simulated (the selection's pick and the default in a validation).
-    max_runs : run budget, starts included; the search stops before a zone's batch would exceed it.
-    max_sweeps : at most this many sweeps over the zones.
+    max_runs : run budget, starts included; a descent stops before a zone's batch would exceed it.
+    max_sweeps : at most this many sweeps over the zones per descent.
+    descents : descend from this many of the best starts that keep comfort (by objective energy), one after the
+        other, the budget left shared equally among the descents still to run; the best end point wins. Zones
+        whose minima act together (a supply-air reset that follows the most demanding zone) are found from a
+        uniform start, not by single moves from the default.
+    floors : zone -> its constant floor (``None``: scheduled), for ``neighbourhood``.
+    neighbourhood : a move tries the default, the zone's policies and the constants within this distance of the
+        zone's current fraction (its floor for the default); ``None``: every candidate. Further values are
+        reached over several sweeps.
     order : the order zones are visited in (default: ``zones``).
     progress : ``progress(runs_done, max_runs, what)`` after every batch.
     """
@@ -186,6 +197,7 @@ def coordinate_search(
     objective = get_objective(objective)
     limit = float(default_kpis["discomfort_kh"]) * (1.0 + tolerance) + discomfort_abs_tol_kh
     known = dict(known or {})
+    floors = dict(floors or {})
     runs = 0
 
     def energy(k: Mapping[str, float]) -> float:
@@ -193,6 +205,17 @@ def coordinate_search(
 
     def feasible(k: Mapping[str, float]) -> bool:
         return float(k["discomfort_kh"]) <= limit
+
+    def near(z: str, current: str | None) -> list[str | None]:
+        cands = list(candidates.get(z, [None]))
+        if neighbourhood is None:
+            return cands
+        here = fixed_fraction(current) if current is not None else floors.get(z)
+        if current is not None and here is None:  # a library policy: no fraction to be near
+            return cands
+        if here is None:  # the default of a scheduled minimum
+            return cands
+        return [c for c in cands if fixed_fraction(c) is None or abs(fixed_fraction(c) - here) <= neighbourhood + 1e-9]
 
     todo = {label: a for label, a in starts.items() if label not in known}
     if todo:
@@ -203,69 +226,99 @@ def coordinate_search(
         for label, k in known.items()
         if label in starts
     }
-    ok = [label for label in starts if start_table[label]["feasible"]]
+    ok = sorted(
+        (label for label in starts if start_table[label]["feasible"]), key=lambda x: start_table[x]["objective_energy"]
+    )
     if not ok:
         raise ValueError("no start keeps discomfort within the tolerance (the default controller always does)")
-    best_label = min(ok, key=lambda label: start_table[label]["objective_energy"])
-    current = dict(starts[best_label].assignment())
-    for z in zones:
-        current.setdefault(z, None)
-    current_kpis = dict(known[best_label])
-    if progress is not None:
-        progress(runs, max_runs, f"starts simulated; descent from {best_label}")
-    moves: list[dict[str, Any]] = []
-    sweeps, converged = 0, False
     visit = list(order) if order is not None else list(zones)
-    while sweeps < max_sweeps:
-        sweeps += 1
-        moved, exhausted = False, False
-        for z in visit:
-            others = [c for c in candidates.get(z, [None]) if c != current.get(z)]
-            if not others:
-                continue
-            if runs + len(others) > max_runs:
-                exhausted = True
+    chosen = ok[: max(1, int(descents))]
+
+    def descend(label: str, budget: int) -> dict[str, Any]:
+        nonlocal runs
+        current = dict(starts[label].assignment())
+        for z in zones:
+            current.setdefault(z, None)
+        current_kpis = dict(known[label])
+        moves: list[dict[str, Any]] = []
+        sweeps, converged, used = 0, False, 0
+        while sweeps < max_sweeps:
+            sweeps += 1
+            moved, exhausted = False, False
+            for z in visit:
+                others = [c for c in near(z, current.get(z)) if c != current.get(z)]
+                if not others:
+                    continue
+                if used + len(others) > budget:
+                    exhausted = True
+                    break
+                batch = {f"{label}: {z}={c}": Assignment({**current, z: c}) for c in others}
+                results = evaluate(batch)
+                used += len(batch)
+                runs += len(batch)
+                best_c, best_k = None, None
+                for c in others:
+                    k = results[f"{label}: {z}={c}"]
+                    if (
+                        feasible(k)
+                        and energy(k) < energy(current_kpis)
+                        and (best_k is None or energy(k) < energy(best_k))
+                    ):
+                        best_c, best_k = c, k
+                if best_k is not None:
+                    moves.append(
+                        {
+                            "start": label,
+                            "sweep": sweeps,
+                            "zone": z,
+                            "before": current.get(z),
+                            "after": best_c,
+                            "objective_energy": energy(best_k),
+                            "discomfort_kh": float(best_k["discomfort_kh"]),
+                        }
+                    )
+                    current[z] = best_c
+                    current_kpis = dict(best_k)
+                    moved = True
+                if progress is not None:
+                    progress(runs, max_runs, f"descent from {label}, sweep {sweeps}, zone {z}")
+            if exhausted:
                 break
-            batch = {f"{z}={c}": Assignment({**current, z: c}) for c in others}
-            results = evaluate(batch)
-            runs += len(batch)
-            best_c, best_k = None, None
-            for c in others:
-                k = results[f"{z}={c}"]
-                if feasible(k) and energy(k) < energy(current_kpis) and (best_k is None or energy(k) < energy(best_k)):
-                    best_c, best_k = c, k
-            if best_k is not None:
-                moves.append(
-                    {
-                        "sweep": sweeps,
-                        "zone": z,
-                        "before": current.get(z),
-                        "after": best_c,
-                        "objective_energy": energy(best_k),
-                        "discomfort_kh": float(best_k["discomfort_kh"]),
-                    }
-                )
-                current[z] = best_c
-                current_kpis = dict(best_k)
-                moved = True
-            if progress is not None:
-                progress(runs, max_runs, f"sweep {sweeps}, zone {z}")
-        if exhausted:
-            break
-        if not moved:
-            converged = True
-            break
-    kpis = {**current_kpis, "objective_energy": energy(current_kpis)}
+            if not moved:
+                converged = True
+                break
+        return {
+            "start": label,
+            "assignment": current,
+            "kpis": current_kpis,
+            "moves": moves,
+            "sweeps": sweeps,
+            "converged": converged,
+            "runs": used,
+        }
+
+    if progress is not None:
+        progress(runs, max_runs, f"starts simulated; descents from {', '.join(chosen)}")
+    ends = []
+    for i, label in enumerate(chosen):
+        share = (max_runs - runs) // (len(chosen) - i)
+        ends.append(descend(label, max(0, share)))
+    best = min(ends, key=lambda e: energy(e["kpis"]))
+    for e in ends:
+        start_table[e["start"]].update(
+            {"descent_energy": energy(e["kpis"]), "descent_runs": e["runs"], "descent_converged": e["converged"]}
+        )
+    kpis = {**best["kpis"], "objective_energy": energy(best["kpis"])}
     return RefineResult(
-        assignment=current,
+        assignment=best["assignment"],
         kpis=kpis,
-        start=best_label,
+        start=best["start"],
         starts=start_table,
-        moves=moves,
+        moves=[m for e in ends for m in e["moves"]],
         runs=runs,
         budget=int(max_runs),
-        sweeps=sweeps,
-        converged=converged,
+        sweeps=best["sweeps"],
+        converged=best["converged"],
         discomfort_limit_kh=limit,
         wall_s=time.perf_counter() - t0,
     )
@@ -323,23 +376,30 @@ def refine_in_model(
     discomfort_abs_tol_kh: float = 0.0,
     max_runs: int = 300,
     max_sweeps: int = 3,
+    descents: int = 2,
+    neighbourhood: float | None = 0.1,
     workers: int | None = 2,
     ray_address: str | None = None,
     store=None,
     group_id: str | None = None,
     kind: str = "refinement",
     progress: Callable[[int, int, str], None] | None = None,
+    zones: Sequence[str] | None = None,
 ) -> RefineResult:
     """Refine an assignment by simulation in the building's model over ``start``/``days``.
 
     ``selected`` (with its simulated ``selected_kpis``) is one start; the uniform fractions and the default are
     the others. ``policies``: zone -> extra library candidates (the selection's top-k). Everything else as in
     :func:`coordinate_search`; the runs go through one Ray session (``workers`` processes, or the cluster at
-    ``ray_address``) and, with a ``store``, each is recorded (``kind``, ``group_id``).
+    ``ray_address``) and, with a ``store``, each is recorded (``kind``, ``group_id``). ``zones``: only these zones
+    move (default: every VAV zone of the building; the others keep the default controller).
     """
     from bsel.validation.sweeps import ray_session
 
-    zones = list(spec.load().zone_names)
+    building_zones = list(spec.load().zone_names)
+    zones = building_zones if zones is None else [z for z in building_zones if z in set(zones)]
+    if not zones:
+        raise ValueError("the refinement has no zone of this building to move")
     floors = model_floors(spec)
     candidates = zone_candidates(zones, floors, fractions=fractions, policies=policies)
     starts: dict[str, Assignment] = {"default": Assignment({z: None for z in zones})}
@@ -357,7 +417,7 @@ def refine_in_model(
         spec, library, start, days, workers=workers, ray_address=ray_address, store=store, group_id=group_id, kind=kind
     )
     with ray_session(workers, ray_address) if use_ray else contextlib.nullcontext():
-        return coordinate_search(
+        result = coordinate_search(
             zones,
             candidates,
             starts,
@@ -369,9 +429,15 @@ def refine_in_model(
             discomfort_abs_tol_kh=discomfort_abs_tol_kh,
             max_runs=max_runs,
             max_sweeps=max_sweeps,
+            descents=descents,
+            floors=floors,
+            neighbourhood=neighbourhood,
             order=_zone_order(default_zone_kpis, zones),
             progress=progress,
         )
+    # every zone of the building, those that did not move with the building's own controller
+    result.assignment = {z: result.assignment.get(z) for z in building_zones}
+    return result
 
 
 def per_zone_reference(

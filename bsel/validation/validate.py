@@ -404,6 +404,7 @@ def validate(
                 selected=Assignment(assignment),
                 selected_kpis=selected,
                 policies=_top_policies(selection, refine_top_k),
+                zones=list(selection.zones) if made_by_selection else None,
                 default_zone_kpis=default_result.zone_kpis,
                 objective=objective,
                 tolerance=tolerance,

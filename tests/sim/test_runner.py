@@ -91,7 +91,7 @@ def test_energy_sums_match_energyplus_meters():
 
 def test_records_follow_the_log_format_and_actions_take_effect():
     spec = get_building("A")
-    runner = build_runner(spec, PatchOptions(start="01-10", days=1))
+    runner = build_runner(spec, PatchOptions(start="01-10", days=1, ventilation_floor=False))  # A's own is 0.3
     calls = []
 
     def low(states, info):
@@ -120,6 +120,30 @@ def test_default_controller_of_controllable_patch_follows_model_values():
     rec = result.records[result.records["hvac_on"] == 1]
     core_mid = rec[rec["zone"] == "Core_mid"]["action"]
     np.testing.assert_allclose(core_mid, 0.256)  # the model's constant minimum for Core_mid
+
+
+def test_every_action_keeps_the_zones_ventilation_floor():
+    """A controller asking for 0.1 everywhere gets at least each zone's own minimum of the step (constant or
+    scheduled); with the floor lowered knowingly it gets 0.1."""
+    spec = get_building("B_Denver")
+    model = spec.load()
+    floored = build_runner(spec, PatchOptions(start="01-10", days=1)).run(lambda s, i: np.full(len(s), 0.1))
+    free = build_runner(spec, PatchOptions(start="01-10", days=1, ventilation_floor=False)).run(
+        lambda s, i: np.full(len(s), 0.1)
+    )
+    default = build_runner(spec, PatchOptions(start="01-10", days=1)).run()
+    on = floored.records["hvac_on"] == 1
+    rec, ref = floored.records[on], default.records[on]
+    for z in model.zones:
+        got = rec.loc[rec["zone"] == z.name, "commanded_action"].to_numpy()
+        own = ref.loc[ref["zone"] == z.name, "action"].to_numpy()  # the default controller's value per step
+        np.testing.assert_allclose(got, np.maximum(own, 0.1), atol=1e-9, err_msg=z.name)
+        if z.min_flow_fraction is not None and z.min_flow_fraction > 0.1:
+            assert (got >= z.min_flow_fraction - 1e-9).all()
+    scheduled = [z.name for z in model.zones if z.min_flow_fraction is None]
+    assert scheduled, "B_Denver has a zone whose minimum is scheduled"
+    np.testing.assert_allclose(free.records.loc[free.records["hvac_on"] == 1, "commanded_action"], 0.1)
+    assert floored.kpis.total_kwh != free.kpis.total_kwh
 
 
 def test_exception_inside_controller_is_reraised():

@@ -86,8 +86,12 @@ def test_search_finds_each_zones_best_constant_within_comfort():
     assert result.kpis["objective_energy"] < default["total_kwh"]
     assert result.runs == sim.calls and result.runs <= 200
     # every accepted move lowered the energy and kept comfort
-    energies = [m["objective_energy"] for m in result.moves]
-    assert energies == sorted(energies, reverse=True)
+    for start in {m["start"] for m in result.moves}:  # within each descent
+        energies = [m["objective_energy"] for m in result.moves if m["start"] == start]
+        assert energies == sorted(energies, reverse=True)
+    descended = [k for k, v in result.starts.items() if "descent_energy" in v]
+    assert len(descended) == 2 and result.start in descended  # two descents, the best end point wins
+    assert result.kpis["objective_energy"] == min(result.starts[k]["descent_energy"] for k in descended)
     assert all(m["discomfort_kh"] <= result.discomfort_limit_kh for m in result.moves)
     # a zone's candidates go out as one parallel batch (its other candidates), never one run at a time
     assert max(sim.batches[1:]) > 1

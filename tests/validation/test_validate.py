@@ -255,3 +255,44 @@ def test_validation_with_rotation_across_a_month_boundary(tiny_library, tmp_path
     assert sorted(runs["controller"]) == ["default", "rotation", "rotation"] and set(runs["status"]) == {"done"}
     months = store.kpis(report.run_ids["selected"])
     assert report.selected["total_kwh"] == pytest.approx(months["total_kwh"].sum())
+
+
+def test_validation_refines_in_the_model_stores_every_run_and_guards_the_result(tiny_library, tmp_path):
+    """A real one-day refinement of two zones: the search starts from the best start, every run it made is in the
+    store, each accepted move kept comfort, and the guard checked the refined assignment."""
+    spec = get_building("B_Denver")
+    store = ResultsStore(tmp_path / "bsel.duckdb")
+    zones = ["Core_mid", "Perimeter_bot_ZN_1"]
+    selection = _selection(tiny_library, zones)
+    phases = set()
+    report = validate(
+        spec,
+        selection,
+        tiny_library,
+        "01-03",
+        1,
+        store,
+        progress=lambda ph, k, n: phases.add(ph),
+        guard=True,
+        refine=True,
+        refine_budget=16,
+        store_timeseries=False,
+    )
+    assert {"default", "selected", "refinement", "guard"} <= phases
+    refined = report.refined
+    assert refined is not None and 0 < refined.runs <= 16
+    starts = {k: v for k, v in refined.starts.items() if v["feasible"]}
+    assert refined.start == min(starts, key=lambda k: starts[k]["objective_energy"])
+    assert refined.kpis["objective_energy"] <= starts[refined.start]["objective_energy"]
+    assert refined.kpis["discomfort_kh"] <= refined.discomfort_limit_kh
+    # only the selection's zones move; the others keep the building's controller
+    assert all(refined.assignment.get(z) is None for z in spec.load().zone_names if z not in zones)
+    stored = store.list_runs(kind="refinement", group_id=report.group_id)
+    # the runs it made, less the two it was handed (the pick and the default were simulated by the validation)
+    assert len(stored) == refined.runs and set(stored["status"]) == {"done"}
+    # the guard judged the refined assignment, and what it ships is never worse than the default
+    g = report.guarded
+    assert g is not None and g.choice in ("refined", "selected", "kept zones", "default")
+    assert report.objective.energy(g.kpis) <= report.objective.energy(report.default) + 1e-9
+    data = report.to_dict()
+    assert data["refined"]["format"] == "bsel-refinement/1" and data["floors"]["Core_mid"] is not None
