@@ -525,8 +525,9 @@ def validate(
         True,
         "--refine/--no-refine",
         help="refine the pick in the model first: a coordinate search over each zone's default, constant fractions "
-        "above its ventilation floor and top-2 policies, from the best of the pick, the uniform fractions and the "
-        "default (every accepted move within the comfort tolerance)",
+        "above its ventilation floor and its picked policy, descending from the lowest-energy start (the pick, "
+        "the uniform fractions, the default) and the lowest-energy one more comfortable than the default (every "
+        "accepted move within the comfort tolerance)",
     ),
     refine_budget: int = typer.Option(300, "--refine-budget", help="most simulations the refinement may use"),
     baseline: bool = typer.Option(

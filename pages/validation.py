@@ -90,7 +90,7 @@ def _launch_form(inputs, selection) -> None:
         c2 = st.columns([3, 1])
         refine = c2[0].toggle(
             "Refine in the model: try, zone by zone, the building's own minimum, constant fractions above the zone's "
-            "ventilation floor and the zone's two best-ranked policies, keeping each change that saves energy "
+            "ventilation floor and the zone's picked policy, keeping each change that saves energy "
             "within the comfort tolerance",
             value=True,
             help="The search starts from the best of the pick, the same fraction in every zone and the default "

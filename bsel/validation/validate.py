@@ -259,7 +259,7 @@ def validate(
     ray_address: str | None = None,
     refine: bool = False,
     refine_budget: int = 300,
-    refine_top_k: int = 2,
+    refine_top_k: int = 1,
 ) -> ValidationReport:
     """Simulate the default controller and the selected assignment over one period and compare them.
 
