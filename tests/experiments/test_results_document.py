@@ -86,7 +86,8 @@ def test_one_row_of_each_table_matches_the_cli(document, tiny_library, tmp_path)
     # 3. transfer: GK -> SNIP* for `site`, selected and validated by the CLI
     _invoke(["select", logs, "-b", "B_Denver", "--library", lib, "--clusters", "2", "--out", tmp_path / "sel.json"])
     report = _invoke(["validate", "--selection", tmp_path / "sel.json", "-b", "B_Denver", "--start", "01-03",
-                      "--days", "1", "--library", lib, "--db", tmp_path / "v.duckdb", "--no-refine", "--json"])  # fmt: skip
+                      "--days", "1", "--library", lib, "--db", tmp_path / "v.duckdb", "--no-refine",
+                      "--json"])  # fmt: skip
     validated = json.loads(report.splitlines()[-1])
     transfer = pd.read_csv(docs / "results_transfer.csv")
     row = transfer[(transfer["objective"] == "site") & (transfer["controller"] == "GK-SNIP*")].iloc[0]

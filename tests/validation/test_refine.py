@@ -142,3 +142,23 @@ def test_guard_of_a_converged_search_keeps_it_or_hands_everything_back():
     assert set(back.reverted) == {z for z, p in result.assignment.items() if p is not None}
     with pytest.raises(ValueError, match="converged"):
         guard_of_converged_search(RefineResult(assignment={}, kpis={}, start="x", converged=False), default)
+
+
+def test_a_move_tries_only_constants_near_the_zones_current_fraction():
+    """With a neighbourhood of 0.1, a zone at 0.3 tries 0.2 and 0.4 (and the default and its policies), not 0.1
+    or 0.5; further values are reached over sweeps."""
+    tried: list[dict[str, str | None]] = []
+
+    def evaluate(batch):
+        tried.extend(a.assignment() for a in batch.values())
+        return {label: fake_kpis(a.assignment()) for label, a in batch.items()}
+
+    fractions = (0.1, 0.2, 0.3, 0.4, 0.5)
+    cands = zone_candidates(ZONES, FLOORS, fractions=fractions, policies={"a": ["p"]})
+    start = {"uniform 0.3": Assignment({z: fixed_id(0.3) for z in ZONES})}
+    default = fake_kpis({})
+    coordinate_search(
+        ZONES, cands, start, evaluate, default, known={"uniform 0.3": fake_kpis(start["uniform 0.3"].assignment())},
+        floors=FLOORS, neighbourhood=0.1, max_sweeps=1, descents=1, order=["a"],
+    )  # fmt: skip
+    assert sorted(map(str, (a["a"] for a in tried))) == sorted(map(str, [None, fixed_id(0.2), fixed_id(0.4), "p"]))
