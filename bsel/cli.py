@@ -1339,6 +1339,19 @@ def bench_validate(
     main(building, days, workers)
 
 
+@_command(bench_app, "refine")
+def bench_refine(
+    building: str = typer.Option("B_SF", "--building", "-b", help="bundled building with sample logs"),
+    days: int = typer.Option(31, help="days from 01-01"),
+    workers: int = typer.Option(2, help="parallel simulations"),
+    budget: int = typer.Option(300, help="the refinement's simulation budget"),
+) -> None:
+    """The default flow's refinement of a month (selection from the sample logs): simulations and wall time."""
+    from bsel.bench.refine import main
+
+    main(building, days, workers, budget)
+
+
 @_command(bench_app, "app")
 def bench_app_cmd() -> None:
     """Time from a fresh session to the Rankings page showing the default result, cold and warm."""

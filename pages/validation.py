@@ -31,6 +31,7 @@ from bsel.validation.baseline import anchor_offer
 
 _ENERGY = ("total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "reheat_kwh")
 _COMFORT = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")
+_VENTILATION = ("ventilation_short_h", "ventilation_worst_shortfall")
 _PICKED = "bsel_validation_group"
 _PERIOD_WARNINGS = "bsel_validation_period_warnings"  # about the period of the latest launch
 #: KPI (results-store column) -> label shown on the page.
@@ -54,6 +55,8 @@ _KPI_LABELS = {
     "discomfort_kh": "Discomfort, mean per zone (K*h)",
     "discomfort_total_kh": "Discomfort, all zones (K*h)",
     "hours_outside_1k": "Hours more than 1 K outside the setpoints (h)",
+    "ventilation_short_h": "Outdoor air below the requirement (occupied zone-hours)",
+    "ventilation_worst_shortfall": "Worst outdoor-air shortfall (fraction of the requirement)",
 }
 
 
@@ -197,6 +200,24 @@ def _job_status() -> str | None:
     return result.get("group_id")
 
 
+def _ventilation_line(data: dict[str, dict[str, float]]) -> str:
+    """Ventilation in plain words: the occupied zone-hours each controller left a zone short of outdoor air."""
+
+    def hours(k: dict) -> str:
+        v = k.get("ventilation_short_h")
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            return "not recorded (the model states no outdoor-air requirement)"
+        return f"{v:,.2f} occupied zone-hours" if np.isfinite(v) else "not recorded (no requirement in the model)"
+
+    parts = [f"{c}: {hours(k)}" for c, k in data.items()]
+    return (
+        "Outdoor air below the requirement (each zone's DesignSpecification:OutdoorAir, while occupied and its air "
+        "loop runs): " + "; ".join(parts) + ". A result may not leave zones short for longer than the default does."
+    )
+
+
 def _refinement_line(refined: dict, default: dict) -> str:
     """One sentence on the refinement in the model: runs, start, moves and its energy against the default."""
     kpis = refined.get("kpis") or {}
@@ -216,6 +237,8 @@ _ZONE_METRICS = {
     "reheat_kwh": "VAV reheat coil (kWh)",
     "discomfort_kh": "Discomfort (K*h)",
     "hours_outside_1k": "Hours more than 1 K outside the setpoints (h)",
+    "ventilation_short_h": "Outdoor air below the requirement (occupied zone-hours)",
+    "ventilation_worst_shortfall": "Worst outdoor-air shortfall (fraction of the requirement)",
 }
 
 
@@ -260,7 +283,16 @@ def _columns_kpis(kpis: pd.DataFrame, extras: dict[str, dict]) -> dict[str, dict
 
 
 def _breakdown_rows() -> list[str]:
-    return ["total_kwh", *CARRIER_KPIS, *END_USE_KPIS, "not_itemised_kwh", "reheat_kwh", "total_kwh_m2", *_COMFORT]
+    return [
+        "total_kwh",
+        *CARRIER_KPIS,
+        *END_USE_KPIS,
+        "not_itemised_kwh",
+        "reheat_kwh",
+        "total_kwh_m2",
+        *_COMFORT,
+        *_VENTILATION,
+    ]
 
 
 def _with_remainder(k: dict[str, float]) -> dict[str, float]:
@@ -402,6 +434,7 @@ def _show_group(group_id: str) -> None:
                 if not np.isfinite(change):
                     c[i].caption("change vs default: n/a (the default's value is zero)")
         st.dataframe(_kpi_table(data), hide_index=True, width="stretch", key="validation_kpi_table")
+        st.caption(_ventilation_line(data))
         st.caption(
             "The carriers add up to the total, and so do the end uses (Heating includes the plant: a boiler's "
             "fuel; its pumps are under Pumps); 'not itemised' is what the end uses leave of the total. VAV reheat "

@@ -15,6 +15,7 @@ its setpoints.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
@@ -23,6 +24,7 @@ import pandas as pd
 
 from bsel.comfort import zone_discomfort
 from bsel.energy import END_USE_KPI, GROUP_KPI
+from bsel.sim.ventilation import SHORTFALL_SLACK, shortfall
 
 #: KPI names of the energy per carrier group, in :data:`bsel.energy.CARRIER_GROUPS` order; they add up to total.
 CARRIER_KPIS: tuple[str, ...] = tuple(GROUP_KPI.values())
@@ -56,6 +58,10 @@ class RunKPIs:
     hours_outside_1k: float
     floor_area_m2: float
     sim_seconds: float
+    #: occupied zone-hours in which a zone got less outdoor air than it requires (summed over zones; NaN when no
+    #: zone states a requirement) and the worst shortfall ``1 - delivered / required`` (:mod:`bsel.sim.ventilation`)
+    ventilation_short_h: float = float("nan")
+    ventilation_worst_shortfall: float = float("nan")
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -98,6 +104,17 @@ def compute_kpis(
         hours_outside_1k=("outside_1k_h", "sum"),
         mean_action=("on_action", "mean"),
     )
+    has_ventilation = {"outdoor_air_m3s", "outdoor_air_required_m3s"} <= set(frame.columns)
+    if has_ventilation:
+        # what the minimum-flow knob can change: occupied steps in which the zone's air loop runs
+        served = (frame["occupied"] > 0) & (frame["hvac_on"] > 0)
+        gap = shortfall(frame["outdoor_air_m3s"], frame["outdoor_air_required_m3s"], served)
+        frame["vent_gap"] = gap
+        frame["vent_short_h"] = np.where(np.isnan(gap), np.nan, (gap > SHORTFALL_SLACK) * step_hours)
+        aggs.update(
+            ventilation_short_h=("vent_short_h", lambda x: x.sum(min_count=1)),
+            ventilation_worst_shortfall=("vent_gap", "max"),
+        )
     per_zone = frame.groupby("zone", sort=False).agg(**aggs).reset_index()
     per_zone.insert(len(share_cols) + 3, "hvac_kwh", per_zone[share_cols].sum(axis=1) if share_cols else np.nan)
     any_outside = outside.groupby(frame["timestamp"]).any()
@@ -119,4 +136,10 @@ def compute_kpis(
         floor_area_m2=floor_area_m2,
         sim_seconds=sim_seconds,
     )
+    if has_ventilation and per_zone["ventilation_short_h"].notna().any():
+        kpis = dataclasses.replace(
+            kpis,
+            ventilation_short_h=float(per_zone["ventilation_short_h"].sum()),
+            ventilation_worst_shortfall=float(per_zone["ventilation_worst_shortfall"].max()),
+        )
     return kpis, per_zone

@@ -40,6 +40,7 @@ from bsel.errors import SimulationFailure
 from bsel.sim.attribution import split_zone_energy
 from bsel.sim.kpis import RunKPIs, compute_kpis
 from bsel.sim.patch import PatchedModel
+from bsel.sim.ventilation import DELIVERED_VARIABLE, zone_requirements, zone_volumes
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM, STEP_MINUTES
 
 J_PER_KWH = 3.6e6
@@ -212,6 +213,7 @@ class SimulationRunner:
                 (heating_coil_variable(z.reheat_coil_type, z.reheat_fuel_type), z.reheat_coil) for z in self.model.zones
             ],
             "flow": [("System Node Mass Flow Rate", z.terminal_outlet_node) for z in self.model.zones],
+            "oa": [(DELIVERED_VARIABLE, z.name) for z in self.model.zones],
         }
         # the model's own scheduled minima, followed by the default controller of a controllable patch
         self._default_schedules = {
@@ -282,6 +284,7 @@ class SimulationRunner:
         out_dir = Path(tempfile.mkdtemp(prefix="bsel-eplus-"))
         # -- per-step record arrays [n_steps, Z]
         rec = {k: np.zeros((n_steps, n_zones)) for k in ("temp", "rh", "occ", "hsp", "csp", "frac", "reheat", "action")}
+        rec["oa"] = np.full((n_steps, n_zones), np.nan)  # NaN: EnergyPlus reports no ventilation for the zone
         loop_cool = np.zeros((n_steps, n_loops))
         loop_fan = np.zeros((n_steps, n_loops))
         env = np.zeros((n_steps, 2))
@@ -308,6 +311,7 @@ class SimulationRunner:
         read_plan: dict[str, slice] = {}
         zone_read: list[int] = []
         occ_zones: list[int] = []
+        oa_zones: list[int] = []
         sum_vars: list[int] = []
         actuator_handles: list[int] = []
         meter_handles: list[int] = []
@@ -375,7 +379,7 @@ class SimulationRunner:
                 hs = []
                 for name, k in items:
                     h = ex.get_variable_handle(st, name, k)
-                    if h < 0 and key not in ("occ",):
+                    if h < 0 and key not in ("occ", "oa"):  # no People / no air-loop ventilation: stated absences
                         bad.append(f"{name} [{k}]")
                     hs.append(h)
                 handles[key] = hs
@@ -400,8 +404,9 @@ class SimulationRunner:
             buf["acc"] = np.zeros(bounds[-1] + len(meter_handles))
             buf["sums"] = np.zeros((n_steps, bounds[-1] + len(meter_handles)))
             occ_zones.extend(i for i, h in enumerate(handles["occ"]) if h >= 0)
-            for key in ("frac", "flow", "env", "temp", "rh", "hsp", "csp", "occ", "default_sched"):
-                valid = [h for h in handles[key] if h >= 0]  # only occupancy may lack a handle (no People)
+            oa_zones.extend(i for i, h in enumerate(handles["oa"]) if h >= 0)
+            for key in ("frac", "flow", "env", "temp", "rh", "hsp", "csp", "occ", "default_sched", "oa"):
+                valid = [h for h in handles[key] if h >= 0]  # only occupancy and ventilation may lack a handle
                 read_plan[key] = slice(len(zone_read), len(zone_read) + len(valid))
                 zone_read.extend(valid)
             ctx["ready"] = True
@@ -442,6 +447,7 @@ class SimulationRunner:
                 acc[n_summed:] = [get_meter(st, h) for h in meter_handles]
                 if ctx["step"] == n_steps - 1:  # earlier steps: read once, at the start of the next step
                     rec["frac"][ctx["step"]] = [get_var(st, h) for h in handles["frac"]]
+                    rec["oa"][ctx["step"], oa_zones] = [get_var(st, h) for h in handles["oa"] if h >= 0]
                     flows[ctx["step"]] = [get_var(st, h) for h in handles["flow"]]
             except BaseException as exc:  # noqa: BLE001 - re-raised after the run
                 ctx["error"] = exc
@@ -461,6 +467,7 @@ class SimulationRunner:
                     # the fraction in effect during step k - 1: still the value of its last system timestep,
                     # since this step's HVAC has not been simulated yet
                     rec["frac"][k - 1] = values[read_plan["frac"]]
+                    rec["oa"][k - 1, oa_zones] = values[read_plan["oa"]]
                     flows[k - 1] = values[read_plan["flow"]]
                     close_step(k - 1)
                     prev = k - 1
@@ -587,6 +594,9 @@ class SimulationRunner:
             hvac_timesteps=ctx["hvac_steps"],
         )
 
+    def _required_outdoor_air(self, occupants: np.ndarray) -> np.ndarray:
+        return _required_outdoor_air_of(self.model, occupants)
+
     def _records(self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool, zone_energy) -> pd.DataFrame:
         n_steps, n_zones = rec["temp"].shape
         stamps = pd.date_range(t0, periods=n_steps, freq=step_delta)
@@ -610,6 +620,8 @@ class SimulationRunner:
                 "fan_kwh": np.maximum(fan, 0.0).ravel(),
                 "heating_setpoint_c": rec["hsp"].ravel(),
                 "cooling_setpoint_c": rec["csp"].ravel(),
+                "outdoor_air_m3s": rec["oa"].ravel(),
+                "outdoor_air_required_m3s": self._required_outdoor_air(rec["occ"]).ravel(),
             }
         )
         for g, group in enumerate(self.groups):
@@ -617,6 +629,19 @@ class SimulationRunner:
         if actuated:
             frame["commanded_action"] = rec["action"].ravel()
         return frame
+
+
+def _required_outdoor_air_of(model, occupants: np.ndarray) -> np.ndarray:
+    """``[K, Z]`` each zone's outdoor-air requirement per step (m3/s; NaN where the model states none)."""
+    names = model.zone_names
+    requirements = zone_requirements(model.epjson, names)
+    volumes = zone_volumes(model.epjson, names)
+    out = np.full(occupants.shape, np.nan)
+    for i, z in enumerate(model.zones):
+        req = requirements[z.name]
+        if req is not None:
+            out[:, i] = req.required_m3s(occupants[:, i], z.floor_area_m2, volumes[z.name])
+    return out
 
 
 def _cooling_variable(coil_type: str) -> str:

@@ -40,11 +40,14 @@ frozen text: a later version changes the tables with a new step, never by editin
   building's HVAC energy) and ``reheat_carrier``. ``ground_truth.reward`` may name any objective.
 - 3 -> 4: ``timeseries`` gains ``hvac_kwh``, the zone's share of the building's HVAC energy in the step (kWh), so
   that the shares of a step add up to the building's metered HVAC energy of that step (``NULL`` for older runs).
+- 4 -> 5: ``run_kpis`` and ``zone_results`` gain ``ventilation_short_h`` (occupied zone-hours with less outdoor
+  air than the zone requires) and ``ventilation_worst_shortfall`` (:mod:`bsel.sim.ventilation`; ``NULL`` for
+  older runs and where the model states no requirement).
 """
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 
 RUN_STATUSES = ("running", "done", "failed")
 GT_PROTOCOLS = ("one-zone", "all-zones")
@@ -78,6 +81,8 @@ KPI_COLUMNS = (
     "heat_recovery_kwh",
     "discomfort_total_kh",
     "energy_accounting",
+    "ventilation_short_h",
+    "ventilation_worst_shortfall",
 )
 
 #: Columns of a zone-results frame: name -> SQL type. ``zone`` is required, the rest may be absent (NULL).
@@ -91,6 +96,8 @@ ZONE_RESULT_COLUMNS = {
     "mean_action": "DOUBLE",  # mean minimum air-flow fraction while the air loop ran
     "hvac_kwh": "DOUBLE",  # the zone's share of the building's HVAC energy (bsel.sim.attribution)
     "reheat_carrier": "VARCHAR",  # what pays for the reheat: a carrier, or the plant for hot-water coils
+    "ventilation_short_h": "DOUBLE",  # occupied hours with less outdoor air than required (bsel.sim.ventilation)
+    "ventilation_worst_shortfall": "DOUBLE",  # the worst 1 - delivered / required
 }
 ZONE_RESULT_REQUIRED = ("zone",)
 
@@ -276,4 +283,10 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
         "ALTER TABLE ground_truth_v3 RENAME TO ground_truth",
     ),
     3: ('ALTER TABLE timeseries ADD COLUMN "hvac_kwh" DOUBLE',),
+    4: (
+        "ALTER TABLE run_kpis ADD COLUMN ventilation_short_h DOUBLE",
+        "ALTER TABLE run_kpis ADD COLUMN ventilation_worst_shortfall DOUBLE",
+        'ALTER TABLE zone_results ADD COLUMN "ventilation_short_h" DOUBLE',
+        'ALTER TABLE zone_results ADD COLUMN "ventilation_worst_shortfall" DOUBLE',
+    ),
 }

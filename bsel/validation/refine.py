@@ -11,9 +11,10 @@ building's model is there, the selection is improved by simulation instead:
   default controller are simulated; the search starts from the one with the lowest objective energy whose
   discomfort is within the tolerance (a single descent from the floors stops early).
 - **Moves**: zone after zone (largest reheat first), all of a zone's other candidates are simulated at once, in
-  parallel, with every other zone as it stands; the best candidate is kept when it lowers the objective energy
-  and keeps the mean discomfort within ``(1 + tolerance)`` times the default's (plus an absolute allowance), the
-  verdict's own rule. A sweep visits every zone; the search stops when a sweep moves nothing (converged) or the
+  parallel, with every other zone as it stands; the best candidate is kept when it lowers the objective energy,
+  keeps the mean discomfort within ``(1 + tolerance)`` times the default's (plus an absolute allowance) and
+  leaves zones short of outdoor air for no more occupied zone-hours than the default does: the verdict's own
+  rule. A sweep visits every zone; the search stops when a sweep moves nothing (converged) or the
   run budget is spent.
 - At convergence the default controller was a candidate of every zone in the last sweep and did not win: the
   leave-one-zone-out check of the guard has been made, and :func:`bsel.validation.guard.guard_assignment` only
@@ -37,6 +38,7 @@ from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.selection import Assignment
 from bsel.selection.assignment import fixed_fraction, fixed_id
 from bsel.spaces import ACTION_LOW
+from bsel.validation.verdict import ventilation_limit
 
 __all__ = [
     "REFINE_FORMAT",
@@ -205,7 +207,7 @@ def coordinate_search(
         return objective.energy(k)
 
     def feasible(k: Mapping[str, float]) -> bool:
-        return float(k["discomfort_kh"]) <= limit
+        return float(k["discomfort_kh"]) <= limit and ventilation_limit(default_kpis, k)[1]
 
     def near(z: str, current: str | None) -> list[str | None]:
         cands = list(candidates.get(z, [None]))

@@ -68,8 +68,9 @@ ENERGY_KPIS = (
     "reheat_kwh",
 )
 COMFORT_KPIS = ("discomfort_kh", "discomfort_total_kh", "hours_outside_1k")
-REPORTED_KPIS = ENERGY_KPIS + COMFORT_KPIS
-ZONE_METRICS = ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k", "mean_action")
+VENTILATION_KPIS = ("ventilation_short_h", "ventilation_worst_shortfall")
+REPORTED_KPIS = ENERGY_KPIS + COMFORT_KPIS + VENTILATION_KPIS
+ZONE_METRICS = ("reheat_kwh", "cooling_kwh", "discomfort_kh", "hours_outside_1k", "mean_action", "ventilation_short_h")
 
 
 def _sum_zones(results: Sequence[SimulationResult]) -> pd.DataFrame:

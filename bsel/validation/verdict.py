@@ -8,7 +8,7 @@ from typing import Any
 
 from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 
-__all__ = ["kpi_change", "verdict"]
+__all__ = ["kpi_change", "ventilation_limit", "verdict"]
 
 
 def _finite(x: Any) -> float | None:
@@ -44,7 +44,8 @@ def verdict(
     objective: str | Objective = DEFAULT_OBJECTIVE,
 ) -> dict[str, Any]:
     """The rule of docs/METHOD.md 8: an improvement only if the objective's energy falls without raising
-    discomfort beyond a tolerance.
+    discomfort beyond a tolerance and without leaving zones short of outdoor air for longer than the default
+    controller does (:func:`ventilation_limit`).
 
     Parameters
     ----------
@@ -80,8 +81,18 @@ def verdict(
         )
     else:
         reason = f"uses {100 * (e_s - e_d) / e_d if e_d else float('inf'):.1f} % more {energy_key} than the default"
+    vent_limit, vent_ok = ventilation_limit(default, selected)
+    if not vent_ok and saved and comfort_ok:
+        reason = (
+            f"saves {100 * (e_d - e_s) / e_d:.1f} % of {energy_key} but leaves zones short of outdoor air for "
+            f"{float(selected['ventilation_short_h']):.2f} occupied zone-hours, more than the default's "
+            f"{vent_limit:.2f}"
+        )
+    improvement = bool(saved and comfort_ok and vent_ok)
     return {
-        "improvement": bool(saved and comfort_ok),
+        "improvement": improvement,
+        "ventilation_ok": bool(vent_ok),
+        "ventilation_short_h_limit": vent_limit,
         "energy_saved": bool(saved),
         "comfort_ok": bool(comfort_ok),
         "objective": objective.name,
@@ -93,5 +104,15 @@ def verdict(
         "tolerance": tolerance,
         "discomfort_abs_tol_kh": discomfort_abs_tol_kh,
         "reason": reason,
-        "summary": ("improvement: " if saved and comfort_ok else "no improvement: ") + reason,
+        "summary": ("improvement: " if improvement else "no improvement: ") + reason,
     }
+
+
+def ventilation_limit(default: Mapping[str, float], selected: Mapping[str, float]) -> tuple[float | None, bool]:
+    """``(limit, ok)``: a candidate may leave zones short of outdoor air for at most as many occupied zone-hours
+    as the default controller does (``ventilation_short_h``, :mod:`bsel.sim.ventilation`); ``(None, True)`` when
+    either run has no ventilation figure (the model states no requirement)."""
+    d, s = _finite(default.get("ventilation_short_h")), _finite(selected.get("ventilation_short_h"))
+    if d is None or s is None:
+        return None, True
+    return d, s <= d + 1e-9

@@ -47,6 +47,8 @@ KPIS = {
     "humidification_kwh": 0.0,
     "heat_recovery_kwh": 0.0,
     "discomfort_total_kh": 7.0,
+    "ventilation_short_h": 1.5,
+    "ventilation_worst_shortfall": 0.2,
 }
 
 
@@ -69,6 +71,8 @@ def make_zone_results(zones=ZONES) -> pd.DataFrame:
             "mean_action": 0.4,
             "hvac_kwh": 9.0,
             "reheat_carrier": "electricity",
+            "ventilation_short_h": 0.75,
+            "ventilation_worst_shortfall": 0.1,
         }
     )
 
@@ -107,8 +111,8 @@ def test_open_creates_folder_and_schema(tmp_path):
     path = tmp_path / "a" / "b" / "bsel.duckdb"
     store = ResultsStore(path)
     assert path.exists()
-    assert store.schema_version() == SCHEMA_VERSION == 4
-    assert ResultsStore(path).schema_version() == 4  # reopening is a no-op
+    assert store.schema_version() == SCHEMA_VERSION == 5
+    assert ResultsStore(path).schema_version() == 5  # reopening is a no-op
     assert pickle.loads(pickle.dumps(store)).path == path
 
 
@@ -524,6 +528,10 @@ _V3_KPI_COLUMNS = (
 )
 
 
+#: The columns version 5 added to run_kpis and zone_results (the 4 -> 5 migration), frozen.
+_V5_COLUMNS = ("ventilation_short_h", "ventilation_worst_shortfall")
+
+
 def _make_v1_store(path: Path) -> str:
     """A version-1 file with a run, a selection and two ground-truth values; returns the run's id. The other
     tables are the same in versions 1 and 2, so they are made by the current code."""
@@ -539,9 +547,9 @@ def _make_v1_store(path: Path) -> str:
             "('office', '01-01', 31, 'one-zone', 'heating', 'p0', ?, -2.5, NULL)",
             [ZONES[0], run_id, ZONES[1]],
         )
-        for column in _V3_KPI_COLUMNS:  # run_kpis and zone_results as versions 1 and 2 had them
+        for column in (*_V3_KPI_COLUMNS, *_V5_COLUMNS):  # run_kpis and zone_results as versions 1 and 2 had them
             con.execute(f"ALTER TABLE run_kpis DROP COLUMN {column}")
-        for column in ("hvac_kwh", "reheat_carrier"):
+        for column in ("hvac_kwh", "reheat_carrier", *_V5_COLUMNS):
             con.execute(f'ALTER TABLE zone_results DROP COLUMN "{column}"')
         con.execute('ALTER TABLE timeseries DROP COLUMN "hvac_kwh"')  # as versions 1 to 3 had it
         con.execute("UPDATE schema_version SET version = 1")  # a fresh store records only its own version
@@ -569,8 +577,8 @@ def test_version_1_store_is_migrated_keeping_its_data(tmp_path):
     with duckdb.connect(str(path)) as con:
         assert con.execute("SELECT max(version) FROM schema_version").fetchone()[0] == 1
 
-    store = ResultsStore(path)  # migrates 1 -> 2 -> 3 -> 4
-    assert store.schema_version() == 4
+    store = ResultsStore(path)  # migrates 1 -> 2 -> 3 -> 4 -> 5
+    assert store.schema_version() == 5
     assert _table_shape(path) == _table_shape(ResultsStore(tmp_path / "fresh.duckdb").path)
     run = store.get_run(run_id)
     assert run["status"] == "done" and run["kpis"]["total_kwh"] == KPIS["total_kwh"]
@@ -591,7 +599,7 @@ def test_version_1_store_is_migrated_keeping_its_data(tmp_path):
     assert len(store.ground_truth(*setting)) == 4
     store.delete_run(run_id)
     assert len(store.ground_truth(*setting)) == 3
-    assert ResultsStore(path).schema_version() == 4  # reopening is a no-op
+    assert ResultsStore(path).schema_version() == 5  # reopening is a no-op
 
 
 def test_failed_migration_leaves_a_version_1_file_untouched(tmp_path, monkeypatch):
@@ -614,13 +622,13 @@ def test_failed_migration_leaves_a_version_1_file_untouched(tmp_path, monkeypatc
         tables = {r[0] for r in con.execute("SELECT table_name FROM duckdb_tables()").fetchall()}
         assert "ground_truth_v2" not in tables
     monkeypatch.undo()
-    assert ResultsStore(path).schema_version() == 4
+    assert ResultsStore(path).schema_version() == 5
 
 
 def test_newer_schema_version_is_refused(store):
     with duckdb.connect(str(store.path)) as con:
         con.execute("INSERT INTO schema_version VALUES (99, now())")
-    with pytest.raises(StoreError, match="schema version 99, newer than this bsel's 4"):
+    with pytest.raises(StoreError, match="schema version 99, newer than this bsel's 5"):
         ResultsStore(store.path)
 
 
@@ -636,20 +644,20 @@ def test_unknown_files_are_refused(tmp_path):
 
 
 def test_older_schema_is_migrated(store, monkeypatch):
-    """The migration machinery with a made-up next version (5): missing steps are refused, the file untouched."""
+    """The migration machinery with a made-up next version (6): missing steps are refused, the file untouched."""
     run_id = store.start_run("validation", "office", "default", {})
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 6)
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 7)
     monkeypatch.setattr(
-        store_schema, "MIGRATIONS", {**store_schema.MIGRATIONS, 4: ("ALTER TABLE runs ADD COLUMN note VARCHAR",)}
+        store_schema, "MIGRATIONS", {**store_schema.MIGRATIONS, 5: ("ALTER TABLE runs ADD COLUMN note VARCHAR",)}
     )
-    with pytest.raises(StoreError, match="no migration from schema version 5 to 6"):
+    with pytest.raises(StoreError, match="no migration from schema version 6 to 7"):
         ResultsStore(store.path)
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 4)
-    assert ResultsStore(store.path).schema_version() == 4  # the failed migration left the file untouched
-
     monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 5)
+    assert ResultsStore(store.path).schema_version() == 5  # the failed migration left the file untouched
+
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 6)
     migrated = ResultsStore(store.path)
-    assert migrated.schema_version() == 5
+    assert migrated.schema_version() == 6
     assert migrated.get_run(run_id)["status"] == "running"
     with duckdb.connect(str(store.path)) as con:
         assert con.execute("SELECT note FROM runs").fetchall() == [(None,)]
