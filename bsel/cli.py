@@ -30,6 +30,7 @@ OBJECTIVE_HELP = (
 )
 WEIGHTS_HELP = "carrier weights, e.g. electricity=0.3,natural_gas=0.08 (per kWh; cost and carbon need every carrier)"
 COMFORT_HELP = "kWh-equivalent per K*h of zone discomfort (default 20 for the whole-building objectives)"
+RAY_HELP = "address of an existing Ray cluster to run the simulations on (also RAY_ADDRESS; default: local processes)"
 
 
 FOLDER_HELP = "library folder (default: the thesis set, policy_library; the site set is policy_library/site)"
@@ -530,6 +531,7 @@ def validate(
         "accepted move within the comfort tolerance)",
     ),
     refine_budget: int = typer.Option(300, "--refine-budget", help="most simulations the refinement may use"),
+    ray_address: str | None = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS", help=RAY_HELP),
     baseline: bool = typer.Option(
         False, "--baseline", help="also simulate the fixed fractions 0.1 ... 1.0 and show the best next to the pick"
     ),
@@ -581,6 +583,7 @@ def validate(
             guard_workers=workers,
             refine=refine and not rotate,
             refine_budget=refine_budget,
+            ray_address=ray_address,
             progress=_validation_progress(),
         )
     except (FileNotFoundError, KeyError, ValueError, StoreError) as exc:
@@ -619,7 +622,9 @@ def validate(
     if baseline:
         from bsel.validation.baseline import anchor_offer, fixed_fraction_baseline
 
-        reference = fixed_fraction_baseline(spec, start, days, objective=goal, tolerance=tolerance, workers=workers)
+        reference = fixed_fraction_baseline(
+            spec, start, days, objective=goal, tolerance=tolerance, workers=workers, ray_address=ray_address
+        )
         if reference.best is None:
             typer.echo("reference: no fixed fraction beats the default controller over this period")
         else:
@@ -896,6 +901,7 @@ def baseline(
     ),
     max_runs: int = typer.Option(300, "--max-runs", help="run budget of --per-zone"),
     db: Path | None = typer.Option(None, "--db", help="record every run of --per-zone in this DuckDB file"),
+    ray_address: str | None = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS", help=RAY_HELP),
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
 ) -> None:
     """The same fixed minimum fraction in every zone over a grid, next to the default controller: the reference a
@@ -905,12 +911,19 @@ def baseline(
     spec = resolve_building(building, weather)
     goal = _objective(objective, weights, comfort)
     if per_zone:
-        _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, db)
+        _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, db, ray_address)
         return
     try:
         grid = _parse_floats(fractions, "--fractions")
         report = fixed_fraction_baseline(
-            spec, start, days, objective=goal, fractions=grid, tolerance=tolerance, workers=workers
+            spec,
+            start,
+            days,
+            objective=goal,
+            fractions=grid,
+            tolerance=tolerance,
+            workers=workers,
+            ray_address=ray_address,
         )
     except ValueError as exc:
         _fail_exc(exc)
@@ -938,7 +951,7 @@ def baseline(
         typer.echo(json.dumps(report.to_dict(), allow_nan=False))
 
 
-def _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, db) -> None:
+def _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, db, ray_address) -> None:
     """``bsel baseline --per-zone``: the search, a per-zone table and the JSON line."""
     import time
 
@@ -961,6 +974,7 @@ def _per_zone_reference(spec, start, days, goal, tolerance, workers, max_runs, d
             workers=workers,
             max_runs=max_runs,
             store=store,
+            ray_address=ray_address,
             progress=lambda r, b, what: typer.echo(f"  {r}/{b} runs: {what}", err=True),
         )
     except ValueError as exc:

@@ -12,6 +12,7 @@ from bsel.app.state import K_LAST_VALIDATION, get_options, session_dir
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection
+from bsel.selection.assignment import fixed_fraction
 
 
 @st.cache_data(show_spinner="Exporting the policies to ONNX and checking them...", max_entries=8)
@@ -53,6 +54,19 @@ def _matching_validation(selection) -> dict | None:
     return report if same and any(assignment.values()) else None
 
 
+def _shipped_text(shipped: dict | None, zone: str, picked: str) -> str:
+    """What the zip holds for a zone: its pick (unvalidated), the validated policy, a constant, or nothing."""
+    if shipped is None:
+        return f"{picked} (not validated)"
+    pid = shipped.get(zone)
+    if pid is None:
+        return "nothing: the building's own controller keeps the zone"
+    fraction = fixed_fraction(pid)
+    if fraction is not None:
+        return f"a constant minimum fraction of {fraction:.2f} (refined in the model)"
+    return pid if pid == picked else f"{pid} (refined in the model)"
+
+
 def _render() -> None:
     st.title("Export")
     inputs = load_inputs()
@@ -69,11 +83,21 @@ def _render() -> None:
     if not zones:
         st.info("Choose at least one zone.")
         return
-    st.dataframe(
-        [{"zone": z, "policy_id": selection.zones[z].policy_id} for z in zones], hide_index=True, width="stretch"
-    )
     text = selection.to_json()
     report = _matching_validation(selection)
+    shipped = ((report or {}).get("guarded") or {}).get("assignment") or (report or {}).get("assignment")
+    st.dataframe(
+        [
+            {
+                "zone": z,
+                "selected policy": selection.zones[z].policy_id,
+                "what the zip holds": _shipped_text(shipped, z, selection.zones[z].policy_id),
+            }
+            for z in zones
+        ],
+        hide_index=True,
+        width="stretch",
+    )
     unvalidated = False
     if report is None:
         st.warning(
@@ -87,11 +111,11 @@ def _render() -> None:
     else:
         guarded = report.get("guarded") or {}
         verdict = (guarded or report).get("verdict") or {}
-        kept = [z for z, p in (guarded.get("assignment") or report.get("assignment") or {}).items() if p]
+        kept = [z for z, p in (guarded.get("assignment") or report.get("assignment") or {}).items() if p and z in zones]
         st.success(
             f"Validated {report.get('days')} day(s) from {report.get('start')}: {verdict.get('summary', '')}. "
-            f"The export holds the {len(kept)} zone(s) that keep a policy; the others stay with the building's "
-            "own controller."
+            f"The export holds the {len(kept)} zone(s) that keep a policy or a constant fraction; the others stay "
+            "with the building's own controller."
         )
     validation_json = json.dumps(report) if report is not None else None
     wanted = (text, tuple(zones), validation_json, unvalidated)
