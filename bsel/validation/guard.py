@@ -128,9 +128,11 @@ def guard_assignment(
         for z in with_policy:
             value_without = objective.value(outputs[z].kpis)
             if value_without >= value_selected:
+                gain = value_without - value_selected
+                effect = f"saves {gain:.1f} {objective.unit}-equivalent" if gain > 0 else "changes nothing"
                 reverted[z] = (
-                    f"handing it back to the default controller changes the objective value by "
-                    f"{value_without - value_selected:+.1f} {objective.unit}-equivalent (its policy does not help)"
+                    f"handing it back to the default controller {effect} of energy and comfort together (what it "
+                    "runs does not help)"
                 )
         kept = {z: (None if z in reverted else p) for z, p in assignment.items()}
         if reverted and any(p is not None for p in kept.values()):
