@@ -527,8 +527,8 @@ def validate(
         "--refine/--no-refine",
         help="refine the pick in the model first: a coordinate search over each zone's default, constant fractions "
         "above its ventilation floor and its picked policy, descending from the lowest-energy start (the pick, "
-        "the uniform fractions, the default) and the lowest-energy one more comfortable than the default (every "
-        "accepted move within the comfort tolerance)",
+        "the uniform fractions, the default) and the one with the best objective value (every accepted move "
+        "within the comfort and ventilation limits)",
     ),
     refine_budget: int = typer.Option(300, "--refine-budget", help="most simulations the refinement may use"),
     ray_address: str | None = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS", help=RAY_HELP),

@@ -186,9 +186,10 @@ def coordinate_search(
     max_sweeps : at most this many sweeps over the zones per descent.
     descents : descend from this many starts that keep comfort, one after the other, the budget left shared
         equally among the descents still to run; the best end point wins. The first is the lowest-energy start,
-        the second the lowest-energy start more comfortable than the default (room to trade comfort for energy),
-        further ones the next by energy. Zones whose minima act together (a supply-air reset that follows the
-        most demanding zone) are found from a uniform start, not by single moves from the default.
+        the second the start with the best objective value (energy plus the comfort weight times the discomfort,
+        :meth:`bsel.objective.Objective.value`: comfort to trade for energy), further ones the next by energy.
+        Zones whose minima act together (a supply-air reset that follows the most demanding zone) are found from a
+        uniform start, not by single moves from the default.
     floors : zone -> its constant floor (``None``: scheduled), for ``neighbourhood``.
     neighbourhood : a move tries the default, the zone's policies and the constants within this distance of the
         zone's current fraction (its floor for the default); ``None``: every candidate. Further values are
@@ -235,11 +236,11 @@ def coordinate_search(
     if not ok:
         raise ValueError("no start keeps discomfort within the tolerance (the default controller always does)")
     visit = list(order) if order is not None else list(zones)
-    # the lowest-energy start (it usually sits on the comfort limit), then the lowest-energy start with comfort to
-    # spare (below the default's discomfort: room to trade comfort for energy), then the next by energy
+    # the lowest-energy start (it usually sits on the comfort limit), then the start with the best objective value
+    # (energy plus the comfort weight times the discomfort: comfort to trade for energy), then the next by energy
+    by_value = sorted(ok, key=lambda x: -objective.value(known[x]))
     chosen = [ok[0]]
-    spare = [x for x in ok if start_table[x]["discomfort_kh"] < float(default_kpis["discomfort_kh"])]
-    for x in [*spare, *ok]:
+    for x in [*by_value, *ok]:
         if len(chosen) >= max(1, int(descents)):
             break
         if x not in chosen:

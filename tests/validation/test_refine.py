@@ -40,7 +40,8 @@ def fake_kpis(assignment: dict[str, str | None]) -> dict[str, float]:
     discomfort = 1.0 + sum(5.0 for z in ZONES if fr[z] < COMFORT_BELOW[z])
     total = 50.0 + energy
     carriers = {"gas_kwh": 0.0, "district_heating_kwh": 0.0, "district_cooling_kwh": 0.0, "other_fuels_kwh": 0.0}
-    return {"total_kwh": total, "hvac_electricity_kwh": total, **carriers, "discomfort_kh": discomfort}
+    kpis = {"total_kwh": total, "hvac_electricity_kwh": total, **carriers, "discomfort_kh": discomfort}
+    return {**kpis, "discomfort_total_kh": discomfort * len(ZONES)}
 
 
 class FakeSimulator:
