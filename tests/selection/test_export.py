@@ -183,3 +183,37 @@ def test_selection_belongs_to_its_building_and_library(setup, tmp_path):
     mine.library["digest"] = "0123456789abcdef"
     with pytest.raises(ValueError, match="made from library 0123456789abcdef"):
         export_selection(mine, library, tmp_path / "x.zip", allow_unvalidated=True)
+
+
+def test_export_ships_a_refined_assignment_with_constants_and_floors(setup, tmp_path):
+    """A refined, guarded assignment: one zone runs another library policy than its pick, one holds a constant
+    fraction; each zone's floor is applied inside its model, and the zip runs without bsel."""
+    library, sel = setup
+    picked = {z: zs.policy_id for z, zs in sel.zones.items()}
+    first, second = list(picked)[:2]
+    other = next(pid for pid in library.ids if pid != picked[first])
+    refined = {z: None for z in picked} | {first: other, second: "fixed:0.200"}
+    guarded = {
+        "assignment": refined,
+        "verdict": {"improvement": True, "summary": "improvement: saves 30.0 %", "energy_change": -0.3},
+        "choice": "refined",
+        "reverted": {},
+    }
+    report = {**_report(sel, picked, guarded), "floors": {first: 0.45, second: 0.25}}
+    out = export_selection(sel, library, tmp_path / "r.zip", validation=report)
+    with zipfile.ZipFile(out) as zf:
+        manifest = json.loads(zf.read("manifest.json"))
+    z = manifest["zones"]
+    assert set(z) == {first, second}
+    assert z[first]["policy_id"] == other and z[first]["refined"] and z[first]["selected_policy_id"] == picked[first]
+    assert z[first]["floor"] == 0.45 and z[first]["score"] is None  # the pick's scores are not the policy's
+    assert z[second]["fixed_fraction"] == 0.2 and z[second]["floor"] == 0.25
+    states = tmp_path / "states.npy"
+    np.save(states, _states())
+    result = tmp_path / "actions.npz"
+    subprocess.run([sys.executable, "-c", _CHILD, str(out), str(states), str(result)], check=True)
+    actions = np.load(result)
+    np.testing.assert_allclose(actions[second], 0.25, atol=1e-7)  # the constant 0.2, raised to its floor 0.25
+    own = library.policy(library.ids.index(other)).act(_states(), deterministic=True).reshape(-1)
+    np.testing.assert_allclose(actions[first], np.maximum(own, 0.45), atol=1e-5)  # the floor inside the model
+    assert (actions[first] >= 0.45 - 1e-7).all()
