@@ -736,9 +736,15 @@ def finetune(
         from bsel.validation import guarded_assignment
 
         try:
-            assignment = guarded_assignment(validation, sel).assignment()
+            guarded = guarded_assignment(validation, sel)
         except ValueError as exc:
             _fail_exc(exc)
+        fixed = guarded.fixed()
+        if fixed:  # a refined zone holding a constant has no policy to train: it keeps the building's controller
+            typer.echo(
+                f"zones holding a constant fraction run the building's controller while training: {sorted(fixed)}"
+            )
+        assignment = {z: (None if z in fixed else p) for z, p in guarded.assignment().items()}
     log_table = _load_logs(logs, spec) if logs else None
     if log_table is None and any(m in CLONING_METHODS for m in chosen):
         _fail("--logs: the cloning methods (ws-ma, ws-sa) need the building's logs", 2)

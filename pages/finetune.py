@@ -16,6 +16,7 @@ from bsel.app.state import K_LAST_VALIDATION, get_options, get_settings, selecti
 from bsel.app.ui import job_progress, show_error
 from bsel.app.views import current_selection
 from bsel.objective import OBJECTIVE_LABELS
+from bsel.selection.assignment import is_library_id
 
 _JOB = "bsel_finetune_job"
 _REFERENCES = ("marl", "ws-ma", "sarl", "ws-sa")
@@ -43,11 +44,22 @@ def _assignment(selection) -> tuple[dict, str]:
 
 def _launch_form(inputs, selection) -> None:
     assignment, source = _assignment(selection)
+    assignment = {z: (p if is_library_id(p) else None) for z, p in assignment.items()}  # constants: not trainable
     kept = sorted(z for z, p in assignment.items() if p)
-    st.write(f"Starting point: {source}; {len(kept)} zone(s) with a policy, the others keep the building's controller.")
+    st.write(
+        f"Starting point: {source}; {len(kept)} zone(s) with a library policy, the others keep the building's "
+        "controller while they train."
+    )
     if not kept:
-        st.warning("No zone keeps a policy: there is nothing to fine-tune.")
-        return
+        st.warning(
+            "No zone keeps a library policy there, so there is nothing to fine-tune from it. Fine-tuning in the "
+            "building may still make the picked policies help; the result is checked against the building's "
+            "controller again."
+        )
+        if not st.toggle("Fine-tune the selection as picked", key="finetune_from_pick"):
+            return
+        assignment = selection.assignment()
+        kept = sorted(z for z, p in assignment.items() if p)
     logs = inputs.logs
     with st.form("finetune_form"):
         c = st.columns(4)

@@ -313,6 +313,7 @@ def test_every_page_validation_and_export(server, tmp_path):
             _settle(page)
             text = _check_page(page, "validation results")
             assert "Guarded assignment" in text and "best fixed fraction" in text
+            kept = int(re.search(r"Guarded assignment \((\d+) zone\(s\) keep", text).group(1))
 
             # the chart over time adds up to the KPI table's total, controller by controller
             total = _table_row(page, "HVAC energy, all carriers (kWh)")
@@ -331,6 +332,12 @@ def test_every_page_validation_and_export(server, tmp_path):
             _screenshot(page, tmp_path, "validation")
 
             _go(page, "Fine-tune")
+            page.get_by_text("Starting point: the guarded assignment of your latest validation").wait_for()
+            _settle(page)
+            nothing = "nothing to fine-tune from it" in _check_page(page, "fine-tune start")
+            assert nothing or kept > 0, "the guard kept no zone, yet the page offers to fine-tune"
+            if nothing:  # no library policy kept: the page offers to start from the pick instead
+                page.get_by_text("Fine-tune the selection as picked").click()
             page.get_by_role("button", name="Launch the fine-tuning").wait_for()
             _settle(page)
             text = _check_page(page, "fine-tune form")
