@@ -164,7 +164,8 @@ def single_zone_check(
     log_std = PPOConfig().log_std_init if log_std_init is None else float(log_std_init)
     from bsel.sim import PatchOptions, build_runner
 
-    options = PatchOptions(start=start, days=days)
+    # a check of the library's learners on the source building: the whole action range, as in library training
+    options = PatchOptions(start=start, days=days, ventilation_floor=False)
     runner = build_runner(spec, options)
     if zone not in runner.zones:
         raise ValueError(f"{zone!r} is not a VAV zone of {spec.key}; zones: {', '.join(runner.zones)}")
