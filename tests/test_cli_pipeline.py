@@ -16,6 +16,7 @@ from tests.selection.test_two_step import build_library, build_logs
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_rank_select_export_validate(tmp_path):
     build_library(tmp_path / "lib")
     logs = tmp_path / "logs.csv"
@@ -135,6 +136,7 @@ def test_select_with_bad_logs_fails_cleanly(tmp_path):
     assert "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_ground_truth_then_metrics(tmp_path):
     build_library(tmp_path / "lib")
     logs = tmp_path / "logs.csv"
@@ -181,6 +183,7 @@ def test_select_anchored_at_a_fixed_fraction(tmp_path):
     assert refused.exit_code == 2 and "give a minimum fraction (0.1 ... 1) or 'best', not 'high'" in refused.output
 
 
+@pytest.mark.slow
 def test_select_anchored_at_the_best_fixed_fraction_of_the_logged_period(tmp_path):
     """`--anchor best` simulates the fixed fractions over the logs' own period (2 days from 01-02) and anchors at
     the best one, the same that `bsel baseline` finds for that period; none beating the default means no anchor."""

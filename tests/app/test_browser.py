@@ -80,6 +80,7 @@ def server(tmp_path_factory):
 
 
 @pytest.mark.browser
+@pytest.mark.slow
 def test_upload_select_and_see_the_assignment(server, tmp_path):
     from playwright.sync_api import sync_playwright
 
@@ -248,6 +249,7 @@ def _two_zone_log(folder: Path) -> Path:
 
 
 @pytest.mark.browser
+@pytest.mark.slow
 def test_every_page_validation_and_export(server, tmp_path):
     from playwright.sync_api import sync_playwright
 

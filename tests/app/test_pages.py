@@ -74,6 +74,7 @@ def _texts(at: AppTest) -> str:
 # ---------------------------------------------------------------------------------------------------- defaults
 
 
+@pytest.mark.slow
 def test_default_flow_every_page(env):
     at = _app()
     at.run()
@@ -477,6 +478,7 @@ def test_validation_page_reads_the_store(env):
     assert not any("nan" in str(v).lower() for v in kpi.to_numpy().ravel())
 
 
+@pytest.mark.slow
 def test_validation_launch_runs_energyplus_in_the_background(env):
     at = _app()
     at.switch_page("pages/logs.py").run()
@@ -510,6 +512,7 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     assert {"HVAC energy, all carriers (kWh)", "Discomfort, mean per zone (K*h)"} <= set(kpi["KPI"])
 
 
+@pytest.mark.slow
 def test_finetune_launch_trains_in_the_background(env):
     """Fine-tune one one-day episode next to per-zone agents from scratch: the curves, the flat lines, the guard's
     verdict on the fine-tuned policies, all from a real worker process (EnergyPlus, PPO)."""

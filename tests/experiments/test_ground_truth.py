@@ -37,6 +37,7 @@ def gt_store(tiny_library, ray_local, tmp_path_factory):
     return store, first
 
 
+@pytest.mark.slow
 def test_all_zones_sweep_on_ray_then_resume_does_nothing(gt_store, tiny_library):
     store, first = gt_store
     spec = get_building("B_Denver")

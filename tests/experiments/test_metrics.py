@@ -149,6 +149,7 @@ def test_ranking_metrics_rejects_bad_tables(scores, truth, match):
         ranking_metrics(scores, truth)
 
 
+@pytest.mark.slow
 def test_ppo_check_runs_every_learner_next_to_the_references(tmp_path, monkeypatch):
     """The single-zone PPO diagnostic on one day: every learner controls its zone (their actions are theirs,
     not the bounds), the fixed 0.1 reference uses less reheat than the default, one curve point per episode; SB3

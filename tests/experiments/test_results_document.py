@@ -31,6 +31,7 @@ def document(tiny_library, ray_local, tmp_path_factory):
     return root, summary
 
 
+@pytest.mark.slow
 def test_every_part_is_written_and_a_rerun_simulates_nothing(document, tiny_library):
     root, summary = document
     text = (root / "docs" / "RESULTS.md").read_text()
@@ -53,6 +54,7 @@ def test_every_part_is_written_and_a_rerun_simulates_nothing(document, tiny_libr
     pd.testing.assert_frame_equal(first, pd.read_csv(root / "again" / "results_headroom.csv"))
 
 
+@pytest.mark.slow
 def test_one_row_of_each_table_matches_the_cli(document, tiny_library, tmp_path):
     root, _ = document
     docs, db, lib = root / "docs", root / "bsel.duckdb", tiny_library.directory
@@ -101,6 +103,7 @@ def test_one_row_of_each_table_matches_the_cli(document, tiny_library, tmp_path)
     assert line in (docs / "RESULTS.md").read_text()
 
 
+@pytest.mark.slow
 def test_the_seasonality_table_matches_the_cli(document, tiny_library, tmp_path):
     """Part 5 recomputed by `bsel experiments seasonality` from a fresh store: the same annual energy per chain,
     and the document's "vs Default" column is the CLI's change."""

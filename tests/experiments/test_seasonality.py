@@ -39,6 +39,7 @@ def test_stored_chains_are_not_reused_for_retrained_weights(tiny_library, tmp_pa
     assert _chain_hash(chain, tiny_library) != _chain_hash(chain, retrained)
 
 
+@pytest.mark.slow
 def test_tiny_seasonality_study_in_process(tiny_library, tmp_path):
     budget = SeasonalityBudget(
         log_months=(1,),

@@ -36,6 +36,7 @@ def picked(tmp_path_factory):
     return spec, library, sel
 
 
+@pytest.mark.slow
 def test_warm_start_reproduces_the_selected_policies_then_trains_and_resumes(picked, tmp_path):
     spec, library, sel = picked
     store = ResultsStore(tmp_path / "bsel.duckdb")
@@ -79,6 +80,7 @@ def test_every_reference_method_runs_one_episode(picked, tmp_path, method):
 
 
 @pytest.mark.parametrize("method", ["marl", "sarl"])
+@pytest.mark.slow
 def test_a_curve_is_reproducible_for_a_seed(picked, tmp_path, method):
     spec, _library, sel = picked
     config = FinetuneConfig(episodes=1, method=method, seed=3, **DAY)
@@ -92,6 +94,7 @@ def test_a_curve_is_reproducible_for_a_seed(picked, tmp_path, method):
     assert record["config"]["seed"] == 3 and record["config"]["episodes"] == 1 and record["code_version"]
 
 
+@pytest.mark.slow
 def test_runs_on_ray_workers_store_their_evaluations_from_the_driver(picked, tmp_path):
     """Two seeds of MARL as Ray tasks: the same curves as in this process, every evaluation in the store."""
     _spec, library, sel = picked
@@ -154,6 +157,7 @@ def test_behaviour_cloning_reproduces_the_logged_actions(layout):
     assert fit.within_tolerance >= 0.95 and fit.mae < 0.02, fit
 
 
+@pytest.mark.slow
 def test_finetune_command_then_export(picked, tmp_path):
     _spec, library, sel = picked
     path = tmp_path / "selection.json"

@@ -44,6 +44,7 @@ def test_init_actions_follow_the_seed_position():
         TrainConfig(init_actions=(0.1,))
 
 
+@pytest.mark.slow
 def test_tiny_library_end_to_end_and_resume(tmp_path):
     config = TrainConfig(library_dir=str(tmp_path / "lib"), **TINY)
     summaries = train_library(config, show_progress=False)
@@ -135,6 +136,7 @@ def test_same_seed_gives_the_same_weights(tmp_path):
         np.testing.assert_array_equal(weights[0][key], weights[1][key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_runs_as_ray_tasks_give_the_same_library_and_resume(tmp_path):
     """Two seeds of w = 0 on a local Ray of 2 workers: the same weights as one after another in this process;
     a second call trains nothing."""
@@ -157,6 +159,7 @@ def test_runs_as_ray_tasks_give_the_same_library_and_resume(tmp_path):
     assert {r["command"] for r in runs.values()} == {command_line()}
 
 
+@pytest.mark.slow
 def test_extend_trains_a_finished_run_on_from_its_saved_policies(tmp_path):
     lib = tmp_path / "lib"
     config = TrainConfig(library_dir=str(lib), **TINY)

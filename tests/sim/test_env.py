@@ -9,6 +9,7 @@ from bsel.sim import PatchOptions
 from bsel.sim.env import MultiZoneEnv, SingleZoneEnv
 
 
+@pytest.mark.slow
 def test_single_zone_view_passes_gymnasium_check_env():
     env = SingleZoneEnv(get_building("A"), "Perimeter_bot_ZN_1", PatchOptions(start="01-10", days=1))
     try:

@@ -257,6 +257,7 @@ def test_validation_with_rotation_across_a_month_boundary(tiny_library, tmp_path
     assert report.selected["total_kwh"] == pytest.approx(months["total_kwh"].sum())
 
 
+@pytest.mark.slow
 def test_validation_refines_in_the_model_stores_every_run_and_guards_the_result(tiny_library, tmp_path):
     """A real one-day refinement of two zones: the search starts from the best start, every run it made is in the
     store, each accepted move kept comfort, and the guard checked the refined assignment."""
