@@ -543,7 +543,7 @@ def validate(
         None,
         "--validation",
         help="simulate the guarded assignment of this validation report (`bsel validate --out`) instead of the "
-        "selection's pick, e.g. over another period with --no-guard",
+        "selection's pick, as it is (no refinement), e.g. over another period with --no-guard",
     ),
     out: Path | None = typer.Option(None, "--out", help="write the validation report (JSON; bsel export uses it)"),
     as_json: bool = typer.Option(False, "--json", help="print the report as one JSON line last"),
@@ -581,7 +581,7 @@ def validate(
             objective=goal,
             guard=guard and not rotate,
             guard_workers=workers,
-            refine=refine and not rotate,
+            refine=refine and not rotate and validation is None,  # --validation checks an assignment as it is
             refine_budget=refine_budget,
             ray_address=ray_address,
             progress=_validation_progress(),

@@ -119,6 +119,7 @@ def test_rank_select_export_validate(tmp_path):
     second = json.loads(checked.output.strip().splitlines()[-1])
     assert second["assignment"] == report["guarded"]["assignment"] and second["start"] == "01-17"
     assert "guarded" not in second or not second["guarded"]
+    assert second["refined"] is None  # a check of an assignment as it is: no refinement
     bad = tmp_path / "not_a_report.json"
     bad.write_text(json.dumps({"format": "bsel-selection/1"}))
     refused = runner.invoke(app, [*again, "--validation", str(bad)])
