@@ -5,20 +5,20 @@ zone's effect on the building (shared air-loop and plant energy move with every 
 building's model is there, the selection is improved by simulation instead:
 
 - **Candidates per zone**: the building's own controller (``None``), constant minimum fractions above the zone's
-  floor (``"fixed:F"`` ids, :func:`bsel.selection.assignment.fixed_id`) and, for a selection, the zone's OPE
-  top-k policies.
-- **Starts**: the selection's pick, every uniform fraction of the grid (the same constant in every zone) and the
-  default controller are simulated; the search starts from the one with the lowest objective energy whose
-  discomfort is within the tolerance (a single descent from the floors stops early).
-- **Moves**: zone after zone (largest reheat first), all of a zone's other candidates are simulated at once, in
-  parallel, with every other zone as it stands; the best candidate is kept when it lowers the objective energy,
-  keeps the mean discomfort within ``(1 + tolerance)`` times the default's (plus an absolute allowance) and
-  leaves zones short of outdoor air for no more occupied zone-hours than the default does: the verdict's own
-  rule. A sweep visits every zone; the search stops when a sweep moves nothing (converged) or the
-  run budget is spent.
+  floor (``"fixed:F"`` ids, :func:`bsel.selection.assignment.fixed_id`) and, for a selection, the zone's best
+  ranked policies (its pick by default).
+- **Starts**: the selection's pick, every uniform fraction of the grid (the same constant in every zone, the
+  zone's own minimum where that is higher) and the default controller are simulated. Descents start from the
+  lowest-energy start that keeps the limits and from the one with the best objective value (comfort to trade):
+  a single descent from the default or the floors stops early where the zones' minima act together.
+- **Moves**: zone after zone (largest reheat first), the zone's candidates near its current fraction are
+  simulated at once, in parallel, with every other zone as it stands; the best is kept when it lowers the
+  objective energy, keeps the mean discomfort within ``(1 + tolerance)`` times the default's (plus an absolute
+  allowance) and leaves zones short of outdoor air for no more occupied zone-hours than the default does: the
+  verdict's own rule. A descent stops when a sweep moves nothing (converged) or its share of the budget is
+  spent; the better end point wins.
 - At convergence the default controller was a candidate of every zone in the last sweep and did not win: the
-  leave-one-zone-out check of the guard has been made, and :func:`bsel.validation.guard.guard_assignment` only
-  confirms it.
+  leave-one-zone-out check of the guard has been made (:func:`bsel.validation.guard.guard_of_converged_search`).
 
 :func:`coordinate_search` is the search on plain records with an injected ``evaluate`` (tests use a fake
 simulator); :func:`refine_in_model` runs it with EnergyPlus (:func:`~bsel.validation.candidates.simulate_candidates`,
