@@ -112,10 +112,13 @@ def _render() -> None:
         guarded = report.get("guarded") or {}
         verdict = (guarded or report).get("verdict") or {}
         kept = [z for z, p in (guarded.get("assignment") or report.get("assignment") or {}).items() if p and z in zones]
+        validated = f"Validated {report.get('days')} day(s) from {report.get('start')}: {verdict.get('summary', '')}."
+        if not kept:
+            st.warning(f"{validated} Nothing to export: every zone stays with the building's own controller.")
+            return
         st.success(
-            f"Validated {report.get('days')} day(s) from {report.get('start')}: {verdict.get('summary', '')}. "
-            f"The export holds the {len(kept)} zone(s) that keep a policy or a constant fraction; the others stay "
-            "with the building's own controller."
+            f"{validated} The export holds the {len(kept)} zone(s) that keep a policy or a constant fraction; the "
+            "others stay with the building's own controller."
         )
     validation_json = json.dumps(report) if report is not None else None
     wanted = (text, tuple(zones), validation_json, unvalidated)
