@@ -363,6 +363,16 @@ def _simulator(spec, library, start, days, *, workers, ray_address, store, group
     return evaluate
 
 
+def _session(workers: int | None, ray_address: str | None):
+    """One Ray session for all of a search's batches (the rule of :func:`bsel.validation.sweeps.execute`:
+    ``workers=0`` without an address runs in this process, without Ray)."""
+    from bsel.validation.sweeps import ray_session
+
+    if workers == 0 and ray_address is None:
+        return contextlib.nullcontext()
+    return ray_session(workers, ray_address)
+
+
 def _zone_order(zone_kpis, zones: Sequence[str]) -> list[str]:
     """Zones by the default run's reheat, largest first (where the most energy is), then the rest."""
     if zone_kpis is None or "reheat_kwh" not in getattr(zone_kpis, "columns", ()):
@@ -406,7 +416,6 @@ def refine_in_model(
     ``ray_address``) and, with a ``store``, each is recorded (``kind``, ``group_id``). ``zones``: only these zones
     move (default: every VAV zone of the building; the others keep the default controller).
     """
-    from bsel.validation.sweeps import ray_session
 
     building_zones = list(spec.load().zone_names)
     zones = building_zones if zones is None else [z for z in building_zones if z in set(zones)]
@@ -424,11 +433,10 @@ def refine_in_model(
         starts[f"uniform {float(f):.2f}"] = Assignment(
             {z: fixed_id(f) if floors[z] is None or float(f) > floors[z] + 1e-9 else None for z in zones}
         )
-    use_ray = not (workers == 0 and ray_address is None)
     evaluate = _simulator(
         spec, library, start, days, workers=workers, ray_address=ray_address, store=store, group_id=group_id, kind=kind
     )
-    with ray_session(workers, ray_address) if use_ray else contextlib.nullcontext():
+    with _session(workers, ray_address):
         result = coordinate_search(
             zones,
             candidates,
@@ -471,10 +479,8 @@ def per_zone_reference(
     """The per-zone reference: the best per-zone constant fractions (above each zone's floor) the coordinate
     search finds, with no library policy. Returns the result and the default controller's KPIs."""
     from bsel.validation.candidates import simulate_candidates
-    from bsel.validation.sweeps import ray_session
 
-    use_ray = not (workers == 0 and ray_address is None)
-    with ray_session(workers, ray_address) if use_ray else contextlib.nullcontext():
+    with _session(workers, ray_address):
         out = simulate_candidates(
             spec, start, days, assignments={"default": Assignment()}, workers=workers, ray_address=ray_address
         )["default"]
