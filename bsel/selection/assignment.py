@@ -80,6 +80,6 @@ class Assignment:
         """The same assignment with ``zone`` given ``policy_id`` (``None``: the default controller)."""
         return Assignment({**self.policies, zone: policy_id})
 
-    def without(self, zone: str) -> Assignment:
-        """The same assignment with ``zone`` handed back to the default controller."""
-        return Assignment({**self.policies, zone: None})
+    def without(self, *zones: str) -> Assignment:
+        """The same assignment with ``zones`` handed back to the default controller."""
+        return Assignment({**self.policies, **{z: None for z in zones}})

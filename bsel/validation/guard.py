@@ -1,12 +1,15 @@
 """The guard: never hand out an assignment that its own validation shows worse than the building's controller.
 
 After the default and the selected assignment have been simulated, the guard asks of every zone that runs a
-policy whether that policy helps: it simulates the assignment with that one zone handed back to the default
-controller (one run per such zone, in parallel). A zone whose removal does not worsen the objective value
-(weighted HVAC energy plus the comfort weight times discomfort) is reverted. The assignment of the zones that
-remain is simulated once more. The guarded assignment is the best of (selected, the one with the kept zones) that
-the verdict calls an improvement over the default (energy saved, discomfort within tolerance), and the default
-controller in every zone when neither is. At most Z + 1 extra runs for Z zones with a policy.
+policy whether that policy helps: it simulates the assignment with that zone handed back to the default controller
+(in parallel). A zone whose removal does not worsen the objective value (weighted HVAC energy plus the comfort
+weight times discomfort) is reverted. The assignment of the zones that remain is simulated once more. The guarded
+assignment is the best of (selected, the one with the kept zones) that the verdict calls an improvement over the
+default (energy saved, discomfort within tolerance), and the default controller in every zone when neither is.
+
+Up to 30 zones with a policy every zone is tested alone (Z + 1 runs at most). Above, zones are handed back in
+groups of one air loop first and only the groups that do not help are halved and tested again
+(:func:`hand_back_search`), so the runs grow with the number of groups and of zones that do not help.
 
 Zones whose own minimum fraction lies below the library's action range (0.1) cannot be reproduced by any
 policy; they are listed, and keep a policy only when the runs above show it helps.
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,9 +28,10 @@ from bsel.objective import Objective, get_objective
 from bsel.selection import Assignment
 from bsel.spaces import ACTION_LOW
 from bsel.validation.candidates import simulate_candidates
+from bsel.validation.refine import auto_group_size, move_groups
 from bsel.validation.verdict import verdict
 
-__all__ = ["GuardResult", "guard_assignment", "guard_of_converged_search", "guarded_assignment"]
+__all__ = ["GuardResult", "guard_assignment", "guard_of_converged_search", "guarded_assignment", "hand_back_search"]
 
 #: The format of the report :func:`guarded_assignment` reads (``bsel validate --out``).
 VALIDATION_FORMAT = "bsel-validation/1"
@@ -85,8 +90,16 @@ def guard_assignment(
     workers: int | None = 2,
     ray_address: str | None = None,
     controllable: bool = True,
+    group_size: int | None = None,
+    loops: dict[str, str] | None = None,
 ) -> GuardResult:
-    """Hand back to the default controller every zone whose policy does not help (see the module docstring)."""
+    """Hand back to the default controller every zone whose policy does not help (see the module docstring).
+
+    ``group_size``: zones handed back together in the first round (:func:`bsel.validation.refine.auto_group_size`
+    by default: one zone each up to 30 zones), on one air loop (``loops``: zone -> loop, default: the model's). A
+    group whose hand-back helps is halved and its halves tested again, down to single zones; where neither half
+    helps alone, the group goes back whole. So the runs grow with the groups and the zones that do not help, not
+    with every zone."""
     t0 = time.perf_counter()
     objective = get_objective(objective)
     record, assignment = assignment, assignment.assignment()
@@ -112,28 +125,32 @@ def guard_assignment(
         ("selected", dict(assignment), selected_kpis)
     ]
     if with_policy:
-        leave_one_out = {z: record.without(z) for z in with_policy}
-        outputs = simulate_candidates(
-            spec,
-            start,
-            days,
-            assignments=leave_one_out,
-            library=library,
-            workers=workers,
-            ray_address=ray_address,
-            controllable=controllable,
-        )
-        runs += len(outputs)
+        size = auto_group_size(len(with_policy)) if group_size is None else max(1, int(group_size))
+        loops = loops if loops is not None else {z.name: z.air_loop for z in model.zones}
         value_selected = objective.value(selected_kpis)
-        for z in with_policy:
-            value_without = objective.value(outputs[z].kpis)
-            if value_without >= value_selected:
-                gain = value_without - value_selected
-                effect = f"saves {gain:.1f} {objective.unit}-equivalent" if gain > 0 else "changes nothing"
-                reverted[z] = (
-                    f"handing it back to the default controller {effect} of energy and comfort together (what it "
-                    "runs does not help)"
-                )
+
+        def gains(groups: list[list[str]]) -> list[float]:
+            nonlocal runs
+            outputs = simulate_candidates(
+                spec,
+                start,
+                days,
+                assignments={"+".join(g): record.without(*g) for g in groups},
+                library=library,
+                workers=workers,
+                ray_address=ray_address,
+                controllable=controllable,
+            )
+            runs += len(outputs)
+            return [objective.value(outputs["+".join(g)].kpis) - value_selected for g in groups]
+
+        for z, (gain, together) in hand_back_search(move_groups(with_policy, size, loops), gains).items():
+            effect = f"saves {gain:.1f} {objective.unit}-equivalent" if gain > 0 else "changes nothing"
+            group = "" if together == 1 else f" with the {together} zones of its group"
+            reverted[z] = (
+                f"handing it back to the default controller{group} {effect} of energy and comfort together (what "
+                "it runs does not help)"
+            )
         kept = {z: (None if z in reverted else p) for z, p in assignment.items()}
         if reverted and any(p is not None for p in kept.values()):
             out = simulate_candidates(
@@ -174,6 +191,43 @@ def guard_assignment(
     result.kpis["objective_energy"] = objective.energy(result.kpis)
     result.wall_s = time.perf_counter() - t0
     return result
+
+
+def hand_back_search(
+    groups: list[list[str]], gains: Callable[[list[list[str]]], list[float]]
+) -> dict[str, tuple[float, int]]:
+    """Group testing of hand-backs: which zones go back to the default controller.
+
+    ``gains(groups)`` simulates the assignment with each group handed back (one run per group, in parallel) and
+    returns the objective value gained by each hand-back (>= 0: the group's policies do not help). A group that
+    does not help is halved and its halves tested; a half that does not help is halved again, down to single
+    zones; where neither half helps alone, the group goes back whole. Returns zone -> (gain of the hand-back it
+    went back with, zones handed back together)."""
+    out: dict[str, tuple[float, int]] = {}
+    first = gains(groups) if groups else []
+    to_split: list[tuple[list[str], float]] = []
+    for g, gain in zip(groups, first, strict=True):
+        if gain < 0:
+            continue
+        if len(g) == 1:
+            out[g[0]] = (gain, 1)
+        else:
+            to_split.append((g, gain))
+    while to_split:
+        halves = [h for g, _ in to_split for h in (g[: len(g) // 2], g[len(g) // 2 :])]
+        by_half = dict(zip(map(tuple, halves), gains(halves), strict=True))
+        following: list[tuple[list[str], float]] = []
+        for g, gain in to_split:
+            useful = [h for h in (g[: len(g) // 2], g[len(g) // 2 :]) if by_half[tuple(h)] >= 0]
+            if not useful:
+                out.update({z: (gain, len(g)) for z in g})
+            for h in useful:
+                if len(h) == 1:
+                    out[h[0]] = (by_half[tuple(h)], 1)
+                else:
+                    following.append((h, by_half[tuple(h)]))
+        to_split = following
+    return out
 
 
 def guard_of_converged_search(

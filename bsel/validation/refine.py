@@ -29,6 +29,7 @@ per-zone reference (constants only, ``bsel baseline --per-zone``).
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -44,7 +45,9 @@ __all__ = [
     "REFINE_FORMAT",
     "REFINE_FRACTIONS",
     "RefineResult",
+    "auto_group_size",
     "coordinate_search",
+    "move_groups",
     "per_zone_reference",
     "refine_in_model",
     "zone_candidates",
@@ -53,6 +56,8 @@ __all__ = [
 REFINE_FORMAT = "bsel-refinement/1"
 #: The constant fractions a zone may take in the search (those above its floor).
 REFINE_FRACTIONS: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.7)
+#: Up to this many zones, every move is one zone's; above, the first sweeps move groups (:func:`auto_group_size`).
+SINGLE_ZONE_MOVES_UP_TO = 30
 
 #: ``evaluate({label: Assignment}) -> {label: KPI dict}``: simulate the candidates (in parallel).
 Evaluate = Callable[[Mapping[str, Assignment]], Mapping[str, Mapping[str, float]]]
@@ -75,6 +80,8 @@ class RefineResult:
     converged : the last sweep moved nothing (every zone's candidates, the default among them, were tried).
     discomfort_limit_kh : the comfort limit every accepted move kept.
     wall_s : wall-clock seconds.
+    screen : with a screening period: ``{days, kpis, default_kpis}`` of the search over it (``kpis`` is then the
+        whole period's run of ``assignment``); ``None`` when the search ran over the whole period.
     """
 
     assignment: dict[str, str | None]
@@ -88,6 +95,7 @@ class RefineResult:
     converged: bool = False
     discomfort_limit_kh: float = 0.0
     wall_s: float = 0.0
+    screen: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The ``bsel-refinement/1`` object (JSON-ready)."""
@@ -104,6 +112,7 @@ class RefineResult:
             "converged": self.converged,
             "discomfort_limit_kh": self.discomfort_limit_kh,
             "wall_s": self.wall_s,
+            "screen": self.screen,
         }
 
     @classmethod
@@ -124,6 +133,7 @@ class RefineResult:
                 converged=bool(data.get("converged", False)),
                 discomfort_limit_kh=float(data.get("discomfort_limit_kh", 0.0)),
                 wall_s=float(data.get("wall_s", 0.0)),
+                screen=data.get("screen"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{REFINE_FORMAT}: missing or malformed field {exc}") from None
@@ -152,6 +162,31 @@ def zone_candidates(
     return out
 
 
+def _assignment_key(assignment: Mapping[str, str | None]) -> tuple:
+    """A hashable key of an assignment (zones at the default controller left out: they are the same run)."""
+    return tuple(sorted((z, c) for z, c in assignment.items() if c is not None))
+
+
+def move_groups(visit: Sequence[str], size: int, loops: Mapping[str, str] | None = None) -> list[list[str]]:
+    """The zones moved together in a sweep: ``visit`` (largest reheat first) cut into groups of at most ``size``
+    zones of one air loop (``loops``: zone -> loop; zones on one loop share its supply air and fan), in the order
+    of each group's first zone."""
+    if size <= 1:
+        return [[z] for z in visit]
+    by_loop: dict[str, list[str]] = {}
+    for z in visit:
+        by_loop.setdefault((loops or {}).get(z, ""), []).append(z)
+    groups = [zs[i : i + size] for zs in by_loop.values() for i in range(0, len(zs), size)]
+    rank = {z: i for i, z in enumerate(visit)}
+    return sorted(groups, key=lambda g: rank[g[0]])
+
+
+def auto_group_size(n_zones: int) -> int:
+    """Zones per move in the first sweep: one up to :data:`SINGLE_ZONE_MOVES_UP_TO` zones, else about a twelfth
+    of the zones (halved each sweep down to one), so that a sweep costs a few dozen runs at any size."""
+    return 1 if n_zones <= SINGLE_ZONE_MOVES_UP_TO else int(math.ceil(n_zones / 12))
+
+
 def coordinate_search(
     zones: Sequence[str],
     candidates: Mapping[str, Sequence[str | None]],
@@ -169,6 +204,8 @@ def coordinate_search(
     floors: Mapping[str, float | None] | None = None,
     neighbourhood: float | None = 0.1,
     order: Sequence[str] | None = None,
+    group_size: int | None = None,
+    loops: Mapping[str, str] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> RefineResult:
     """Coordinate search over per-zone candidates (see the module docstring).
@@ -179,22 +216,24 @@ def coordinate_search(
     candidates : zone -> its candidate ids (:func:`zone_candidates`).
     starts : label -> a start assignment; those in ``known`` are not simulated again.
     evaluate : simulates ``{label: Assignment}`` and returns ``{label: KPIs}`` (the objective's carriers,
-        ``discomfort_kh``).
+        ``discomfort_kh``). An assignment already simulated in the search is never simulated again.
     default_kpis : the default controller's KPIs over the same period (the comfort reference).
     known : label -> KPIs of starts already simulated (the selection's pick and the default in a validation).
-    max_runs : run budget, starts included; a descent stops before a zone's batch would exceed it.
+    max_runs : run budget, starts included; a descent stops before a batch would exceed it.
     max_sweeps : at most this many sweeps over the zones per descent.
-    descents : descend from this many starts that keep comfort, one after the other, the budget left shared
-        equally among the descents still to run; the best end point wins. The first is the lowest-energy start,
-        the second the start with the best objective value (energy plus the comfort weight times the discomfort,
+    descents : descents start from this many starts that keep the limits: the lowest-energy start, then the start
+        with the best objective value (energy plus the comfort weight times the discomfort,
         :meth:`bsel.objective.Objective.value`: comfort to trade for energy), further ones the next by energy.
-        Zones whose minima act together (a supply-air reset that follows the most demanding zone) are found from a
-        uniform start, not by single moves from the default.
+        Every descent makes its first sweep (the budget shared equally); only the best one goes on (successive
+        halving: the first sweep makes most of a descent's gain, the later ones little).
     floors : zone -> its constant floor (``None``: scheduled), for ``neighbourhood``.
-    neighbourhood : a move tries the default, the zone's policies and the constants within this distance of the
-        zone's current fraction (its floor for the default); ``None``: every candidate. Further values are
-        reached over several sweeps.
+    neighbourhood : a single-zone move tries the default, the zone's policies and the constants within this
+        distance of the zone's current fraction (its floor for the default); ``None``: every candidate.
     order : the order zones are visited in (default: ``zones``).
+    group_size : zones moved together in the first sweep (:func:`auto_group_size` by default), halved each sweep
+        down to one; a group move takes every zone of the group one constant down, one up, or back to the default.
+        Only a sweep of single-zone moves that moves nothing is convergence.
+    loops : zone -> its air loop; a group holds zones of one loop (:func:`move_groups`).
     progress : ``progress(runs_done, max_runs, what)`` after every batch.
     """
     t0 = time.perf_counter()
@@ -202,7 +241,10 @@ def coordinate_search(
     limit = float(default_kpis["discomfort_kh"]) * (1.0 + tolerance) + discomfort_abs_tol_kh
     known = dict(known or {})
     floors = dict(floors or {})
+    visit = list(order) if order is not None else list(zones)
+    first_size = auto_group_size(len(zones)) if group_size is None else max(1, int(group_size))
     runs = 0
+    cache: dict[tuple, dict[str, float]] = {}
 
     def energy(k: Mapping[str, float]) -> float:
         return objective.energy(k)
@@ -210,21 +252,68 @@ def coordinate_search(
     def feasible(k: Mapping[str, float]) -> bool:
         return float(k["discomfort_kh"]) <= limit and ventilation_limit(default_kpis, k)[1]
 
+    def simulate(batch: Mapping[str, Assignment]) -> dict[str, dict[str, float]]:
+        """KPIs of every assignment of ``batch``, simulating only those the search has not run yet."""
+        nonlocal runs
+        out: dict[str, dict[str, float]] = {}
+        todo: dict[str, Assignment] = {}
+        for label, a in batch.items():
+            key = _assignment_key(a.assignment())
+            if key in cache:
+                out[label] = cache[key]
+            else:
+                todo[label] = a
+        if todo:
+            for label, k in evaluate(todo).items():
+                cache[_assignment_key(todo[label].assignment())] = out[label] = dict(k)
+            runs += len(todo)
+        return out
+
+    def fraction_here(z: str, current: str | None) -> float | None:
+        return fixed_fraction(current) if current is not None else floors.get(z)
+
     def near(z: str, current: str | None) -> list[str | None]:
         cands = list(candidates.get(z, [None]))
-        if neighbourhood is None:
-            return cands
-        here = fixed_fraction(current) if current is not None else floors.get(z)
-        if current is not None and here is None:  # a library policy: no fraction to be near
-            return cands
-        if here is None:  # the default of a scheduled minimum
+        here = fraction_here(z, current)
+        if neighbourhood is None or here is None:  # a library policy or a scheduled default: no fraction to be near
             return cands
         return [c for c in cands if fixed_fraction(c) is None or abs(fixed_fraction(c) - here) <= neighbourhood + 1e-9]
 
+    def shifted(z: str, current: str | None, direction: int) -> str | None:
+        """The zone's next constant below (``-1``) or above (``+1``) its current fraction; below the lowest
+        constant, the default controller (its floor); a library policy or a scheduled default stays."""
+        here = fraction_here(z, current)
+        if here is None:
+            return current
+        consts = sorted(f for c in candidates.get(z, ()) if (f := fixed_fraction(c)) is not None)
+        if direction > 0:
+            above = [f for f in consts if f > here + 1e-9]
+            return fixed_id(above[0]) if above else current
+        below = [f for f in consts if f < here - 1e-9]
+        if below:
+            return fixed_id(below[-1])
+        return None if None in candidates.get(z, [None]) else current
+
+    def group_moves(group: list[str], current: dict[str, str | None]) -> list[dict[str, str | None]]:
+        if len(group) == 1:
+            z = group[0]
+            return [{z: c} for c in near(z, current.get(z)) if c != current.get(z)]
+        moves = []
+        for change in (
+            {z: shifted(z, current.get(z), -1) for z in group},
+            {z: shifted(z, current.get(z), +1) for z in group},
+            {z: None for z in group},
+        ):
+            if any(change[z] != current.get(z) for z in group) and change not in moves:
+                moves.append(change)
+        return moves
+
     todo = {label: a for label, a in starts.items() if label not in known}
+    for label, k in known.items():
+        if label in starts:
+            cache[_assignment_key(starts[label].assignment())] = dict(k)
     if todo:
-        known.update(evaluate(todo))
-        runs += len(todo)
+        known.update(simulate(todo))
     start_table = {
         label: {"objective_energy": energy(k), "discomfort_kh": float(k["discomfort_kh"]), "feasible": feasible(k)}
         for label, k in known.items()
@@ -235,9 +324,6 @@ def coordinate_search(
     )
     if not ok:
         raise ValueError("no start keeps discomfort within the tolerance (the default controller always does)")
-    visit = list(order) if order is not None else list(zones)
-    # the lowest-energy start (it usually sits on the comfort limit), then the start with the best objective value
-    # (energy plus the comfort weight times the discomfort: comfort to trade for energy), then the next by energy
     by_value = sorted(ok, key=lambda x: -objective.value(known[x]))
     chosen = [ok[0]]
     for x in [*by_value, *ok]:
@@ -246,91 +332,106 @@ def coordinate_search(
         if x not in chosen:
             chosen.append(x)
 
-    def descend(label: str, budget: int) -> dict[str, Any]:
-        nonlocal runs
+    @dataclass
+    class Descent:
+        start: str
+        current: dict[str, str | None]
+        kpis: dict[str, float]
+        moves: list[dict[str, Any]] = field(default_factory=list)
+        sweeps: int = 0
+        size: int = first_size
+        converged: bool = False
+        exhausted: bool = False
+        runs: int = 0
+
+        def sweep(self, budget: int) -> None:
+            """One sweep over the groups of the current size; ``budget``: runs this sweep may use."""
+            self.sweeps += 1
+            size, moved, used = self.size, False, 0
+            for group in move_groups(visit, size, loops):
+                moves = group_moves(group, self.current)
+                if not moves:
+                    continue
+                batch = {
+                    f"{self.start}: {'+'.join(group)}#{i}": Assignment({**self.current, **m})
+                    for i, m in enumerate(moves)
+                }
+                new = sum(1 for a in batch.values() if _assignment_key(a.assignment()) not in cache)
+                if used + new > budget:
+                    self.exhausted = True
+                    break
+                before = runs
+                results = simulate(batch)
+                used += runs - before
+                self.runs += runs - before
+                best_m, best_k = None, None
+                for (label, _), m in zip(batch.items(), moves, strict=True):
+                    k = results[label]
+                    if feasible(k) and energy(k) < energy(self.kpis) and (best_k is None or energy(k) < energy(best_k)):
+                        best_m, best_k = m, k
+                if best_m is not None:
+                    for z in group:
+                        if best_m.get(z, self.current.get(z)) != self.current.get(z):
+                            self.moves.append(
+                                {
+                                    "start": self.start,
+                                    "sweep": self.sweeps,
+                                    "zone": z,
+                                    "zones_moved": len(group),
+                                    "before": self.current.get(z),
+                                    "after": best_m[z],
+                                    "objective_energy": energy(best_k),
+                                    "discomfort_kh": float(best_k["discomfort_kh"]),
+                                }
+                            )
+                    self.current.update(best_m)
+                    self.kpis = dict(best_k)
+                    moved = True
+                if progress is not None:
+                    what = group[0] if len(group) == 1 else f"{len(group)} zones from {group[0]}"
+                    progress(runs, max_runs, f"descent from {self.start}, sweep {self.sweeps}, {what}")
+            self.size = max(1, size // 2)
+            if not self.exhausted and not moved and size == 1:
+                self.converged = True
+
+        @property
+        def done(self) -> bool:
+            return self.converged or self.exhausted or self.sweeps >= max_sweeps
+
+    def descent_of(label: str) -> Descent:
         current = dict(starts[label].assignment())
         for z in zones:
             current.setdefault(z, None)
-        current_kpis = dict(known[label])
-        moves: list[dict[str, Any]] = []
-        sweeps, converged, used = 0, False, 0
-        while sweeps < max_sweeps:
-            sweeps += 1
-            moved, exhausted = False, False
-            for z in visit:
-                others = [c for c in near(z, current.get(z)) if c != current.get(z)]
-                if not others:
-                    continue
-                if used + len(others) > budget:
-                    exhausted = True
-                    break
-                batch = {f"{label}: {z}={c}": Assignment({**current, z: c}) for c in others}
-                results = evaluate(batch)
-                used += len(batch)
-                runs += len(batch)
-                best_c, best_k = None, None
-                for c in others:
-                    k = results[f"{label}: {z}={c}"]
-                    if (
-                        feasible(k)
-                        and energy(k) < energy(current_kpis)
-                        and (best_k is None or energy(k) < energy(best_k))
-                    ):
-                        best_c, best_k = c, k
-                if best_k is not None:
-                    moves.append(
-                        {
-                            "start": label,
-                            "sweep": sweeps,
-                            "zone": z,
-                            "before": current.get(z),
-                            "after": best_c,
-                            "objective_energy": energy(best_k),
-                            "discomfort_kh": float(best_k["discomfort_kh"]),
-                        }
-                    )
-                    current[z] = best_c
-                    current_kpis = dict(best_k)
-                    moved = True
-                if progress is not None:
-                    progress(runs, max_runs, f"descent from {label}, sweep {sweeps}, zone {z}")
-            if exhausted:
-                break
-            if not moved:
-                converged = True
-                break
-        return {
-            "start": label,
-            "assignment": current,
-            "kpis": current_kpis,
-            "moves": moves,
-            "sweeps": sweeps,
-            "converged": converged,
-            "runs": used,
-        }
+        return Descent(label, current, dict(known[label]))
 
     if progress is not None:
         progress(runs, max_runs, f"starts simulated; descents from {', '.join(chosen)}")
-    ends = []
-    for i, label in enumerate(chosen):
-        share = (max_runs - runs) // (len(chosen) - i)
-        ends.append(descend(label, max(0, share)))
-    best = min(ends, key=lambda e: energy(e["kpis"]))
-    for e in ends:
-        start_table[e["start"]].update(
-            {"descent_energy": energy(e["kpis"]), "descent_runs": e["runs"], "descent_converged": e["converged"]}
+    ends = [descent_of(label) for label in chosen]
+    for i, d in enumerate(ends):  # every descent's first sweep, the budget left shared equally
+        d.sweep(max(0, (max_runs - runs) // (len(ends) - i)))
+    best = min(ends, key=lambda d: energy(d.kpis))
+    while not best.done:  # only the best goes on
+        best.sweep(max(0, max_runs - runs))
+    for d in ends:
+        start_table[d.start].update(
+            {
+                "descent_energy": energy(d.kpis),
+                "descent_runs": d.runs,
+                "descent_converged": d.converged,
+                "descent_sweeps": d.sweeps,
+            }
         )
-    kpis = {**best["kpis"], "objective_energy": energy(best["kpis"])}
+    kpis = {**best.kpis, "objective_energy": energy(best.kpis)}
     return RefineResult(
-        assignment=best["assignment"],
+        assignment=best.current,
         kpis=kpis,
-        start=best["start"],
+        start=best.start,
         starts=start_table,
-        moves=[m for e in ends for m in e["moves"]],
+        moves=[m for d in ends for m in d.moves],
         runs=runs,
         budget=int(max_runs),
-        sweeps=best["sweeps"],
-        converged=best["converged"],
+        sweeps=best.sweeps,
+        converged=best.converged,
         discomfort_limit_kh=limit,
         wall_s=time.perf_counter() - t0,
     )
@@ -407,8 +508,15 @@ def refine_in_model(
     kind: str = "refinement",
     progress: Callable[[int, int, str], None] | None = None,
     zones: Sequence[str] | None = None,
+    group_size: int | None = None,
+    screen_days: int | None = None,
 ) -> RefineResult:
     """Refine an assignment by simulation in the building's model over ``start``/``days``.
+
+    ``group_size``: zones moved together in the first sweep (:func:`auto_group_size` by default), within an air
+    loop of the model. ``screen_days``: the search runs over the first ``screen_days`` days of the period (the
+    default and the starts simulated again over them), and its end point is simulated once over the whole period:
+    the result's KPIs are the whole period's, so the verdict and the guard judge the period asked for.
 
     ``selected`` (with its simulated ``selected_kpis``) is one start; the uniform fractions and the default are
     the others. ``policies``: zone -> extra library candidates (the selection's top-k). Everything else as in
@@ -417,44 +525,90 @@ def refine_in_model(
     move (default: every VAV zone of the building; the others keep the default controller).
     """
 
-    building_zones = list(spec.load().zone_names)
+    model = spec.load()
+    building_zones = list(model.zone_names)
     zones = building_zones if zones is None else [z for z in building_zones if z in set(zones)]
     if not zones:
         raise ValueError("the refinement has no zone of this building to move")
     floors = model_floors(spec)
+    loops = {z.name: z.air_loop for z in model.zones}
     candidates = zone_candidates(zones, floors, fractions=fractions, policies=policies)
+    screening = screen_days is not None and 0 < int(screen_days) < int(days)
+    search_days = int(screen_days) if screening else int(days)
     starts: dict[str, Assignment] = {"default": Assignment({z: None for z in zones})}
-    known: dict[str, Mapping[str, float]] = {"default": dict(default_kpis)}
+    known: dict[str, Mapping[str, float]] = {}
+    if not screening:
+        known["default"] = dict(default_kpis)
     if selected is not None:
         starts["selected"] = selected
-        if selected_kpis is not None:
+        if selected_kpis is not None and not screening:
             known["selected"] = dict(selected_kpis)
     for f in fractions:  # the same constant in every zone, the default where the zone's floor is not below it
         starts[f"uniform {float(f):.2f}"] = Assignment(
             {z: fixed_id(f) if floors[z] is None or float(f) > floors[z] + 1e-9 else None for z in zones}
         )
     evaluate = _simulator(
-        spec, library, start, days, workers=workers, ray_address=ray_address, store=store, group_id=group_id, kind=kind
+        spec,
+        library,
+        start,
+        search_days,
+        workers=workers,
+        ray_address=ray_address,
+        store=store,
+        group_id=group_id,
+        kind=kind,
     )
+    extra = 0
     with _session(workers, ray_address):
+        reference = dict(default_kpis)
+        if screening:  # the comfort reference over the screening days
+            reference = evaluate({"default": starts["default"]})["default"]
+            known["default"] = reference
+            extra += 1
         result = coordinate_search(
             zones,
             candidates,
             starts,
             evaluate,
-            default_kpis,
+            reference,
             known=known,
             objective=objective,
             tolerance=tolerance,
             discomfort_abs_tol_kh=discomfort_abs_tol_kh,
-            max_runs=max_runs,
+            max_runs=max(1, max_runs - 2 * int(screening)),
             max_sweeps=max_sweeps,
             descents=descents,
             floors=floors,
             neighbourhood=neighbourhood,
             order=_zone_order(default_zone_kpis, zones),
+            group_size=group_size,
+            loops=loops,
             progress=progress,
         )
+        if screening:  # the end point over the whole period
+            if any(p is not None for p in result.assignment.values()):
+                whole = _simulator(
+                    spec,
+                    library,
+                    start,
+                    int(days),
+                    workers=workers,
+                    ray_address=ray_address,
+                    store=store,
+                    group_id=group_id,
+                    kind=kind,
+                )({"refined": Assignment(result.assignment)})["refined"]
+                extra += 1
+            else:
+                whole = dict(default_kpis)
+            result.screen = {
+                "days": search_days,
+                "kpis": dict(result.kpis),
+                "default_kpis": dict(reference),
+            }
+            result.kpis = {**whole, "objective_energy": get_objective(objective).energy(whole)}
+    result.runs += extra
+    result.budget = int(max_runs)
     # every zone of the building, those that did not move with the building's own controller
     result.assignment = {z: result.assignment.get(z) for z in building_zones}
     return result

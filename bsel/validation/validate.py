@@ -261,6 +261,7 @@ def validate(
     refine: bool = False,
     refine_budget: int = 300,
     refine_top_k: int = 1,
+    refine_screen_days: int | None = None,
 ) -> ValidationReport:
     """Simulate the default controller and the selected assignment over one period and compare them.
 
@@ -295,7 +296,8 @@ def validate(
         selection's ``refine_top_k`` best policies), started from the best of the pick, the uniform fractions and
         the default, within ``refine_budget`` runs, every run recorded in the store. The guard then checks the
         refined assignment (no extra run when the search converged: its last sweep tried the default in every
-        zone).
+        zone). ``refine_screen_days``: the search runs over the first days of the period only and its end point
+        over the whole period (:func:`bsel.validation.refine.refine_in_model`).
 
     Returns
     -------
@@ -411,6 +413,7 @@ def validate(
                 tolerance=tolerance,
                 discomfort_abs_tol_kh=discomfort_abs_tol_kh,
                 max_runs=refine_budget,
+                screen_days=refine_screen_days,
                 workers=guard_workers,
                 ray_address=ray_address,
                 store=store,

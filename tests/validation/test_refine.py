@@ -14,8 +14,8 @@ import pytest
 
 from bsel.selection import Assignment
 from bsel.selection.assignment import fixed_fraction, fixed_id
-from bsel.validation.guard import guard_of_converged_search
-from bsel.validation.refine import RefineResult, coordinate_search, zone_candidates
+from bsel.validation.guard import guard_of_converged_search, hand_back_search
+from bsel.validation.refine import RefineResult, auto_group_size, coordinate_search, move_groups, zone_candidates
 
 ZONES = ["a", "b", "c"]
 FLOORS = {"a": 0.15, "b": 0.25, "c": None}  # c: a scheduled minimum (0.3 in the fake default)
@@ -163,3 +163,97 @@ def test_a_move_tries_only_constants_near_the_zones_current_fraction():
         floors=FLOORS, neighbourhood=0.1, max_sweeps=1, descents=1, order=["a"],
     )  # fmt: skip
     assert sorted(map(str, (a["a"] for a in tried))) == sorted(map(str, [None, fixed_id(0.2), fixed_id(0.4), "p"]))
+
+
+def test_no_assignment_is_simulated_twice_and_only_the_best_descent_goes_on():
+    seen: list[tuple] = []
+
+    def evaluate(batch):
+        for a in batch.values():
+            seen.append(tuple(sorted((z, c) for z, c in a.assignment().items() if c is not None)))
+        return {label: fake_kpis(a.assignment()) for label, a in batch.items()}
+
+    result, _ = _search(evaluate, max_runs=300, max_sweeps=5)
+    assert len(seen) == len(set(seen)) == result.runs
+    descended = {k: v for k, v in result.starts.items() if "descent_energy" in v}
+    assert len(descended) == 2
+    # the descent that lost after its first sweep made exactly one; the winner went on to convergence
+    loser = next(k for k in descended if k != result.start)
+    assert descended[loser]["descent_sweeps"] == 1 and descended[result.start]["descent_sweeps"] > 1
+    assert result.converged
+
+
+def _many_zone_problem(n: int, loops: int):
+    zones = [f"z{i:02d}" for i in range(n)]
+    # two kinds of zone (say perimeter and core), each kind wanting its own constant, the kinds mixed on the loops
+    best = {z: 0.2 if i < n // 2 else 0.4 for i, z in enumerate(zones)}
+    loop_of = {z: f"loop{i % loops}" for i, z in enumerate(zones)}
+
+    def kpis(assignment):
+        fr = {z: fixed_fraction(assignment.get(z)) or 0.3 for z in zones}  # the default acts like 0.3
+        loop_max = {lp: max(fr[z] for z in zones if loop_of[z] == lp) for lp in set(loop_of.values())}
+        total = 50.0 + sum(100 * (fr[z] - best[z]) ** 2 + 10 * fr[z] for z in zones) + 20 * sum(loop_max.values())
+        carriers = {"gas_kwh": 0.0, "district_heating_kwh": 0.0, "district_cooling_kwh": 0.0, "other_fuels_kwh": 0.0}
+        return {
+            "total_kwh": total,
+            "hvac_electricity_kwh": total,
+            **carriers,
+            "discomfort_kh": 1.0,
+            "discomfort_total_kh": 86.0,
+        }
+
+    return zones, best, loop_of, kpis
+
+
+def test_groups_hold_zones_of_one_loop_and_halve_each_sweep():
+    zones, _, loop_of, _ = _many_zone_problem(10, 2)
+    groups = move_groups(zones, 3, loop_of)
+    assert sorted(z for g in groups for z in g) == sorted(zones)
+    assert all(len({loop_of[z] for z in g}) == 1 and len(g) <= 3 for g in groups)
+    assert move_groups(zones, 1, loop_of) == [[z] for z in zones]
+    assert auto_group_size(15) == 1 and auto_group_size(86) == 8
+
+
+def test_a_large_building_gains_within_fewer_runs_than_zones():
+    """86 zones on 2 loops, visited by kind (as the default run's reheat orders them): moving groups first, the
+    search goes well beyond the best uniform fraction with fewer runs than zones."""
+    zones, best, loop_of, kpis = _many_zone_problem(86, 2)
+    calls = []
+
+    def evaluate(batch):
+        calls.append(len(batch))
+        return {label: kpis(a.assignment()) for label, a in batch.items()}
+
+    fractions = (0.1, 0.2, 0.3, 0.4, 0.5)
+    cands = zone_candidates(zones, {z: 0.1 for z in zones}, fractions=fractions)
+    starts = {"default": Assignment({z: None for z in zones})}
+    starts.update({f"uniform {f}": Assignment({z: fixed_id(f) for z in zones}) for f in fractions})
+    default = kpis({})
+    result = coordinate_search(
+        zones, cands, starts, evaluate, default, known={"default": default}, floors={z: 0.1 for z in zones},
+        loops=loop_of, max_runs=80, descents=1,
+    )  # fmt: skip
+    optimum = kpis({z: fixed_id(f) for z, f in best.items()})["total_kwh"]
+    best_uniform = min(kpis({z: fixed_id(f) for z in zones})["total_kwh"] for f in fractions)
+    assert result.runs == sum(calls) <= 80 < len(zones)
+    assert any(m["zones_moved"] > 1 for m in result.moves)
+    gained = (best_uniform - result.kpis["total_kwh"]) / (best_uniform - optimum)
+    assert gained > 0.8, gained  # beyond the best uniform fraction, towards the per-zone optimum
+
+
+def test_hand_backs_by_groups_find_the_zones_that_do_not_help_in_fewer_runs_than_zones():
+    zones = [f"z{i:02d}" for i in range(64)]
+    harmful = {"z03", "z04", "z40"}  # handing these back gains; every other zone's policy helps
+    runs = []
+
+    def gains(groups):
+        runs.append(len(groups))
+        return [sum(2.0 if z in harmful else -1.0 / len(g) for z in g) - (0 if any(z in harmful for z in g) else 0.5)
+                for g in groups]  # fmt: skip
+
+    out = hand_back_search(move_groups(zones, 8), gains)
+    assert set(out) == harmful and all(together == 1 for _, together in out.values())
+    assert sum(runs) < len(zones)
+    assert hand_back_search(move_groups(zones, 1), gains).keys() == harmful  # one zone a run: the same answer
+    whole = hand_back_search([["a", "b"]], lambda groups: [1.0 if len(g) == 2 else -1.0 for g in groups])
+    assert whole == {"a": (1.0, 2), "b": (1.0, 2)}  # neither alone helps, together they go back
