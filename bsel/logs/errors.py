@@ -26,6 +26,7 @@ __all__ = [
     "MAX_ISSUES",
     "MAX_ISSUES_PER_CHECK",
     "SHOWN_ISSUES",
+    "TrendImportError",
     "UnknownZoneError",
 ]
 
@@ -92,6 +93,11 @@ class LogValidationError(InputError):
 
     def __reduce__(self):  # keep the issues when pickled (multiprocessing, Ray)
         return (type(self), (self.issues, self.n_issues))
+
+
+class TrendImportError(LogValidationError):
+    """A BMS trend export or its point map cannot be imported (:mod:`bsel.logs.importer`); each issue names the
+    file, line and field (the CSV column or point-map field)."""
 
 
 class UnknownZoneError(InputError, KeyError):

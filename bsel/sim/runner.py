@@ -569,7 +569,9 @@ class SimulationRunner:
         for j, (end_use, _carrier, _name) in enumerate(meter_plan):
             by_end_use[end_use.key] += float(meter_steps[:, j].sum())
         zone_energy, own_energy, building = split(sums, flows)
-        records = self._records(t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None, zone_energy)
+        records = self._records(
+            t0, step_delta, env, rec, loop_cool, loop_fan, controller is not None, zone_energy, flows=flows
+        )
         meter_totals = {name: float(meter_steps[:, j].sum()) for j, (_e, _c, name) in enumerate(meter_plan)}
         kpis, zone_kpis = compute_kpis(
             records,
@@ -597,7 +599,9 @@ class SimulationRunner:
     def _required_outdoor_air(self, occupants: np.ndarray) -> np.ndarray:
         return _required_outdoor_air_of(self.model, occupants)
 
-    def _records(self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool, zone_energy) -> pd.DataFrame:
+    def _records(
+        self, t0, step_delta, env, rec, loop_cool, loop_fan, actuated: bool, zone_energy, *, flows=None
+    ) -> pd.DataFrame:
         n_steps, n_zones = rec["temp"].shape
         stamps = pd.date_range(t0, periods=n_steps, freq=step_delta)
         cool = loop_cool[:, self.loop_index] / J_PER_KWH
@@ -626,6 +630,8 @@ class SimulationRunner:
         )
         for g, group in enumerate(self.groups):
             frame[group_column(group)] = zone_energy[:, :, g].ravel()
+        if flows is not None:  # the zone's supply air mass flow at the step's last system timestep (the split's weight)
+            frame["supply_air_kg_s"] = flows.ravel()
         if actuated:
             frame["commanded_action"] = rec["action"].ravel()
         return frame
