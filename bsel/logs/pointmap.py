@@ -344,8 +344,8 @@ _PATTERNS: tuple[tuple[str, str, str], ...] = (
 def suggest_points(points: Iterable[str], model) -> list[Suggestion]:
     """Guess the role and target of each point from its name (``AHU-1/VAV-2-14/ZN-T``: zone temperature).
 
-    The role comes from the name's last segment (:data:`_PATTERNS`); the target from the model's zone or air-loop
-    name closest to the rest of the name (``difflib``, ratio >= 0.6), else blank. Points matched by nothing are
+    The role comes from the name's last segment (:data:`_PATTERNS`); the target from a segment before it that is a
+    model zone or air-loop name (case-insensitive), or the closest one (``difflib``, ratio >= 0.8), else blank. Points matched by nothing are
     left out. Every suggestion is for the engineer to confirm in the map; none is used unconfirmed.
     """
     zones, loops = _targets(model)
@@ -363,11 +363,12 @@ def suggest_points(points: Iterable[str], model) -> list[Suggestion]:
         pool = {"zone": zones, "loop": loops}.get(role.scope, {})
         target, reason = "", f"'{parts[-1]}' reads as {role.description}"
         if pool:
-            head = " ".join(parts[:-1]).lower()
-            close = difflib.get_close_matches(head, list(pool), n=1, cutoff=0.6)
+            heads = [x.lower() for x in parts[:-1]]
+            exact = [x for x in heads if x in pool]
+            close = exact or [m for x in heads for m in difflib.get_close_matches(x, list(pool), n=1, cutoff=0.8)]
             if close:
-                target = pool[close[0]]
-                reason += f"; '{' '.join(parts[:-1])}' is closest to {role.scope} '{target}'"
+                target = pool[close[-1]]
+                reason += f"; '{'/'.join(parts[:-1])}' names {role.scope} '{target}'"
         out.append(Suggestion(point, role_name, target, unit, reason))
     return out
 
