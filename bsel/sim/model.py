@@ -18,6 +18,7 @@ import numpy as np
 
 from bsel.energy import heating_coil_carrier
 from bsel.errors import InputError
+from bsel.sim.versions import check_model_version
 
 VAV_REHEAT = "AirTerminal:SingleDuct:VAV:Reheat"
 
@@ -174,6 +175,7 @@ def read_epjson(path: str | Path) -> tuple[Path, dict]:
         raise ModelError(f"{path}: model file not found")
     suffix = path.suffix.lower()
     if suffix == ".idf":
+        check_model_version(path)
         tmp = Path(tempfile.mkdtemp(prefix="bsel-convert-"))
         try:
             # copy first: --convert-only writes beside its input in some versions
@@ -188,6 +190,8 @@ def read_epjson(path: str | Path) -> tuple[Path, dict]:
             data = json.loads(path.read_text())
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ModelError(f"{path.name}: not a valid epJSON file ({exc})") from exc
+        if isinstance(data, dict):
+            check_model_version(path, epjson=data)
     else:
         raise ModelError(f"{path.name}: expected an .idf or .epJSON model, got '{suffix or 'no extension'}'")
     if not isinstance(data, dict) or "Zone" not in data:
