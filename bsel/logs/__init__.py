@@ -11,8 +11,11 @@ from bsel.logs.errors import (
     SHOWN_ISSUES,
     LogIssue,
     LogValidationError,
+    TrendImportError,
     UnknownZoneError,
 )
+from bsel.logs.import_report import ColumnProvenance, GapRecord, ImportReport
+from bsel.logs.importer import ImportConfig, ImportResult, import_trends
 from bsel.logs.loader import (
     EXTENSION_PREFIX,
     MISSING_MARKERS,
@@ -25,6 +28,7 @@ from bsel.logs.loader import (
     load_logs,
     to_arrays,
 )
+from bsel.logs.pointmap import PointMap, point_map_template, read_point_map, suggest_points, write_point_map_template
 from bsel.logs.schema import (
     ALL_COLUMNS,
     COLUMN_BY_NAME,
@@ -68,5 +72,18 @@ __all__ = [
     "format_table_markdown",
     "load_logs",
     "to_arrays",
+    # import of BMS trend exports
+    "ColumnProvenance",
+    "GapRecord",
+    "ImportConfig",
+    "ImportReport",
+    "ImportResult",
+    "PointMap",
+    "TrendImportError",
+    "import_trends",
+    "point_map_template",
+    "read_point_map",
+    "suggest_points",
+    "write_point_map_template",
     # generation: bsel.logs.generate adds "generate_logs" (import and name) here
 ]

@@ -210,7 +210,7 @@ def _resample_all(series, used: list[MappedPoint], grid, config) -> tuple[dict[s
                                 f,
                                 line,
                                 p.point,
-                                f"the cumulative meter reading falls ({s.values[j]:g} -> {s.values[j + 1]:g} {p.unit}): "
+                                f"the cumulative meter reading falls ({s.values[j]:g} -> {s.values[j + 1]:g} {p.unit}): "  # noqa: E501
                                 "a reset or rollover; split the export there",
                             )
                         )

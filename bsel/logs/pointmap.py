@@ -344,9 +344,10 @@ _PATTERNS: tuple[tuple[str, str, str], ...] = (
 def suggest_points(points: Iterable[str], model) -> list[Suggestion]:
     """Guess the role and target of each point from its name (``AHU-1/VAV-2-14/ZN-T``: zone temperature).
 
-    The role comes from the name's last segment (:data:`_PATTERNS`); the target from a segment before it that is a
-    model zone or air-loop name (case-insensitive), or the closest one (``difflib``, ratio >= 0.8), else blank. Points matched by nothing are
-    left out. Every suggestion is for the engineer to confirm in the map; none is used unconfirmed.
+    The role comes from the name's last segment (:data:`_PATTERNS`); the target from a segment before it that
+    is a model zone or air-loop name (case-insensitive), or the closest one (``difflib``, ratio >= 0.8), else
+    blank. Points matched by nothing are left out. Every suggestion is for the engineer to confirm in the map;
+    none is used unconfirmed.
     """
     zones, loops = _targets(model)
     out: list[Suggestion] = []

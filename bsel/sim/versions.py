@@ -12,8 +12,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from bsel.errors import InputError
-
 __all__ = ["engine_version", "model_version", "check_model_version", "transition_dir"]
 
 _IDF_VERSION = re.compile(r"^\s*Version\s*,\s*([0-9][0-9.]*)\s*;", re.IGNORECASE | re.MULTILINE)

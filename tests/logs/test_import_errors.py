@@ -193,7 +193,7 @@ def test_long_unit_contradicts_map(model, tmp_path):
     edit_map(pmap, "OAT", unit="degC")
     with pytest.raises(
         TrendImportError,
-        match=r"trends_long\.csv, line \d+, column 'unit': point 'OAT' is exported in 'degF' but the point map says 'degC'",
+        match=r"trends_long\.csv, line \d+, column 'unit': point 'OAT' is exported in 'degF' but the point map says 'degC'",  # noqa: E501
     ):
         do_import(files, pmap, model)
 

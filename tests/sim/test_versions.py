@@ -23,7 +23,7 @@ def test_idf_of_9_3_is_refused(tmp_path):
     e = "{}.{}".format(*engine_version())
     with pytest.raises(
         ModelError,
-        match=rf"office93\.idf: the model is for EnergyPlus 9\.3, older than the engine bsel runs \({e}\).*IDFVersionUpdater.*Transition-V9-3-0-to-V",
+        match=rf"office93\.idf: the model is for EnergyPlus 9\.3, older than the engine bsel runs \({e}\).*IDFVersionUpdater.*Transition-V9-3-0-to-V",  # noqa: E501
     ):
         load_model(old)
 
