@@ -14,6 +14,7 @@ __all__ = [
     "LibraryFormatError",
     "SimulationFailure",
     "StoreFailure",
+    "TransportFailure",
     "exit_code",
 ]
 
@@ -34,12 +35,22 @@ class StoreFailure(BselError, RuntimeError):
     """The results store could not be read or written (exit code 4)."""
 
 
+class TransportFailure(BselError, RuntimeError):
+    """The deployment runtime could not reach the building's points (a folder, a BACnet device) (exit code 6)."""
+
+
 class LibraryFormatError(BselError):
     """The policy library is missing or damaged (exit code 5)."""
 
 
 #: Exit code per error class (the most specific class that matches wins; any other BselError: 1).
-EXIT_CODES: dict[type[BselError], int] = {InputError: 2, SimulationFailure: 3, StoreFailure: 4, LibraryFormatError: 5}
+EXIT_CODES: dict[type[BselError], int] = {
+    InputError: 2,
+    SimulationFailure: 3,
+    StoreFailure: 4,
+    LibraryFormatError: 5,
+    TransportFailure: 6,
+}
 
 
 def exit_code(exc: BaseException) -> int:
