@@ -309,7 +309,9 @@ class DeployRuntime:
 
     def _complete_rows(self, readings: dict[str, Reading | None], now: dt.datetime) -> None:
         """Complete the previous step's rows with the log points measured since that step began, and write them."""
-        if self.log.columns is None:
+        if all(self._state[z].pending is None for z in self.zones):
+            return
+        if self.log.columns is None:  # fixed by the first step whose log points arrive, the second one
             present = [n for n in LOG_POINTS if any(readings.get(point_name(z, n)) is not None for z in self.zones)]
             absent = self.log.choose_columns(present)
             if absent:
