@@ -207,8 +207,9 @@ class DeployRuntime:
         st = self._state[zone]
         entry = self.package.zones[zone]
         safety = self.config.safety
+        reasons = getattr(self.transport, "reasons", None)
         values, problems = check_inputs(
-            {n: readings.get(n) for n in self._inputs[zone]}, now, self.config.interval_s, safety
+            {n: readings.get(n) for n in self._inputs[zone]}, now, self.config.interval_s, safety, reasons
         )
         row = {"timestamp": now, "zone": zone, "hour": now.hour, "x_mode": self.mode, "x_policy_id": entry.policy_id}
         for n in SITE_INPUTS:

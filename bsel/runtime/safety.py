@@ -81,16 +81,19 @@ def check_inputs(
     now: dt.datetime,
     interval_s: float,
     config: SafetyConfig,
+    reasons: Mapping[str, str] | None = None,
 ) -> tuple[dict[str, float], list[str]]:
     """The usable values of ``readings`` (point name -> reading or ``None`` when the point is missing) and the
-    problems found (one sentence per point: missing, stale, from the future, out of range)."""
+    problems found (one sentence per point: missing, stale, from the future, out of range); ``reasons`` (point
+    name -> the transport's explanation) completes the sentence of a missing point."""
     values: dict[str, float] = {}
     problems: list[str] = []
     max_age = config.stale_after_steps * interval_s
     for name, reading in readings.items():
         short = name.rsplit("/", 1)[-1]
         if reading is None:
-            problems.append(f"{name}: missing")
+            why = (reasons or {}).get(name)
+            problems.append(f"{name}: missing ({why})" if why else f"{name}: missing")
             continue
         age = (now - reading.timestamp).total_seconds()
         if age > max_age:

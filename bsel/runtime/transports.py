@@ -21,6 +21,9 @@ __all__ = ["Transport"]
 class Transport(Protocol):
     """The runtime's view of the building.
 
+    A transport may also offer ``problems`` (the last read's problems, for the event log) and ``reasons`` (point
+    name -> why it is missing), read after each :meth:`read`.
+
     Every method may raise :class:`bsel.errors.TransportFailure` when the building cannot be reached; the
     runtime then hands the zones back (as far as it can) and tries again at the next step.
     """

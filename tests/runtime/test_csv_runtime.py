@@ -28,7 +28,7 @@ from bsel.runtime import (
     SafetyConfig,
     load_package,
 )
-from bsel.runtime.points import INPUT_RANGES, LOG_POINTS, LOG_REQUIRED, STATE_NAMES, ZONE_INPUTS
+from bsel.runtime.points import INPUT_RANGES, LOG_POINTS, LOG_REQUIRED, STATE_NAMES
 from bsel.runtime.safety import limit_setpoint
 from bsel.spaces import STATE_NAMES as SPACE_STATE_NAMES
 
