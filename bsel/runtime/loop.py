@@ -393,38 +393,50 @@ def run_loop(
     clock: Callable[[], dt.datetime] = local_standard_time,
     handle_signals: bool = True,
 ) -> int:
-    """Run ``runtime`` on the clock, one step at each multiple of its interval since midnight, until ``steps``
-    steps, ``stop`` is set, or SIGINT/SIGTERM; every zone is handed back on the way out. Returns the number of
-    steps run.
+    """Run ``runtime`` on the clock until ``steps`` steps, ``stop`` is set, or SIGINT/SIGTERM; every zone is handed
+    back on the way out. Returns the number of steps run.
 
-    The first step runs at once (at the current time), the next ones on the interval's boundaries.
+    Steps start on the multiples of the interval since midnight (the quarter hours for 15 minutes), the first at
+    the next one, so the log's steps are regular. A step that overruns the next start skips it (an event says so).
     """
     stop = stop or threading.Event()
     previous: dict[int, object] = {}
     reason = {"why": "end of the requested steps"}
+    interval = runtime.config.interval_s
 
     def on_signal(signum, _frame):
         reason["why"] = f"signal {signal.Signals(signum).name}"
         stop.set()
+
+    def wait_until(target: dt.datetime) -> None:
+        while not stop.is_set():
+            left = (target - clock()).total_seconds()
+            if left <= 0:
+                return
+            stop.wait(min(left, 1.0))
 
     if handle_signals and threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, on_signal)
     done = 0
     try:
-        now = clock()
+        target = _next_boundary(clock(), interval)
+        runtime.log.event(clock(), "", "waiting", detail=f"first step at {target:%Y-%m-%d %H:%M:%S}")
         while not stop.is_set() and (steps is None or done < steps):
-            runtime.step(now)
-            done += 1
-            if steps is not None and done >= steps:
+            wait_until(target)
+            if stop.is_set():
                 break
-            target = _next_boundary(now, runtime.config.interval_s)
-            while not stop.is_set():
-                left = (target - clock()).total_seconds()
-                if left <= 0:
-                    break
-                stop.wait(min(left, 1.0))
-            now = max(target, clock())
+            runtime.step(target)
+            done += 1
+            following = _next_boundary(target, interval)
+            late = clock()
+            if late >= following:
+                skipped = _next_boundary(late, interval)
+                runtime.log.event(
+                    late, "", "overrun", detail=f"the step of {target} ran past {following}; next {skipped}"
+                )
+                following = skipped
+            target = following
         if stop.is_set() and reason["why"] == "end of the requested steps":
             reason["why"] = "stopped"
     except BaseException as exc:

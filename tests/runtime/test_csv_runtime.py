@@ -27,6 +27,7 @@ from bsel.runtime import (
     DeployRuntime,
     SafetyConfig,
     load_package,
+    run_loop,
 )
 from bsel.runtime.points import INPUT_RANGES, LOG_POINTS, LOG_REQUIRED, STATE_NAMES
 from bsel.runtime.safety import limit_setpoint
@@ -365,3 +366,16 @@ def test_a_signal_releases_every_zone(package_zip, tmp_path, sig):
             proc.kill()
     assert building.commands() == dict.fromkeys(ZONES)
     assert building.heartbeat()["stopped"] == f"signal {sig.name}"
+
+
+@pytest.mark.parametrize(("tick_min", "want"), [(7, ["09:15", "09:30", "09:45"]), (20, ["09:15", "10:15", "11:00"])])
+def test_run_loop_steps_on_the_quarter_hours(package_zip, tmp_path, tick_min, want):
+    """A clock that advances ``tick_min`` minutes per reading: steps start on quarter hours; an overrun skips."""
+    ticks = iter(dt.datetime(2017, 1, 3, 9, 7) + dt.timedelta(minutes=tick_min) * i for i in range(1000))
+    runtime, building = _runtime(package_zip, tmp_path)
+    assert run_loop(runtime, steps=3, clock=lambda: next(ticks), handle_signals=False) == 3
+    events = pd.read_csv(tmp_path / "log" / "events.csv", keep_default_na=False)
+    beats = events.loc[events["event"] == "heartbeat", "timestamp"]
+    assert [t[11:16] for t in beats] == want
+    assert ("overrun" in set(events["event"])) == (tick_min == 20)
+    assert events["event"].iloc[-1] == "stop" and runtime.closed
