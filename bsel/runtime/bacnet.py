@@ -132,6 +132,9 @@ class BacnetTransport:
         self._thread.start()
         try:
             self._app = self._call(self._start())
+        except (OSError, ValueError, RuntimeError) as exc:
+            self._stop_loop()
+            raise TransportFailure(f"cannot start the BACnet device on {point_map.local}: {exc}") from exc
         except BaseException:
             self._stop_loop()
             raise

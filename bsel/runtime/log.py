@@ -93,8 +93,17 @@ class RuntimeLog:
         """Fix the columns of ``log.csv`` from the log points available at the first step (once); returns the
         required log columns that are absent."""
         if self.columns is None:
-            have = [p for p in LOG_POINTS if p in set(available)]
-            self.columns = ["timestamp", "zone", *STATE_NAMES, *have, *RUNTIME_COLUMNS]
+            path = self.folder / LOG_FILE
+            existing = []
+            if path.exists() and path.stat().st_size > 0:  # a restart appends under the header already there
+                with open(path, encoding="utf-8", newline="") as f:
+                    existing = next(csv.reader(f), [])
+            if existing:
+                have = [p for p in LOG_POINTS if p in existing]
+                self.columns = existing
+            else:
+                have = [p for p in LOG_POINTS if p in set(available)]
+                self.columns = ["timestamp", "zone", *STATE_NAMES, *have, *RUNTIME_COLUMNS]
             self.absent = [p for p in LOG_REQUIRED if p not in have]
         return self.absent
 

@@ -111,6 +111,8 @@ def test_writes_the_models_actions_and_the_log(package_zip, tmp_path):
         building.publish(_points(k), T0 + k * STEP)
         report = runtime.step(T0 + k * STEP)
         commands = building.commands()
+        beat = building.heartbeat()
+        assert beat["step"] == k and beat["mode"] == "live" and beat["held"] == list(ZONES)
         for zone in ZONES:
             obs = [8.0 + 0.1 * k, 150.0, 9.0, 35.0, 21.0 + 0.05 * k, 1.0]
             want = max(_direct(package_zip, zone, obs), 0.25)
@@ -379,3 +381,19 @@ def test_run_loop_steps_on_the_quarter_hours(package_zip, tmp_path, tick_min, wa
     assert [t[11:16] for t in beats] == want
     assert ("overrun" in set(events["event"])) == (tick_min == 20)
     assert events["event"].iloc[-1] == "stop" and runtime.closed
+
+
+def test_a_restart_appends_to_the_log_under_its_header(package_zip, tmp_path):
+    for run in range(2):
+        runtime, building = _runtime(package_zip, tmp_path)
+        for k in range(3):
+            values = _points(k)
+            if run == 1:  # the second run's building publishes fewer log points: same columns all the same
+                values = {n: v for n, v in values.items() if not n.endswith("/reheat_kwh")}
+            building.publish(values, T0 + (3 * run + k) * STEP)
+            runtime.step(T0 + (3 * run + k) * STEP)
+        runtime.close(T0 + (3 * run + 3) * STEP)
+    log = pd.read_csv(tmp_path / "log" / "log.csv")
+    assert len(log) == 2 * 2 * len(ZONES) and "reheat_kwh" in log.columns
+    assert log["reheat_kwh"].isna().sum() == 2 * len(ZONES)  # blank where the point was not published
+    assert (log["zone_temp_c"] > 20).all()
