@@ -255,7 +255,12 @@ class DeployRuntime:
             st.failed = f"policy error: {exc}"
             self.log.event(now, zone, "policy-error", detail=str(exc))
             return back(st.failed)
-        floor = entry.floor if entry.floor is not None else values[point_name(zone, BUILDING_MIN)]
+        own_min = point_name(zone, BUILDING_MIN)
+        if entry.floor is None:
+            floor = values[own_min]
+        else:  # the building's own minimum of the step, where it publishes a usable one, may lift the floor
+            extra, _ = check_inputs({own_min: readings.get(own_min)}, now, self.config.interval_s, safety)
+            floor = max([entry.floor, *extra.values()])
         box_low, box_high = safety.limits(zone)
         low, high = max(box_low, self.package.action_low), min(box_high, self.package.action_high)
         value, notes = limit_setpoint(

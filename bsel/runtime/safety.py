@@ -13,8 +13,9 @@ and for a zone whose inputs are good, the policy's action becomes the setpoint (
 - changed by at most ``max_step_change`` from the runtime's previous setpoint of the zone (the first setpoint
   after taking a zone is not rate-limited: it is the step the validated run also made from the building's own
   value);
-- never below the zone's ventilation floor (the manifest's ``floor``; for a zone with a scheduled minimum, the
-  building's own minimum of the step), even when that means a larger step than the rate limit.
+- never below the zone's ventilation floor (the manifest's ``floor``, or the building's own minimum of the step
+  where that is higher; for a zone whose manifest gives none, a scheduled minimum, the building's own minimum),
+  even when that means a larger step than the rate limit.
 
 A zone whose floor is above its upper limit cannot be controlled safely and is handed back.
 """

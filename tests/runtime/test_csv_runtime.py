@@ -235,7 +235,14 @@ def test_rate_limit_floor_and_box_limits(floored_zip, tmp_path):
     core, perim = step.zones["Core_mid"], step.zones["Perimeter_bot_ZN_1"]
     assert core.policy_action == pytest.approx(0.6, abs=1e-7) and core.setpoint >= 0.6
     assert perim.policy_action > 0.5 and perim.setpoint == 0.5 and perim.notes == "clamped"
-    runtime.close(T0 + STEP)
+    # the building's own minimum, when published and higher, lifts the manifest's floor
+    building.publish(_points(1, **{"Perimeter_bot_ZN_1/building_min_fraction": 0.45}), T0 + STEP)
+    safety_box = runtime.step(T0 + STEP).zones["Perimeter_bot_ZN_1"]
+    assert safety_box.setpoint == 0.5  # still capped by the box: 0.45 <= 0.5
+    building.publish(_points(2, **{"Core_mid/building_min_fraction": 0.7}), T0 + 2 * STEP)
+    lifted = runtime.step(T0 + 2 * STEP).zones["Core_mid"]
+    assert lifted.setpoint == 0.7 and "floor" in lifted.notes
+    runtime.close(T0 + 3 * STEP)
     # the rules themselves: (proposed, floor, last) -> (value, notes), limits 0.1-1, rate 0.1 per step
     cases = [
         ((0.9, 0.2, 0.5), (0.6, ["rate-limited"])),
