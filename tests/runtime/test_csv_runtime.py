@@ -404,3 +404,18 @@ def test_a_restart_appends_to_the_log_under_its_header(package_zip, tmp_path):
     assert len(log) == 2 * 2 * len(ZONES) and "reheat_kwh" in log.columns
     assert log["reheat_kwh"].isna().sum() == 2 * len(ZONES)  # blank where the point was not published
     assert (log["zone_temp_c"] > 20).all()
+
+
+def test_deploy_entry_errors(package_zip, tmp_path):
+    from bsel.runtime import deploy
+
+    with pytest.raises(InputError, match="the csv transport needs --folder"):
+        deploy(package_zip)
+    with pytest.raises(InputError, match="transport must be 'csv' or 'bacnet', got 'modbus'"):
+        deploy(package_zip, transport="modbus")
+    with pytest.raises(InputError, match="the bacnet transport needs --bacnet-map"):
+        deploy(package_zip, transport="bacnet")
+    with pytest.raises(InputError, match="the CSV folder does not exist"):
+        deploy(package_zip, folder=tmp_path / "nowhere")
+    with pytest.raises(InputError, match="interval_s must be > 0"):
+        deploy(package_zip, folder=tmp_path, interval_s=0)
