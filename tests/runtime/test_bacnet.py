@@ -13,17 +13,14 @@ import socket
 import threading
 
 import pytest
+from bacpypes3.app import Application
+from bacpypes3.local.analog import AnalogValueObject, AnalogValueObjectCmd
+from bacpypes3.local.device import DeviceObject
+from bacpypes3.local.networkport import NetworkPortObject
 
-pytest.importorskip("bacpypes3", reason="the optional extra bsel[bacnet] is not installed")
-
-from bacpypes3.app import Application  # noqa: E402
-from bacpypes3.local.analog import AnalogValueObject, AnalogValueObjectCmd  # noqa: E402
-from bacpypes3.local.device import DeviceObject  # noqa: E402
-from bacpypes3.local.networkport import NetworkPortObject  # noqa: E402
-
-from bsel.errors import InputError  # noqa: E402
-from bsel.runtime import DeployConfig, DeployRuntime, load_package  # noqa: E402
-from bsel.runtime.bacnet import BacnetPointMap, BacnetTransport  # noqa: E402
+from bsel.errors import InputError
+from bsel.runtime import DeployConfig, DeployRuntime, load_package
+from bsel.runtime.bacnet import BacnetPointMap, BacnetTransport
 
 ZONES = ("Core_mid", "Perimeter_bot_ZN_1")
 PRIORITY = 8
