@@ -12,6 +12,7 @@ from bsel.sim.attribution import split_zone_energy
 from bsel.sim.reports import read_end_use_table
 
 LARGE_OFFICE = "ASHRAE901_OfficeLarge_STD2019_Denver.idf"
+OUTPATIENT = "RefBldgOutPatientNew2004_Chicago.idf"
 CHICAGO = "USA_IL_Chicago-OHare.Intl.AP.725300_TMY3.epw"
 #: the end-use table prints GJ with two decimals: each entry is within 0.005 GJ (1.39 kWh) of the true value
 TABLE_RESOLUTION_KWH = 0.005e9 / 3.6e6
@@ -21,10 +22,21 @@ def _spec(key):
     if key == "large office":  # an unseen model with a gas boiler and humidifiers, loaded by path
         data = pyenergyplus_data_dir()
         return get_building(str(data / "model" / LARGE_OFFICE), data / "weather" / CHICAGO)
+    if key == "outpatient":  # 86 VAV reheat zones on 2 air loops, loaded by path
+        data = pyenergyplus_data_dir()
+        return get_building(str(data / "model" / OUTPATIENT), data / "weather" / CHICAGO)
     return get_building(key)
 
 
-@pytest.mark.parametrize("key", ["A", "C", "large office"])
+def test_a_large_model_loaded_by_path_has_its_zones_and_loops():
+    model = _spec("outpatient").load()
+    assert len(model.zone_names) == 86
+    assert len(model.air_loops) == 2
+    assert sorted(z for loop in model.air_loops.values() for z in loop.zones) == sorted(model.zone_names)
+    assert all(z.air_loop in model.air_loops for z in model.zones)
+
+
+@pytest.mark.parametrize("key", ["A", "C", "large office", pytest.param("outpatient", marks=pytest.mark.slow)])
 def test_hvac_energy_matches_energyplus_end_use_table(key):
     runner = build_runner(_spec(key), PatchOptions(start="01-10", days=1, end_use_report=True))
     runner.keep_output = True
@@ -50,7 +62,10 @@ def test_hvac_energy_matches_energyplus_end_use_table(key):
     for group, kpi in GROUP_KPI.items():
         assert rec[group_column(group)].sum() == pytest.approx(kpis[kpi], rel=1e-9, abs=1e-9)
     assert result.zone_kpis["hvac_kwh"].sum() == pytest.approx(kpis["total_kwh"], rel=1e-9)
-    if key != "A":  # hot-water reheat: boiler gas is counted, and paid for by the zones' reheat
+    if key == "outpatient":  # 45 hot-water and 41 electric reheat coils, each zone's carrier as its coil says
+        carriers = result.zone_kpis["reheat_carrier"].value_counts().to_dict()
+        assert carriers["plant (hot water)"] == 45 and sum(carriers.values()) == 86 and kpis["gas_kwh"] > 0
+    elif key != "A":  # hot-water reheat: boiler gas is counted, and paid for by the zones' reheat
         assert kpis["gas_kwh"] > 0
         assert (result.zone_kpis["reheat_carrier"] == "plant (hot water)").all()
     assert result.meters_present and all(name in result.meters for name in result.meters_present)
