@@ -15,7 +15,8 @@ Formulas (per zone and step):
 - ``action = min_flow_setpoint / design_max`` (or a ``min_flow_fraction`` point), clipped to [0, 1], 0 while the
   air loop is off;
 - ``hvac_on = fan_status >= 0.5`` of the zone's air loop (or its fan power > 0);
-- ``occupied = occupancy >= 0.5``;
+- ``occupied = occupancy >= 0.5``, or, for a zone without an occupancy point, from the model's ``People``
+  schedules (:func:`bsel.sim.schedules.zone_occupancy`: 1 where a schedule is above 0 at the step's start);
 - ``zone_<carrier>_kwh``: the building's HVAC meter of the carrier split over the zones by
   :func:`bsel.sim.attribution.split_zone_energy` (own electric or fuel reheat, the rest by the boxes' air flow).
 """
@@ -40,6 +41,8 @@ from bsel.logs.schema import STEP_MINUTES
 from bsel.logs.trends import PointSeries, read_trends, standard_offset
 from bsel.logs.units import UnitError, convert, parse_unit, registry
 from bsel.sim.attribution import split_zone_energy
+from bsel.sim.model import ModelError
+from bsel.sim.schedules import zone_occupancy
 
 __all__ = ["AIR_DENSITY", "AIR_SPECIFIC_HEAT", "ImportConfig", "ImportResult", "import_trends"]
 
@@ -304,7 +307,9 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
     airflow: list[np.ndarray | None] = []
     rules: dict[str, str] = {}
     factor = _reheat_factor()
-    for zi in model.zones:
+    scheduled: tuple[np.ndarray, dict[str, list[str]]] | None = None
+    from_model: list[str] = []
+    for zi_idx, zi in enumerate(model.zones):
         z, loop = zi.name, zi.air_loop
         for role, column, rule in (
             ("zone_temp", "zone_temp_c", "mean of the samples in each step, in degC"),
@@ -313,12 +318,15 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
             p = need(role, z, column)
             per[column].append((*get(p), {z: [p.point] if p else []}))
             rules[column] = rule
-        p = need("occupancy", z, "occupied")
-        v, f, s = get(p)
-        per["occupied"].append(
-            (np.where(np.isnan(v), np.nan, (v >= 0.5).astype(float)), f, s, {z: [p.point] if p else []})
-        )
-        rules["occupied"] = "last sample in each step >= 0.5"
+        p = pmap.find("occupancy", z)
+        if p is None:
+            if scheduled is None:
+                scheduled = _scheduled_occupancy(model, grid, issues)
+            per["occupied"].append((scheduled[0][:, zi_idx], np.zeros(n, bool), np.zeros(n, bool), {}))
+            from_model.append(z)
+        else:
+            v, f, s = get(p)
+            per["occupied"].append((np.where(np.isnan(v), np.nan, (v >= 0.5).astype(float)), f, s, {z: [p.point]}))
         fan_s, fan_p = pmap.find("fan_status", loop), pmap.find("fan_power", loop)
         if fan_s is not None:
             v, f, s = get(fan_s)
@@ -393,6 +401,7 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
             rules[column] = rule
     if issues:
         raise TrendImportError(issues)
+    rules["occupied"] = _occupancy_rule(from_model, scheduled[1] if scheduled else {}, nz)
     for column, per_zone in per.items():
         put(column, rules[column], per_zone)
     for column, per_zone in opt.items():
@@ -400,6 +409,33 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
             put(column, rules[column], per_zone)
     _shares(model, pmap, steps, cols, airflow, config, put)
     return cols
+
+
+def _scheduled_occupancy(model, grid, issues: list[LogIssue]) -> tuple[np.ndarray, dict[str, list[str]]]:
+    """``occupied [K, Z]`` and the People schedules per zone from the model (:mod:`bsel.sim.schedules`)."""
+    try:
+        occ = zone_occupancy(model, pd.DatetimeIndex(grid))
+    except ModelError as exc:
+        issues.append(LogIssue(model.source.name, None, "People", f"no occupancy point and {exc}"))
+        return np.full((len(grid), len(model.zone_names)), np.nan), {}
+    return occ.occupied, occ.schedules
+
+
+def _occupancy_rule(from_model: list[str], schedules: dict[str, list[str]], n_zones: int) -> str:
+    point_rule = "last sample in each step >= 0.5"
+    if not from_model:
+        return point_rule
+    names = sorted({s for z in from_model for s in schedules.get(z, [])})
+    none = [z for z in from_model if not schedules.get(z)]
+    rule = (
+        "from the model's schedules: 1 where a People object of the zone has a number-of-people schedule above 0 "
+        "at the step's start (weekdays and holidays of the real calendar, standard time)"
+        + (f"; schedules {', '.join(names)}" if names else "")
+        + (f"; no People in {', '.join(none)}: 0" if none else "")
+    )
+    if len(from_model) == n_zones:
+        return rule
+    return f"occupancy point ({point_rule}) where mapped; {rule} for {', '.join(from_model)}"
 
 
 def _shares(model, pmap, steps, cols, airflow, config, put) -> None:
