@@ -25,6 +25,7 @@ __all__ = [
     "LogSource",
     "UploadError",
     "check_log_uploads",
+    "check_upload",
     "file_digest",
     "issues_frame",
     "load_log_sources",
@@ -75,7 +76,8 @@ def new_session_dir(root: str | Path | None = None) -> Path:
     return Path(tempfile.mkdtemp(prefix=_SESSION_PREFIX, dir=None if root is None else str(root)))
 
 
-def _check(name: str, data: bytes, allowed: Sequence[str], max_bytes: int) -> str:
+def check_upload(name: str, data: bytes, allowed: Sequence[str], max_bytes: int) -> str:
+    """The sanitised name of an upload that passes the type and size checks; else :class:`UploadError`."""
     shown = safe_name(name)
     suffix = Path(shown).suffix.lower().lstrip(".")
     if suffix not in allowed:
@@ -98,7 +100,7 @@ def save_upload(name: str, data: bytes, folder: str | Path, *, allowed: Sequence
     UploadError
         If the extension is not in ``allowed``, the file is empty or larger than ``max_bytes``.
     """
-    shown = _check(name, data, allowed, max_bytes)
+    shown = check_upload(name, data, allowed, max_bytes)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{file_digest(data)}_{shown}"
@@ -138,7 +140,7 @@ def check_log_uploads(
     checked: list[tuple[str, bytes]] = []
     for name, data in files:
         try:
-            shown = _check(name, data, LOG_TYPES, max_bytes)
+            shown = check_upload(name, data, LOG_TYPES, max_bytes)
         except UploadError as err:
             issues.append(LogIssue(safe_name(name), None, None, str(err).split(": ", 1)[-1]))
             continue
