@@ -188,7 +188,8 @@ three layouts of CSV, one or several files:
 
 - **wide**: a timestamp column, then one column per point (the point's name in the header);
 - **long**: one row per sample, with columns `point`, `timestamp`, `value` and optionally `unit`;
-- **one file per point**: each file has a timestamp column and one value column named after the point.
+- **one file per point**: each file has a timestamp column and one value column, named after the point (or
+  `value`, and then the file's name without `.csv` is the point's name).
 
 Several files may hold different points or consecutive periods. Timestamps without a UTC offset are read in the
 time zone chosen below (daylight saving included); the logs are written in standard time, in 15-minute steps.
@@ -212,7 +213,8 @@ its discharge and supply air temperatures); the table shown after the import say
 
 def _roles_markdown() -> str:
     rows = ["| role | for | what |", "|---|---|---|"]
-    rows += [f"| `{r.name}` | {r.scope} | {r.description} |" for r in ROLES]
+    optional = {"occupancy": " (optional: without it, from the building model's schedules)"}
+    rows += [f"| `{r.name}` | {r.scope} | {r.description}{optional.get(r.name, '')} |" for r in ROLES]
     return "\n".join(rows)
 
 
