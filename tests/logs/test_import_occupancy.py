@@ -95,3 +95,24 @@ def test_occupancy_from_schedules_is_the_simulated_one(model, start, tmp_path):
     rule = next(c for c in result.report.columns if c.column == "occupied")
     assert rule.rule.startswith("from the model's schedules") and "BLDG_OCC_SCH_w_SB" in rule.rule
     assert rule.points == {}
+
+
+def test_one_zone_without_occupancy_point(model, tmp_path):
+    """Only Core_mid lacks its point: it takes the schedule, the other zones keep their points (all 1 here)."""
+    files, pmap = export_trends(records(model, "2017-01-10 00:00", 96), model, "wide", tmp_path)  # a Tuesday
+    frame = pd.read_csv(files[0], dtype=str, keep_default_na=False)
+    frame.drop(columns=[c for c in frame.columns if c.endswith("/Core_mid/OCC")]).to_csv(files[0], index=False)
+    rows = [r for r in csv.DictReader(pmap.open()) if not r["point"].endswith("/Core_mid/OCC")]
+    with pmap.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    result = import_trends(files, pmap, model, ImportConfig(TZ, absent_carriers=ABSENT))
+    table = result.logs[0]
+    stamps = pd.DatetimeIndex(pd.to_datetime(table.zone_frame("Core_mid")["timestamp"]))
+    want = zone_occupancy(model, stamps).occupied[:, model.zone_names.index("Core_mid")]
+    assert list(table.zone_frame("Core_mid")["occupied"]) == list(want.astype(int))
+    assert (table.zone_frame("Core_top")["occupied"] == 1).all()
+    rule = next(c for c in result.report.columns if c.column == "occupied")
+    assert rule.rule.startswith("occupancy point") and rule.rule.endswith("for Core_mid")
+    assert "Core_mid" not in rule.points and "Core_top" in rule.points
