@@ -771,7 +771,7 @@ def finetune(
         _fail_exc(exc)
     curves: dict[Path, pd.DataFrame] = {}
     if workers > 1 or ray_address:  # one run per worker process; the store is written here, from their records
-        from bsel.validation.sweeps import execute
+        from bsel.parallel import execute
 
         library_folders = library.folders if any(c.method == "transfer" for c, _ in runs) else None
         items = [(spec, assignment, library_folders, c, f, log_table, command_line()) for c, f in runs]

@@ -145,7 +145,7 @@ def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, t
     truth = store_ground_truth(
         str(settings.store_path), building, row["period_start"], int(row["days"]), row["protocol"], reward, digests
     )
-    from bsel.experiments.metrics import ranking_metrics
+    from bsel.ope.metrics import ranking_metrics
 
     ks = sorted({1, int(top_k)})
     metrics = ranking_metrics(rankings[["policy_id", "zone", "method", "score"]], truth, ks=ks)

@@ -305,7 +305,7 @@ def method_agreement(rankings: pd.DataFrame, zone: str | None = None) -> pd.Data
 
     Returns a square frame indexed and labelled by method.
     """
-    from bsel.experiments.metrics import spearman
+    from bsel.ope.metrics import spearman
 
     frame = rankings if zone is None else rankings[rankings["zone"] == zone]
     ms = list(dict.fromkeys(frame["method"]))

@@ -21,7 +21,7 @@ import streamlit as st
 from bsel.app.settings import SAMPLE_LOGS, AppSettings
 from bsel.app.uploads import LogSource, file_digest, new_session_dir
 from bsel.buildings import DEFAULT_BUILDING, BuildingSpec, get_building
-from bsel.objective import OBJECTIVE_LABELS
+from bsel.objective import DEFAULT_OBJECTIVE, OBJECTIVE_LABELS
 
 __all__ = [
     "K_BUILDING",
@@ -139,7 +139,7 @@ class SelectionOptions:
 
     method_a: str = "gk"
     method_b: str = "auto"
-    reward: str = "site"
+    reward: str = DEFAULT_OBJECTIVE
     rotate: bool = False
     top_k: int = 5
     seed: int = 0

@@ -1,11 +1,15 @@
-"""Tasks the app runs in a worker process (:mod:`bsel.app.jobs`): each builds the library objects from JSON
-parameters and calls bsel, reporting progress through the callback it is given."""
+"""Tasks the app runs in a worker process (:mod:`bsel.app.jobs`): each turns its JSON parameters into records,
+calls the workflow that ``bsel`` calls too (:mod:`bsel.workflows`), reports progress through the callback it is
+given and returns the workflow's result as JSON. No algorithm lives here: only presentation and job control."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from bsel.objective import DEFAULT_OBJECTIVE
+from bsel.workflows.validate import BASELINE_PHASE
 
 __all__ = ["PhaseProgress", "run_finetune", "run_validation"]
 
@@ -30,6 +34,10 @@ class PhaseProgress:
         if phase == "refinement":
             self.progress(i + frac, total, f"refining in the model: {step} of at most {n_steps} simulations")
             return
+        if phase == BASELINE_PHASE:
+            what = "simulating the same fixed fraction 0.1 ... 1.0 in every zone (reference, 10 runs in parallel)"
+            self.progress(i + frac, total, what)
+            return
         what = "checking each zone's policy (guard)" if phase == "guard" else f"simulating the {phase} controller"
         self.progress(i + frac, total, f"{what} ({100 * frac:.0f} %)")
 
@@ -42,70 +50,68 @@ def _building(params: dict[str, Any]):
     return get_building(params["building"])
 
 
+def _validate_options(params: dict[str, Any]):
+    """The :class:`~bsel.workflows.validate.ValidateOptions` of a validation job's parameters."""
+    from bsel.objective import Objective
+    from bsel.workflows.validate import ValidateOptions
+
+    rotate = bool(params.get("rotate", False))
+    return ValidateOptions(
+        start=str(params["start"]),
+        days=int(params["days"]),
+        objective=Objective.from_dict(params.get("objective") or {"name": DEFAULT_OBJECTIVE}),
+        rotate=rotate,
+        guard=bool(params.get("guard", True)) and not rotate,
+        refine=bool(params.get("refine", True)) and not rotate,
+        refine_budget=int(params.get("refine_budget", 300)),
+        tolerance=float(params.get("tolerance", 0.05)),
+        workers=int(params.get("workers", 2)),
+        baseline=bool(params.get("baseline", False)),
+        label=params.get("label"),
+    )
+
+
 def run_validation(params: dict[str, Any], progress: Callable[..., None]) -> dict[str, Any]:
-    """EnergyPlus validation of a selection next to the building's default controller.
+    """EnergyPlus validation of a selection next to the building's default controller
+    (:func:`bsel.workflows.validate.validate_selection`, as ``bsel validate``).
 
     ``params``: ``building`` (registry key) or ``model_path`` + ``weather_path``; ``selection`` (the
     ``bsel-selection/1`` dict); ``library_folders`` (``[name, folder]`` pairs,
     :func:`bsel.policies.sets.load_library_folders`); ``store_path``; ``start`` (``MM-DD``); ``days``; ``rotate``;
-    optional ``label``, ``objective`` (an :meth:`bsel.objective.Objective.to_dict`; ``site`` by default) and
-    ``guard`` (on by default; not with rotation), ``refine`` (on by default; not with rotation) with
-    ``refine_budget`` (simulations, 300 by default) and ``baseline`` (off by default: also simulate the same fixed
-    minimum fraction 0.1 ... 1.0 in every zone, :func:`bsel.validation.baseline.fixed_fraction_baseline`, and
-    return its ``bsel-baseline/1`` report under ``baseline``). The runs with their KPIs, zone results and time
-    series are written to the store by :func:`bsel.validation.validate`; the report is returned as JSON.
+    optional ``label``, ``objective`` (an :meth:`bsel.objective.Objective.to_dict`; the default objective when
+    absent), ``guard`` (on by default; not with rotation), ``refine`` (on by default; not with rotation) with
+    ``refine_budget`` (simulations, 300 by default), ``tolerance`` (0.05), ``workers`` (2) and ``baseline`` (off
+    by default: also simulate the same fixed minimum fraction 0.1 ... 1.0 in every zone and return its
+    ``bsel-baseline/1`` report under ``baseline``). The runs are written to the store; the report
+    (:meth:`bsel.workflows.validate.ValidationOutcome.to_dict`) is returned.
     """
-    from bsel.objective import Objective
     from bsel.policies.sets import load_library_folders
     from bsel.selection import Selection
     from bsel.store import ResultsStore
-    from bsel.validation import validate
+    from bsel.workflows.validate import validate_selection
 
     progress(0, 0, "loading the building model and the policy library")
     spec = _building(params)
     library = load_library_folders(params["library_folders"])
     store = ResultsStore(Path(params["store_path"]))
-    start, days, rotate = str(params["start"]), int(params["days"]), bool(params.get("rotate", False))
-    guard = bool(params.get("guard", True)) and not rotate
-    objective = Objective.from_dict(params.get("objective") or {"name": "site"})
-    baseline = bool(params.get("baseline", False))
-    refine = bool(params.get("refine", True)) and not rotate
-    n_phases = (3 if guard else 2) + int(refine)
-    if rotate:
-        from bsel.validation.rotation import calendar_periods
-
-        n_phases = 1 + len(calendar_periods(start, days))
-    n_phases += int(baseline)
+    options = _validate_options(params)
+    n_phases = options.phases()
     progress(0, n_phases, "preparing the EnergyPlus model")
-    phases = PhaseProgress(progress, n_phases)
-    report = validate(
+    outcome = validate_selection(
         spec,
         Selection.from_dict(params["selection"]),
         library,
-        start,
-        days,
         store,
-        rotate=rotate,
-        progress=phases,
-        label=params.get("label"),
-        objective=objective,
-        guard=guard,
-        refine=refine,
-        refine_budget=int(params.get("refine_budget", 300)),
+        options,
+        progress=PhaseProgress(progress, n_phases),
     )
-    out = report.to_dict()
-    if baseline:
-        from bsel.validation.baseline import fixed_fraction_baseline
-
-        what = "simulating the same fixed fraction 0.1 ... 1.0 in every zone (reference, 10 runs in parallel)"
-        progress(n_phases - 1, n_phases, what)  # the reference is the last phase
-        reference = fixed_fraction_baseline(spec, start, days, objective=objective, workers=2)
-        out["baseline"] = reference.to_dict()
-    return out
+    return outcome.to_dict()
 
 
 def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[str, Any]:
-    """Fine-tuning in the building, the chosen references with the same budget, the flat lines and the guard.
+    """Fine-tuning in the building, the chosen references with the same budget, the flat lines and the guard
+    (:mod:`bsel.workflows.finetune` and :mod:`bsel.workflows.baseline`, as ``bsel finetune``, ``bsel
+    finetune-report`` and ``bsel validate``).
 
     ``params``: the building (as for :func:`run_validation`); ``selection`` (``bsel-selection/1`` dict);
     ``assignment`` (zone -> policy id: the guarded one when the selection was validated); ``library_folders``;
@@ -117,14 +123,12 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
     fine-tuned transfer, its guarded validation (the report Export needs) and its selection.
     """
     from bsel.logs import load_logs
-    from bsel.policies import PolicyLibrary
-    from bsel.policies.curves import load_curves, summarise_curves
-    from bsel.policies.finetune import FinetuneConfig, finetune, finetuned_selection
     from bsel.policies.sets import load_library_folders
     from bsel.selection import Selection
     from bsel.store import ResultsStore
-    from bsel.validation import validate
-    from bsel.validation.baseline import fixed_fraction_baseline
+    from bsel.workflows.baseline import uniform_baseline
+    from bsel.workflows.finetune import FinetuneOptions, check_finetuned, curves_summary, run_finetune
+    from bsel.workflows.validate import ValidateOptions
 
     progress(0, 0, "loading the building model, the policy library and the logs")
     spec = _building(params)
@@ -133,37 +137,30 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
     selection = Selection.from_dict(params["selection"])
     assignment = {z: p for z, p in dict(params["assignment"]).items() if p}
     logs = load_logs(params["logs_path"]) if params.get("logs_path") else None
-    start, days, episodes = str(params["start"]), int(params["days"]), int(params["episodes"])
-    methods = list(params["methods"])
+    options = FinetuneOptions(
+        methods=tuple(params["methods"]),
+        seeds=(int(params["seed"]),),
+        start=str(params["start"]),
+        days=int(params["days"]),
+        episodes=int(params["episodes"]),
+        objective=str(params["objective"]),
+    )
     out_root = Path(params["out_dir"])
-    units = len(methods) + 2  # each method, the flat lines, the guard
-
-    for i, method in enumerate(methods):
-        config = FinetuneConfig(
-            start=start,
-            days=days,
-            episodes=episodes,
-            objective=str(params["objective"]),
-            seed=int(params["seed"]),
-            method=method,
-        )
-
-        def report(done, total, message, i=i, method=method):
-            progress(i + (done / total if total else 0.0), units, f"{method}: {message} of {total}")
-
-        finetune(
-            spec,
-            assignment,
-            library,
-            config,
-            out_root / f"{method}_s{config.seed}",
-            logs=logs,
-            store=store,
-            progress=report,
-        )
-    progress(len(methods), units, "simulating the default controller and the fixed fractions")
-    baseline = fixed_fraction_baseline(spec, start, days, objective=str(params["objective"]), workers=1)
-    summary = summarise_curves(load_curves(out_root), baseline)
+    units = len(options.methods) + 2  # each method, the flat lines, the guard
+    runs = run_finetune(
+        spec,
+        selection,
+        library,
+        store,
+        options,
+        out_root,
+        assignment=assignment,
+        logs=logs,
+        progress=lambda done, _total, message: progress(done, units, message),
+    )
+    progress(len(runs), units, "simulating the default controller and the fixed fractions")
+    baseline = uniform_baseline(spec, options.start, options.days, options.objective, workers=1)
+    summary = curves_summary(out_root, baseline)
     result: dict[str, Any] = {
         "out_dir": str(out_root),
         "summary": summary.table.to_dict("records"),
@@ -172,22 +169,14 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
         "best_fixed": summary.best_fixed,
         "best_fraction": summary.best_fraction,
     }
-    if "transfer" in methods:
-        folder = out_root / f"transfer_s{int(params['seed'])}"
-        tuned = finetuned_selection(selection, assignment, folder, spec.load().zone_names)
-        progress(len(methods) + 1, units, "checking the fine-tuned policies against the default controller (guard)")
-        checked = validate(
-            spec,
-            tuned,
-            PolicyLibrary.load(folder),
-            start,
-            days,
-            store,
-            objective=str(params["objective"]),
-            guard=True,
-            label="fine-tuned",
+    transfer = next((r for r in runs if r.config.method == "transfer"), None)
+    if transfer is not None:
+        progress(len(runs) + 1, units, "checking the fine-tuned policies against the default controller (guard)")
+        check = ValidateOptions(
+            start=options.start, days=options.days, objective=options.objective, refine=False, label="fine-tuned"
         )
-        result["transfer_folder"] = str(folder)
+        tuned, checked = check_finetuned(spec, selection, transfer, store, check, assignment=assignment)
+        result["transfer_folder"] = str(transfer.folder)
         result["selection"] = tuned.to_dict()
         result["validation"] = checked.to_dict()
     progress(units, units, "done")

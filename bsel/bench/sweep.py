@@ -73,9 +73,10 @@ def main(policies: int = 8, days: int = 2, start: str = "01-03", library_dir: st
     from bsel.bench.control_loop import bare_run
     from bsel.buildings import get_building
     from bsel.experiments.ground_truth import ground_truth
+    from bsel.parallel import ray_session
     from bsel.sim import PatchOptions, build_runner
     from bsel.store import ResultsStore
-    from bsel.validation.sweeps import SimTask, ray_session, simulate_task, stack_policies
+    from bsel.validation.sweeps import SimTask, simulate_task, stack_policies
 
     if ray.is_initialized():
         ray.shutdown()

@@ -1,16 +1,15 @@
-"""Research reproduction: ground truth, the seasonality study and the thesis experiments, and the metrics that
-score a ranking. (Validation, the verdict, the guard, rotation and the parallel simulation of candidates on Ray
-are product stages: :mod:`bsel.validation`.)
+"""Research reproduction: ground truth, the seasonality study and the thesis experiments. It sits on top of the
+product and imports it, never the other way round: validation, the verdict, the guard and rotation are
+:mod:`bsel.validation`, the metrics that score a ranking (Spearman, Regret@k) :mod:`bsel.ope.metrics`, the
+parallel execution :mod:`bsel.parallel`.
 
-The metrics are imported eagerly; the rest is imported on first use (``from bsel.experiments import
-ground_truth`` works, but ``import bsel.experiments.metrics`` does not pull in EnergyPlus, Ray or matplotlib)."""
+Names are imported on first use (``from bsel.experiments import ground_truth`` pulls in EnergyPlus and Ray only
+then)."""
 
 from __future__ import annotations
 
 import importlib
 from typing import Any
-
-from bsel.experiments.metrics import ranking_metrics, regret_at_k, spearman
 
 _LAZY = {
     "GroundTruthResult": "ground_truth",
@@ -30,7 +29,7 @@ _LAZY = {
     "run_thesis_experiments": "thesis",
 }
 
-__all__ = ["ranking_metrics", "regret_at_k", "spearman", *sorted(_LAZY)]
+__all__ = sorted(_LAZY)
 
 
 def __getattr__(name: str) -> Any:

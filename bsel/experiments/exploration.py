@@ -4,7 +4,7 @@ need for a ranking to be trusted.
 Per ranking building, exploration band (0: the building's own controller as a BMS logs it; ``b``: its minimum
 fraction plus seeded uniform noise in ``[-b, b]`` at every step) and objective, every method scores every policy of
 the run on each zone's logs; the scores are compared per zone with the ground truth (signed Spearman, normalised
-Regret@1 and @5, :mod:`bsel.experiments.metrics`). The table also carries the methods' mean effective sample size
+Regret@1 and @5, :mod:`bsel.ope.metrics`). The table also carries the methods' mean effective sample size
 and coverage, the evidence the app shows per zone. The recommendation is read from the table: per band, the method
 with the highest mean Spearman over the buildings and objectives.
 
@@ -21,10 +21,10 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import building_name, compare_protocols, library_subset, pick_policies
-from bsel.experiments.metrics import ranking_metrics
 from bsel.experiments.study import StudyContext
 from bsel.markdown import markdown_table
 from bsel.ope.methods import METHOD_LABELS
+from bsel.ope.metrics import ranking_metrics
 
 __all__ = ["ExplorationPart", "exploration_markdown", "exploration_part", "rank_task"]
 
@@ -64,7 +64,7 @@ class ExplorationPart:
 
 def exploration_part(ctx: StudyContext) -> ExplorationPart:
     """Rank with every method on logs of every band, against the ground truth (see the module docstring)."""
-    from bsel.validation.sweeps import execute_in_order
+    from bsel.parallel import execute_in_order
 
     budget = ctx.budget
     start, days = budget.eval_start, budget.eval_days

@@ -22,7 +22,7 @@ run the default), each zone scored on its own energy. ``"one-zone"`` (the thesis
 controls one zone, the others run the default controller; policies x zones runs. :func:`compare_protocols`
 measures how far apart their rankings are (Spearman per zone).
 
-Runs go through :func:`bsel.validation.sweeps.run_parallel` (Ray, one CPU per simulation); each is a stored
+Runs go through :func:`bsel.parallel.run_parallel` (Ray, one CPU per simulation); each is a stored
 run (kind ``'ground_truth'``, controller ``'policy:<id>'`` or ``'policy:<id>@<zone>'``) with its KPIs and zone
 results, and the values go to the store's ``ground_truth`` table with the run's id and the policy's content
 digest (:attr:`bsel.policies.PolicyLibrary.policy_digests`). Tasks whose (policy, zone) values are all in the
@@ -43,10 +43,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bsel.experiments.metrics import ranking_metrics, spearman
 from bsel.objective import get_objective
+from bsel.ope.metrics import ranking_metrics, spearman
+from bsel.parallel import execute, fail_stored_run
 from bsel.sim import PatchOptions
-from bsel.validation.sweeps import SimTask, execute, fail_stored_run, simulate_task, stack_policies
+from bsel.validation.sweeps import SimTask, simulate_task, stack_policies
 
 __all__ = [
     "PROTOCOLS",
@@ -198,7 +199,7 @@ def ground_truth(
     sample, seed : see ``policies``.
     controllable : :class:`~bsel.sim.PatchOptions` ``controllable``.
     progress : tqdm bar over finished runs.
-    raise_errors : raise :class:`~bsel.validation.sweeps.SweepError` at the end if a run failed (the others
+    raise_errors : raise :class:`~bsel.parallel.SweepError` at the end if a run failed (the others
         are stored).
     """
     if protocol not in PROTOCOLS:
@@ -396,7 +397,7 @@ def metrics_table(
     Returns
     -------
     DataFrame ``zone, method, spearman, regret@<k>..., n_policies`` (see
-    :func:`bsel.experiments.metrics.ranking_metrics`).
+    :func:`bsel.ope.metrics.ranking_metrics`).
 
     Raises
     ------

@@ -38,9 +38,9 @@ class RetrainingPart:
 
 def retraining_part(ctx: StudyContext, folder: str | Path) -> RetrainingPart:
     """Fine-tune and train the references in every retraining building (runs below ``folder/<building>``)."""
+    from bsel.parallel import execute_in_order
     from bsel.policies.finetune import FinetuneConfig, finetune_task, store_evaluations
     from bsel.provenance import command_line
-    from bsel.validation.sweeps import execute_in_order
 
     budget = ctx.budget
     start, days = budget.retraining_start, budget.retraining_days

@@ -45,9 +45,10 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import best_assignment, building_name, ground_truth, library_subset, pick_policies
+from bsel.parallel import execute, fail_stored_run, ray_session
 from bsel.selection import Assignment, Selection
 from bsel.validation.rotation import month_periods, oracle_pick, records_to_logs, rotate_policies, sum_kpis
-from bsel.validation.sweeps import SimTask, execute, fail_stored_run, ray_session, simulate_task
+from bsel.validation.sweeps import SimTask, simulate_task
 
 __all__ = [
     "APPROACHES",

@@ -95,7 +95,7 @@ class StudyContext:
 
     def logs(self, keys: Iterable[LogKey]) -> dict[LogKey, Any]:
         """The logs of every key, simulated in parallel where this run has not made them yet."""
-        from bsel.validation.sweeps import execute_in_order
+        from bsel.parallel import execute_in_order
 
         keys = list(dict.fromkeys(keys))
         todo = [k for k in keys if k not in self._logs]
@@ -136,7 +136,7 @@ class StudyContext:
     def selections(self, requests: Sequence[tuple[LogKey, str, str, str]]) -> dict[tuple, Selection]:
         """Two-step selections of ``(log key, objective, method A, method B)`` (method A ranks the clusters, B
         the policies in the top cluster), made in parallel where this run has not made them yet."""
-        from bsel.validation.sweeps import execute_in_order
+        from bsel.parallel import execute_in_order
 
         requests = list(dict.fromkeys(requests))
         logs = self.logs([r[0] for r in requests])

@@ -54,7 +54,7 @@ class StudyRuns:
     ----------
     library : the :class:`~bsel.policies.PolicyLibrary` (or subset) the assignments' policy ids belong to.
     store : a :class:`~bsel.store.ResultsStore`, or ``None`` (nothing kept, nothing reused).
-    workers, ray_address : parallel simulations (see :func:`bsel.validation.sweeps.execute`).
+    workers, ray_address : parallel simulations (see :func:`bsel.parallel.execute`).
     progress : tqdm bars.
     simulated, reused : counts of simulations run by this object and found in the store.
     """
@@ -99,8 +99,9 @@ class StudyRuns:
     def kpis(self, spec, start: str, days: int, candidates: Mapping[str, Assignment | float]) -> dict[str, dict]:
         """KPIs (RunKPIs as dicts) of every candidate (label -> :class:`Assignment` or a fixed fraction) over
         ``start + days``, simulated in parallel where the store has none."""
+        from bsel.parallel import execute, fail_stored_run
         from bsel.validation.candidates import candidate_tasks
-        from bsel.validation.sweeps import execute, fail_stored_run, simulate_task
+        from bsel.validation.sweeps import simulate_task
 
         keys = {label: self.key(spec, start, days, c) for label, c in candidates.items()}
         stored = self._stored(STUDY_KIND, spec.key)

@@ -46,9 +46,9 @@ from bsel.experiments.study import StudyContext
 from bsel.markdown import markdown_table, percent
 from bsel.objective import get_objective
 from bsel.ope.methods import METHOD_LABELS
+from bsel.parallel import ray_session
 from bsel.selection import Assignment
 from bsel.store.schema import KPI_COLUMNS
-from bsel.validation.sweeps import ray_session
 
 __all__ = [
     "BUDGETS",

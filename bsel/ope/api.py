@@ -84,6 +84,7 @@ import pandas as pd
 import torch
 from scipy.special import log_ndtr
 
+from bsel.objective import DEFAULT_OBJECTIVE
 from bsel.ope.base import (
     DIAGNOSTIC_COLUMNS,
     OPEResult,
@@ -517,7 +518,7 @@ def score_policies(
     bank: PolicyBank,
     data,
     *,
-    reward: str = "heating",
+    reward: str = DEFAULT_OBJECTIVE,
     random_state: int = 0,
     n_bootstrap: int = 200,
     **options,
@@ -530,7 +531,7 @@ def score_policies(
     bank : the P policies (not modified).
     data : :class:`~bsel.logs.loader.ZoneArrays` of one zone (``to_arrays(table, zone)``, which leaves out the
         rows whose air loop was off unless ``include_hvac_off=True``; see the option of the same name).
-    reward : ``"heating"`` (3.1) or ``"heating+cooling"`` (3.2).
+    reward : an objective name (:data:`bsel.objective.OBJECTIVES`; default :data:`~bsel.objective.DEFAULT_OBJECTIVE`).
     random_state : seed of the bootstrap.
     n_bootstrap : bootstrap resamples for the intervals of IPW/SNIPW/GK (0: no interval).
     **options : see the module docstring (:data:`DEFAULT_OPTIONS`).
@@ -549,7 +550,7 @@ def score_methods(
     bank: PolicyBank,
     data,
     *,
-    reward: str = "heating",
+    reward: str = DEFAULT_OBJECTIVE,
     random_state: int = 0,
     n_bootstrap: int = 200,
     **options,

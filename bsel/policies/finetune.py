@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.logs.loader import LogTable
-from bsel.objective import Objective, get_objective
+from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.policies.cloning import clone_joint_policy, clone_zone_policies, logged_steps
 from bsel.policies.joint import JointAgent, JointTrainingController, joint_predictor
 from bsel.policies.library import PolicyLibrary, save_run
@@ -88,7 +88,7 @@ class FinetuneConfig:
     start: str = "01-01"
     days: int = 31
     episodes: int = 10
-    objective: str = "site"
+    objective: str = DEFAULT_OBJECTIVE
     seed: int = 0
     method: str = "transfer"
     learning_rate: float = 3e-4

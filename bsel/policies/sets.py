@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from bsel.objective import THESIS_OBJECTIVES, canonical_objective_name
+from bsel.objective import DEFAULT_OBJECTIVE, THESIS_OBJECTIVES, canonical_objective_name
 from bsel.policies.library import DEFAULT_LIBRARY_DIR, PolicyLibrary
 
 __all__ = [
@@ -46,7 +46,7 @@ def default_set(objective: str) -> str:
     return "heating" if name in THESIS_OBJECTIVES else "site"
 
 
-def parse_library_sets(text: str | Sequence[str] | None, objective: str = "site") -> tuple[str, ...]:
+def parse_library_sets(text: str | Sequence[str] | None, objective: str = DEFAULT_OBJECTIVE) -> tuple[str, ...]:
     """Set names from ``--library-set`` (comma-separated, or ``all``); empty or None: :func:`default_set`.
 
     Raises ``ValueError`` naming an unknown set and the known ones.

@@ -398,7 +398,7 @@ def train_library(
 ) -> list[dict]:
     """Train every run of the grid that is not in the library yet (w = 0 runs first); returns run summaries.
 
-    With ``config.workers > 1`` or a ``ray_address`` the runs are Ray tasks (:func:`bsel.validation.sweeps.execute`:
+    With ``config.workers > 1`` or a ``ray_address`` the runs are Ray tasks (:func:`bsel.parallel.execute`:
     a local Ray of ``config.workers`` CPUs, or the cluster at ``ray_address``, whose workers must see the library
     folder); each task saves its run into the library as it finishes, so an interrupted training resumes with the
     runs not yet saved.
@@ -427,7 +427,7 @@ def train_library(
                 bar.update(1)
                 bar.set_postfix_str(summary["run_id"])
             continue
-        from bsel.validation.sweeps import execute
+        from bsel.parallel import execute
 
         for _item, summary in execute(
             _train_run_star,

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from bsel.objective import OBJECTIVES, canonical_objective_name
+from bsel.objective import DEFAULT_OBJECTIVE, OBJECTIVES, canonical_objective_name
 from bsel.ope.methods import METHODS
 from bsel.spaces import ACTION_HIGH, ACTION_LOW
 
@@ -86,7 +86,7 @@ class SelectionConfig:
     """OPE method B, used in step 5 to rank the members of the top cluster, or ``"auto"``: per zone from its logs,
     SNIP* on logs without exploration and SNIPW on logs that explore (:func:`auto_step5_method`) [auto]."""
 
-    reward: str = "site"
+    reward: str = DEFAULT_OBJECTIVE
     """The objective the estimators score (:mod:`bsel.objective`): ``"site"`` by default; the thesis rewards
     ``"heating"`` (3.1) and ``"heating+cooling"`` (3.2) for reproducing the thesis."""
 

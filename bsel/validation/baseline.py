@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from bsel.objective import Objective, get_objective
+from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.selection import Assignment
 from bsel.validation.candidates import simulate_candidates
 from bsel.validation.verdict import verdict
@@ -121,7 +121,7 @@ def fixed_fraction_baseline(
     start: str = "01-01",
     days: int = 31,
     *,
-    objective: str | Objective = "site",
+    objective: str | Objective = DEFAULT_OBJECTIVE,
     fractions: tuple[float, ...] = DEFAULT_FRACTIONS,
     tolerance: float = 0.05,
     discomfort_abs_tol_kh: float = 0.0,

@@ -100,8 +100,9 @@ def simulate_candidates(
         while it simulates, ``'done'`` with its KPIs and per-zone results, ``'failed'`` with the error), named by
         building, period and candidate label.
     """
+    from bsel.parallel import execute, fail_stored_run
     from bsel.validation.records import zone_frame_from_kpis
-    from bsel.validation.sweeps import execute, fail_stored_run, simulate_task
+    from bsel.validation.sweeps import simulate_task
 
     tasks = candidate_tasks(
         spec, start, days, assignments=assignments, fractions=fractions, library=library, controllable=controllable

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bsel.objective import Objective, get_objective
+from bsel.objective import DEFAULT_OBJECTIVE, Objective, get_objective
 from bsel.selection import Assignment
 from bsel.spaces import ACTION_LOW
 from bsel.validation.candidates import simulate_candidates
@@ -79,7 +79,7 @@ def guard_assignment(
     start: str,
     days: int,
     *,
-    objective: str | Objective = "site",
+    objective: str | Objective = DEFAULT_OBJECTIVE,
     tolerance: float = 0.05,
     discomfort_abs_tol_kh: float = 0.0,
     workers: int | None = 2,
@@ -180,7 +180,7 @@ def guard_of_converged_search(
     refined,
     default_kpis: dict[str, float],
     *,
-    objective: str | Objective = "site",
+    objective: str | Objective = DEFAULT_OBJECTIVE,
     tolerance: float = 0.05,
     discomfort_abs_tol_kh: float = 0.0,
 ) -> GuardResult:

@@ -364,9 +364,9 @@ def _simulator(spec, library, start, days, *, workers, ray_address, store, group
 
 
 def _session(workers: int | None, ray_address: str | None):
-    """One Ray session for all of a search's batches (the rule of :func:`bsel.validation.sweeps.execute`:
+    """One Ray session for all of a search's batches (the rule of :func:`bsel.parallel.execute`:
     ``workers=0`` without an address runs in this process, without Ray)."""
-    from bsel.validation.sweeps import ray_session
+    from bsel.parallel import ray_session
 
     if workers == 0 and ray_address is None:
         return contextlib.nullcontext()

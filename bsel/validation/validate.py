@@ -526,8 +526,9 @@ def validate_many(
         ``change_total_kwh``, ``change_discomfort_kh`` (relative to the default), ``improvement``,
         ``verdict`` (the reason), ``run_id``. All runs share one ``group_id`` (in ``attrs["group_id"]``).
     """
+    from bsel.parallel import execute, fail_stored_run
     from bsel.validation.candidates import candidate_tasks
-    from bsel.validation.sweeps import execute, fail_stored_run, simulate_task
+    from bsel.validation.sweeps import simulate_task
 
     zones = list(spec.load().zone_names)
     group_id = f"val-{uuid.uuid4().hex[:12]}"

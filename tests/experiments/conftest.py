@@ -40,7 +40,7 @@ def tiny_library(tmp_path_factory) -> PolicyLibrary:
 @pytest.fixture(scope="module")
 def ray_local():
     """One local Ray with two workers for the module (started once: Ray start-up costs seconds)."""
-    from bsel.validation.sweeps import ray_session
+    from bsel.parallel import ray_session
 
     with ray_session(workers=2) as info:
         yield info

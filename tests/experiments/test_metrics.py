@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from bsel.experiments import ranking_metrics, regret_at_k, spearman
+from bsel.ope.metrics import ranking_metrics, regret_at_k, spearman
 
 TRUE = np.array([-10.0, -5.0, -8.0, -1.0, -3.0])  # best is index 3 (-1), worst index 0 (-10): range 9
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from bsel.logs import to_arrays
+from bsel.objective import DEFAULT_OBJECTIVE
 from bsel.ope import DIAGNOSTIC_COLUMNS, METHODS, canonical_method, rank_zone, score_methods, score_policies
 
 from .conftest import make_bank
@@ -42,7 +43,7 @@ def test_score_methods_share_work_and_match_score_policies(bank, explore_zone):
 
 
 def test_result_record(bank, explore_zone):
-    res = score_policies("gk", bank, explore_zone, n_bootstrap=100, random_state=3)
+    res = score_policies("gk", bank, explore_zone, reward="heating", n_bootstrap=100, random_state=3)
     assert res.method == "gk" and res.scores.shape == (len(bank),) and res.scores.dtype == np.float64
     assert list(res.diagnostics.columns) == list(DIAGNOSTIC_COLUMNS)
     d = res.diagnostics
@@ -103,7 +104,7 @@ def test_hvac_off_rows_excluded_by_default(bank, explore_logs):
 def test_deterministic_logs_give_finite_scores_and_say_so(bank, logs):
     for zone in logs.zones:
         d = to_arrays(logs, zone)
-        res = score_methods(METHODS, bank, d, n_bootstrap=20)
+        res = score_methods(METHODS, bank, d, reward="heating", n_bootstrap=20)
         for m, r in res.items():
             assert np.all(np.isfinite(r.scores)), (zone, m)
             assert np.all(np.isfinite(r.diagnostics["ess"])), (zone, m)
@@ -137,18 +138,21 @@ def test_rank_zone_ties_keep_bank_order(bank, logs):
 
 
 def test_rewards_and_options(bank, explore_zone):
-    h = score_policies("ipw", bank, explore_zone, n_bootstrap=0)
+    assert score_policies("ipw", bank, explore_zone, n_bootstrap=0).info["reward"] == DEFAULT_OBJECTIVE == "site"
+    h = score_policies("ipw", bank, explore_zone, reward="heating", n_bootstrap=0)
     hc = score_policies("ipw", bank, explore_zone, reward="heating+cooling", n_bootstrap=0)
     assert hc.info["reward"] == "heating+cooling" and np.all(hc.scores < h.scores)
     assert score_policies("snipw", bank, explore_zone, reward="3.2", n_bootstrap=0).info["reward"] == "heating+cooling"
     t = score_policies("gk", bank, explore_zone, behaviour="thesis", bandwidth=0.1, n_bootstrap=0)
     assert t.info["behaviour"] == "thesis" and t.info["bandwidth"] == 0.1
-    sn = score_policies("gk", bank, explore_zone, self_normalized=True, n_bootstrap=0)
+    sn = score_policies("gk", bank, explore_zone, reward="heating", self_normalized=True, n_bootstrap=0)
     r = -explore_zone.reheat_kwh
     assert np.all((sn.scores >= r.min()) & (sn.scores <= r.max()))
     # the self-normalised form is the default; the thesis's plain form stays available
-    np.testing.assert_array_equal(score_policies("gk", bank, explore_zone, n_bootstrap=0).scores, sn.scores)
-    plain = score_policies("gk", bank, explore_zone, self_normalized=False, n_bootstrap=0)
+    np.testing.assert_array_equal(
+        score_policies("gk", bank, explore_zone, reward="heating", n_bootstrap=0).scores, sn.scores
+    )
+    plain = score_policies("gk", bank, explore_zone, reward="heating", self_normalized=False, n_bootstrap=0)
     assert not np.array_equal(plain.scores, sn.scores)
     with pytest.raises(TypeError, match="unknown OPE option"):
         score_policies("gk", bank, explore_zone, bandwith=0.3)
