@@ -25,7 +25,7 @@ def _render() -> None:
     zone = st.selectbox("Zone", list(selection.zones), key="clusters_zone")
     zs = selection.zones[zone]
     summary = zs.clustering_summary or {}
-    label_a = method_label(options.method_a)
+    label_step3 = method_label(options.step3_method)
     c = st.columns(4)
     c[0].metric("Clusters k", zs.n_clusters)
     c[1].metric("k chosen by", summary.get("k_source", "?"))
@@ -68,7 +68,7 @@ def _render() -> None:
         {
             "cluster": range(zs.n_clusters),
             "size": zs.cluster_sizes,
-            f"mean {label_a} score of representatives": zs.cluster_scores,
+            f"mean {label_step3} score of representatives": zs.cluster_scores,
         }
     )
     scores["kept"] = scores["cluster"] == zs.cluster
@@ -77,7 +77,7 @@ def _render() -> None:
         {
             "cluster": zs.representative_clusters,
             "policy_id": zs.representatives,
-            f"{label_a} score": zs.representative_scores,
+            f"{label_step3} score": zs.representative_scores,
         }
     ).merge(meta, on="policy_id", how="left")
     st.dataframe(reps, hide_index=True, width="stretch")

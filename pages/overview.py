@@ -15,7 +15,7 @@ from bsel.app.engine import (
 )
 from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, get_options
-from bsel.app.views import current_rankings, current_selection, method_b_text, show_assignment
+from bsel.app.views import current_rankings, current_selection, show_assignment, step5_text
 from bsel.ope import METHOD_LABELS, method_label
 
 #: The background work of the Overview: what it is called on the page, and its status function.
@@ -78,8 +78,8 @@ def _render() -> None:
     if selection.config.anchor is not None:
         how = f"Anchored: each zone gets the library policy acting most like the fixed fraction {options.anchor:g}"
     else:
-        method_a, method_b = method_label(options.method_a), method_b_text(selection)
-        how = f"{method_a} ranks the clusters, {method_b} the best cluster's policies"
+        step3_method, step5_method = method_label(options.step3_method), step5_text(selection)
+        how = f"{step3_method} ranks the clusters, {step5_method} the best cluster's policies"
     st.caption(f"{how}; objective: {REWARD_LABELS[options.reward]}; seed {options.seed}.")
     show_assignment(selection, inputs)
 

@@ -180,7 +180,9 @@ def _render() -> None:
     if rankings is None:
         return
     methods = [m for m in dict.fromkeys(rankings["method"])]
-    order = [options.method_a, options.method_b] + [m for m in methods if m not in (options.method_a, options.method_b)]
+    order = [options.step3_method, options.step5_method] + [
+        m for m in methods if m not in (options.step3_method, options.step5_method)
+    ]
     methods = [m for m in dict.fromkeys(order) if m in methods]
     st.caption(
         f"{len(inputs.library)} policies scored by {', '.join(method_label(m) for m in methods)} in "

@@ -14,7 +14,7 @@ from bsel.app.frame import page_guard
 from bsel.app.state import REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
-from bsel.app.views import current_selection, method_b_text, show_assignment
+from bsel.app.views import current_selection, show_assignment, step5_text
 from bsel.ope import method_label
 from bsel.policies.sets import ALL_SETS, LIBRARY_SETS
 from bsel.spaces import ACTION_LOW
@@ -35,22 +35,22 @@ def _options_form(current: SelectionOptions) -> None:
     ms = list(methods())
     with st.form("selection_options"):
         st.markdown(
-            "**Two-step selection**: the library's policies are clustered, the clusters ranked by method A and the "
-            "members of the best cluster by method B; with *Act like a fixed fraction*, every zone gets the policy "
-            "acting most like that fraction instead."
+            "**Two-step selection**: the library's policies are clustered, the clusters ranked by the step-3 method "
+            "and the members of the best cluster by the step-5 method; with *Act like a fixed fraction*, every zone "
+            "gets the policy acting most like that fraction instead."
         )
         c = st.columns(3)
         a = c[0].selectbox(
-            "Method A (rank the clusters)",
+            "Step-3 method (rank the clusters)",
             ms,
-            index=ms.index(current.method_a) if current.method_a in ms else 0,
+            index=ms.index(current.step3_method) if current.step3_method in ms else 0,
             format_func=method_label,
         )
         bs = list(step5_choices())
         b = c[1].selectbox(
-            "Method B (rank the best cluster)",
+            "Step-5 method (rank the best cluster)",
             bs,
-            index=bs.index(current.method_b) if current.method_b in bs else 0,
+            index=bs.index(current.step5_method) if current.step5_method in bs else 0,
             format_func=method_label,
             help="auto: per zone, SNIPW when its logs explore the minimum fraction (a band of +-0.075 or more), "
             "else SNIP*; the ranking study of the results document found each the better pick there.",
@@ -82,9 +82,9 @@ def _options_form(current: SelectionOptions) -> None:
             float(current.anchor),
             step=0.05,
             help="Pick in every zone the library policy whose actions on the logged steps lie nearest this fixed "
-            "minimum fraction, instead of methods A and B. Give the best fixed fraction of the Validation page's "
-            "baseline: the logs of a building's own setting cannot tell which other behaviour saves, its "
-            "simulation can. Validation with the guard then judges the pick.",
+            "minimum fraction, instead of the methods of steps 3 and 5. Give the best fixed fraction of the "
+            "Validation page's baseline: the logs of a building's own setting cannot tell which other behaviour "
+            "saves, its simulation can. Validation with the guard then judges the pick.",
         )
         rotate = c[1].toggle(
             "Policy rotation in validation",
@@ -97,8 +97,8 @@ def _options_form(current: SelectionOptions) -> None:
                 return
             set_options(
                 SelectionOptions(
-                    method_a=a,
-                    method_b=b,
+                    step3_method=a,
+                    step5_method=b,
                     reward=reward,
                     rotate=bool(rotate),
                     top_k=int(top_k),
@@ -153,11 +153,11 @@ def _render() -> None:
         return
     if selection is None:
         return
-    label_a = method_label(options.method_a)
+    label_step3 = method_label(options.step3_method)
     st.subheader(f"Assignment: {len(selection.zones)} zones")
-    how = f"clusters by {label_a}, then" if selection.config.anchor is not None else f"{label_a} then"
+    how = f"clusters by {label_step3}, then" if selection.config.anchor is not None else f"{label_step3} then"
     st.caption(
-        f"{how} {method_b_text(selection)}, objective: {REWARD_LABELS[options.reward]}, "
+        f"{how} {step5_text(selection)}, objective: {REWARD_LABELS[options.reward]}, "
         f"library {inputs.library.name} ({len(inputs.library)} policies), seed {options.seed}, "
         f"{len(inputs.library)} policies, logs {inputs.logs_choice.label}."
     )
@@ -165,8 +165,8 @@ def _render() -> None:
 
     zone = st.selectbox("Top-k of a zone", list(selection.zones), key="selection_zone")
     zs = selection.zones[zone]
-    label_b = method_label(zs.diagnostics.get("step5_method", options.method_b))
-    st.dataframe(_top_k_table(zs.top_k, label_b), hide_index=True, width="stretch")
+    label_step5 = method_label(zs.diagnostics.get("step5_method", options.step5_method))
+    st.dataframe(_top_k_table(zs.top_k, label_step5), hide_index=True, width="stretch")
     for note in zs.diagnostics.get("warnings") or []:
         st.warning(f"{zone}: {note}")
 

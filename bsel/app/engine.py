@@ -44,23 +44,23 @@ Progress = Callable[[int, int, str], None]
 
 
 def methods() -> tuple[str, ...]:
-    """The OPE methods in display order: the default methods A and B first (for an ``"auto"`` method B, SNIP*, its
-    choice on a building's own logs), then the others of :data:`bsel.ope.METHODS`."""
+    """The OPE methods in display order: the default methods of steps 3 and 5 first (for an ``"auto"`` step-5
+    method, SNIP*, its choice on a building's own logs), then the others of :data:`bsel.ope.METHODS`."""
     defaults = SelectionOptions()
-    method_b = "snip" if defaults.method_b == AUTO_METHOD else defaults.method_b
-    return tuple(dict.fromkeys((defaults.method_a, method_b, *METHODS)))
+    step5_method = "snip" if defaults.step5_method == AUTO_METHOD else defaults.step5_method
+    return tuple(dict.fromkeys((defaults.step3_method, step5_method, *METHODS)))
 
 
 def step5_choices() -> tuple[str, ...]:
-    """What method B can be: ``"auto"`` (chosen per zone from its logs) or one of :func:`methods`."""
+    """What the step-5 method can be: ``"auto"`` (chosen per zone from its logs) or one of :func:`methods`."""
     return (AUTO_METHOD, *methods())
 
 
 def selection_config(options: SelectionOptions) -> SelectionConfig:
     """The :class:`bsel.selection.SelectionConfig` of the page's options."""
     return SelectionConfig(
-        step3_method=options.method_a,
-        step5_method=options.method_b,
+        step3_method=options.step3_method,
+        step5_method=options.step5_method,
         reward=options.reward,
         top_k=int(options.top_k),
         seed=int(options.seed),

@@ -41,7 +41,7 @@ def render_sidebar() -> None:
             except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")
         st.markdown(
-            f"**Selection** {method_label(options.method_a)} then "
-            f"{method_label(options.method_b)}, objective "
+            f"**Selection** {method_label(options.step3_method)} then "
+            f"{method_label(options.step5_method)}, objective "
             f"{REWARD_LABELS.get(options.reward, options.reward)}, seed {options.seed}"
         )

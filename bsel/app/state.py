@@ -134,11 +134,11 @@ class LogsChoice:
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """The options of the Selection page; defaults: GK ranks the clusters, method B is chosen per zone from its logs
-    (SNIP*, the thesis's method B, or SNIPW on logs that explore), judged by the site objective."""
+    """The options of the Selection page; defaults: GK ranks the clusters, the step-5 method is chosen per zone from
+    its logs (SNIP*, the thesis's step-5 method, or SNIPW on logs that explore), judged by the site objective."""
 
-    method_a: str = "gk"
-    method_b: str = "auto"
+    step3_method: str = "gk"
+    step5_method: str = "auto"
     reward: str = DEFAULT_OBJECTIVE
     rotate: bool = False
     top_k: int = 5

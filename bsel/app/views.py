@@ -52,21 +52,21 @@ def policy_metadata(inputs: Inputs) -> pd.DataFrame:
 
 
 def zone_method_labels(selection) -> dict[str, str]:
-    """Zone -> label of the method B its selection used (recorded per zone; the configured one for older files)."""
+    """Zone -> label of the step-5 method its selection used (recorded per zone; the configured one for older files)."""
     fallback = selection.config.step5_method
     return {z: method_label(s.diagnostics.get("step5_method", fallback)) for z, s in selection.zones.items()}
 
 
-def method_b_text(selection) -> str:
-    """Method B as the selection used it: its label, or for ``"auto"`` the methods it chose and in how many zones
-    (``"SNIP* in 12 zones, SNIPW in 3 zones (method B auto)"``)."""
+def step5_text(selection) -> str:
+    """Step-5 method as the selection used it: its label, or for ``"auto"`` the methods it chose and in how many zones
+    (``"SNIP* in 12 zones, SNIPW in 3 zones (step-5 method auto)"``)."""
     if selection.config.anchor is not None:
         return f"the policies acting most like the fixed fraction {selection.config.anchor:g} (anchored)"
     if selection.config.step5_method != AUTO_METHOD:
         return method_label(selection.config.step5_method)
     counts = pd.Series(zone_method_labels(selection), dtype=object).value_counts(sort=False)
     parts = [f"{label} in {n} zone{'s' if n != 1 else ''}" for label, n in counts.items()]
-    return f"{', '.join(parts)} (method B auto)"
+    return f"{', '.join(parts)} (step-5 method auto)"
 
 
 def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
@@ -78,9 +78,9 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     if opts.anchor is not None:  # anchored: the score is minus the mean distance from the anchor
         table["score"] = -table["score"]
         score_label = f"mean distance of its actions from {opts.anchor:g}"
-    elif opts.step5_method == AUTO_METHOD:  # method B chosen per zone: name it per zone
-        table.insert(table.columns.get_loc("score"), "method B", table["zone"].map(zone_method_labels(selection)))
-        score_label = "score (method B)"
+    elif opts.step5_method == AUTO_METHOD:  # step-5 method chosen per zone: name it per zone
+        table.insert(table.columns.get_loc("score"), "step-5 method", table["zone"].map(zone_method_labels(selection)))
+        score_label = "score (step 5)"
     table = table.rename(
         columns={
             "score": score_label,

@@ -160,9 +160,10 @@ NEAR_REGRET = 0.02
 
 def _product_default(table: pd.DataFrame) -> list[str]:
     """Sentences that hold the product's default pair (:class:`~bsel.selection.SelectionConfig`) against the table,
-    by each method's role: method A ranks the clusters (judged by Spearman), method B picks within the top cluster
-    (judged by Regret@1, the pick's shortfall). Per band, over buildings and objectives and for `site` alone: the
-    best method for each role and the one the product uses (method B ``"auto"``: the rule of
+    by each method's role: the step-3 method ranks the clusters (judged by Spearman), the step-5 method picks
+    within the top cluster (judged by Regret@1, the pick's shortfall). Per band, over buildings and objectives and
+    for `site` alone: the best method for each role and the one the product uses (step-5 method ``"auto"``: the
+    rule of
     :func:`bsel.selection.config.auto_step5_method` for logs of that band)."""
     from bsel.selection import SelectionConfig
     from bsel.selection.config import EXPLORING_DISTINCT
@@ -170,14 +171,14 @@ def _product_default(table: pd.DataFrame) -> list[str]:
     config = SelectionConfig()
     a = METHOD_LABELS[config.step3_method]
 
-    def method_b(band: float) -> str:
-        """The product's method B on logs of ``band``: uniform noise of half-width ``band`` has standard
+    def step5_method(band: float) -> str:
+        """The product's step-5 method on logs of ``band``: uniform noise of half-width ``band`` has standard
         deviation ``band / sqrt(3)`` and many distinct values; the controller's own logs have one."""
         distinct = EXPLORING_DISTINCT if band > 0 else 1
         return METHOD_LABELS[config.step5_for(band / 3**0.5, distinct)]
 
     out = [
-        f"- the product's default: {a} ranks the clusters; method B is {METHOD_LABELS[config.step5_method]} "
+        f"- the product's default: {a} ranks the clusters; the step-5 method is {METHOD_LABELS[config.step5_method]} "
         "(per zone from its logs). Per band, the best method for each role (mean over the settings):"
     ]
     agree = {"all": [0, 0, 0], "site": [0, 0, 0]}
@@ -187,7 +188,7 @@ def _product_default(table: pd.DataFrame) -> list[str]:
             regret = g.groupby("label", sort=False)["regret@1"].mean().dropna()
             if regret.empty:
                 continue
-            used = method_b(float(band))
+            used = step5_method(float(band))
             agree[scope][1] += 1
             agree[scope][0] += int(regret.idxmin() == used)
             agree[scope][2] += int(regret.get(used, np.inf) <= regret.min() + NEAR_REGRET)
@@ -198,13 +199,13 @@ def _product_default(table: pd.DataFrame) -> list[str]:
             )
             out.append(
                 f"  - {'every objective' if scope == 'all' else 'site only'}, logs {_band_name(float(band))}: "
-                f"{ranks}; the pick: {regret.idxmin()} (Regret@1 {regret.min():.3f}); the product's method B "
+                f"{ranks}; the pick: {regret.idxmin()} (Regret@1 {regret.min():.3f}); the product's step-5 method "
                 f"{used}: " + (f"{regret[used]:.3f}" if used in regret else "not run at this budget")
             )
     for scope, (hit, n, near) in agree.items():
         what = "over every objective" if scope == "all" else "for site alone"
         out.append(
-            f"- the product's method B is the best pick {what} in {hit} of {n} bands, and within {NEAR_REGRET:g} "
+            f"- the product's step-5 method is the best pick {what} in {hit} of {n} bands, and within {NEAR_REGRET:g} "
             f"of the best's Regret@1 in {near} of {n}"
         )
     return out

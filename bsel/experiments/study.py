@@ -134,8 +134,9 @@ class StudyContext:
     # ----------------------------------------------------------------------------------------- selections
 
     def selections(self, requests: Sequence[tuple[LogKey, str, str, str]]) -> dict[tuple, Selection]:
-        """Two-step selections of ``(log key, objective, method A, method B)`` (method A ranks the clusters, B
-        the policies in the top cluster), made in parallel where this run has not made them yet."""
+        """Two-step selections of ``(log key, objective, step-3 method, step-5 method)`` (the step-3 method ranks
+        the clusters, the step-5 one the policies in the top cluster), made in parallel where this run has not made
+        them yet."""
         from bsel.parallel import execute_in_order
 
         requests = list(dict.fromkeys(requests))

@@ -71,7 +71,8 @@ __all__ = [
 
 #: The parts of the document, in order (the cost section is always written).
 PARTS: tuple[str, ...] = ("headroom", "ranking", "transfer", "retraining", "seasonality")
-#: The two-step method pairs of the transfer part (method A for the clusters, method B in the top cluster).
+#: The two-step method pairs of the transfer part (the step-3 method for the clusters, the step-5 method in the top
+#: cluster).
 PAIRS: tuple[tuple[str, str], ...] = (("gk", "snip"), ("gk", "gk"), ("snip", "snip"))
 #: The one retraining method list (:data:`bsel.policies.finetune.METHODS` in the document's order).
 RETRAINING_METHODS: tuple[str, ...] = ("transfer", "marl", "ws-ma", "sarl", "ws-sa")
@@ -379,7 +380,7 @@ def transfer_markdown(budget: ThesisBudget, table: pd.DataFrame) -> str:
             "## 3. Transfer at episode 0: GK-SNIP*, GK-GK, SNIP*-SNIP*, Best GT and the guarded pick "
             "(thesis Figures 4.3-4.5)",
             "",
-            "Two-step selections (method A for the clusters, method B within the top cluster) from "
+            "Two-step selections (the step-3 method for the clusters, the step-5 method within the top cluster) from "
             f"{budget.log_days} days of the building's own logs from {budget.log_start}, simulated over "
             f"{budget.eval_start} + {budget.eval_days} d next to the building's own controller. Each is made for "
             "the objective `site` (what the building spends, every carrier, plus comfort) and for the thesis's "

@@ -16,9 +16,8 @@ import pandas as pd
 
 from bsel.markdown import markdown_table
 from bsel.objective import get_objective
-from bsel.policies.library import PolicyLibrary
+from bsel.policies.library import DEFAULT_LIBRARY_DIR, LibraryError, PolicyLibrary
 from bsel.spaces import action_map_name
-from bsel.validation.baseline import BaselineReport
 
 
 def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0) -> pd.DataFrame:
@@ -57,70 +56,42 @@ def behaviour_spread(library: PolicyLibrary, n_states: int = 200, seed: int = 0)
 
 
 #: Why each training setting has its value: one sentence per setting of ``library.json``'s ``config.train`` and
-#: ``config.ppo`` that :func:`training_settings` shows. The evidence is in docs/TRAINING.md (its one-week
-#: diagnostic, its fixed-fraction sweep on A and its single-zone check against stable-baselines3).
-SETTING_REASONS: dict[str, str] = {
-    "objective": "what the set is for: the thesis reward (`heating`) or what the building spends plus comfort (`site`)",
-    "action_map": "`clip` (stable-baselines3's Gaussian on the box rescaled to [-1, 1], clipped there) for the `site` "
-    "set: on A the saving sits on the lower bound, which the thesis's `sigmoid` map reaches only in the limit; in a "
-    "30-episode trial of the two w = 0 runs of `base` (docs/TRAINING.md) the run from the default's 0.3 ended "
-    "+4.6 % above the fixed 0.1 with `clip` (log-std -1), and +28.4 % with `sigmoid` (log-std -0.5, 30 episodes)",
-    "credit": "`zone` (each zone's share of the objective): with the building's objective shared by all 15 agents "
-    "the same trial's stochastic episodes stood at 49 213 / 53 754 kWh after 14 episodes (starts 0.1 / 0.3) against "
-    "43 878 / 47 979 with the zone credit; the share is biased (a zone gains by moving energy into the other zones' "
-    "shares), which is why the energy tables above judge the building's total",
-    "building, start, days": "the source building and its training month, January (the thesis's episode)",
-    "episodes": "the budget (the `site` set: within 2.5 hours on 2 cores); the learning curves above show where "
-    "the runs stand",
-    "init_actions": "the objective on A is not monotone in the fraction (the fixed-fraction sweep): the saving is at "
-    "the lower bound, and a learner starting at the default's 0.3 must cross a rise first. The `site` set starts "
-    "every run on the bound (which the `clip` map can sit on): the set trained at `f04163c` with seed 1 at 0.3 "
-    "ended that seed's w = 0 run of `base` 39.3 kWh above the fixed 0.1 (from the bound: 13.3), and in the "
-    "40-episode trials of docs/TRAINING.md no setting brought a run from 0.3 nearer than 31.8 kWh",
-    "start_margin": "the `site` set: 2 (a run's mean starts two initial standard deviations below the bound, so its "
-    "deterministic policy is the fixed 0.1 until learning moves it): in the 40-episode trial of the two w = 0 runs "
-    "of `base` (docs/TRAINING.md) both ended at the fixed 0.1's 41 656.8 kWh, against +13.3 kWh for the set "
-    "trained with the mean on the bound; with gamma 0.3, margins 0 / 1 / 2 ended +2.1 and +4.4 / +0.7 and +0.2 / "
-    "+0.05 and 0.0 kWh above it",
-    "init_action": "the default controller's fraction on A, the start of runs without `init_actions`",
-    "learning_rate": "three times stable-baselines3's default (3e-4) for a short budget of about three updates per "
-    "monthly episode; 3e-3 changed the speed, not the direction, in the one-week diagnostic, and in the 30-episode "
-    "trial of the `site` settings (gamma 0.99) it ended +0.78 % / +4.44 % above the fixed 0.1 against +1.10 % / "
-    "+4.60 % with 1e-3",
-    "n_steps, batch_size, n_epochs": "stable-baselines3's order of magnitude per update; four times as many "
-    "updates (256 steps) changed the speed, not the direction, in the one-week diagnostic",
-    "gamma, gae_lambda": "the `site` set: gamma 0.5 (a return about two 15-minute steps ahead): a minimum "
-    "fraction's effect on the building's energy and comfort lies almost all in its own step, and a long return "
-    "adds the other 14 learners' exploration to every advantage; in the 30-episode trial (docs/TRAINING.md) the runs "
-    "from 0.1 / 0.3 ended +1.10 % / +4.60 % above the fixed 0.1 with 0.99, +0.44 % / +1.94 % with 0.9, +0.01 % / "
-    "+0.36 % with 0.7 and +0.01 % / +0.27 % with 0.5. The `heating` set keeps stable-baselines3's 0.99 (about a day "
-    "ahead). gae_lambda: stable-baselines3's 0.95",
-    "clip_range, vf_coef, max_grad_norm, ent_coef": "stable-baselines3's PPO defaults, also used by the "
-    "single-zone check against it (gradient clipping per zone, so zones stay independent)",
-    "log_std_init": "with the `clip` map -1 explores about +-0.17 of the fraction (-0.5: +-0.27, stable-baselines3's "
-    "start); in the 30-episode trial -1 ended at 42 116 / 43 574 kWh (starts 0.1 / 0.3) against 42 358 / 43 760 "
-    "with -0.5. With the `sigmoid` map (the `heating` set) -0.5 explores about +-0.09 around 0.3",
-    "normalize_obs, normalize_advantage": "as stable-baselines3's `VecNormalize` and PPO: the states (degC, W/m2, "
-    "hours, %, 0/1) differ by orders of magnitude",
-    "reward_scale": "returns in kWh (1: unscaled), as in the thesis set; the advantages are normalised and Adam "
-    "rescales each gradient, and in the 30-episode trial (gamma 0.99) 0.01 ended +0.91 % / +4.34 % above the fixed "
-    "0.1 against +1.10 % / +4.60 % unscaled",
-    "rho_max, diversity_eps, diversity_through_std": "the diversity term of the method (docs/METHOD.md): the "
-    "density ratio capped at `rho_max`, acting on the action mean only (for `clip` policies on the probabilities of "
-    "the actions, so a mean pushed past a bound gains nothing); the cap saturates about two standard deviations "
-    "apart",
-    "n_visited_states": "the per-zone sample of visited states kept for clustering and the report",
-}
+#: ``config.ppo`` that :func:`training_settings` shows, with the figures of the trials it quotes (docs/TRAINING.md:
+#: its one-week diagnostic, its fixed-fraction sweep on A and its single-zone check against stable-baselines3).
+#: Measured figures are data, so they live in this file beside the libraries, not in the code.
+SETTINGS_FILE = DEFAULT_LIBRARY_DIR / "training_settings.json"
+#: The ``format`` of :data:`SETTINGS_FILE`.
+SETTINGS_FORMAT = "bsel-training-settings/1"
 
 
-def training_settings(info: dict, objectives: tuple[str, ...] = ()) -> pd.DataFrame:
-    """The training settings of a library (``library.json`` as a dict), one row per :data:`SETTING_REASONS` key:
-    ``setting``, ``values`` (the distinct values over the runs, ``not recorded`` for runs from before the setting
-    existed) and ``why``. ``objectives`` (:attr:`PolicyLibrary.objectives`) stands in for runs that did not record
-    theirs."""
+def setting_reasons(path: str | Path = SETTINGS_FILE) -> dict[str, str]:
+    """The reasons of :data:`SETTINGS_FILE` (or of ``path``): setting (comma-separated for settings shown
+    together) -> why it has its value. ``LibraryError`` naming the file and the field when it is not a
+    ``bsel-training-settings/1`` object with a ``reasons`` mapping of text."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise LibraryError(f"{path}: not a readable training-settings file ({exc})") from exc
+    if not isinstance(data, dict) or data.get("format") != SETTINGS_FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise LibraryError(f"{path}: field 'format' must be {SETTINGS_FORMAT!r}, got {found!r}")
+    reasons = data.get("reasons")
+    if not isinstance(reasons, dict) or not reasons or not all(isinstance(v, str) for v in reasons.values()):
+        raise LibraryError(f"{path}: field 'reasons' must map each setting to a sentence (text)")
+    return dict(reasons)
+
+
+def training_settings(
+    info: dict, objectives: tuple[str, ...] = (), reasons: dict[str, str] | None = None
+) -> pd.DataFrame:
+    """The training settings of a library (``library.json`` as a dict), one row per setting of ``reasons``
+    (default :func:`setting_reasons`): ``setting``, ``values`` (the distinct values over the runs, ``not
+    recorded`` for runs from before the setting existed) and ``why``. ``objectives``
+    (:attr:`PolicyLibrary.objectives`) stands in for runs that did not record theirs."""
     runs = list((info.get("runs") or {}).values())
     rows = []
-    for key, why in SETTING_REASONS.items():
+    for key, why in (setting_reasons() if reasons is None else reasons).items():
         values = []
         for run in runs:
             cfg = run.get("config") or {}
@@ -248,8 +219,9 @@ BASELINE_FILE = "baseline.json"
 PPO_CHECK_FILE = "ppo_check.csv"
 
 
-def against_references(runs: pd.DataFrame, baseline: BaselineReport) -> pd.DataFrame:
-    """Each ``w = 0`` run against the default controller and the best fixed fraction of ``baseline``.
+def against_references(runs: pd.DataFrame, baseline) -> pd.DataFrame:
+    """Each ``w = 0`` run against the default controller and the best fixed fraction of ``baseline`` (a
+    :class:`~bsel.validation.baseline.BaselineReport`).
 
     The baseline simulates the source building as it is, so only runs of the variant ``base`` (the same model)
     are held against its best fixed fraction; a variant changes the model (blinds, no lunch dip), so its runs are
@@ -291,8 +263,19 @@ def _grows(values: pd.Series) -> str:
     return "yes" if not drops else "no (not between w = " + ", ".join(drops) + ")"
 
 
-def write_report(library_dir: str | Path = "policy_library", n_states: int = 200) -> Path:
-    """Write ``REPORT.md`` and its PNG plots into ``library_dir``; returns the report path."""
+def write_report(
+    library_dir: str | Path = "policy_library",
+    n_states: int = 200,
+    *,
+    baseline=None,
+    reasons: dict[str, str] | None = None,
+) -> Path:
+    """Write ``REPORT.md`` and its PNG plots into ``library_dir``; returns the report path.
+
+    ``baseline``: the source building's simple references (a :class:`~bsel.validation.baseline.BaselineReport`,
+    which ``bsel library report`` reads from the folder's :data:`BASELINE_FILE`), each ``w = 0`` run is held
+    against them; ``reasons``: why each training setting has its value (default :func:`setting_reasons`).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -305,13 +288,6 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
     curves = learning_curves(library_dir)
     runs = _run_table(manifest, info)
     objectives = library.objectives
-    baseline_path = library_dir / BASELINE_FILE
-    baseline = None
-    if baseline_path.exists():
-        try:
-            baseline = BaselineReport.from_dict(json.loads(baseline_path.read_text()))
-        except ValueError as exc:
-            raise ValueError(f"{baseline_path}: {exc}") from None
     spread = behaviour_spread(library, n_states=n_states)
     means = mean_actions(library)
 
@@ -484,7 +460,7 @@ def write_report(library_dir: str | Path = "policy_library", n_states: int = 200
         "From `library.json` (every run's `config`; several values: the runs differ). The evidence for each choice "
         "is in docs/TRAINING.md.",
         "",
-        markdown_table(training_settings(info, tuple(objectives))),
+        markdown_table(training_settings(info, tuple(objectives), reasons)),
         "",
         "## All runs",
         "",

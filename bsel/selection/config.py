@@ -33,9 +33,9 @@ __all__ = [
 #: Objectives a selection can score by (one home: :data:`bsel.objective.OBJECTIVES`).
 REWARDS: tuple[str, ...] = OBJECTIVES
 
-#: Method B chosen per zone from its logs (:func:`auto_step5_method`).
+#: Step-5 method chosen per zone from its logs (:func:`auto_step5_method`).
 AUTO_METHOD = "auto"
-#: What step 5 (method B) accepts: an OPE method or :data:`AUTO_METHOD`.
+#: What step 5 accepts: an OPE method or :data:`AUTO_METHOD`.
 STEP5_CHOICES: tuple[str, ...] = (*METHODS, AUTO_METHOD)
 #: A zone's logs count as exploring when the band their actions span, :func:`exploration_band`, is at least this
 #: (fraction of the maximum flow) ...
@@ -44,7 +44,7 @@ EXPLORING_BAND = 0.075
 EXPLORING_DISTINCT = 20
 
 
-#: How an ``"auto"`` method B chooses (recorded in each zone's diagnostics).
+#: How an ``"auto"`` step-5 method chooses (recorded in each zone's diagnostics).
 AUTO_RULE = (
     f"auto: SNIPW when the zone's logged actions span a band of at least +-{EXPLORING_BAND:g} (sqrt(3) x their "
     f"standard deviation) with at least {EXPLORING_DISTINCT} distinct values, else SNIP*"
@@ -60,7 +60,7 @@ def exploration_band(action_std: float) -> float:
 
 
 def auto_step5_method(action_std: float, distinct: int) -> str:
-    """Method B for a zone whose logged actions have standard deviation ``action_std`` and ``distinct`` values.
+    """Step-5 method for a zone whose logged actions have standard deviation ``action_std`` and ``distinct`` values.
 
     The rule follows the ranking study of docs/RESULTS.md (section 2, Regret@1 of the top pick per exploration
     band): on a building's own logs and on logs exploring about +-0.05, SNIP* (``snip``) picks best within the
@@ -80,10 +80,10 @@ class SelectionConfig:
     """
 
     step3_method: str = "gk"
-    """OPE method A, used in step 3 to rank the clusters by the mean score of their representatives [gk]."""
+    """The OPE method of step 3, ranking the clusters by the mean score of their representatives [gk]."""
 
     step5_method: str = AUTO_METHOD
-    """OPE method B, used in step 5 to rank the members of the top cluster, or ``"auto"``: per zone from its logs,
+    """The OPE method of step 5, ranking the members of the top cluster, or ``"auto"``: per zone from its logs,
     SNIP* on logs without exploration and SNIPW on logs that explore (:func:`auto_step5_method`) [auto]."""
 
     reward: str = DEFAULT_OBJECTIVE
@@ -138,10 +138,12 @@ class SelectionConfig:
     into validation, which judges them [None: the two OPE steps]."""
 
     step3_options: Mapping[str, Any] = field(default_factory=dict)
-    """Further keyword options for method A, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
+    """Further keyword options for the step-3 method, passed unchanged to :func:`bsel.ope.score_policies` (JSON
+    values)."""
 
     step5_options: Mapping[str, Any] = field(default_factory=dict)
-    """Further keyword options for method B, passed unchanged to :func:`bsel.ope.score_policies` (JSON values)."""
+    """Further keyword options for the step-5 method, passed unchanged to :func:`bsel.ope.score_policies` (JSON
+    values)."""
 
     def __post_init__(self) -> None:
         for name, choices in (("step3_method", METHODS), ("step5_method", STEP5_CHOICES)):
@@ -204,8 +206,8 @@ class SelectionConfig:
         return opts
 
     def options_for(self, step: int, method: str | None = None) -> dict[str, Any]:
-        """Keyword options for :func:`bsel.ope.score_policies` in step 3 (method A) or step 5 (method B; ``method``:
-        the zone's method when method B is ``"auto"``)."""
+        """Keyword options for :func:`bsel.ope.score_policies` in step 3 or step 5 (``method``:
+        the zone's method when the step-5 method is ``"auto"``)."""
         if step not in (3, 5):
             raise ValueError(f"step must be 3 or 5; got {step!r}")
         if method is None:
@@ -213,14 +215,15 @@ class SelectionConfig:
         return self._estimator_options(method, (step,))
 
     def step5_for(self, action_std: float, distinct: int) -> str:
-        """Method B for a zone with these logged actions: :attr:`step5_method`, or the auto rule's choice."""
+        """Step-5 method for a zone with these logged actions: :attr:`step5_method`, or the auto rule's choice."""
         if self.step5_method == AUTO_METHOD:
             return auto_step5_method(action_std, distinct)
         return self.step5_method
 
     def method_options(self, method: str) -> dict[str, Any]:
         """Keyword options for ``method`` outside the two steps (:func:`bsel.selection.rank_all`): ``bandwidth``
-        for ``gk``, plus ``step3_options`` if it is method A and ``step5_options`` if it is method B."""
+        for ``gk``, plus ``step3_options`` if it is the step-3 method and ``step5_options`` if it is the step-5
+        method."""
         return self._estimator_options(method, (3, 5))
 
     # -- JSON form ---------------------------------------------------------------------------------------------

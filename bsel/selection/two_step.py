@@ -4,10 +4,10 @@ For each target zone, independently:
 
 1. features: each library policy's deterministic actions at m states (:mod:`bsel.selection.features`);
 2. K-Means clusters, k by the elbow (:mod:`bsel.selection.clustering`);
-3. representatives of every cluster (nearest its own centroid + seeded random members), scored with method A
+3. representatives of every cluster (nearest its own centroid + seeded random members), scored with the step-3 method
    [GK] on the zone's logs; clusters ranked by the mean score of their representatives;
 4. the top cluster is kept;
-5. its members are scored with method B [SNIP*]; the selection is the top-1, and the top-k list is kept.
+5. its members are scored with the step-5 method [SNIP*]; the selection is the top-1, and the top-k list is kept.
 
 With an anchor (:attr:`SelectionConfig.anchor`, normally the best fixed fraction the target building's own
 simulation found), steps 4-5 are replaced: every policy of the library is ranked by the mean distance of its
@@ -206,8 +206,8 @@ def _scored(result: Any, indices: np.ndarray, method: str) -> _Scored:
 
 @dataclass(frozen=True)
 class RankedPolicy:
-    """One entry of a zone's top-k list (scores of method B on the zone's logs, or minus the mean distance from the
-    anchor for an anchored selection; higher is better).
+    """One entry of a zone's top-k list (scores of the step-5 method on the zone's logs, or minus the mean distance
+    from the anchor for an anchored selection; higher is better).
 
     ``ess`` is the estimator's effective sample size, ``coverage`` the share of logged actions the policy's
     kernel covers, ``ci_low``/``ci_high`` a bootstrap confidence interval of the score (NaN where the
@@ -268,10 +268,10 @@ class ZoneSelection:
     cluster_sizes : members per cluster, ``[k]``.
     representatives : library ids of every cluster's representatives, cluster by cluster (nearest-to-centroid
         member first in each); ``representative_indices`` / ``representative_clusters`` /
-        ``representative_scores`` are parallel to it (scores with method A).
-    cluster_scores : mean score of each cluster's representatives with method A, ``[k]`` (NaN for a cluster
+        ``representative_scores`` are parallel to it (scores with the step-3 method).
+    cluster_scores : mean score of each cluster's representatives with the step-3 method, ``[k]`` (NaN for a cluster
         whose scores are all NaN).
-    top_k : the top cluster's members ranked with method B (with an anchor: every policy, nearest the anchor
+    top_k : the top cluster's members ranked with the step-5 method (with an anchor: every policy, nearest the anchor
         first), best first, at most ``config.top_k``.
     diagnostics : rows used and excluded, methods, ESS/coverage of the selection, warnings, estimator info.
     clustering_summary : the inertia curve, k, how k was chosen, the labels of all policies.
@@ -384,7 +384,7 @@ def _anchor_evidence(anchor: float, distance: float) -> tuple[str, list[str]]:
     ]
 
 
-def _evidence(data, config, best, cluster_scores, member_scores, method_b: str) -> tuple[str, list[str]]:
+def _evidence(data, config, best, cluster_scores, member_scores, step5_method: str) -> tuple[str, list[str]]:
     """Whether the zone's logs support its pick: ``("supported" | "weak", reasons)``.
 
     Weak when a step's method cannot tell its candidates apart (every score equal: the pick is a tie-break), when
@@ -400,13 +400,13 @@ def _evidence(data, config, best, cluster_scores, member_scores, method_b: str) 
     members = np.asarray(member_scores, dtype=float)
     members = members[np.isfinite(members)]
     if members.size > 1 and np.ptp(members) == 0:
-        reasons.append(f"{method_b} gives every candidate the same score: the pick is a tie-break")
+        reasons.append(f"{step5_method} gives every candidate the same score: the pick is a tie-break")
     n = max(len(data), 1)
     if math.isfinite(best.ess) and best.ess / n < WEAK_ESS_SHARE:
         reasons.append(f"effective sample size {best.ess:.1f} of {len(data)} rows ({100 * best.ess / n:.1f} %)")
     if math.isfinite(best.coverage) and best.coverage < WEAK_COVERAGE:
         reasons.append(f"the pick covers {100 * best.coverage:.0f} % of the logged actions")
-    if method_b in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
+    if step5_method in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
         from bsel.ope.rewards import compute_rewards
 
         logged = float(np.mean(compute_rewards(data, config.reward)))
@@ -594,9 +594,9 @@ def _rank_by_anchor(bank: PolicyBank, data: ZoneArrays, config: SelectionConfig)
     return order, distance, top_k
 
 
-def _rank_members(scorer, method_b: str, bank: PolicyBank, members: np.ndarray, data: ZoneArrays, config):
-    """Step 5: ``(scored, top_k)``, the top cluster's ``members`` scored with method B, best first."""
-    s5 = _score(scorer, method_b, bank, members, data, config, config.options_for(5, method_b))
+def _rank_members(scorer, step5_method: str, bank: PolicyBank, members: np.ndarray, data: ZoneArrays, config):
+    """Step 5: ``(scored, top_k)``, the top cluster's ``members`` scored with the step-5 method, best first."""
+    s5 = _score(scorer, step5_method, bank, members, data, config, config.options_for(5, step5_method))
     top_k = []
     for rank, j in enumerate(rank_order(s5.scores)[: config.top_k], start=1):
         d = s5.diagnostics.iloc[int(j)]
@@ -668,7 +668,7 @@ def select_zone(
         seed=config.seed,
         elbow_on=config.elbow_on,
     )
-    # 3: representatives, scored with method A; clusters ranked by the mean of their representatives
+    # 3: representatives, scored with the step-3 method; clusters ranked by the mean of their representatives
     rng = zone_rng(config.seed, zone)
     reps = pick_representatives(clus.features, clus.labels, clus.centroids, config.n_representatives, rng)
     rep_idx = np.concatenate(reps)
@@ -684,13 +684,13 @@ def select_zone(
     if config.anchor is not None:
         # 4-5 with an anchor: every policy, nearest the anchor first; the kept cluster is the pick's
         members, distance, top_k = _rank_by_anchor(bank, data, config)
-        top, method_b, s5, member_scores = int(clus.labels[members[0]]), ANCHOR_METHOD, None, -distance
+        top, step5_method, s5, member_scores = int(clus.labels[members[0]]), ANCHOR_METHOD, None, -distance
     else:
-        # 4: the top cluster; 5: its members, scored with method B (with "auto": chosen from the zone's logs)
+        # 4: the top cluster; 5: its members, scored with the step-5 method (with "auto": chosen from the zone's logs)
         top = int(rank_order(cluster_scores)[0])
         members = clus.members(top)
-        method_b = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
-        s5, top_k = _rank_members(scorer, method_b, bank, members, data, config)
+        step5_method = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
+        s5, top_k = _rank_members(scorer, step5_method, bank, members, data, config)
         member_scores = s5.scores
     best = top_k[0]
 
@@ -704,9 +704,9 @@ def select_zone(
     if np.isnan(cluster_scores).all():
         warnings_.append(f"method {config.step3_method} gave no finite score to any representative")
     if np.isnan(member_scores).all():
-        warnings_.append(f"method {method_b} gave no finite score to any member of the top cluster")
+        warnings_.append(f"method {step5_method} gave no finite score to any member of the top cluster")
     if config.anchor is None:
-        evidence, reasons = _evidence(data, config, best, cluster_scores, member_scores, method_b)
+        evidence, reasons = _evidence(data, config, best, cluster_scores, member_scores, step5_method)
     else:
         evidence, reasons = _anchor_evidence(config.anchor, -best.score)
     diagnostics = {
@@ -717,7 +717,7 @@ def select_zone(
         "rows_logged": len(data) + int(data.n_excluded),
         "include_hvac_off": bool(config.include_hvac_off),
         "step3_method": config.step3_method,
-        "step5_method": method_b,
+        "step5_method": step5_method,
         **({"step5_rule": AUTO_RULE} if config.step5_method == AUTO_METHOD else {}),
         "reward": config.reward,
         "n_policies": len(bank),

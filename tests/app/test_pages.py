@@ -358,7 +358,7 @@ def _selection_page_on_core_mid() -> AppTest:
 
 def test_selection_options_form(env):
     at = _selection_page_on_core_mid()
-    at.selectbox[0].set_value("ipw")  # method A
+    at.selectbox[0].set_value("ipw")  # step-3 method
     at.radio[0].set_value("heating+cooling")
     at.number_input[1].set_value(7)  # seed
     at.button[0].click().run()  # Run selection (form submit)

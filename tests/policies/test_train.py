@@ -64,9 +64,10 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert train_library(config, show_progress=False) == []
     assert len(PolicyLibrary.load(tmp_path / "lib")) == 30
     # the report of that library: sections, tables and plots from the files in the folder
-    from bsel.policies.report import _run_table, write_report
+    from bsel.policies.report import _run_table
+    from bsel.workflows.library import library_report
 
-    report = write_report(tmp_path / "lib", n_states=20).read_text()
+    report = library_report(tmp_path / "lib", n_states=20).read_text()
     for part in ("## Learning curves", "## Energy of the w = 0 policies", "## Spread of policy behaviour against w"):
         assert part in report
     assert "policy_std" in report and "spread grows with w at every step: " in report
@@ -75,10 +76,10 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
     assert (tmp_path / "lib" / "learning_curves.png").stat().st_size > 1000
     assert (tmp_path / "lib" / "behaviour_spread.png").stat().st_size > 1000
     # the training settings, read from library.json, each with its reason
-    from bsel.policies.report import SETTING_REASONS, training_settings
+    from bsel.policies.report import setting_reasons, training_settings
 
     settings = training_settings(json.loads((tmp_path / "lib" / "library.json").read_text())).set_index("setting")
-    assert list(settings.index) == list(SETTING_REASONS) and settings["why"].str.len().min() > 20
+    assert list(settings.index) == list(setting_reasons()) and settings["why"].str.len().min() > 20
     assert settings.loc["learning_rate", "values"] == f"{config.learning_rate:g}"
     assert settings.loc["n_steps, batch_size, n_epochs", "values"] == (
         f"{config.n_steps} / {config.batch_size} / {config.n_epochs}"
@@ -92,7 +93,7 @@ def test_tiny_library_end_to_end_and_resume(tmp_path):
 
     baseline = fixed_fraction_baseline(get_building("A"), "01-10", 1, fractions=(0.1, 0.5), workers=1)
     (tmp_path / "lib" / "baseline.json").write_text(json.dumps(baseline.to_dict()))
-    report = write_report(tmp_path / "lib", n_states=20).read_text()
+    report = library_report(tmp_path / "lib", n_states=20).read_text()
     assert "## The w = 0 policies against the simple references" in report
     w0 = m[m["diversity_weight"] == 0].iloc[0]
     table = against_references(_run_table(m, json.loads((tmp_path / "lib" / "library.json").read_text())), baseline)

@@ -92,8 +92,8 @@ class KnownScorer:
         return SimpleNamespace(method=method, scores=scores, diagnostics=diag, info={"note": "known", "h": 0.3})
 
 
-# method A: group 1 has the best mean (-1.375); group 0 holds the single best policy (5) but a poor mean.
-# method B ranks group 1 as p0 > p2 > p1 > p3 (its method-A favourite, p3, comes last).
+# step-3 method: group 1 has the best mean (-1.375); group 0 holds the single best policy (5) but a poor mean.
+# step-5 method ranks group 1 as p0 > p2 > p1 > p3 (its step-3 favourite, p3, comes last).
 KNOWN = {
     "gk": {
         **{f"g0_p{j}": v for j, v in enumerate([-10.0, -10.0, -10.0, 5.0])},
@@ -130,7 +130,8 @@ def test_two_step_picks_best_member_of_top_cluster(library, logs):
     assert [r.policy_id for r in zs.top_k] == ["g1_p0", "g1_p2", "g1_p1", "g1_p3"]  # fewer members than top_k
     assert [r.rank for r in zs.top_k] == [1, 2, 3, 4]
     assert zs.top_k[0].score == 3.0 and zs.top_k[0].ci_low == 2.0 and np.isnan(zs.top_k[0].ci_high)
-    # step 3 scored the representatives (all members here) with method A, step 5 the top cluster with B
+    # step 3 scored the representatives (all members here) with the step-3 method, step 5 the top cluster with the
+    # step-5 method
     step3, step5 = scorer.calls
     assert step3["method"] == "gk" and sorted(step3["ids"]) == sorted(KNOWN["gk"])
     assert step3["options"] == {"bandwidth": 0.3}
@@ -348,9 +349,9 @@ def test_evidence_flags_a_tie_break_and_thin_support(library, logs):
     assert not any("tie-break" in r for r in good.diagnostics["evidence_reasons"])
 
 
-def test_auto_method_b_follows_the_logs_exploration(library):
-    """Method B "auto" (the default): SNIP* on a zone logged by the building's own controller, SNIPW on a zone whose
-    logged minimum fraction explores a band of +-0.1; each zone records the method it used and the rule."""
+def test_auto_step5_method_follows_the_logs_exploration(library):
+    """Step-5 method "auto" (the default): SNIP* on a zone logged by the building's own controller, SNIPW on a zone
+    whose logged minimum fraction explores a band of +-0.1; each zone records the method it used and the rule."""
     from bsel.selection.config import AUTO_METHOD, EXPLORING_BAND, auto_step5_method, exploration_band
 
     assert SelectionConfig().step5_method == AUTO_METHOD
