@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import functools
+import os
 import shlex
 import subprocess
 import sys
@@ -14,28 +15,41 @@ from bsel import __version__
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+def _git(*args: str) -> str:
+    """``git -C <repo> args`` (read-only: no optional locks) -> its stdout; ``OSError`` /
+    ``SubprocessError`` when git or the checkout is missing."""
+    return subprocess.run(
+        ["git", "-C", str(REPO_ROOT), *args],
+        capture_output=True,
+        text=True,
+        timeout=5,
+        check=True,
+        env={**os.environ, "GIT_OPTIONAL_LOCKS": "0"},
+    ).stdout.strip()
+
+
+@functools.lru_cache(maxsize=1)
+def git_commit() -> str | None:
+    """The full commit of the checkout the running code comes from (``None`` outside a git checkout); asked of
+    git once per process, since the code a process runs is the code it loaded."""
+    try:
+        return _git("rev-parse", "HEAD") or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """``bsel <version>+<git commit>[-dirty]`` of the running code (the version alone outside a git checkout);
-    asked of git once per process, since the code a process runs is the code it loaded."""
-    try:
-        commit = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "rev-parse", "--short=12", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no", "--", "bsel"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        return f"bsel {__version__}+{commit}{'-dirty' if dirty else ''}"
-    except (OSError, subprocess.SubprocessError):
+    """``bsel <version>+<git commit>[-dirty]`` of the running code (the version alone outside a git checkout):
+    the one code version every record carries (selections, exports, stored runs, libraries, documents)."""
+    commit = git_commit()
+    if commit is None:
         return f"bsel {__version__}"
+    try:
+        dirty = _git("status", "--porcelain", "--untracked-files=no", "--", "bsel")
+    except (OSError, subprocess.SubprocessError):
+        dirty = ""
+    return f"bsel {__version__}+{commit[:12]}{'-dirty' if dirty else ''}"
 
 
 def command_line() -> str:

@@ -72,8 +72,8 @@ def _num(v: float, fmt: str) -> str | None:
 def _evidence(zone_rank: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
     """Per method, the evidence for its best policy in one zone: effective sample size (and its share of the
     rows), coverage of the logged actions, the estimator's interval, and a flag with the reasons when weak (the
-    thresholds of the Selection page's evidence column)."""
-    from bsel.selection.two_step import WEAK_COVERAGE, WEAK_ESS_SHARE
+    rule of the selection's evidence, :func:`bsel.selection.evidence.sample_reasons`)."""
+    from bsel.selection.evidence import sample_reasons
 
     rows = []
     for m in methods:
@@ -86,10 +86,7 @@ def _evidence(zone_rank: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
             reasons.append("every policy gets the same score: no ranking")
         n = float(best.get("rows_used") or 0)
         ess, cov = float(best.get("ess", np.nan)), float(best.get("coverage", np.nan))
-        if np.isfinite(ess) and n > 0 and ess / n < WEAK_ESS_SHARE:
-            reasons.append(f"effective sample size {100 * ess / n:.1f} % of the rows")
-        if np.isfinite(cov) and cov < WEAK_COVERAGE:
-            reasons.append(f"covers {100 * cov:.0f} % of the logged actions")
+        reasons += sample_reasons(ess, int(n), cov)
         lo, hi = _num(best.get("ci_low"), ".4g"), _num(best.get("ci_high"), ".4g")
         rows.append(
             {
@@ -211,7 +208,7 @@ def _render() -> None:
         z for z in zones if (_evidence(rankings[rankings["zone"] == z], methods[:2])["evidence"] == "weak").any()
     )
     if weak_zones:
-        from bsel.selection.two_step import EXPLORATION_ADVICE
+        from bsel.selection.evidence import EXPLORATION_ADVICE
 
         st.warning(
             f"Weak evidence for the best policy of {method_label(methods[0])} or {method_label(methods[1])} in "

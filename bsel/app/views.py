@@ -103,7 +103,7 @@ def show_assignment(selection, inputs: Inputs) -> None:
     table = assignment_table(selection, inputs).drop(columns=["policy_index"], errors="ignore")
     weak = int((table["evidence"] == "weak").sum())
     if weak:
-        from bsel.selection.two_step import EXPLORATION_ADVICE
+        from bsel.selection.evidence import EXPLORATION_ADVICE
 
         st.warning(
             f"The logs give weak evidence for the pick in {weak} of {len(table)} zones (see the table): "

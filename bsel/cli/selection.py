@@ -153,7 +153,7 @@ def select(
             for reason in sel.diagnostics.get("evidence_reasons", []):
                 typer.echo(f"    weak evidence: {reason}")
     if weak:
-        from bsel.selection.two_step import EXPLORATION_ADVICE
+        from bsel.selection.evidence import EXPLORATION_ADVICE
 
         typer.echo(
             f"{len(weak)} of {len(selection.zones)} zones have weak evidence: {EXPLORATION_ADVICE} "

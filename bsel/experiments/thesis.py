@@ -47,6 +47,7 @@ from bsel.markdown import markdown_table, percent
 from bsel.objective import get_objective
 from bsel.ope.methods import METHOD_LABELS
 from bsel.parallel import ray_session
+from bsel.provenance import code_version
 from bsel.selection import Assignment
 from bsel.store.schema import KPI_COLUMNS
 
@@ -265,12 +266,6 @@ def _md_table(frame: pd.DataFrame, floatfmt: str = ".3f") -> str:
     """The document's tables: :func:`bsel.markdown.markdown_table` with empty cells for missing values and
     yes / no for booleans."""
     return markdown_table(frame, floatfmt, missing="", booleans=("yes", "no"))
-
-
-def _code_version() -> str:
-    from bsel.provenance import code_version
-
-    return code_version()
 
 
 # ------------------------------------------------------------------------------------------------ part 2: thesis
@@ -534,7 +529,7 @@ def header_markdown(
     train_cmds = sorted({str(r.get("command")) for r in runs if r.get("command")})
     what = f"set `{'`, `'.join(library.sets)}`" if library.sets else f"`{Path(library.directory).name}`"
     cmd = command or f"bsel experiments thesis --budget {budget.name} --out {out_dir}"
-    version = _code_version()
+    version = code_version()
     header = [
         "# Results: how much bsel saves, and when its answers can be trusted",
         "",

@@ -26,7 +26,6 @@ import json
 import math
 import os
 import re
-import subprocess
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from datetime import UTC, datetime
@@ -42,6 +41,7 @@ from safetensors.torch import load_file, save_file
 from bsel.errors import LibraryFormatError
 from bsel.policies.bank import CLIPPED_KEY, STACKED_KEYS, PolicyBank
 from bsel.policies.network import ZonePolicy
+from bsel.provenance import git_commit as current_commit
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, STATE_DIM, STATE_NAMES, STATE_UNITS
 
 __all__ = [
@@ -115,21 +115,6 @@ def _atomic_write(path: Path, write) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
-
-
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -281,7 +266,7 @@ def save_run(
 
         info.setdefault("runs", {})[run_id] = {
             "command": command,
-            "git_commit": git_commit if git_commit is not None else _git_commit(),
+            "git_commit": git_commit if git_commit is not None else current_commit(),
             "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "n_policies": n,
             "n_visited_states": int(states.shape[1]),

@@ -47,6 +47,7 @@ from bsel.policies.library import PolicyLibrary
 from bsel.selection.assignment import Assignment
 from bsel.selection.clustering import ClusteringResult, cluster_policies, pick_representatives
 from bsel.selection.config import AUTO_METHOD, AUTO_RULE, SelectionConfig
+from bsel.selection.evidence import ANCHOR_METHOD, anchor_distances, anchor_evidence, pick_evidence
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
 
 __all__ = [
@@ -345,79 +346,6 @@ class ZoneSelection:
         )
 
 
-#: Below this share of the zone's rows as effective sample size, or this coverage, the logs barely inform the pick.
-WEAK_ESS_SHARE = 0.05
-WEAK_COVERAGE = 0.5
-#: What to do when the evidence is weak.
-EXPLORATION_ADVICE = (
-    "log these zones with exploration before trusting the pick (vary the minimum fraction randomly in a band of "
-    "about +-0.1 around the building's own value for two weeks), or check the pick in simulation (validation "
-    "with the guard)"
-)
-
-
-#: Step 5's name for the anchored ranking (:attr:`SelectionConfig.anchor`).
-ANCHOR_METHOD = "anchor"
-#: An anchored pick whose actions lie further than this from the anchor on average (fraction of the maximum
-#: flow) does not act like it: the library holds no such policy for the zone.
-ANCHOR_TOLERANCE = 0.02
-
-
-def anchor_distances(bank: PolicyBank, states: np.ndarray, anchor: float) -> np.ndarray:
-    """``[P]`` mean ``|a_p(s) - anchor|`` of each policy's deterministic action over ``states [N, 6]``."""
-    import torch
-
-    if len(states) == 0:
-        raise ValueError("no logged step to compare the policies with the anchor on")
-    with torch.no_grad():
-        actions = bank.deterministic_action(torch.as_tensor(np.asarray(states), dtype=torch.float32)).numpy()
-    return np.abs(actions.astype(np.float64) - anchor).mean(1)
-
-
-def _anchor_evidence(anchor: float, distance: float) -> tuple[str, list[str]]:
-    """Whether an anchored pick acts like its anchor (within :data:`ANCHOR_TOLERANCE`)."""
-    if distance <= ANCHOR_TOLERANCE:
-        return "supported", []
-    return "weak", [
-        f"the policy nearest the anchor {anchor:g} acts {distance:.3f} away from it on average over the logged "
-        "steps: the library holds no policy like it for this zone"
-    ]
-
-
-def _evidence(data, config, best, cluster_scores, member_scores, step5_method: str) -> tuple[str, list[str]]:
-    """Whether the zone's logs support its pick: ``("supported" | "weak", reasons)``.
-
-    Weak when a step's method cannot tell its candidates apart (every score equal: the pick is a tie-break), when
-    the pick's effective sample size is under :data:`WEAK_ESS_SHARE` of the rows or its coverage of the logged
-    actions under :data:`WEAK_COVERAGE`, or, for a value estimator, when the pick's confidence interval does not
-    lie above the logged behaviour's own value (no evidence of a gain over what the building already does).
-    """
-    reasons = []
-    finite = np.asarray(cluster_scores, dtype=float)
-    finite = finite[np.isfinite(finite)]
-    if finite.size > 1 and np.ptp(finite) == 0:
-        reasons.append(f"{config.step3_method} gives every cluster the same score: the kept cluster is a tie-break")
-    members = np.asarray(member_scores, dtype=float)
-    members = members[np.isfinite(members)]
-    if members.size > 1 and np.ptp(members) == 0:
-        reasons.append(f"{step5_method} gives every candidate the same score: the pick is a tie-break")
-    n = max(len(data), 1)
-    if math.isfinite(best.ess) and best.ess / n < WEAK_ESS_SHARE:
-        reasons.append(f"effective sample size {best.ess:.1f} of {len(data)} rows ({100 * best.ess / n:.1f} %)")
-    if math.isfinite(best.coverage) and best.coverage < WEAK_COVERAGE:
-        reasons.append(f"the pick covers {100 * best.coverage:.0f} % of the logged actions")
-    if step5_method in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
-        from bsel.ope.rewards import compute_rewards
-
-        logged = float(np.mean(compute_rewards(data, config.reward)))
-        if best.ci_low <= logged:
-            reasons.append(
-                f"its interval ({best.ci_low:.4g} .. {best.ci_high:.4g}) does not lie above the logged behaviour's "
-                f"own value {logged:.4g}"
-            )
-    return ("weak" if reasons else "supported"), reasons
-
-
 def check_selection_building(fingerprint: Mapping[str, Any] | None, building: str, zones, spec) -> None:
     """``ValueError`` unless ``spec`` is the building a selection was made for: the same model and weather
     content and rotation when its ``fingerprint`` recorded them (else the same ``building`` key), and zones that
@@ -706,9 +634,9 @@ def select_zone(
     if np.isnan(member_scores).all():
         warnings_.append(f"method {step5_method} gave no finite score to any member of the top cluster")
     if config.anchor is None:
-        evidence, reasons = _evidence(data, config, best, cluster_scores, member_scores, step5_method)
+        evidence, reasons = pick_evidence(data, config, best, cluster_scores, member_scores, step5_method)
     else:
-        evidence, reasons = _anchor_evidence(config.anchor, -best.score)
+        evidence, reasons = anchor_evidence(config.anchor, -best.score)
     diagnostics = {
         "evidence": evidence,
         "evidence_reasons": reasons,

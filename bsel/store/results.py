@@ -31,13 +31,11 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import enum
-import functools
 import json
 import os
 import random
 import re
 import socket
-import subprocess
 import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -50,6 +48,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.errors import StoreFailure
+from bsel.provenance import code_version as provenance_code_version
 from bsel.store import schema as _schema
 
 __all__ = ["NotFoundError", "ResultsStore", "RunHandle", "StoreError"]
@@ -101,26 +100,6 @@ def _utcnow() -> dt.datetime:
 def _new_id() -> str:
     """A sortable, unique id: UTC time to the second plus 48 random bits."""
     return f"{_utcnow():%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:12]}"
-
-
-@functools.cache
-def _code_version() -> str:
-    """``bsel.__version__`` plus the git commit of the checkout, when there is one (read-only git call)."""
-    from bsel import __version__
-
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short=12", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            env={**os.environ, "GIT_OPTIONAL_LOCKS": "0"},
-        )
-    except (OSError, subprocess.SubprocessError):
-        return __version__
-    sha = out.stdout.strip()
-    return f"{__version__}+g{sha}" if out.returncode == 0 and sha else __version__
 
 
 def _proc_stat(pid: int) -> tuple[str, int] | None:
@@ -462,7 +441,7 @@ class ResultsStore:
             _process_start(os.getpid()),
             socket.gethostname(),
             _utcnow(),
-            code_version or _code_version(),
+            code_version or provenance_code_version(),
             group_id,
         ]
         self._transaction(

@@ -381,7 +381,7 @@ def test_auto_step5_method_follows_the_logs_exploration(library):
 def test_an_anchor_picks_the_policy_acting_most_like_it(library, logs, anchor):
     """With an anchor, every policy of the library is ranked by the mean distance of its actions from the anchor
     on the zone's logged steps (the OPE scorer is used for step 3 only), and the file records it."""
-    from bsel.selection.two_step import anchor_distances
+    from bsel.selection.evidence import anchor_distances
 
     scorer = KnownScorer(KNOWN)
     config = SelectionConfig(top_k=12, seed=0, anchor=anchor)

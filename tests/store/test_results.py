@@ -19,6 +19,7 @@ import pandas as pd
 import pytest
 
 import bsel
+from bsel.provenance import code_version
 from bsel.store import SCHEMA_VERSION, NotFoundError, ResultsStore, StoreError
 from bsel.store import schema as store_schema
 
@@ -124,7 +125,7 @@ def test_run_round_trip(store):
     assert run["pid"] == os.getpid() and run["host"] and run["created_at"] is not None
     assert run["kpis"] is None and run["finished_at"] is None
     assert run["config"] == {"days": 2, "library": "policy_library", "seed": 7}
-    assert run["code_version"].startswith(bsel.__version__)
+    assert run["code_version"] == code_version() and bsel.__version__ in run["code_version"]
 
     store.finish_run(run_id, KPIS, make_zone_results(), series)
 
