@@ -45,8 +45,8 @@ __all__ = [
 ]
 
 #: kWh-equivalent per K*h of zone discomfort in the presets. Chosen so that comfort is not traded away cheaply:
-#: on the bundled school, cutting every zone's minimum to 0.1 in January saves about 2.5 MWh of site energy but
-#: adds about 190 zone-K*h of discomfort; at 20 kWh per K*h that trade is a loss.
+#: cutting every zone's minimum to the lowest fraction saves site energy but adds discomfort, and at this weight
+#: that trade is a loss on the bundled school (docs/OBJECTIVE.md gives the January figures and how to rerun them).
 DEFAULT_COMFORT_WEIGHT = 20.0
 DEFAULT_OBJECTIVE = "site"
 #: Site-to-source factors of the ``source`` preset (primary kWh per delivered kWh; US EPA Portfolio Manager).

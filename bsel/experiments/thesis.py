@@ -190,8 +190,8 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
     return SeasonalityBudget(selection={"n_bootstrap": 0, "reward": "heating"})
 
 
-#: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine, within
-#: 45 minutes from a cold store), ``medium`` and ``full`` (the thesis's scale: far beyond a laptop).
+#: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine; how
+#: long it took is in docs/ARTEFACTS.md), ``medium`` and ``full`` (the thesis's scale: far beyond a laptop).
 BUDGETS: dict[str, ThesisBudget] = {
     "tiny": ThesisBudget(
         name="tiny",

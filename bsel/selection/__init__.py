@@ -19,12 +19,9 @@ from bsel.selection.clustering import (
 from bsel.selection.config import REWARDS, SelectionConfig
 from bsel.selection.export import EXPORT_FORMAT, DeployedPolicy, export_selection, policy_to_onnx
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
+from bsel.selection.records import SELECTION_FORMAT, RankedPolicy, Selection, ZoneSelection
 from bsel.selection.two_step import (
-    SELECTION_FORMAT,
-    RankedPolicy,
     Scorer,
-    Selection,
-    ZoneSelection,
     rank_all,
     rank_order,
     select,

@@ -43,7 +43,7 @@ from torch import nn
 from bsel.policies.library import PolicyLibrary
 from bsel.policies.network import OBS_CLIP, OBS_EPS, ZonePolicy
 from bsel.selection.assignment import fixed_fraction
-from bsel.selection.two_step import Selection, _jsonable
+from bsel.selection.records import Selection, jsonable
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_SPAN, STATE_DIM, STATE_NAMES, STATE_UNITS, action_map_name
 
 __all__ = ["EXPORT_FORMAT", "EXPORT_TOLERANCE", "ONNX_OPSET", "DeployedPolicy", "export_selection", "policy_to_onnx"]
@@ -393,9 +393,9 @@ def export_selection(
             "action_map": action_map_name(policy.clipped),
             "obs_mean": [float(v) for v in policy.obs_mean.tolist()],
             "obs_var": [float(v) for v in policy.obs_var.tolist()],
-            "source_zone": _jsonable(row.get("zone")),
-            "variant": _jsonable(row.get("variant")),
-            "diversity_weight": _jsonable(row.get("diversity_weight")),
+            "source_zone": jsonable(row.get("zone")),
+            "variant": jsonable(row.get("variant")),
+            "diversity_weight": jsonable(row.get("diversity_weight")),
             "top_k": [r.to_dict() for r in zs.top_k],
             "check_max_abs_diff": err,
         }
@@ -409,8 +409,8 @@ def export_selection(
         "selection": {
             "created_utc": sel.created_utc,
             "code_version": sel.code_version,
-            "logs": _jsonable(sel.logs),
-            "library": _jsonable(sel.library),
+            "logs": jsonable(sel.logs),
+            "library": jsonable(sel.library),
         },
         "input": {"name": "obs", "dtype": "float32", "shape": ["N", STATE_DIM]},
         "output": {"name": "action", "dtype": "float32", "shape": ["N", 1]},

@@ -60,7 +60,7 @@ class PatchOptions:
         minimum fraction it was sized with (the schedule's value at sizing), whatever the actuator says; with
         ``controllable=False`` the schedule starts at the model's own value and a run with no actuation reproduces
         the unpatched model exactly, but actions below that value have no effect. With ``controllable=True`` the
-        runner's default controller actuates the model's own values every step (within about 0.5 % of the
+        runner's default controller actuates the model's own values every step (close to, not exactly, the
         unpatched model's energy: the reheat coils are sized for the lower minimum).
     meter_report : keep an ``Output:SQLite`` with run-period meters and reheat-coil totals (for checks).
     ventilation_floor : never let an action go below the model's own minimum fraction of the step (what the
