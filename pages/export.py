@@ -29,11 +29,11 @@ def _export_zip(
     import tempfile
     from pathlib import Path
 
-    from bsel.selection import export_selection
+    from bsel.workflows.export import export_picks
 
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         out = Path(tmp) / "export.zip"
-        export_selection(
+        export_picks(
             json.loads(selection_json),
             _library,
             out,

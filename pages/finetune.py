@@ -138,7 +138,7 @@ def _download(result: dict) -> None:
     from pathlib import Path
 
     from bsel.policies import PolicyLibrary
-    from bsel.selection import export_selection
+    from bsel.workflows.export import export_picks
 
     folder = Path(result["transfer_folder"])
     target = folder / "export.zip"
@@ -146,7 +146,7 @@ def _download(result: dict) -> None:
         if not target.exists():
             with tempfile.TemporaryDirectory(dir=folder) as tmp:
                 out = Path(tmp) / "export.zip"
-                export_selection(result["selection"], PolicyLibrary.load(folder), out, validation=result["validation"])
+                export_picks(result["selection"], PolicyLibrary.load(folder), out, validation=result["validation"])
                 out.replace(target)
     except Exception as exc:  # noqa: BLE001
         show_error(exc, "The fine-tuned policies could not be exported")
