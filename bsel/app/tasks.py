@@ -123,6 +123,7 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
     fine-tuned transfer, its guarded validation (the report Export needs) and its selection.
     """
     from bsel.logs import load_logs
+    from bsel.objective import get_objective
     from bsel.policies.sets import load_library_folders
     from bsel.selection import Selection
     from bsel.store import ResultsStore
@@ -173,7 +174,11 @@ def run_finetune(params: dict[str, Any], progress: Callable[..., None]) -> dict[
     if transfer is not None:
         progress(len(runs) + 1, units, "checking the fine-tuned policies against the default controller (guard)")
         check = ValidateOptions(
-            start=options.start, days=options.days, objective=options.objective, refine=False, label="fine-tuned"
+            start=options.start,
+            days=options.days,
+            objective=get_objective(options.objective),
+            refine=False,
+            label="fine-tuned",
         )
         tuned, checked = check_finetuned(spec, selection, transfer, store, check, assignment=assignment)
         result["transfer_folder"] = str(transfer.folder)
