@@ -22,6 +22,7 @@ from bsel.cli.common import (
     pct,
     resolve_building,
 )
+from bsel.objective import DEFAULT_OBJECTIVE
 
 app = typer.Typer()
 
@@ -73,7 +74,7 @@ def baseline(
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     start: str = typer.Option("01-01", "--start", help="first day MM-DD"),
     days: int = typer.Option(31, "--days", help="number of days"),
-    objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
+    objective: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", help=OBJECTIVE_HELP),
     weights: str | None = typer.Option(None, "--weights", help=WEIGHTS_HELP),
     comfort: float | None = typer.Option(None, "--comfort-weight", help=COMFORT_HELP),
     fractions: str = typer.Option("0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0", "--fractions", help="grid of fractions"),

@@ -12,6 +12,7 @@ import typer
 
 from bsel.buildings import BUILDING_KEYS, get_building
 from bsel.errors import BselError, exit_code
+from bsel.objective import DEFAULT_OBJECTIVE
 
 __all__ = [
     "BUILDING_HELP",
@@ -112,7 +113,7 @@ def resolve_building(building: str, weather: Path | None):
 
 
 def load_library(
-    library_dir: Path | None, library_set: str = "", objective: str = "site", selection: Path | None = None
+    library_dir: Path | None, library_set: str = "", objective: str = DEFAULT_OBJECTIVE, selection: Path | None = None
 ):
     """The library of ``--library DIR`` or of ``--library-set`` (default: the set trained for ``objective``, or
     the sets the ``selection`` file records)."""
@@ -143,6 +144,8 @@ def selection_library_record(path: Path) -> dict:
 
 
 def load_logs(files: list[Path], spec):
+    """The log table of ``files`` (concatenated) checked against the building's zones; a sidecar that names
+    another building is a warning on stderr."""
     from bsel.logs import LogTable, LogValidationError, load_logs
     from bsel.logs.generate import sidecar_mismatch
 
@@ -159,6 +162,7 @@ def load_logs(files: list[Path], spec):
 
 
 def selection_config(**kw):
+    """A :class:`~bsel.selection.SelectionConfig` of the options given (``None``: its default)."""
     from bsel.selection import SelectionConfig
 
     try:
@@ -168,6 +172,8 @@ def selection_config(**kw):
 
 
 def objective_of(name: str, weights: str | None = None, comfort: float | None = None):
+    """The :class:`~bsel.objective.Objective` of ``--objective``, ``--weights`` (``carrier=value,...``) and
+    ``--comfort-weight``."""
     from bsel.objective import get_objective
 
     parsed = {}
@@ -185,8 +191,10 @@ def objective_of(name: str, weights: str | None = None, comfort: float | None = 
 
 
 def num(x) -> str:
+    """A value with two decimals, ``-`` for a missing one (``None`` or NaN)."""
     return "-" if x is None or x != x else f"{x:.2f}"
 
 
 def pct(x) -> str:
+    """A relative change as ``+12.3%``, ``-`` for a missing one."""
     return "-" if x is None or x != x else f"{100 * x:+.1f}%"

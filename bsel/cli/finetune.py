@@ -21,6 +21,7 @@ from bsel.cli.common import (
     load_logs,
     resolve_building,
 )
+from bsel.objective import DEFAULT_OBJECTIVE
 
 app = typer.Typer()
 
@@ -33,7 +34,7 @@ def finetune(
     episodes: int = typer.Option(10, "--episodes", help="training episodes"),
     start: str = typer.Option("01-01", "--start", help="first day of the episode MM-DD"),
     days: int = typer.Option(31, "--days", help="episode length in days"),
-    objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
+    objective: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", help=OBJECTIVE_HELP),
     seeds: int = typer.Option(1, "--seeds", help="independent runs (seeds 0..N-1)"),
     methods: list[str] = typer.Option(
         ["transfer"],

@@ -20,6 +20,7 @@ from bsel.cli.common import (
     load_logs,
     resolve_building,
 )
+from bsel.objective import DEFAULT_OBJECTIVE
 
 app = typer.Typer()
 
@@ -31,7 +32,7 @@ def ground_truth_cmd(
     start: str = typer.Option("01-15", "--start", help="first day MM-DD"),
     days: int = typer.Option(14, "--days", help="number of days"),
     protocol: str = typer.Option("all-zones", "--protocol", help="all-zones (one run per policy) or one-zone"),
-    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
+    reward: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", "--reward", help=OBJECTIVE_HELP),
     policies: int | None = typer.Option(None, "--policies", help="only N policies (first N, or --sample)"),
     sample: bool = typer.Option(False, "--sample", help="draw the N policies at random (seeded)"),
     seed: int = typer.Option(0, "--seed"),
@@ -86,7 +87,7 @@ def metrics(
     start: str = typer.Option("01-15", "--start", help="ground-truth period start MM-DD"),
     days: int = typer.Option(14, "--days", help="ground-truth period length"),
     protocol: str = typer.Option("all-zones", "--protocol"),
-    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
+    reward: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", "--reward", help=OBJECTIVE_HELP),
     db: Path = typer.Option(Path("results/bsel.duckdb"), "--db", help="DuckDB results file"),
     library_dir: Path | None = typer.Option(None, "--library", help=LIBRARY_HELP),
     library_set: str = typer.Option("", "--library-set", help=LIBRARY_SET_HELP),

@@ -23,6 +23,7 @@ from bsel.cli.common import (
     resolve_building,
     selection_config,
 )
+from bsel.objective import DEFAULT_OBJECTIVE
 
 app = typer.Typer()
 
@@ -33,7 +34,7 @@ def rank(
     building: str = typer.Option(..., "--building", "-b", help=BUILDING_HELP),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
     method: str = typer.Option("gk", "--method", "-m", help="ipw, snipw, gk, gn or snip"),
-    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
+    reward: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", "--reward", help=OBJECTIVE_HELP),
     zone: list[str] | None = typer.Option(None, "--zone", help="only these zones (repeatable)"),
     top: int = typer.Option(5, "--top", help="policies shown per zone"),
     seed: int = typer.Option(0, "--seed"),
@@ -100,7 +101,7 @@ def select(
         "--step5",
         help="method ranking the top cluster's members; auto: per zone, SNIPW on logs that explore, else SNIP*",
     ),
-    reward: str = typer.Option("site", "--objective", "--reward", help=OBJECTIVE_HELP),
+    reward: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", "--reward", help=OBJECTIVE_HELP),
     k: int = typer.Option(5, "--k", help="top-k kept per zone"),
     clusters: int | None = typer.Option(None, "--clusters", help="number of clusters (default: elbow)"),
     seed: int = typer.Option(0, "--seed"),

@@ -25,6 +25,7 @@ from bsel.cli.common import (
     pct,
     resolve_building,
 )
+from bsel.objective import DEFAULT_OBJECTIVE
 
 app = typer.Typer()
 
@@ -37,7 +38,7 @@ def validate(
     start: str = typer.Option("01-15", "--start", help="first day MM-DD"),
     days: int = typer.Option(14, "--days", help="number of days"),
     rotate: bool = typer.Option(False, "--rotate", help="policy rotation: reselect each month from its simulated logs"),
-    objective: str = typer.Option("site", "--objective", help=OBJECTIVE_HELP),
+    objective: str = typer.Option(DEFAULT_OBJECTIVE, "--objective", help=OBJECTIVE_HELP),
     weights: str | None = typer.Option(None, "--weights", help=WEIGHTS_HELP),
     comfort: float | None = typer.Option(None, "--comfort-weight", help=COMFORT_HELP),
     guard: bool = typer.Option(
