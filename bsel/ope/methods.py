@@ -14,7 +14,7 @@ METHOD_LABELS: dict[str, str] = {
     "gk": "GK",
     "gn": "GN*",
     "snip": "SNIP*",
-    "auto": "auto (SNIP*, or SNIPW on exploring logs)",  # step-5 method chosen per zone, bsel.selection.config
+    "auto": "auto (SNIP*, or SNIPW on exploring logs)",  # method B chosen per zone, bsel.selection.config
 }
 _ALIASES = {"gn*": "gn", "snip*": "snip", "gradnorm": "gn", "sn-ipw": "snipw", "sipw": "snipw", "kernel": "gk"}
 
