@@ -21,7 +21,7 @@ import streamlit as st
 from bsel.app.settings import SAMPLE_LOGS, AppSettings
 from bsel.app.uploads import LogSource, file_digest, new_session_dir
 from bsel.buildings import DEFAULT_BUILDING, BuildingSpec, get_building
-from bsel.objective import OBJECTIVE_LABELS
+from bsel.objective import DEFAULT_OBJECTIVE, OBJECTIVE_LABELS
 
 __all__ = [
     "K_BUILDING",
@@ -134,12 +134,12 @@ class LogsChoice:
 
 @dataclass(frozen=True)
 class SelectionOptions:
-    """The options of the Selection page; defaults: GK ranks the clusters, method B is chosen per zone from its logs
-    (SNIP*, the thesis's method B, or SNIPW on logs that explore), judged by the site objective."""
+    """The options of the Selection page; defaults: GK ranks the clusters, the step-5 method is chosen per zone from
+    its logs (SNIP*, the thesis's step-5 method, or SNIPW on logs that explore), judged by the site objective."""
 
-    method_a: str = "gk"
-    method_b: str = "auto"
-    reward: str = "site"
+    step3_method: str = "gk"
+    step5_method: str = "auto"
+    reward: str = DEFAULT_OBJECTIVE
     rotate: bool = False
     top_k: int = 5
     seed: int = 0

@@ -46,9 +46,10 @@ from bsel.experiments.study import StudyContext
 from bsel.markdown import markdown_table, percent
 from bsel.objective import get_objective
 from bsel.ope.methods import METHOD_LABELS
+from bsel.parallel import ray_session
+from bsel.provenance import code_version
 from bsel.selection import Assignment
 from bsel.store.schema import KPI_COLUMNS
-from bsel.validation.sweeps import ray_session
 
 __all__ = [
     "BUDGETS",
@@ -71,7 +72,8 @@ __all__ = [
 
 #: The parts of the document, in order (the cost section is always written).
 PARTS: tuple[str, ...] = ("headroom", "ranking", "transfer", "retraining", "seasonality")
-#: The two-step method pairs of the transfer part (method A for the clusters, method B in the top cluster).
+#: The two-step method pairs of the transfer part (the step-3 method for the clusters, the step-5 method in the top
+#: cluster).
 PAIRS: tuple[tuple[str, str], ...] = (("gk", "snip"), ("gk", "gk"), ("snip", "snip"))
 #: The one retraining method list (:data:`bsel.policies.finetune.METHODS` in the document's order).
 RETRAINING_METHODS: tuple[str, ...] = ("transfer", "marl", "ws-ma", "sarl", "ws-sa")
@@ -188,8 +190,8 @@ def _seasonality(name: str) -> SeasonalityBudget | None:
     return SeasonalityBudget(selection={"n_bootstrap": 0, "reward": "heating"})
 
 
-#: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine, within
-#: 45 minutes from a cold store), ``medium`` and ``full`` (the thesis's scale: far beyond a laptop).
+#: Budget presets: ``tiny`` (a smoke test, minutes), ``small`` (this project's figures on a 2-core machine; how
+#: long it took is in docs/ARTEFACTS.md), ``medium`` and ``full`` (the thesis's scale: far beyond a laptop).
 BUDGETS: dict[str, ThesisBudget] = {
     "tiny": ThesisBudget(
         name="tiny",
@@ -264,12 +266,6 @@ def _md_table(frame: pd.DataFrame, floatfmt: str = ".3f") -> str:
     """The document's tables: :func:`bsel.markdown.markdown_table` with empty cells for missing values and
     yes / no for booleans."""
     return markdown_table(frame, floatfmt, missing="", booleans=("yes", "no"))
-
-
-def _code_version() -> str:
-    from bsel.provenance import code_version
-
-    return code_version()
 
 
 # ------------------------------------------------------------------------------------------------ part 2: thesis
@@ -379,7 +375,7 @@ def transfer_markdown(budget: ThesisBudget, table: pd.DataFrame) -> str:
             "## 3. Transfer at episode 0: GK-SNIP*, GK-GK, SNIP*-SNIP*, Best GT and the guarded pick "
             "(thesis Figures 4.3-4.5)",
             "",
-            "Two-step selections (method A for the clusters, method B within the top cluster) from "
+            "Two-step selections (the step-3 method for the clusters, the step-5 method within the top cluster) from "
             f"{budget.log_days} days of the building's own logs from {budget.log_start}, simulated over "
             f"{budget.eval_start} + {budget.eval_days} d next to the building's own controller. Each is made for "
             "the objective `site` (what the building spends, every carrier, plus comfort) and for the thesis's "
@@ -533,7 +529,7 @@ def header_markdown(
     train_cmds = sorted({str(r.get("command")) for r in runs if r.get("command")})
     what = f"set `{'`, `'.join(library.sets)}`" if library.sets else f"`{Path(library.directory).name}`"
     cmd = command or f"bsel experiments thesis --budget {budget.name} --out {out_dir}"
-    version = _code_version()
+    version = code_version()
     header = [
         "# Results: how much bsel saves, and when its answers can be trusted",
         "",
