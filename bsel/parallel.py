@@ -12,16 +12,25 @@ runs them through this module; it imports no other part of bsel.
   a tqdm bar over finished tasks, and calls the driver-side ``on_submit`` / ``on_done`` / ``on_error``
   callbacks as tasks start and complete: results are written to the store by the driver, one transaction each,
   as they arrive. :func:`local_parallel` does the same in this process; :func:`execute` picks one of the two.
+- **A cluster**: ``address`` (``--ray-address``), else the ``RAY_ADDRESS`` environment variable, names a running
+  cluster. Nothing assumes a shared file system: the model and weather files a task's building names travel
+  through Ray's object store (:func:`ship_files`), policies travel inside the tasks, and results come back to
+  the driver, which alone writes the store. A task whose node dies is run again on another node
+  (:data:`TASK_RETRIES`); the driver sees one result per task.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import hashlib
 import logging
 import os
 import sys
+import tempfile
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 __all__ = [
@@ -33,7 +42,11 @@ __all__ = [
     "ray_init",
     "ray_session",
     "run_parallel",
+    "ship_files",
 ]
+
+#: Times a task is run again when its node or worker process dies (errors of the task itself are not retried).
+TASK_RETRIES = 3
 
 #: Object store of a local Ray (tasks return KPIs and per-zone frames, a few kB each).
 OBJECT_STORE_BYTES = 512 * 1024**2
@@ -60,6 +73,7 @@ def ray_init(workers: int | None = None, address: str | None = None, *, retries:
 
     if ray.is_initialized():
         return False
+    address = address or os.environ.get("RAY_ADDRESS") or None
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no network: never try to report usage
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     kwargs: dict[str, Any] = {
@@ -129,8 +143,57 @@ def ray_session(workers: int | None = None, address: str | None = None) -> Itera
             ray.shutdown()
 
 
-def _call(fn: Callable[..., Any], item: Any) -> Any:
-    return fn(item)
+#: Where a worker keeps the files shipped to it (model, weather), by content digest.
+SHIPPED_FILES_DIR = Path(tempfile.gettempdir()) / "bsel-shipped"
+
+
+def ship_files(items: Sequence[Any]) -> dict[str, tuple[str, Any]]:
+    """The files the items' building specs name (``item.spec.model_path`` / ``weather_path``), each put once
+    into Ray's object store: path -> (SHA-256, object ref). Workers on other machines need no shared file system:
+    :func:`_call` reads them from :data:`SHIPPED_FILES_DIR`, where the first task on a machine writes them."""
+    import ray
+
+    shipped: dict[str, tuple[str, Any]] = {}
+    for item in items:
+        spec = getattr(item, "spec", None)
+        for attr in ("model_path", "weather_path"):
+            path = getattr(spec, attr, None)
+            if path is None or str(path) in shipped:
+                continue
+            data = Path(path).read_bytes()
+            shipped[str(path)] = (hashlib.sha256(data).hexdigest(), ray.put(data))
+    return shipped
+
+
+def _local_copy(path: str, digest: str, ref: Any) -> Path:
+    """The shipped file in this worker's cache (written once per content and machine): a task reads the content
+    the driver shipped, whether or not this machine has a file at the driver's path."""
+    import ray
+
+    copy = SHIPPED_FILES_DIR / digest[:16] / Path(path).name
+    if not copy.is_file():
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        tmp = copy.with_name(copy.name + f".{os.getpid()}.tmp")
+        tmp.write_bytes(ray.get(ref))
+        tmp.replace(copy)
+    return copy
+
+
+def _relocate(item: Any, shipped: Mapping[str, tuple[str, Any]]) -> Any:
+    """The item with its spec's files where this worker has them (see :func:`ship_files`)."""
+    spec = getattr(item, "spec", None)
+    if not shipped or spec is None or not dataclasses.is_dataclass(item) or not dataclasses.is_dataclass(spec):
+        return item
+    moved = {}
+    for attr in ("model_path", "weather_path"):
+        path = getattr(spec, attr, None)
+        if path is not None and str(path) in shipped:
+            moved[attr] = _local_copy(str(path), *shipped[str(path)])
+    return dataclasses.replace(item, spec=dataclasses.replace(spec, **moved)) if moved else item
+
+
+def _call(fn: Callable[..., Any], item: Any, shipped: Mapping[str, tuple[str, Any]] | None = None) -> Any:
+    return fn(_relocate(item, shipped or {}))
 
 
 _REMOTE = None
@@ -141,7 +204,9 @@ def _remote():
     if _REMOTE is None:
         import ray
 
-        _REMOTE = ray.remote(num_cpus=1, max_retries=0)(_call)
+        # a task whose node dies (a machine lost mid-sweep) runs again elsewhere; an error of the task itself
+        # (an EnergyPlus failure) is not retried
+        _REMOTE = ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False)(_call)
     return _REMOTE
 
 
@@ -219,6 +284,7 @@ def run_parallel(
     with ray_session(workers, ray_address) as info:
         limit = max_in_flight or max(1, int(2 * info["cpus"]))
         remote = _remote()
+        shipped = ship_files(items)
         pending: dict[Any, tuple[Any, Any]] = {}
         queue = iter(items)
         bar = _progress_bar(len(items), desc, progress)
@@ -232,7 +298,7 @@ def run_parallel(
                         exhausted = True
                         break
                     token = on_submit(item) if on_submit is not None else None
-                    pending[remote.remote(fn, item)] = (item, token)
+                    pending[remote.remote(fn, item, shipped)] = (item, token)
                 if not pending:
                     break
                 ready, _ = ray.wait(list(pending), num_returns=1)
