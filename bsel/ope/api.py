@@ -218,7 +218,9 @@ def _filter_rows(data, include_hvac_off: bool | None):
 class _ZoneContext:
     """Shared, lazily computed pieces for scoring one bank on one zone's rows."""
 
-    def __init__(self, bank: PolicyBank, data, reward: str, random_state, n_bootstrap: int, options, methods):
+    def __init__(
+        self, bank: PolicyBank, data, reward: str, random_state, n_bootstrap: int, options, methods, credit=None
+    ):
         if not isinstance(bank, PolicyBank):
             raise TypeError(f"bank must be a PolicyBank, got {type(bank).__name__}")
         unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
@@ -240,7 +242,7 @@ class _ZoneContext:
             raise ValueError(f"include_hvac_off must be None, True or False, got {inc!r}")
         states, actions, keep, n_excl = _filter_rows(data, inc)
         self.states, self.actions = states, actions
-        self.rewards = compute_rewards(data, self.reward)[keep]
+        self.rewards = compute_rewards(data, self.reward, credit=credit)[keep]
         self.rows_excluded = n_excl
         self.n = len(actions)
         if self.n == 0:
@@ -520,6 +522,7 @@ def score_policies(
     reward: str = "heating",
     random_state: int = 0,
     n_bootstrap: int = 200,
+    credit: np.ndarray | None = None,
     **options,
 ) -> OPEResult:
     """Score every policy of ``bank`` on one zone's logs with one OPE method (higher = better).
@@ -533,6 +536,8 @@ def score_policies(
     reward : ``"heating"`` (3.1) or ``"heating+cooling"`` (3.2).
     random_state : seed of the bootstrap.
     n_bootstrap : bootstrap resamples for the intervals of IPW/SNIPW/GK (0: no interval).
+    credit : ``[N]`` per-row zone credit to score on instead of the zone's share (``None``, the default;
+        :func:`bsel.ope.credit.zone_credits`, :func:`bsel.ope.compute_rewards`).
     **options : see the module docstring (:data:`DEFAULT_OPTIONS`).
 
     Returns
@@ -540,7 +545,7 @@ def score_policies(
     OPEResult with ``scores [P]`` (finite), per-policy ``diagnostics`` and zone-level ``info``.
     """
     m = canonical_method(method)
-    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m])
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m], credit)
     return _score(ctx, [m])[m]
 
 
@@ -552,12 +557,13 @@ def score_methods(
     reward: str = "heating",
     random_state: int = 0,
     n_bootstrap: int = 200,
+    credit: np.ndarray | None = None,
     **options,
 ) -> dict[str, OPEResult]:
     """:func:`score_policies` for several methods at once, sharing the actor pass, the behaviour model, the
     gradients (GN* and SNIP*) and the bootstrap resamples. Keys are the canonical method names."""
     ms = _methods_list(methods)
-    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms)
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms, credit)
     return _score(ctx, ms)
 
 

@@ -25,10 +25,16 @@ def canonical_reward(reward: str | Objective) -> str:
     return canonical_objective_name(reward)
 
 
-def compute_rewards(data, reward: str | Objective = "heating") -> np.ndarray:
+def compute_rewards(data, reward: str | Objective = "heating", *, credit: np.ndarray | None = None) -> np.ndarray:
     """Per-step rewards ``[N]`` of a :class:`~bsel.logs.loader.ZoneArrays` under an objective (name or
-    :class:`~bsel.objective.Objective`); an :class:`~bsel.objective.ObjectiveError` names a missing column."""
+    :class:`~bsel.objective.Objective`); an :class:`~bsel.objective.ObjectiveError` names a missing column.
+
+    ``credit`` (``None``: the zone's share, today's reward) is a zone credit computed over the whole building's
+    logs, ``[N]`` aligned with ``data``'s rows (:func:`bsel.ope.credit.zone_credits`); it is checked and returned
+    as the rewards. Only whole-building objectives take one."""
     objective = get_objective(reward)
+    if credit is not None:
+        return _checked_credit(data, objective, credit)
     if hasattr(data, "reward_columns"):
         columns = data.reward_columns()
     else:
@@ -38,3 +44,16 @@ def compute_rewards(data, reward: str | Objective = "heating") -> np.ndarray:
         if np.asarray(vals).shape != (n,):
             raise ValueError(f"{name} has shape {np.asarray(vals).shape}, expected {(n,)}")
     return objective.zone_rewards(columns)
+
+
+def _checked_credit(data, objective: Objective, credit) -> np.ndarray:
+    if objective.is_thesis:
+        raise ValueError(f"a zone credit needs a whole-building objective, got the thesis reward {objective.name!r}")
+    out = np.asarray(credit, dtype=np.float64)
+    n = len(np.asarray(data.actions))
+    if out.shape != (n,):
+        zone = getattr(data, "zone", "")
+        raise ValueError(f"the credit of zone {zone!r} has shape {out.shape}, expected {(n,)} (one per logged row)")
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"the credit of zone {getattr(data, 'zone', '')!r} has non-finite values")
+    return out
