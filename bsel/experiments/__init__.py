@@ -25,6 +25,8 @@ _LAZY = {
     "SeasonalityBudget": "seasonality",
     "SeasonalityResult": "seasonality",
     "seasonality_study": "seasonality",
+    "CreditStudy": "credit",
+    "credit_study": "credit",
     "BUDGETS": "thesis",
     "ThesisBudget": "thesis",
     "run_thesis_experiments": "thesis",

@@ -16,7 +16,10 @@ Credits compared (:data:`STUDY_CREDITS`):
 
 - ``share``: today's zone reward, minus the zone's share of the building's HVAC energy and its discomfort.
 - ``building``: the building's objective of the step, no control variate (``control_variate=False``).
-- ``building_cv``: the same minus the leave-zone-out baseline (:class:`bsel.ope.credit.BuildingCredit`).
+- ``building_cv``: the same minus the leave-zone-out baseline of the context and the other zones' actions
+  (:class:`bsel.ope.credit.BuildingCredit`; unbiased under independent exploration).
+- ``building_cvo``: the baseline also regresses on the other zones' own reheat and discomfort of the step
+  (``others="outcomes"``; unbiased only as far as a zone does not move the others' own reheat and comfort).
 
 Ground-truth runs go to the results store (resumable: a rerun simulates only what is missing); logs are kept as
 CSV files in ``log_dir`` when one is given (a rerun reads them back).
@@ -24,7 +27,7 @@ CSV files in ``log_dir`` when one is given (a rerun reads them back).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import building_name, ground_truth, library_subset
-from bsel.experiments.metrics import ranking_metrics
+from bsel.experiments.metrics import ranking_metrics, spearman
 from bsel.ope.methods import METHOD_LABELS, METHODS
 
 __all__ = [
@@ -44,21 +47,24 @@ __all__ = [
     "credit_markdown",
     "credit_study",
     "credit_summary",
+    "period_agreement",
     "sample_across_clusters",
     "score_zone_credits",
 ]
 
-#: The credits the study compares: ``(name, credit option, control variate)``.
-STUDY_CREDITS: tuple[tuple[str, str, bool], ...] = (
-    ("share", "share", False),
-    ("building", "building", False),
-    ("building_cv", "building", True),
+#: The credits the study compares: ``(name, credit, keyword options of bsel.ope.credit.zone_credits)``.
+STUDY_CREDITS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("share", "share", {}),
+    ("building", "building", {"control_variate": False}),
+    ("building_cv", "building", {"control_variate": True, "others": "actions"}),
+    ("building_cvo", "building", {"control_variate": True, "others": "outcomes"}),
 )
 #: Columns of :attr:`CreditStudy.metrics` (the CSV).
 CREDIT_COLUMNS = (
     "building",
     "band",
     "credit",
+    "truth",
     "method",
     "zone",
     "spearman",
@@ -114,17 +120,19 @@ def score_zone_credits(
     methods: Sequence[str] | None = None,
     *,
     zones: Sequence[str] | None = None,
-    credits: Sequence[tuple[str, str, bool]] = STUDY_CREDITS,
+    credits: Sequence[tuple[str, str, dict[str, Any]]] = STUDY_CREDITS,
     seed: int = 0,
     options: dict[str, Any] | None = None,
 ) -> pd.DataFrame:
     """Scores of every policy of ``library`` by every method on each zone's logs, once per credit.
 
-    ``credits`` are ``(name, credit, control variate)`` (:data:`STUDY_CREDITS`); the estimators take the product's
+    ``credits`` are ``(name, credit, zone_credits options)`` (:data:`STUDY_CREDITS`); the estimators take the product's
     defaults (:class:`bsel.selection.SelectionConfig`: GK bandwidth 0.3, the air-loop-off steps left out) plus
-    ``options``. Returns ``credit, zone, method, policy_id, score`` (higher is better)."""
+    ``options``. Returns ``credit, zone, method, policy_id, score`` (higher is better); ``attrs["spread"]`` holds
+    ``credit, zone, credit_std, rows``: the standard deviation of each zone's per-row credit (kWh-eq per step) and
+    the rows scored."""
     from bsel.logs.loader import to_arrays
-    from bsel.ope import score_methods
+    from bsel.ope import compute_rewards, score_methods
     from bsel.ope.credit import zone_credits
     from bsel.selection import SelectionConfig
 
@@ -133,15 +141,17 @@ def score_zone_credits(
     opts = {"bandwidth": float(config.bandwidth), **(options or {})}
     wanted = list(zones or logs.zones)
     bank = library.bank
-    frames = []
-    for name, credit, cv in credits:
+    frames, spread = [], []
+    for name, credit, credit_options in credits:
         per_zone = None
         if credit == "building":
-            per_zone = zone_credits(logs, objective, control_variate=cv, zones=wanted)
+            per_zone = zone_credits(logs, objective, zones=wanted, **credit_options)
         elif credit != "share":
             raise ValueError(f"unknown credit {credit!r} in credits")
         for zone in wanted:
             data = to_arrays(logs, zone, include_hvac_off=config.include_hvac_off)
+            rewards = compute_rewards(data, objective, credit=None if per_zone is None else per_zone[zone])
+            spread.append({"credit": name, "zone": zone, "credit_std": float(rewards.std()), "rows": len(rewards)})
             results = score_methods(
                 methods,
                 bank,
@@ -158,7 +168,9 @@ def score_zone_credits(
                         {"credit": name, "zone": zone, "method": method, "policy_id": bank.ids, "score": res.scores}
                     )
                 )
-    return pd.concat(frames, ignore_index=True)
+    out = pd.concat(frames, ignore_index=True)
+    out.attrs["spread"] = pd.DataFrame(spread)
+    return out
 
 
 def _logs(spec, start: str, days: int, band: float, seed: int, log_dir: Path | None):
@@ -186,17 +198,26 @@ class CreditStudy:
 
     Attributes
     ----------
-    metrics : one row per (building, band, credit, method, zone): :data:`CREDIT_COLUMNS`.
-    table : per (building, band, credit, method) the zones' means of ``spearman, regret@1, regret@5`` and
+    metrics : one row per (building, band, credit, truth, method, zone): :data:`CREDIT_COLUMNS`; ``truth`` is
+        ``building`` (the study's question) or ``share`` (the zone's own share in the same one-zone runs: what the
+        share credit estimates, a check that the estimators rank what their credit measures).
+    table : per (building, band, credit, truth, method) the zones' means of ``spearman, regret@1, regret@5`` and
         ``zones``.
     truth : ``building, policy_id, zone, value``: the one-zone ground truth by the building's objective.
     setting : what ran (buildings, bands, periods, objective, policies, runs simulated).
+    noise : per (building, band, credit), means over zones of ``range_per_step`` (the gap between the best and the
+        worst policy's true value, divided by the zone's logged steps: kWh-eq per step), ``credit_std`` (the
+        standard deviation of the per-step credit) and their ratio ``signal_to_noise``.
+    agreement : ``building, zone, spearman``: how the one-zone runs rank the policies by the building's value and
+        by the zone's own share (the value the share credit estimates).
     """
 
     metrics: pd.DataFrame
     table: pd.DataFrame
     truth: pd.DataFrame
     setting: dict[str, Any]
+    noise: pd.DataFrame
+    agreement: pd.DataFrame
 
 
 def credit_study(
@@ -213,7 +234,7 @@ def credit_study(
     n_policies: int = 16,
     seed: int = 0,
     methods: Sequence[str] | None = None,
-    zones: Sequence[str] | None = None,
+    zones: Sequence[str] | Mapping[str, Sequence[str]] | None = None,
     workers: int | None = 2,
     ray_address: str | None = None,
     log_dir: str | Path | None = None,
@@ -234,7 +255,8 @@ def credit_study(
     log_start, log_days : the logs' period; eval_start, eval_days : the ground truth's.
     seed : the policies' sample, the logs' exploration and the estimators' seed.
     methods : OPE methods (default all of :data:`bsel.ope.METHODS`).
-    zones : zones scored and simulated (default every VAV zone).
+    zones : zones scored and simulated (default every VAV zone), or building -> its zones (a building not in the
+        mapping: every zone).
     workers, ray_address, progress : the ground-truth sweep (:func:`~bsel.experiments.ground_truth.ground_truth`).
     log_dir : where logs are kept between runs (``None``: simulated each time).
     """
@@ -246,27 +268,43 @@ def credit_study(
     library = load_library_sets([objective]) if library is None else library
     idx = sample_across_clusters(library, min(int(n_policies), len(library.ids)), seed=seed)
     sub = library_subset(library, idx)
-    frames, truths, runs = [], [], 0
+    frames, truths, spreads, agreement, runs = [], [], [], [], 0
     for building in buildings:
         spec = get_building(building)
+        zb = zones.get(building) if isinstance(zones, Mapping) else zones
         res = ground_truth(
-            spec, sub, eval_start, int(eval_days), "one-zone", objective, zones=zones, workers=workers, store=store,
+            spec, sub, eval_start, int(eval_days), "one-zone", objective, zones=zb, workers=workers, store=store,
             ray_address=ray_address, progress=progress,
         )  # fmt: skip
         runs += res.n_run
         truth = building_truth(store, res.values, objective)
+        share_truth = res.values[["policy_id", "zone", "value"]]
         truths.append(truth.assign(building=building))
+        joined = truth.merge(share_truth, on=["policy_id", "zone"], suffixes=("", "_share"))
+        for zone, g in joined.groupby("zone", sort=True):
+            agreement.append(
+                {
+                    "building": building,
+                    "zone": zone,
+                    "spearman": spearman(g["value"].to_numpy(), g["value_share"].to_numpy()),
+                }
+            )
         for band in bands:
             logs = _logs(spec, log_start, int(log_days), float(band), seed, None if log_dir is None else Path(log_dir))
-            scores = score_zone_credits(sub, logs, objective, methods, zones=zones, seed=seed)
+            scores = score_zone_credits(sub, logs, objective, methods, zones=zb, seed=seed)
+            rng = truth.groupby("zone")["value"].agg(lambda v: float(v.max() - v.min())).rename("true_range")
+            spread = scores.attrs["spread"].merge(rng, left_on="zone", right_index=True)
+            spreads.append(spread.assign(building=building, band=float(band)))
             for credit, g in scores.groupby("credit", sort=False):
-                m = ranking_metrics(g[["policy_id", "zone", "method", "score"]], truth, ks=(1, 5))
-                m.insert(0, "building", building)
-                m.insert(1, "band", float(band))
-                m.insert(2, "credit", credit)
-                frames.append(m)
+                for truth_name, values in (("building", truth), ("share", share_truth)):
+                    m = ranking_metrics(g[["policy_id", "zone", "method", "score"]], values, ks=(1, 5))
+                    m.insert(0, "building", building)
+                    m.insert(1, "band", float(band))
+                    m.insert(2, "credit", credit)
+                    m.insert(3, "truth", truth_name)
+                    frames.append(m)
     metrics = pd.concat(frames, ignore_index=True)[list(CREDIT_COLUMNS)]
-    keys = ["building", "band", "credit", "method"]
+    keys = ["building", "band", "credit", "truth", "method"]
     table = (
         metrics.groupby(keys, sort=False)[["spearman", "regret@1", "regret@5"]]
         .mean()
@@ -280,11 +318,21 @@ def credit_study(
         "logs": f"{log_start} + {int(log_days)} d",
         "ground_truth": f"{eval_start} + {int(eval_days)} d, one-zone",
         "policies": list(sub.ids),
+        "zones": {b: sorted(set(t["zone"])) for b, t in zip(buildings, truths, strict=True)},
         "seed": int(seed),
         "runs_simulated": int(runs),
     }
     truth_all = pd.concat(truths, ignore_index=True)[["building", "policy_id", "zone", "value"]]
-    return CreditStudy(metrics, table, truth_all, setting)
+    s = pd.concat(spreads, ignore_index=True)
+    # the best-worst gap of the true values per logged step, against the per-step credit's spread
+    s["range_per_step"] = s["true_range"] / s["rows"]
+    s["signal_to_noise"] = s["range_per_step"] / s["credit_std"]
+    noise = (
+        s.groupby(["building", "band", "credit"], sort=False)[["range_per_step", "credit_std", "signal_to_noise"]]
+        .mean()
+        .reset_index()
+    )
+    return CreditStudy(metrics, table, truth_all, setting, noise, pd.DataFrame(agreement))
 
 
 def _band_name(band: float) -> str:
@@ -292,11 +340,12 @@ def _band_name(band: float) -> str:
 
 
 def credit_markdown(study: CreditStudy) -> str:
-    """The study's table (means over zones) and, per band, the better credit by mean Spearman and Regret@1 over
-    buildings and methods, as Markdown."""
+    """The study's tables as Markdown: per building, band, credit and method the zones' means against the building's
+    value; per band and credit the means over buildings, methods and zones (against the building's value and
+    against the zone's share); the signal and noise per step; how the two truths agree."""
     from bsel.markdown import markdown_table
 
-    t = study.table
+    t = study.table[study.table["truth"] == "building"]
     shown = pd.DataFrame(
         {
             "building": t["building"],
@@ -309,16 +358,37 @@ def credit_markdown(study: CreditStudy) -> str:
             "zones": t["zones"],
         }
     )
-    lines = [markdown_table(shown, floatfmt=".3f"), "", "Per band, means over buildings, methods and zones:", ""]
-    summary = credit_summary(study)
-    lines.append(markdown_table(summary, floatfmt=".3f"))
-    return "\n".join(lines)
+    noise = study.noise.assign(band=study.noise["band"].map(_band_name)).rename(columns={"band": "logs"})
+    agree = study.agreement.groupby("building")["spearman"].agg(["mean", "min", "max", "size"]).reset_index()
+    return "\n".join(
+        [
+            "Against the building's value (the one-zone question), means over zones:",
+            "",
+            markdown_table(shown, floatfmt=".3f"),
+            "",
+            "Per band and credit, means over buildings, methods and zones, against the building's value:",
+            "",
+            markdown_table(credit_summary(study, "building"), floatfmt=".3f"),
+            "",
+            "The same scores against the zone's own share in the same runs (what the share credit estimates):",
+            "",
+            markdown_table(credit_summary(study, "share"), floatfmt=".3f"),
+            "",
+            "Signal and noise per logged step (means over zones; kWh-eq):",
+            "",
+            markdown_table(noise, floatfmt=".4f"),
+            "",
+            "Spearman between the building's value and the zone's share over the policies, per zone:",
+            "",
+            markdown_table(agree.rename(columns={"size": "zones"}), floatfmt=".3f"),
+        ]
+    )
 
 
-def credit_summary(study: CreditStudy) -> pd.DataFrame:
-    """Per (band, credit): the mean Spearman, Regret@1 and Regret@5 over buildings, methods and zones, and the
-    best method's mean Spearman (over buildings and zones) with its name."""
-    m = study.metrics
+def credit_summary(study: CreditStudy, truth: str = "building") -> pd.DataFrame:
+    """Per (band, credit): the mean Spearman, Regret@1 and Regret@5 over buildings, methods and zones against
+    ``truth`` (``building`` or ``share``), and the best method by mean Spearman (over buildings and zones) with it."""
+    m = study.metrics[study.metrics["truth"] == truth]
     rows = []
     for (band, credit), g in m.groupby(["band", "credit"], sort=True):
         per_method = g.groupby("method")["spearman"].mean()
@@ -335,3 +405,49 @@ def credit_summary(study: CreditStudy) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def period_agreement(
+    building: str,
+    *,
+    store,
+    library=None,
+    objective: str = "site",
+    start: str = "01-01",
+    days: tuple[int, int] = (14, 31),
+    n_policies: int = 16,
+    seed: int = 0,
+    zones: Sequence[str] | None = None,
+    workers: int | None = 2,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """Whether a shorter ground-truth period ranks the policies as a longer one does: per zone, the Spearman
+    correlation of the one-zone building values over ``start + days[0]`` and ``start + days[1]`` (the same policies
+    as :func:`credit_study`; what is missing is simulated into ``store``). Columns ``zone, spearman, n_policies,
+    same_best`` (whether both periods have the same best policy)."""
+    from bsel.buildings import get_building
+    from bsel.experiments.metrics import spearman
+    from bsel.policies.sets import load_library_sets
+
+    library = load_library_sets([objective]) if library is None else library
+    sub = library_subset(library, sample_across_clusters(library, min(int(n_policies), len(library.ids)), seed=seed))
+    spec = get_building(building)
+    values = []
+    for d in days:
+        res = ground_truth(spec, sub, start, int(d), "one-zone", objective, zones=zones, workers=workers, store=store,
+                           progress=progress)  # fmt: skip
+        values.append(building_truth(store, res.values, objective))
+    joined = values[0].merge(values[1], on=["policy_id", "zone"], suffixes=("_a", "_b"))
+    rows = []
+    for zone, g in joined.groupby("zone", sort=True):
+        rows.append(
+            {
+                "zone": zone,
+                "spearman": spearman(g["value_a"].to_numpy(), g["value_b"].to_numpy()),
+                "n_policies": len(g),
+                "same_best": bool(
+                    g.loc[g["value_a"].idxmax(), "policy_id"] == g.loc[g["value_b"].idxmax(), "policy_id"]
+                ),
+            }
+        )
+    return pd.DataFrame(rows, columns=["zone", "spearman", "n_policies", "same_best"])

@@ -106,6 +106,7 @@ class BuildingCredit:
         actions: np.ndarray,
         context: np.ndarray | None = None,
         groups: np.ndarray | None = None,
+        outcomes: np.ndarray | None = None,
     ) -> BuildingCredit:
         """Fit on the logged steps.
 
@@ -119,6 +120,9 @@ class BuildingCredit:
         groups : ``[N]`` labels of the cross-fitting (e.g. the day of each step): the distinct labels, in sorted
             order, are dealt to the folds in turn, so that every fold spans the period. ``None``: ``n_folds``
             contiguous blocks of steps.
+        outcomes : ``[N, Z, Q]`` per-zone outcomes of the step to use like the actions (linear terms of each zone,
+            left out of that zone's own baseline), or ``None``. They are valid only where zone z's action does not
+            move the *other* zones' outcomes (see :func:`zone_credits`, ``others="outcomes"``).
         """
         self._validate()
         r = np.asarray(building, dtype=np.float64)
@@ -139,14 +143,20 @@ class BuildingCredit:
         else:
             if n < 2 * self.n_folds:
                 raise ValueError(f"{n} steps are too few for {self.n_folds}-fold cross-fitting")
-            x_ctx, x_zone = c, np.stack([a, a**2], axis=2)  # [N, F], [N, Z, 2]
-            x = np.concatenate([x_ctx, x_zone.reshape(n, 2 * z)], axis=1)
+            x_zone = np.stack([a, a**2], axis=2)  # [N, Z, 2 + Q]
+            if outcomes is not None:
+                o = np.asarray(outcomes, dtype=np.float64)
+                if o.ndim != 3 or o.shape[:2] != (n, z) or not np.all(np.isfinite(o)):
+                    raise ValueError(f"outcomes must be finite [N, Z, Q] with N, Z = {n}, {z}, got shape {o.shape}")
+                x_zone = np.concatenate([x_zone, o], axis=2)
+            x_ctx, width = c, x_zone.shape[2]
+            x = np.concatenate([x_ctx, x_zone.reshape(n, width * z)], axis=1)
             self.baseline_ = np.empty((n, z))
             folds = _folds(n, self.n_folds, groups)
             for test in folds:
                 train = np.setdiff1d(np.arange(n), test)
                 coef, icpt = _ridge(x[train], r[train], float(self.ridge))
-                beta_ctx, beta_zone = coef[: c.shape[1]], coef[c.shape[1] :].reshape(z, 2)
+                beta_ctx, beta_zone = coef[: c.shape[1]], coef[c.shape[1] :].reshape(z, width)
                 full = icpt + x_ctx[test] @ beta_ctx + np.einsum("nzk,zk->nz", x_zone[test], beta_zone).sum(1)
                 # each zone's own terms [n_test, Z], centred on the training rows' mean: the credit is then zone z's
                 # effect about its mean plus noise (a constant in it would only add variance to IPW)
@@ -231,6 +241,8 @@ class BuildingSteps:
     actions : ``[N, Z]`` logged actions.
     context : ``[N, F]`` :func:`context_features`.
     hvac_on : ``[N, Z]`` whether each zone's air loop ran in the step.
+    outcomes : ``[N, Z, 2]`` each zone's own outcomes of the step: ``reheat_kwh`` and discomfort (K*h; zeros when
+        the logs have no setpoints and the objective prices no comfort).
     """
 
     zones: tuple[str, ...]
@@ -239,6 +251,7 @@ class BuildingSteps:
     actions: np.ndarray
     context: np.ndarray
     hvac_on: np.ndarray
+    outcomes: np.ndarray
 
 
 def building_steps(logs, objective) -> BuildingSteps:
@@ -272,6 +285,10 @@ def building_steps(logs, objective) -> BuildingSteps:
         actions=np.column_stack([arr.actions for arr in arrays]),
         context=context,
         hvac_on=np.column_stack([arr.hvac_on for arr in arrays]),
+        outcomes=np.stack(
+            [np.column_stack([arr.reheat_kwh, arr.columns.get("discomfort_kh", np.zeros(len(ts)))]) for arr in arrays],
+            axis=1,
+        ),
     )
 
 
@@ -284,6 +301,7 @@ def zone_credits(
     zones: Sequence[str] | None = None,
     n_folds: int = 5,
     ridge: float = 0.03,
+    others: str = "actions",
 ) -> Mapping[str, np.ndarray]:
     """The building credit of every zone of ``logs``: zone -> ``[N_z]`` float64, aligned with the rows of
     ``to_arrays(logs, zone, include_hvac_off=include_hvac_off)`` (pass it as ``credit=`` to
@@ -292,7 +310,14 @@ def zone_credits(
     The baseline is fitted on the steps in which some zone's air loop ran (an all-off step carries no action
     information), cross-fitted by day (the logged days dealt to ``n_folds`` folds in turn; with 5 folds each fold of
     a fortnight mixes weekdays and weekend days; logs of fewer days than folds: contiguous blocks of steps); see
-    :class:`BuildingCredit` for the other parameters."""
+    :class:`BuildingCredit` for the other parameters.
+
+    ``others`` says what of the other zones the baseline uses besides the context: ``"actions"`` (the default: their
+    logged actions, which zone z's action cannot move, so the credit stays unbiased), or ``"outcomes"``: their
+    actions and their own outcomes of the step too (each zone's ``reheat_kwh`` and discomfort), which removes the
+    comfort spikes and reheat of the rest of the building from zone z's credit. That is unbiased only as far as zone
+    z's action does not move the other zones' own reheat and comfort within the step; what zone z moves through
+    the shared air loop and plant (fans, air-loop heating and cooling) stays in its credit either way."""
     steps = building_steps(logs, objective)
     wanted = list(steps.zones) if zones is None else list(zones)
     unknown = [z for z in wanted if z not in steps.zones]
@@ -302,7 +327,10 @@ def zone_credits(
     model = BuildingCredit(control_variate=control_variate, n_folds=n_folds, ridge=ridge)
     day = np.asarray(steps.timestamps, dtype="datetime64[D]")[fit_rows]
     groups = day if len(np.unique(day)) >= n_folds else None  # fewer days than folds: contiguous blocks of steps
-    model.fit(steps.building[fit_rows], steps.actions[fit_rows], steps.context[fit_rows], groups=groups)
+    if others not in ("actions", "outcomes"):
+        raise ValueError(f"others must be 'actions' or 'outcomes', got {others!r}")
+    outcomes = steps.outcomes[fit_rows] if others == "outcomes" else None
+    model.fit(steps.building[fit_rows], steps.actions[fit_rows], steps.context[fit_rows], groups, outcomes)
     credit = np.full((len(steps.building), len(steps.zones)), np.nan)
     credit[fit_rows] = model.credit_
     out = {}

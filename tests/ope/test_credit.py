@@ -91,6 +91,27 @@ def test_baseline_never_sees_the_zones_own_action():
     assert not np.allclose(again[17, [0, 1, 2, 4]], base[17, [0, 1, 2, 4]])  # the other zones' baselines see it
 
 
+def test_other_zones_outcomes_in_the_baseline():
+    # each zone's own outcome o_k (independent of the other zones' actions) moves the building: with the other zones'
+    # outcomes in the baseline the credit of zone 0 loses their variance and keeps its expectation
+    zone, p1, p2 = 0, (0.3, 0.05), (0.5, 0.08)
+    truth = uniform_policy_truth(zone, *p1) - uniform_policy_truth(zone, *p2)
+    with_actions, with_outcomes = [], []
+    for seed in range(40):
+        building, a, ctx = synthetic(seed)
+        o = np.random.default_rng(1000 + seed).exponential(size=(N, Z, 1))
+        building = building - 3.0 * o[:, :, 0].sum(1)
+        for out, outcomes in ((with_actions, None), (with_outcomes, o)):
+            credit = BuildingCredit().fit(building, a, ctx, outcomes=outcomes).credit(zone)
+            out.append(ipw_difference(credit, a[:, zone], p1, p2))
+    with_actions, with_outcomes = np.array(with_actions), np.array(with_outcomes)
+    for est in (with_actions, with_outcomes):  # 4 Monte Carlo standard errors, as above
+        assert abs(est.mean() - truth) < 4 * est.std(ddof=1) / np.sqrt(len(est))
+    assert with_outcomes.var() < 0.5 * with_actions.var()
+    with pytest.raises(ValueError, match="outcomes must be"):
+        BuildingCredit().fit(building, a, ctx, outcomes=np.zeros((N, Z + 1, 1)))
+
+
 def test_folds_by_group_and_no_control_variate():
     building, a, ctx = synthetic(1)
     days = np.repeat(np.arange(N // 100), 100)
@@ -153,6 +174,8 @@ def test_credits_of_real_logs(explore_logs, bank):
     on = steps.hvac_on[:, 0]
     np.testing.assert_array_equal(plain[zone], steps.building[on])
     assert credits[zone].std() < plain[zone].std()
+    outcomes = zone_credits(explore_logs, "site", others="outcomes")
+    assert outcomes[zone].shape == credits[zone].shape and outcomes[zone].std() < credits[zone].std()
     # the credit is what the estimators score on; None keeps the share
     np.testing.assert_array_equal(compute_rewards(data, "site", credit=credits[zone]), credits[zone])
     same = score_policies("snipw", bank, data, reward="site", n_bootstrap=0, credit=compute_rewards(data, "site"))
@@ -172,5 +195,7 @@ def test_credit_errors(explore_logs):
         compute_rewards(data, "site", credit=np.full(len(data), np.nan))
     with pytest.raises(ValueError, match="whole-building objective"):
         zone_credits(explore_logs, "heating")
+    with pytest.raises(ValueError, match="others must be"):
+        zone_credits(explore_logs, "site", others="zones")
     with pytest.raises(KeyError, match="not in the logs"):
         zone_credits(explore_logs, "site", zones=["Nowhere"])
