@@ -128,9 +128,10 @@ def score_zone_credits(
 
     ``credits`` are ``(name, credit, zone_credits options)`` (:data:`STUDY_CREDITS`); the estimators take the product's
     defaults (:class:`bsel.selection.SelectionConfig`: GK bandwidth 0.3, the air-loop-off steps left out) plus
-    ``options``. Returns ``credit, zone, method, policy_id, score`` (higher is better); ``attrs["spread"]`` holds
-    ``credit, zone, credit_std, rows``: the standard deviation of each zone's per-row credit (kWh-eq per step) and
-    the rows scored."""
+    ``options``. Returns ``credit, zone, method, policy_id, score, ess`` (higher is better; the estimator's
+    effective sample size); ``attrs["spread"]`` holds ``credit, zone, credit_std, rows, snipw_ess``: the standard
+    deviation of each zone's per-row credit (kWh-eq per step), the rows scored and SNIPW's mean effective sample
+    size over the policies."""
     from bsel.logs.loader import to_arrays
     from bsel.ope import compute_rewards, score_methods
     from bsel.ope.credit import zone_credits
@@ -165,9 +166,19 @@ def score_zone_credits(
             for method, res in results.items():
                 frames.append(
                     pd.DataFrame(
-                        {"credit": name, "zone": zone, "method": method, "policy_id": bank.ids, "score": res.scores}
+                        {
+                            "credit": name,
+                            "zone": zone,
+                            "method": method,
+                            "policy_id": bank.ids,
+                            "score": res.scores,
+                            "ess": res.diagnostics["ess"].to_numpy(),
+                        }
                     )
                 )
+            spread[-1]["snipw_ess"] = (
+                float(results["snipw"].diagnostics["ess"].mean()) if "snipw" in results else np.nan
+            )
     out = pd.concat(frames, ignore_index=True)
     out.attrs["spread"] = pd.DataFrame(spread)
     return out
@@ -205,9 +216,12 @@ class CreditStudy:
         ``zones``.
     truth : ``building, policy_id, zone, value``: the one-zone ground truth by the building's objective.
     setting : what ran (buildings, bands, periods, objective, policies, runs simulated).
-    noise : per (building, band, credit), means over zones of ``range_per_step`` (the gap between the best and the
-        worst policy's true value, divided by the zone's logged steps: kWh-eq per step), ``credit_std`` (the
-        standard deviation of the per-step credit) and their ratio ``signal_to_noise``.
+    noise : per (building, band, credit), medians over zones of ``range_per_step`` (the gap between the best and
+        the worst policy's true value, divided by the zone's logged steps: kWh-eq per step), ``credit_std`` (the
+        standard deviation of the per-step credit), their ratio ``signal_to_noise`` and ``gap_in_se``, that gap in
+        standard errors of a SNIPW estimate (``credit_std / sqrt(ESS)``, no value without exploration); and
+        ``days_for_4_se``, the days of logs that would make the median gap 4 standard errors (an extrapolation:
+        the ESS taken to grow in proportion to the days).
     agreement : ``building, zone, spearman``: how the one-zone runs rank the policies by the building's value and
         by the zone's own share (the value the share credit estimates).
     """
@@ -327,11 +341,13 @@ def credit_study(
     # the best-worst gap of the true values per logged step, against the per-step credit's spread
     s["range_per_step"] = s["true_range"] / s["rows"]
     s["signal_to_noise"] = s["range_per_step"] / s["credit_std"]
-    noise = (
-        s.groupby(["building", "band", "credit"], sort=False)[["range_per_step", "credit_std", "signal_to_noise"]]
-        .mean()
-        .reset_index()
-    )
+    # the gap in standard errors of a SNIPW estimate (credit_std / sqrt(ESS)); none without exploration (band 0:
+    # every policy gets the same weight there, whatever the ESS)
+    s["gap_in_se"] = np.where(s["band"] > 0, s["signal_to_noise"] * np.sqrt(s["snipw_ess"]), np.nan)
+    cols = ["range_per_step", "credit_std", "signal_to_noise", "gap_in_se"]
+    noise = s.groupby(["building", "band", "credit"], sort=False)[cols].median().reset_index()
+    # logs as long as this would make the median zone's gap 4 standard errors (the ESS grows with the days)
+    noise["days_for_4_se"] = int(log_days) * (4.0 / noise["gap_in_se"]) ** 2
     return CreditStudy(metrics, table, truth_all, setting, noise, pd.DataFrame(agreement))
 
 
@@ -374,7 +390,7 @@ def credit_markdown(study: CreditStudy) -> str:
             "",
             markdown_table(credit_summary(study, "share"), floatfmt=".3f"),
             "",
-            "Signal and noise per logged step (means over zones; kWh-eq):",
+            "Signal and noise per logged step (medians over zones; kWh-eq per step):",
             "",
             markdown_table(noise, floatfmt=".4f"),
             "",
