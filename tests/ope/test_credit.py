@@ -53,6 +53,7 @@ def ipw_difference(credit: np.ndarray, a_z: np.ndarray, p1: tuple[float, float],
 
 def test_credit_names():
     assert DEFAULT_CREDIT in CREDITS and canonical_credit(" Building ") == "building"
+    assert DEFAULT_CREDIT == "share"  # docs/CREDIT.md: the building credit ranks no better under site
     with pytest.raises(ValueError, match="unknown zone credit"):
         canonical_credit("marginal")
 
