@@ -118,3 +118,26 @@ def test_logs_of_another_building_warn_and_old_logs_need_a_thesis_objective(tmp_
         app, ["rank", str(old), "-b", "B_SF", "--method", "ipw", "--zone", "Core_mid", "--objective", "heating"]
     )
     assert result.exit_code == 0, result.output
+
+
+def test_logs_import_writes_a_point_map_template_and_asks_for_the_map(tmp_path):
+    out = tmp_path / "map.csv"
+    result = runner.invoke(app, ["logs", "import", "-b", "B_SF", "--template", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    template = pd.read_csv(out)
+    assert {"point", "zone", "role", "unit"} <= set(template.columns)
+    from bsel.buildings import get_building
+
+    assert set(get_building("B_SF").load().zone_names) <= set(template["zone"].dropna())  # and the air loops' rows
+    trends = tmp_path / "trends.csv"
+    trends.write_text("Timestamp,AHU-1/VAV-1/ZN-T\n2017-01-10 00:00,70.1\n")
+    result = runner.invoke(app, ["logs", "import", str(trends), "-b", "B_SF", "--out", str(tmp_path / "l.csv")])
+    assert result.exit_code == 2 and "--map" in result.output
+
+
+def test_deploy_refuses_a_package_that_is_not_one(tmp_path):
+    bad = tmp_path / "selection.zip"
+    bad.write_bytes(b"not a zip")
+    result = runner.invoke(app, ["deploy", str(bad), "--folder", str(tmp_path), "--steps", "1", "--shadow"])
+    assert result.exit_code == 2, result.output
+    assert "selection.zip" in result.output and "Traceback" not in result.output

@@ -78,6 +78,32 @@ def bench_refine(
     main(building, days, workers, budget)
 
 
+@command(app, "scale")
+def bench_scale(
+    days: int = typer.Option(31, help="days of the validation from 01-01"),
+    log_days: int = typer.Option(14, "--log-days", help="days of logs generated from the building's controller"),
+    screen_days: int = typer.Option(7, "--screen-days", help="days the refinement's search runs over"),
+    workers: int = typer.Option(2, help="parallel simulations"),
+    budget: int | None = typer.Option(None, help="the refinement's runs (default: half the zones)"),
+) -> None:
+    """The whole flow on RefBldgOutPatientNew2004 (86 zones): logs, selection, refinement, guarded validation."""
+    from bsel.bench.scale import main
+
+    main(days, log_days, screen_days, workers, budget)
+
+
+@command(app, "cluster")
+def bench_cluster(
+    runs: int = typer.Option(8, help="simulations in the sweep"),
+    days: int = typer.Option(2, help="days each"),
+    cpus: int = typer.Option(1, help="CPUs per node"),
+) -> None:
+    """A sweep on a Ray cluster of one node against two (started with ray start on this machine)."""
+    from bsel.bench.cluster import main
+
+    main(runs, days, cpus)
+
+
 @command(app, "app")
 def bench_app_cmd() -> None:
     """Time from a fresh session to the Rankings page showing the default result, cold and warm."""
