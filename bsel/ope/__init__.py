@@ -6,10 +6,10 @@ Five methods, all "higher score = better policy": IPW and SNIPW on Freedman-Diac
 :class:`~bsel.policies.bank.PolicyBank` at once; the estimator classes also work on plain arrays.
 """
 
-from bsel.ope.api import DEFAULT_OPTIONS, bin_log_mass, rank_zone, score_methods, score_policies
+from bsel.ope.api import DEFAULT_OPTIONS, bin_log_mass, rank_zone, rank_zones, score_methods, score_policies
 from bsel.ope.base import DIAGNOSTIC_COLUMNS, OPEResult, bootstrap_counts, effective_sample_size, rank_order, ranks
 from bsel.ope.behaviour import BehaviourModel, freedman_diaconis_edges
-from bsel.ope.gradient import GradientProxy, GradientScores, normalised_returns
+from bsel.ope.gradient import GradientProxy, GradientScores, actor_means, normalised_returns
 from bsel.ope.ipw import InverseProbabilityWeighting, SelfNormalizedInverseProbabilityWeighting
 from bsel.ope.kernel import KernelizedIPW
 from bsel.ope.methods import METHOD_LABELS, METHODS, canonical_method, method_label
@@ -28,6 +28,7 @@ __all__ = [
     "KernelizedIPW",
     "OPEResult",
     "SelfNormalizedInverseProbabilityWeighting",
+    "actor_means",
     "bin_log_mass",
     "bootstrap_counts",
     "canonical_method",
@@ -38,6 +39,7 @@ __all__ = [
     "normalised_returns",
     "rank_order",
     "rank_zone",
+    "rank_zones",
     "ranks",
     "score_methods",
     "score_policies",

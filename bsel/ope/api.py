@@ -5,6 +5,7 @@ Entry points::
     score_policies(method, bank, data, *, reward="heating", random_state=0, n_bootstrap=200, **options) -> OPEResult
     score_methods(methods, bank, data, **kw) -> dict[str, OPEResult]
     rank_zone(methods, bank, data, **kw) -> DataFrame   # long: one row per (policy, method)
+    rank_zones(methods, bank, zones, **kw) -> DataFrame # rank_zone of many zones, one zone per thread
 
 ``method`` is one of :data:`METHODS` (``"gn*"`` and ``"snip*"`` are accepted too). A higher score means a better
 policy for every method (value estimators in reward units, minus kWh per step; the gradient proxies by the
@@ -23,6 +24,9 @@ operations whatever the block, so the results do not depend on the thread count 
 block per thread rather than torch's per-operation OpenMP threads: each thread runs long stretches without waiting
 for the other, which matters when another process keeps a core busy (OpenMP threads then wait for each other at
 every small operation). On a busy machine ``torch.set_num_threads(1)`` scores in the calling thread.
+Many zones (:func:`rank_zones`) are scored one zone per thread instead, each zone serially with one torch thread:
+no zone-level piece (behaviour model, ``log q``, tables) then waits for the other threads, and each zone's numbers
+are those of ``rank_zone`` with one thread, bit for bit.
 
 What each method uses
 ---------------------
@@ -94,7 +98,7 @@ from bsel.ope.base import (
     ranks,
 )
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
-from bsel.ope.gradient import GradientProxy, GradientScores
+from bsel.ope.gradient import GradientProxy, GradientScores, actor_means
 from bsel.ope.ipw import check_no_support, estimate_from_sums, weighted_estimate, weighted_sums
 from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
 from bsel.ope.methods import METHODS, canonical_method
@@ -109,6 +113,7 @@ __all__ = [
     "bin_log_mass",
     "canonical_method",
     "rank_zone",
+    "rank_zones",
     "score_methods",
     "score_policies",
 ]
@@ -315,15 +320,13 @@ class _ZoneContext:
     def mu(self) -> np.ndarray:
         """Pre-squash means ``[P, N]`` float64 of the value estimators, from one actor pass.
 
-        Taken from the gradient pass when GN* or SNIP* are scored too: its actor forward is
-        :meth:`PolicyBank.mean_pre_action`'s, bit for bit (``tests/ope/test_gradient.py``), so a method scores the
-        same alone (:func:`score_policies`) as next to others (:func:`score_methods`)."""
+        Taken from the gradient pass when GN* or SNIP* are scored too, else from :func:`~bsel.ope.gradient.actor_means`,
+        the same actor forward bit for bit (``tests/ope/test_gradient.py``), so a method scores the same alone
+        (:func:`score_policies`) as next to others (:func:`score_methods`)."""
         if self._mu is None and any(m in ("gn", "snip") for m in self.methods):
             self._mu = self.grad.mean_pre_action
         if self._mu is None:
-            with torch.no_grad():
-                mu = self.bank.mean_pre_action(torch.as_tensor(self.states, dtype=torch.float32))
-            self._mu = mu.double().numpy()
+            self._mu = actor_means(self.bank, self.states)
         return self._mu
 
     @property
@@ -583,3 +586,42 @@ def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.
     for c in DIAGNOSTIC_COLUMNS[2:]:
         cols[c] = np.concatenate([r.diagnostics[c].to_numpy() for r in res])
     return pd.DataFrame(cols)
+
+
+def rank_zones(
+    methods: Iterable[str] | str, bank: PolicyBank, zones: Iterable, *, workers: int | None = None, **kw
+) -> pd.DataFrame:
+    """:func:`rank_zone` for several zones, one long table (the zones' tables in the order given).
+
+    Parameters
+    ----------
+    methods, bank, kw : as for :func:`rank_zone`.
+    zones : ZoneArrays-like records, one per zone (``to_arrays(table, zone)``).
+    workers : threads, each scoring whole zones with one torch thread (default ``torch.get_num_threads()``;
+        1 scores the zones one after the other in the calling thread, each with the caller's torch threads).
+
+    Every zone gets exactly what ``rank_zone`` gives it with ``torch.set_num_threads(1)``, whatever ``workers``
+    (``tests/ope/test_api.py``).
+    """
+    zones = list(zones)
+    n_workers = torch.get_num_threads() if workers is None else int(workers)
+    if n_workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    n_workers = min(n_workers, len(zones))
+    if n_workers <= 1:
+        frames = [rank_zone(methods, bank, z, **kw) for z in zones]
+    else:
+        caller_threads = torch.get_num_threads()
+
+        def work(data) -> pd.DataFrame:
+            torch.set_num_threads(1)  # this thread's own intra-op setting (OpenMP and MKL keep one per thread)
+            try:
+                return rank_zone(methods, bank, data, **kw)
+            finally:
+                torch.set_num_threads(caller_threads)
+
+        with ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone") as pool:
+            frames = list(pool.map(work, zones))
+    if not frames:
+        raise ValueError("rank_zones needs at least one zone")
+    return pd.concat(frames, ignore_index=True)

@@ -59,7 +59,7 @@ from bsel.ope.base import BaseEstimator, check_1d, check_states
 from bsel.policies.bank import PolicyBank
 from bsel.policies.network import _LOG_SQRT_2PI, OBS_CLIP, OBS_EPS, gaussian_log_prob
 
-__all__ = ["GradientProxy", "GradientScores", "normalised_returns"]
+__all__ = ["GradientProxy", "GradientScores", "actor_means", "normalised_returns"]
 
 #: Policies x rows per chunk of the fused pass (keeps the [chunk, 64, N] activations cache-sized).
 _CHUNK_ROWS = 8_000
@@ -90,6 +90,87 @@ def _first_layer(w1: torch.Tensor, b1: torch.Tensor, obs, out: torch.Tensor) -> 
             c, hdim, n
         )
     return torch.baddbmm(b1.unsqueeze(2), w1, obs.transpose(1, 2), out=out)
+
+
+_MINUS_ONE = torch.tensor(-1.0)
+
+
+def _tanh_of_doubled(z2: torch.Tensor) -> torch.Tensor:
+    """``tanh(z)`` from ``z2 = 2 z``, in place: ``2 sigmoid(2 z) - 1``.
+
+    torch's float32 sigmoid kernel is about three times faster than its tanh on the CPUs measured (AVX2), and the
+    activations are most of the fused pass's elementwise work. Absolute error below 2e-7 (tanh's own: 3e-8), i.e.
+    a float32 rounding of an O(1) activation; the callers form ``2 z`` with doubled weights and biases, which is
+    exact (a power-of-two scale commutes with every rounding), so only the sigmoid differs from ``tanh``.
+    """
+    return torch.add(_MINUS_ONE, z2.sigmoid_(), alpha=2.0, out=z2)
+
+
+class _Forward:
+    """The stacked actor (and critic) MLPs of a bank on one zone's observations, chunk by chunk of policies.
+
+    One implementation for the gradient pass and :func:`actor_means`, so that the value estimators' means are
+    those of the gradient pass bit for bit (same chunks, same operations). Chunks of ``max(1, _CHUNK_ROWS // N)``
+    policies keep the ``[chunk, 64, N]`` activations cache-sized; their buffers are reused across chunks.
+    """
+
+    def __init__(self, bank: PolicyBank, states, *, critic: bool):
+        t = bank.tensors
+        self.t, self.p, self.critic = t, len(bank), critic
+        self.obs = torch.tensor(np.asarray(states), dtype=torch.float32)
+        self.n = n = self.obs.shape[0]
+        self.chunk = max(1, _CHUNK_ROWS // max(n, 1))
+        self.hdim = t["actor_w2"].shape[1]
+        self.obs_sd = torch.sqrt(t["obs_var"] + OBS_EPS)  # normalize_obs, [P, 6]
+        self._bufs = [self.buffer() for _ in range(4 if critic else 2)]
+
+    def buffer(self) -> torch.Tensor:
+        """An empty ``[chunk, 64, N]`` float32 buffer."""
+        return torch.empty(self.chunk, self.hdim, self.n)
+
+    def _mlp(self, net: str, lo: int, hi: int, first, buf1: torch.Tensor, buf2: torch.Tensor):
+        """Hidden activations ``h1, h2 [c, 64, N]`` and output ``[c, N]`` of ``net`` for policies ``lo:hi``."""
+        t = self.t
+        c = hi - lo
+        h1 = _tanh_of_doubled(_first_layer(2.0 * t[f"{net}_w1"][lo:hi], 2.0 * t[f"{net}_b1"][lo:hi], first, buf1[:c]))
+        z2 = torch.baddbmm(2.0 * t[f"{net}_b2"][lo:hi].unsqueeze(2), 2.0 * t[f"{net}_w2"][lo:hi], h1, out=buf2[:c])
+        h2 = _tanh_of_doubled(z2)
+        out = torch.baddbmm(t[f"{net}_b3"][lo:hi].unsqueeze(2), t[f"{net}_w3"][lo:hi], h2).squeeze(1)
+        return h1, h2, out
+
+    def chunks(self):
+        """For each chunk: ``(lo, hi, xn [c, N, 6], h1, h2 [c, 64, N], mu [c, N], v [c, N] or None)``; the
+        activations live in reused buffers (valid until the next chunk)."""
+        t, obs = self.t, self.obs
+        o_t, o_min, o_max = obs.t(), obs.min(0).values, obs.max(0).values
+        for lo in range(0, self.p, self.chunk):
+            hi = min(self.p, lo + self.chunk)
+            m, s = t["obs_mean"][lo:hi], self.obs_sd[lo:hi]
+            # normalised, clipped observations, stored [c, 6, N] (the layout the products below read fastest)
+            xn = ((o_t.unsqueeze(0) - m.unsqueeze(2)) / s.unsqueeze(2)).clamp_(-OBS_CLIP, OBS_CLIP).transpose(1, 2)
+            # No observation clipped by this chunk's normalisers: the first layers take the raw observations
+            # (PolicyBank._forward's test and products).
+            fold = bool(((o_max - m) / s <= OBS_CLIP).all() and ((o_min - m) / s >= -OBS_CLIP).all())
+            first = (o_t, m, s) if fold else xn
+            h1, h2, mu = self._mlp("actor", lo, hi, first, self._bufs[0], self._bufs[1])
+            v = self._mlp("critic", lo, hi, first, self._bufs[2], self._bufs[3])[2] if self.critic else None
+            yield lo, hi, xn, h1, h2, mu, v
+
+
+def actor_means(bank: PolicyBank, states) -> np.ndarray:
+    """Pre-squash means ``[P, N]`` float64 of every policy of ``bank`` at ``states [N, 6]``.
+
+    The actor pass of :class:`GradientProxy` (``backend="fused"``) without the critic and the backward pass: the
+    same numbers as its ``mean_pre_action`` bit for bit, and :meth:`PolicyBank.mean_pre_action` up to float32
+    rounding (its tanh kernel; see :func:`_tanh_of_doubled`).
+    """
+    states = check_states(states)
+    out = torch.empty(len(bank), len(states), dtype=torch.float64)
+    if len(bank) and len(states):
+        with torch.no_grad():
+            for lo, hi, _, _, _, mu, _ in _Forward(bank, states, critic=False).chunks():
+                out[lo:hi] = mu
+    return out.numpy()
 
 
 def normalised_returns(log_rho, rewards) -> np.ndarray:
@@ -236,7 +317,6 @@ class GradientProxy(BaseEstimator):
     def _score_fused(self, bank, states, actions, rewards, log_q) -> GradientScores:
         t = bank.tensors
         p, n = len(bank), len(actions)
-        obs = torch.tensor(states, dtype=torch.float32)
         # [N], or [P, N] when the policies' action maps differ (bsel.spaces)
         x_all = bank.pre_action(torch.tensor(actions, dtype=torch.float32))
         jac_all = bank.log_jacobian(x_all)
@@ -248,15 +328,13 @@ class GradientProxy(BaseEstimator):
         out_lr = torch.empty(p, n, dtype=torch.float64)
         out_mu = torch.empty(p, n, dtype=torch.float64)
         out_loss = torch.empty(p, dtype=torch.float64)
-        chunk = max(1, _CHUNK_ROWS // n)
-        hdim = t["actor_w2"].shape[1]
         with torch.no_grad():
-            # Per-policy constants of the whole bank, elementwise as the per-chunk expressions they replace.
-            obs_sd_all = torch.sqrt(t["obs_var"] + OBS_EPS)  # normalize_obs, [P, 6]
+            fwd = _Forward(bank, states, critic=True)
             log_std_all = t["log_std"].unsqueeze(1)  # [P, 1]
             inv_std_all = torch.exp(-log_std_all)  # gaussian_log_prob
             inv_var_all = torch.exp(-2.0 * log_std_all)  # d log N(x; mu, s) / d mu = (x - mu) / s^2
             # Gradients of one chunk, written by the products of the backward pass (buffers reused across chunks).
+            chunk = fwd.chunk
             shapes = [t["actor_w1"].shape[1:], t["actor_w2"].shape[1:], t["actor_w3"].shape[1:]]
             if with_b:
                 shapes += [t["actor_b1"].shape[1:], t["actor_b2"].shape[1:], t["actor_b3"].shape[1:]]
@@ -266,27 +344,12 @@ class GradientProxy(BaseEstimator):
                 weights += [t["actor_b1"], t["actor_b2"], t["actor_b3"]]
             out_gn = torch.zeros(p, dtype=torch.float64)
             out_snip = torch.zeros(p, dtype=torch.float64)
-            # Activation buffers reused across chunks (no allocation per chunk).
-            buf_h1, buf_v, buf_a, buf_b, buf_c = (torch.empty(chunk, hdim, n) for _ in range(5))
-            o_t, o_min, o_max = obs.t(), obs.min(0).values, obs.max(0).values
-            for lo in range(0, p, chunk):
-                hi = min(p, lo + chunk)
+            buf_b, buf_c = fwd.buffer(), fwd.buffer()
+            for lo, hi, xn, h1, h2, mu, v in fwd.chunks():
                 c = hi - lo
                 x, jac = (x_all[lo:hi], jac_all[lo:hi]) if per_policy else (x_all, jac_all)
                 grads = [g[:c] for g in grad_bufs]
-                m, s = t["obs_mean"][lo:hi], obs_sd_all[lo:hi]
-                xn = ((obs.unsqueeze(0) - m.unsqueeze(1)) / s.unsqueeze(1)).clamp_(-OBS_CLIP, OBS_CLIP)  # [c, N, 6]
-                # No observation clipped by this chunk's normalisers: the first layers take the raw observations
-                # (PolicyBank._forward's test and products, so that mu is bit for bit PolicyBank.mean_pre_action).
-                fold = bool(((o_max - m) / s <= OBS_CLIP).all() and ((o_min - m) / s >= -OBS_CLIP).all())
-                first = (o_t, m, s) if fold else xn
-                h1 = _first_layer(t["actor_w1"][lo:hi], t["actor_b1"][lo:hi], first, buf_h1[:c]).tanh_()
-                v = _first_layer(t["critic_w1"][lo:hi], t["critic_b1"][lo:hi], first, buf_v[:c]).tanh_()
                 w2, w3 = t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
-                h2 = torch.baddbmm(t["actor_b2"][lo:hi].unsqueeze(2), w2, h1, out=buf_a[:c]).tanh_()
-                mu = torch.baddbmm(t["actor_b3"][lo:hi].unsqueeze(2), w3, h2).squeeze(1)  # [c, N]
-                v = torch.baddbmm(t["critic_b2"][lo:hi].unsqueeze(2), t["critic_w2"][lo:hi], v, out=buf_b[:c])
-                v = torch.baddbmm(t["critic_b3"][lo:hi].unsqueeze(2), t["critic_w3"][lo:hi], v.tanh_()).squeeze(1)
                 # log rho = gaussian_log_prob(x, mu, log_std) - jac - lq, in place
                 log_rho = (x - mu).mul_(inv_std_all[lo:hi]).pow_(2).mul_(-0.5)
                 log_rho.sub_(log_std_all[lo:hi]).sub_(_LOG_SQRT_2PI).sub_(jac).sub_(lq)  # [c, N]
@@ -304,7 +367,7 @@ class GradientProxy(BaseEstimator):
                 g3 = g_mu.unsqueeze(1)  # [c, 1, N]
                 torch.bmm(g3, h2.transpose(1, 2), out=grads[2])  # dW3 [c, 1, 64]
                 # h2 is not needed after dW3: its buffer takes gh2 = (1 - h2^2) * (W3^T g3)  [c, 64, N]
-                gh2 = _tanh_backward(torch.bmm(w3.transpose(1, 2), g3, out=buf_b[:c]), h2, out=h2)
+                gh2 = _tanh_backward(torch.mul(w3.transpose(1, 2), g3, out=buf_b[:c]), h2, out=h2)
                 torch.bmm(gh2, h1.transpose(1, 2), out=grads[1])  # dW2 [c, 64, 64]
                 gh1 = _tanh_backward(torch.bmm(w2.transpose(1, 2), gh2, out=buf_c[:c]), h1, out=buf_c[:c])
                 torch.bmm(gh1, xn, out=grads[0])  # dW1 [c, 64, 6]

@@ -8,7 +8,15 @@ import pytest
 import torch
 
 from bsel.logs import to_arrays
-from bsel.ope import DIAGNOSTIC_COLUMNS, METHODS, canonical_method, rank_zone, score_methods, score_policies
+from bsel.ope import (
+    DIAGNOSTIC_COLUMNS,
+    METHODS,
+    canonical_method,
+    rank_zone,
+    rank_zones,
+    score_methods,
+    score_policies,
+)
 
 from .conftest import make_bank
 
@@ -218,3 +226,23 @@ def test_threads_split_the_bank_without_changing_results(bank24, explore_zone, m
             score_methods(METHODS, bank24, explore_zone, no_support="max")
         finally:
             torch.set_num_threads(before)
+
+
+def test_rank_zones_in_threads_equal_rank_zone_per_zone(bank24, explore_logs):
+    """One zone per thread (each with one torch thread) gives every zone exactly its rank_zone table."""
+    zones = [to_arrays(explore_logs, z) for z in ("Perimeter_bot_ZN_1", "Core_mid", "Perimeter_top_ZN_3")]
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        serial = [rank_zone(METHODS, bank24, z, n_bootstrap=40) for z in zones]
+        torch.set_num_threads(2)
+        threaded = rank_zones(METHODS, bank24, zones, workers=3, n_bootstrap=40)
+        assert torch.get_num_threads() == 2  # the caller's setting is left as it was
+    finally:
+        torch.set_num_threads(before)
+    pd.testing.assert_frame_equal(threaded, pd.concat(serial, ignore_index=True))
+    assert threaded["zone"].unique().tolist() == [z.zone for z in zones]
+    with pytest.raises(ValueError, match="workers"):
+        rank_zones(METHODS, bank24, zones, workers=0)
+    with pytest.raises(ValueError, match="at least one zone"):
+        rank_zones(METHODS, bank24, [])

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from bsel.logs import to_arrays
-from bsel.ope import BehaviourModel, GradientProxy, normalised_returns
+from bsel.ope import BehaviourModel, GradientProxy, actor_means, normalised_returns
+from bsel.ope.gradient import _tanh_of_doubled
 from bsel.ope.rewards import compute_rewards
 
 from .conftest import make_bank
@@ -123,13 +124,31 @@ def test_invalid_options(zone_data, kw, match):
         GradientProxy(**kw).score(make_bank(1), d.states, d.actions, r, lq)
 
 
+def test_tanh_of_doubled_is_tanh_to_float32_rounding():
+    z = torch.linspace(-12.0, 12.0, 200_001)
+    got = _tanh_of_doubled(2.0 * z).double()
+    err = (got - z.double().tanh()).abs().max().item()
+    assert err < 2.5e-7  # an O(1) activation rounded to float32 (ulp 1.2e-7); tanh itself is within 3e-8
+
+
 @pytest.mark.parametrize("var_scale", [1.0, 1e-4])
-def test_fused_pass_means_are_the_banks_bit_for_bit(zone_data, var_scale):
-    """The value estimators take mu from the gradient pass: it must be PolicyBank.mean_pre_action exactly, with
-    the normalisation folded into the first layer (var_scale 1) and with clipped observations (1e-4)."""
+def test_fused_pass_means_are_actor_means_bit_for_bit(zone_data, var_scale):
+    """The value estimators take mu from the gradient pass or from actor_means: the two must agree exactly, with
+    the normalisation folded into the first layer (var_scale 1) and with clipped observations (1e-4); and both are
+    PolicyBank.mean_pre_action up to the float32 rounding of the activations.
+
+    Bound: each activation of the fused pass differs from torch's tanh by at most 2.5e-7
+    (test_tanh_of_doubled_is_tanh_to_float32_rounding), a layer-1 error reaches layer 2 through ``W2`` (tanh' <= 1),
+    so ``|d mu| <= sum_k |w3_k| (1 + sum_i |W2_ki|) 2.5e-7`` per policy; plus 1e-5 relative for the float32
+    products' summation order."""
     d, r, lq = zone_data
     bank = make_bank(5)
     bank.tensors["obs_var"] = bank.tensors["obs_var"] * var_scale
     out = GradientProxy().score(bank, d.states, d.actions, r, lq)
+    np.testing.assert_array_equal(out.mean_pre_action, actor_means(bank, d.states))
     mu = bank.mean_pre_action(torch.as_tensor(d.states, dtype=torch.float32)).double().numpy()
-    np.testing.assert_array_equal(out.mean_pre_action, mu)
+    w2, w3 = bank.tensors["actor_w2"].double().abs(), bank.tensors["actor_w3"].double().abs()
+    bound = (w3[:, 0, :] * (1.0 + w2.sum(2))).sum(1).numpy() * 2.5e-7  # [P]
+    diff = np.abs(out.mean_pre_action - mu)
+    assert np.all(diff <= bound[:, None] + 1e-5 * np.abs(mu)), float((diff / bound[:, None]).max())
+    assert not np.array_equal(out.mean_pre_action, mu) or var_scale != 1.0  # really another kernel
