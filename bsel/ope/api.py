@@ -613,15 +613,17 @@ def rank_zones(
     else:
         caller_threads = torch.get_num_threads()
 
-        def work(data) -> pd.DataFrame:
-            torch.set_num_threads(1)  # this thread's own intra-op setting (OpenMP and MKL keep one per thread)
-            try:
-                return rank_zone(methods, bank, data, **kw)
-            finally:
-                torch.set_num_threads(caller_threads)
+        def one_thread() -> None:
+            torch.set_num_threads(1)
 
-        with ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone") as pool:
-            frames = list(pool.map(work, zones))
+        # Each worker takes one torch thread once, when it starts, and the caller's setting comes back only when
+        # all are done: torch.set_num_threads also sets MKL's process-wide thread count, so a worker restoring it
+        # after each zone would give the other workers' products several threads each (oversubscribed cores).
+        try:
+            with ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone", initializer=one_thread) as pool:
+                frames = list(pool.map(lambda data: rank_zone(methods, bank, data, **kw), zones))
+        finally:
+            torch.set_num_threads(caller_threads)
     if not frames:
         raise ValueError("rank_zones needs at least one zone")
     return pd.concat(frames, ignore_index=True)

@@ -73,25 +73,6 @@ def _tanh_backward(grad: torch.Tensor, y: torch.Tensor, out: torch.Tensor | None
     return torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=out)
 
 
-def _first_layer(w1: torch.Tensor, b1: torch.Tensor, obs, out: torch.Tensor) -> torch.Tensor:
-    """First linear layer of a chunk of c stacked MLPs, pre-activation ``[c, 64, N]`` written to ``out``.
-
-    ``obs`` is either the normalised, clipped observations ``[c, N, 6]`` or, where no observation is clipped,
-    ``(obs.T [6, N], mean [c, 6], sd [c, 6])``: the normalisation is then folded into the weights
-    (``W1 diag(1/sd)``, ``b1 - W1 diag(1/sd) mean``), one GEMM for the chunk, as :meth:`PolicyBank.mean_pre_action`.
-    """
-    c, hdim = w1.shape[0], w1.shape[1]
-    if isinstance(obs, tuple):
-        o_t, m, s = obs
-        w1f = w1 / s.unsqueeze(1)
-        b1f = b1 - torch.bmm(w1f, m.unsqueeze(2)).squeeze(2)
-        n = o_t.shape[1]
-        return torch.addmm(b1f.reshape(-1, 1), w1f.reshape(c * hdim, -1), o_t, out=out.view(c * hdim, n)).view(
-            c, hdim, n
-        )
-    return torch.baddbmm(b1.unsqueeze(2), w1, obs.transpose(1, 2), out=out)
-
-
 _MINUS_ONE = torch.tensor(-1.0)
 
 
@@ -121,39 +102,54 @@ class _Forward:
         self.n = n = self.obs.shape[0]
         self.chunk = max(1, _CHUNK_ROWS // max(n, 1))
         self.hdim = t["actor_w2"].shape[1]
-        self.obs_sd = torch.sqrt(t["obs_var"] + OBS_EPS)  # normalize_obs, [P, 6]
+        self.obs_sd = s = torch.sqrt(t["obs_var"] + OBS_EPS)  # normalize_obs, [P, 6]
+        m = t["obs_mean"]
+        self.o_t = self.obs.t()
+        # Whether a policy's normaliser clips none of these observations (checked exactly from the column minima
+        # and maxima, PolicyBank._forward's test); a chunk folds the normalisation into its first layers when
+        # this holds for all its policies.
+        o_min, o_max = self.obs.min(0).values, self.obs.max(0).values
+        self.unclipped = (((o_max - m) / s <= OBS_CLIP).all(1) & ((o_min - m) / s >= -OBS_CLIP).all(1)).tolist()
+        # Per-bank constants, once (not per chunk): the layers' weights and biases doubled (for
+        # _tanh_of_doubled; exact), and the first layers with the normalisation folded in.
+        self.layers = {}
+        for net in ("actor", "critic") if critic else ("actor",):
+            w1, b1 = 2.0 * t[f"{net}_w1"], 2.0 * t[f"{net}_b1"]
+            w1f = w1 / s.unsqueeze(1)
+            b1f = b1 - torch.bmm(w1f, m.unsqueeze(2)).squeeze(2)
+            self.layers[net] = (w1, b1.unsqueeze(2), w1f, b1f, 2.0 * t[f"{net}_w2"], 2.0 * t[f"{net}_b2"].unsqueeze(2),
+                                t[f"{net}_w3"], t[f"{net}_b3"].unsqueeze(2))  # fmt: skip
         self._bufs = [self.buffer() for _ in range(4 if critic else 2)]
 
     def buffer(self) -> torch.Tensor:
         """An empty ``[chunk, 64, N]`` float32 buffer."""
         return torch.empty(self.chunk, self.hdim, self.n)
 
-    def _mlp(self, net: str, lo: int, hi: int, first, buf1: torch.Tensor, buf2: torch.Tensor):
+    def _mlp(self, net: str, lo: int, hi: int, fold: bool, xn: torch.Tensor, buf1: torch.Tensor, buf2: torch.Tensor):
         """Hidden activations ``h1, h2 [c, 64, N]`` and output ``[c, N]`` of ``net`` for policies ``lo:hi``."""
-        t = self.t
-        c = hi - lo
-        h1 = _tanh_of_doubled(_first_layer(2.0 * t[f"{net}_w1"][lo:hi], 2.0 * t[f"{net}_b1"][lo:hi], first, buf1[:c]))
-        z2 = torch.baddbmm(2.0 * t[f"{net}_b2"][lo:hi].unsqueeze(2), 2.0 * t[f"{net}_w2"][lo:hi], h1, out=buf2[:c])
-        h2 = _tanh_of_doubled(z2)
-        out = torch.baddbmm(t[f"{net}_b3"][lo:hi].unsqueeze(2), t[f"{net}_w3"][lo:hi], h2).squeeze(1)
-        return h1, h2, out
+        w1, b1, w1f, b1f, w2, b2, w3, b3 = (a[lo:hi] for a in self.layers[net])
+        c, hdim, n = hi - lo, self.hdim, self.n
+        if fold:  # one GEMM for the chunk on the raw observations
+            z1 = torch.addmm(b1f.reshape(-1, 1), w1f.reshape(c * hdim, -1), self.o_t, out=buf1[:c].view(c * hdim, n))
+            z1 = z1.view(c, hdim, n)
+        else:  # the normalised, clipped observations
+            z1 = torch.baddbmm(b1, w1, xn.transpose(1, 2), out=buf1[:c])
+        h1 = _tanh_of_doubled(z1)
+        h2 = _tanh_of_doubled(torch.baddbmm(b2, w2, h1, out=buf2[:c]))
+        return h1, h2, torch.baddbmm(b3, w3, h2).squeeze(1)
 
     def chunks(self):
         """For each chunk: ``(lo, hi, xn [c, N, 6], h1, h2 [c, 64, N], mu [c, N], v [c, N] or None)``; the
         activations live in reused buffers (valid until the next chunk)."""
-        t, obs = self.t, self.obs
-        o_t, o_min, o_max = obs.t(), obs.min(0).values, obs.max(0).values
+        t, o_t = self.t, self.o_t
         for lo in range(0, self.p, self.chunk):
             hi = min(self.p, lo + self.chunk)
             m, s = t["obs_mean"][lo:hi], self.obs_sd[lo:hi]
             # normalised, clipped observations, stored [c, 6, N] (the layout the products below read fastest)
             xn = ((o_t.unsqueeze(0) - m.unsqueeze(2)) / s.unsqueeze(2)).clamp_(-OBS_CLIP, OBS_CLIP).transpose(1, 2)
-            # No observation clipped by this chunk's normalisers: the first layers take the raw observations
-            # (PolicyBank._forward's test and products).
-            fold = bool(((o_max - m) / s <= OBS_CLIP).all() and ((o_min - m) / s >= -OBS_CLIP).all())
-            first = (o_t, m, s) if fold else xn
-            h1, h2, mu = self._mlp("actor", lo, hi, first, self._bufs[0], self._bufs[1])
-            v = self._mlp("critic", lo, hi, first, self._bufs[2], self._bufs[3])[2] if self.critic else None
+            fold = all(self.unclipped[lo:hi])
+            h1, h2, mu = self._mlp("actor", lo, hi, fold, xn, self._bufs[0], self._bufs[1])
+            v = self._mlp("critic", lo, hi, fold, xn, self._bufs[2], self._bufs[3])[2] if self.critic else None
             yield lo, hi, xn, h1, h2, mu, v
 
 
