@@ -484,6 +484,11 @@ def _n_workers(n_policies: int) -> int:
     return max(1, min(torch.get_num_threads(), n_policies // MIN_BLOCK_POLICIES))
 
 
+def _one_torch_thread() -> None:
+    """Initializer of the scoring threads: one torch (OpenMP, MKL) thread each."""
+    torch.set_num_threads(1)
+
+
 def _score(ctx: _ZoneContext, methods: list[str]) -> dict[str, OPEResult]:
     """Every method's result, the bank split into one block of policies per thread (see "Threads" above)."""
     p = len(ctx.bank)
@@ -494,16 +499,13 @@ def _score(ctx: _ZoneContext, methods: list[str]) -> dict[str, OPEResult]:
     bounds = np.linspace(0, p, workers + 1).round().astype(int)
     blocks = [ctx.for_bank(ctx.bank.block(lo, hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
     caller_threads = torch.get_num_threads()
-
-    def work(block: _ZoneContext) -> dict[str, tuple[np.ndarray, dict]]:
-        torch.set_num_threads(1)  # this thread's own intra-op setting (OpenMP and MKL keep one per thread)
-        try:
-            return {m: block.arrays(m) for m in methods}
-        finally:
-            torch.set_num_threads(caller_threads)  # what a thread started later inherits
-
-    with ThreadPoolExecutor(workers, thread_name_prefix="bsel-ope") as pool:
-        parts = list(pool.map(work, blocks))
+    # One torch thread for every block, the caller's setting back when all are done (torch.set_num_threads is
+    # process-wide: a block restoring it would give the others several threads each; see rank_zones).
+    try:
+        with ThreadPoolExecutor(workers, thread_name_prefix="bsel-ope", initializer=_one_torch_thread) as pool:
+            parts = list(pool.map(lambda block: {m: block.arrays(m) for m in methods}, blocks))
+    finally:
+        torch.set_num_threads(caller_threads)
     out = {}
     for m in methods:
         scores = np.concatenate([part[m][0] for part in parts])
@@ -612,15 +614,12 @@ def rank_zones(
         frames = [rank_zone(methods, bank, z, **kw) for z in zones]
     else:
         caller_threads = torch.get_num_threads()
-
-        def one_thread() -> None:
-            torch.set_num_threads(1)
-
         # Each worker takes one torch thread once, when it starts, and the caller's setting comes back only when
-        # all are done: torch.set_num_threads also sets MKL's process-wide thread count, so a worker restoring it
-        # after each zone would give the other workers' products several threads each (oversubscribed cores).
+        # all are done: torch.set_num_threads is process-wide, so a worker restoring it after each zone would give
+        # the other workers' products several threads each (oversubscribed cores).
         try:
-            with ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone", initializer=one_thread) as pool:
+            pool = ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone", initializer=_one_torch_thread)
+            with pool:
                 frames = list(pool.map(lambda data: rank_zone(methods, bank, data, **kw), zones))
         finally:
             torch.set_num_threads(caller_threads)
