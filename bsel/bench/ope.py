@@ -266,10 +266,10 @@ def main(
         "loop_threads": 1,
         "load_avg_1m": round(load, 2),
         "max_rel_diff_vs_loop": float(f"{worst:.3g}"),
-        "gflop": round(flops / 1e9, 1),
-        "matmul_gflops_1core": round(gflops_1core, 1),
-        "floor_s": round(floor, 3),
-        "ratio_to_floor": round(total / floor, 2),
+        "gflop": float(f"{flops / 1e9:.4g}"),
+        "matmul_gflops_1core": float(f"{gflops_1core:.4g}"),
+        "floor_s": float(f"{floor:.4g}"),
+        "ratio_to_floor": float(f"{total / floor:.4g}"),
         "stages_s": {k: round(v, 3) for k, v in stages.items()},
     }
     if n_loop < p:

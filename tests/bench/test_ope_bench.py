@@ -55,9 +55,10 @@ def test_zones_option_takes_the_first_zones_and_states_the_floor(library_size, c
     assert out["cpu"] and printed.startswith("CPU: ")
     # the floor is the products' FLOPs at the measured single-core rate: the figures in the JSON are consistent
     bank, _, _ = ope._bank(DEFAULT_LIBRARY_DIR, 16)
-    assert out["gflop"] == round(ope.gradient_pass_flops(bank, out["rows"]) / 1e9, 1)
-    assert out["floor_s"] == pytest.approx(out["gflop"] / out["matmul_gflops_1core"] / 2, rel=0.05)
-    assert out["ratio_to_floor"] == pytest.approx(out["total_s"] / out["floor_s"], rel=0.05)
+    # (each JSON figure has 4 significant digits, total_s 3 decimals)
+    assert out["gflop"] == pytest.approx(ope.gradient_pass_flops(bank, out["rows"]) / 1e9, rel=1e-3)
+    assert out["floor_s"] == pytest.approx(out["gflop"] / out["matmul_gflops_1core"] / 2, rel=2e-3)
+    assert out["ratio_to_floor"] == pytest.approx(out["total_s"] / out["floor_s"], rel=2e-3, abs=5e-4 / out["floor_s"])
     assert set(out["stages_s"]) >= {"load_logs", "warm_up", "calibrate_matmul", "score", "loop"}
     assert out["max_rel_diff_vs_loop"] <= 1e-5  # the batched path and the per-policy loop (tests/ope tolerance)
     for bad in (0, -2, True):
