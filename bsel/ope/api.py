@@ -5,6 +5,7 @@ Entry points::
     score_policies(method, bank, data, *, reward="heating", random_state=0, n_bootstrap=200, **options) -> OPEResult
     score_methods(methods, bank, data, **kw) -> dict[str, OPEResult]
     rank_zone(methods, bank, data, **kw) -> DataFrame   # long: one row per (policy, method)
+    rank_zones(methods, bank, zones, **kw) -> DataFrame # rank_zone of many zones, one zone per thread
 
 ``method`` is one of :data:`METHODS` (``"gn*"`` and ``"snip*"`` are accepted too). A higher score means a better
 policy for every method (value estimators in reward units, minus kWh per step; the gradient proxies by the
@@ -23,6 +24,9 @@ operations whatever the block, so the results do not depend on the thread count 
 block per thread rather than torch's per-operation OpenMP threads: each thread runs long stretches without waiting
 for the other, which matters when another process keeps a core busy (OpenMP threads then wait for each other at
 every small operation). On a busy machine ``torch.set_num_threads(1)`` scores in the calling thread.
+Many zones (:func:`rank_zones`) are scored one zone per thread instead, each zone serially with one torch thread:
+no zone-level piece (behaviour model, ``log q``, tables) then waits for the other threads, and each zone's numbers
+are those of ``rank_zone`` with one thread, bit for bit.
 
 What each method uses
 ---------------------
@@ -95,7 +99,7 @@ from bsel.ope.base import (
     ranks,
 )
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
-from bsel.ope.gradient import GradientProxy, GradientScores
+from bsel.ope.gradient import GradientProxy, GradientScores, actor_means
 from bsel.ope.ipw import check_no_support, estimate_from_sums, weighted_estimate, weighted_sums
 from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
 from bsel.ope.methods import METHODS, canonical_method
@@ -110,6 +114,7 @@ __all__ = [
     "bin_log_mass",
     "canonical_method",
     "rank_zone",
+    "rank_zones",
     "score_methods",
     "score_policies",
 ]
@@ -318,15 +323,13 @@ class _ZoneContext:
     def mu(self) -> np.ndarray:
         """Pre-squash means ``[P, N]`` float64 of the value estimators, from one actor pass.
 
-        Taken from the gradient pass when GN* or SNIP* are scored too: its actor forward is
-        :meth:`PolicyBank.mean_pre_action`'s, bit for bit (``tests/ope/test_gradient.py``), so a method scores the
-        same alone (:func:`score_policies`) as next to others (:func:`score_methods`)."""
+        Taken from the gradient pass when GN* or SNIP* are scored too, else from :func:`~bsel.ope.gradient.actor_means`,
+        the same actor forward bit for bit (``tests/ope/test_gradient.py``), so a method scores the same alone
+        (:func:`score_policies`) as next to others (:func:`score_methods`)."""
         if self._mu is None and any(m in ("gn", "snip") for m in self.methods):
             self._mu = self.grad.mean_pre_action
         if self._mu is None:
-            with torch.no_grad():
-                mu = self.bank.mean_pre_action(torch.as_tensor(self.states, dtype=torch.float32))
-            self._mu = mu.double().numpy()
+            self._mu = actor_means(self.bank, self.states)
         return self._mu
 
     @property
@@ -484,6 +487,11 @@ def _n_workers(n_policies: int) -> int:
     return max(1, min(torch.get_num_threads(), n_policies // MIN_BLOCK_POLICIES))
 
 
+def _one_torch_thread() -> None:
+    """Initializer of the scoring threads: one torch (OpenMP, MKL) thread each."""
+    torch.set_num_threads(1)
+
+
 def _score(ctx: _ZoneContext, methods: list[str]) -> dict[str, OPEResult]:
     """Every method's result, the bank split into one block of policies per thread (see "Threads" above)."""
     p = len(ctx.bank)
@@ -494,16 +502,13 @@ def _score(ctx: _ZoneContext, methods: list[str]) -> dict[str, OPEResult]:
     bounds = np.linspace(0, p, workers + 1).round().astype(int)
     blocks = [ctx.for_bank(ctx.bank.block(lo, hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
     caller_threads = torch.get_num_threads()
-
-    def work(block: _ZoneContext) -> dict[str, tuple[np.ndarray, dict]]:
-        torch.set_num_threads(1)  # this thread's own intra-op setting (OpenMP and MKL keep one per thread)
-        try:
-            return {m: block.arrays(m) for m in methods}
-        finally:
-            torch.set_num_threads(caller_threads)  # what a thread started later inherits
-
-    with ThreadPoolExecutor(workers, thread_name_prefix="bsel-ope") as pool:
-        parts = list(pool.map(work, blocks))
+    # One torch thread for every block, the caller's setting back when all are done (torch.set_num_threads is
+    # process-wide: a block restoring it would give the others several threads each; see rank_zones).
+    try:
+        with ThreadPoolExecutor(workers, thread_name_prefix="bsel-ope", initializer=_one_torch_thread) as pool:
+            parts = list(pool.map(lambda block: {m: block.arrays(m) for m in methods}, blocks))
+    finally:
+        torch.set_num_threads(caller_threads)
     out = {}
     for m in methods:
         scores = np.concatenate([part[m][0] for part in parts])
@@ -590,3 +595,41 @@ def rank_zone(methods: Iterable[str] | str, bank: PolicyBank, data, **kw) -> pd.
     for c in DIAGNOSTIC_COLUMNS[2:]:
         cols[c] = np.concatenate([r.diagnostics[c].to_numpy() for r in res])
     return pd.DataFrame(cols)
+
+
+def rank_zones(
+    methods: Iterable[str] | str, bank: PolicyBank, zones: Iterable, *, workers: int | None = None, **kw
+) -> pd.DataFrame:
+    """:func:`rank_zone` for several zones, one long table (the zones' tables in the order given).
+
+    Parameters
+    ----------
+    methods, bank, kw : as for :func:`rank_zone`.
+    zones : ZoneArrays-like records, one per zone (``to_arrays(table, zone)``).
+    workers : threads, each scoring whole zones with one torch thread (default ``torch.get_num_threads()``;
+        1 scores the zones one after the other in the calling thread, each with the caller's torch threads).
+
+    Every zone gets exactly what ``rank_zone`` gives it with ``torch.set_num_threads(1)``, whatever ``workers``
+    (``tests/ope/test_api.py``).
+    """
+    zones = list(zones)
+    n_workers = torch.get_num_threads() if workers is None else int(workers)
+    if n_workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    n_workers = min(n_workers, len(zones))
+    if n_workers <= 1:
+        frames = [rank_zone(methods, bank, z, **kw) for z in zones]
+    else:
+        caller_threads = torch.get_num_threads()
+        # Each worker takes one torch thread once, when it starts, and the caller's setting comes back only when
+        # all are done: torch.set_num_threads is process-wide, so a worker restoring it after each zone would give
+        # the other workers' products several threads each (oversubscribed cores).
+        try:
+            pool = ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone", initializer=_one_torch_thread)
+            with pool:
+                frames = list(pool.map(lambda data: rank_zone(methods, bank, data, **kw), zones))
+        finally:
+            torch.set_num_threads(caller_threads)
+    if not frames:
+        raise ValueError("rank_zones needs at least one zone")
+    return pd.concat(frames, ignore_index=True)
