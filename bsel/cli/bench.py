@@ -31,13 +31,17 @@ def bench_train_episode(repeats: int = typer.Option(2, help="runs of each kind; 
 @command(app, "ope")
 def bench_ope(
     library_dir: Path = typer.Option(DEFAULT_LIBRARY_DIR, "--library", help=FOLDER_HELP),
+    zones: int | None = typer.Option(
+        None, "--zones", help="the first N zones; above the bundled 15: the 86-zone outpatient building's logs"
+    ),
     policies: int = typer.Option(960, help="bank size: the library repeated or cut to it (0: as it is)"),
-    threads: int = typer.Option(2, help="torch threads: 2 on an idle 2-core machine, 1 while another job uses a core"),
+    threads: int = typer.Option(2, help="zones scored at once, one torch thread each (1 while another job runs)"),
+    loop_policies: int | None = typer.Option(None, "--loop-policies", help="policies of the per-policy loop"),
 ) -> None:
-    """Rank the whole library for all zones of sample_logs/B_Denver_jan.csv with all five methods vs a loop."""
+    """Rank the whole library for every zone of a building's logs with all five methods vs a per-policy loop."""
     from bsel.bench.ope import main
 
-    main(library_dir, policies=policies, threads=threads)
+    main(library_dir, zones=zones, policies=policies, threads=threads, loop_policies=loop_policies)
 
 
 @command(app, "sweep")
