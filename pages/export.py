@@ -7,12 +7,13 @@ import json
 import streamlit as st
 
 from bsel.app.context import load_inputs
+from bsel.app.export_view import export_table, matching_validation
 from bsel.app.frame import page_guard
 from bsel.app.state import K_LAST_VALIDATION, get_options, session_dir
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
 from bsel.app.views import current_selection
-from bsel.selection.assignment import fixed_fraction
+from bsel.selection.export import export_plan
 
 
 @st.cache_data(show_spinner="Exporting the policies to ONNX and checking them...", max_entries=8)
@@ -44,27 +45,10 @@ def _export_zip(
         return out.read_bytes()
 
 
-def _matching_validation(selection) -> dict | None:
-    """The session's latest validation report when it validated this selection's policies, else ``None``."""
-    report = st.session_state.get(K_LAST_VALIDATION)
-    if not report:
-        return None
-    assignment = report.get("assignment") or {}
-    same = all(assignment.get(z) == s.policy_id for z, s in selection.zones.items() if assignment.get(z) is not None)
-    return report if same and any(assignment.values()) else None
-
-
-def _shipped_text(shipped: dict | None, zone: str, picked: str) -> str:
-    """What the zip holds for a zone: its pick (unvalidated), the validated policy, a constant, or nothing."""
-    if shipped is None:
-        return f"{picked} (not validated)"
-    pid = shipped.get(zone)
-    if pid is None:
-        return "nothing: the building's own controller keeps the zone"
-    fraction = fixed_fraction(pid)
-    if fraction is not None:
-        return f"a constant minimum fraction of {fraction:.2f} (refined in the model)"
-    return pid if pid == picked else f"{pid} (refined in the model)"
+def _meta(inputs) -> dict[str, dict]:
+    """Policy id -> its library manifest row (for the plain label)."""
+    m = inputs.library.manifest
+    return {str(r["policy_id"]): r for r in m.to_dict("records")}
 
 
 def _render() -> None:
@@ -75,29 +59,30 @@ def _render() -> None:
         return
     st.markdown(
         "One ONNX model per zone maps the six raw state values to the zone's VAV minimum air-flow fraction "
-        "(normalisation and the policy's action map inside the model); `manifest.json` lists zone, policy, action "
-        "map, scores and options; "
-        "`README.txt` shows how to run them with onnxruntime."
+        "(normalisation, the policy's action map and the zone's ventilation floor inside the model); "
+        "`manifest.json` lists zone, policy, floor, scores and options; `README.txt` shows how to run them with "
+        "onnxruntime. Zones that go back to the building's own controller have no model in the zip."
     )
     zones = st.multiselect("Zones to export", list(selection.zones), default=list(selection.zones), key="export_zones")
     if not zones:
         st.info("Choose at least one zone.")
         return
     text = selection.to_json()
-    report = _matching_validation(selection)
-    shipped = ((report or {}).get("guarded") or {}).get("assignment") or (report or {}).get("assignment")
+    report = matching_validation(
+        st.session_state.get(K_LAST_VALIDATION), {z: s.policy_id for z, s in selection.zones.items()}
+    )
+    try:
+        plan = export_plan(selection, validation=report, allow_unvalidated=report is None, zones=zones)
+    except ValueError as exc:
+        show_error(exc, "This validation cannot be exported")
+        return
     st.dataframe(
-        [
-            {
-                "zone": z,
-                "selected policy": selection.zones[z].policy_id,
-                "what the zip holds": _shipped_text(shipped, z, selection.zones[z].policy_id),
-            }
-            for z in zones
-        ],
+        export_table(plan, _meta(inputs), validated=report is not None),
         hide_index=True,
         width="stretch",
+        key="export_table",
     )
+    kept = [row["zone"] for row in plan if row["exported"]]
     unvalidated = False
     if report is None:
         st.warning(
@@ -109,16 +94,15 @@ def _render() -> None:
         if not unvalidated:
             return
     else:
-        guarded = report.get("guarded") or {}
-        verdict = (guarded or report).get("verdict") or {}
-        kept = [z for z, p in (guarded.get("assignment") or report.get("assignment") or {}).items() if p and z in zones]
+        verdict = (report.get("guarded") or report).get("verdict") or {}
         validated = f"Validated {report.get('days')} day(s) from {report.get('start')}: {verdict.get('summary', '')}."
         if not kept:
-            st.warning(f"{validated} Nothing to export: every zone stays with the building's own controller.")
+            st.warning(f"{validated} Nothing to export: every zone goes back to the building's own controller.")
             return
+        back = len(plan) - len(kept)
         st.success(
-            f"{validated} The export holds the {len(kept)} zone(s) that keep a policy or a constant fraction; the "
-            "others stay with the building's own controller."
+            f"{validated} The zip holds {len(kept)} of the {len(plan)} zone(s) in the table (a policy or a constant "
+            f"fraction each)" + (f"; {back} go back to the building's own controller." if back else ".")
         )
     validation_json = json.dumps(report) if report is not None else None
     wanted = (text, tuple(zones), validation_json, unvalidated)
@@ -138,7 +122,7 @@ def _render() -> None:
             return
         st.session_state["export_ready"] = wanted
         st.download_button(
-            f"Download the policies zip ({len(data) / 1024:.0f} kB)",
+            f"Download the policies zip ({len(data) / 1024:.0f} kB, {len(kept)} zone model(s))",
             data,
             file_name=safe_name(f"bsel_policies_{inputs.building.label}.zip"),
             mime="application/zip",

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import json
 
 import numpy as np
 import pandas as pd
@@ -13,8 +14,8 @@ import streamlit as st
 from bsel.app.charts import building_energy_figure, kpi_comparison_bar, timeseries_figure, zone_energy_bar
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
-from bsel.app.jobs import read_job, start_job
-from bsel.app.loaders import validation_detail, validation_groups
+from bsel.app.jobs import list_jobs, read_job, start_job
+from bsel.app.loaders import validation_detail, validation_groups, validation_runs
 from bsel.app.state import (
     K_JOB,
     K_LAST_VALIDATION,
@@ -24,6 +25,14 @@ from bsel.app.state import (
     set_options,
 )
 from bsel.app.ui import job_progress, show_error
+from bsel.app.validation_view import (
+    SHIPPED,
+    guard_tables,
+    history_table,
+    label_runs,
+    period_advice,
+    saving_text,
+)
 from bsel.app.views import current_selection
 from bsel.objective import get_objective
 from bsel.sim.kpis import CARRIER_KPIS, END_USE_KPIS
@@ -109,7 +118,7 @@ def _launch_form(inputs, selection) -> None:
         submitted = st.form_submit_button("Launch the validation", type="primary")
     if not submitted:
         return
-    st.session_state[_PERIOD_WARNINGS] = _period_warnings(start, int(days), bool(rotate))
+    st.session_state[_PERIOD_WARNINGS] = _period_warnings(start, int(days), bool(rotate), logs)
     settings = get_settings()
     params = {
         **inputs.building.task_params(),
@@ -136,7 +145,7 @@ def _launch_form(inputs, selection) -> None:
     st.rerun()
 
 
-def _period_warnings(start: dt.date, days: int, rotate: bool) -> list[str]:
+def _period_warnings(start: dt.date, days: int, rotate: bool, logs=None) -> list[str]:
     """What an engineer should know about the chosen period before reading its results."""
     out = []
     if start.weekday() >= 5:
@@ -152,6 +161,9 @@ def _period_warnings(start: dt.date, days: int, rotate: bool) -> list[str]:
         )
     if rotate:
         out.append("The guard checks one assignment: with rotation it is not run.")
+    advice = period_advice(days, logs.days if logs is not None else None, str(logs.start.date()) if logs else None)
+    if advice:
+        out.append(advice)
     return out
 
 
@@ -188,16 +200,25 @@ def _job_status() -> str | None:
     g = guarded.get("verdict") or {}
     kept = sum(p is not None for p in guarded.get("assignment", {}).values())
     line = (
-        f"Guarded assignment ({kept} zone(s) keep a policy or a constant fraction, {guarded.get('runs', 0)} extra "
-        f"simulations): {g.get('summary', '')}. This is what Export ships."
+        f"Guarded assignment ({kept} zone(s) keep a policy or a constant fraction, "
+        f"{len(guarded.get('reverted') or {})} handed back, {guarded.get('runs', 0)} extra simulations): "
+        f"{g.get('summary', '')}. This is what Export ships."
     )
     (st.success if g.get("improvement") else st.warning)(line)
-    if guarded.get("reverted") or guarded.get("notes"):
-        with st.expander("Zones handed back to the default controller, and why"):
-            rows = [{"Zone": z, "Reason": why} for z, why in guarded.get("reverted", {}).items()]
-            rows += [{"Zone": z, "Reason": note} for z, note in guarded.get("notes", {}).items()]
-            st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
     return result.get("group_id")
+
+
+def _guard_sections(guarded: dict) -> None:
+    """The zones the guard handed back, with why, apart from the notes on zones that keep their assignment."""
+    back, notes = guard_tables(guarded)
+    if len(back):
+        with st.expander(f"Zones handed back to the building's own controller ({len(back)}), and why"):
+            st.dataframe(back, hide_index=True, width="stretch", key="validation_handed_back")
+    else:
+        st.caption("The guard handed no zone back to the building's own controller.")
+    if len(notes):
+        with st.expander(f"Notes on zones that keep their assignment ({len(notes)})"):
+            st.dataframe(notes, hide_index=True, width="stretch", key="validation_guard_notes")
 
 
 def _ventilation_line(data: dict[str, dict[str, float]]) -> str:
@@ -221,12 +242,12 @@ def _ventilation_line(data: dict[str, dict[str, float]]) -> str:
 def _refinement_line(refined: dict, default: dict) -> str:
     """One sentence on the refinement in the model: runs, start, moves and its energy against the default."""
     kpis = refined.get("kpis") or {}
-    change = _fmt_change(kpis.get("objective_energy"), default.get("objective_energy"))
+    change = saving_text(kpis.get("objective_energy"), default.get("objective_energy"), "objective energy")
     state = "converged" if refined.get("converged") else "stopped at its simulation budget"
     return (
         f"Refinement in the model: {refined.get('runs', 0)} of at most {refined.get('budget', 0)} simulations, "
         f"{state}; it started from {refined.get('start')} and made {len(refined.get('moves') or [])} change(s): "
-        f"energy {change} against the default controller, discomfort {_fmt(kpis.get('discomfort_kh'))} K*h "
+        f"it {change} against the default controller, discomfort {_fmt(kpis.get('discomfort_kh'))} K*h "
         f"(limit {_fmt(refined.get('discomfort_limit_kh'))} K*h)."
     )
 
@@ -323,11 +344,28 @@ def _kpi_table(by_controller: dict[str, dict[str, float]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _reports() -> dict[str, dict]:
+    """Group id -> the ``bsel-validation/1`` report of every finished validation job (the guard's decision and
+    the reference are not in the results store), the session's latest one included."""
+    out = {}
+    for job in list_jobs(_jobs_root(), "validation"):
+        if job.state == "done" and isinstance(job.result, dict) and job.result.get("group_id"):
+            out.setdefault(job.result["group_id"], job.result)
+    latest = st.session_state.get(K_LAST_VALIDATION) or {}
+    if latest.get("group_id"):
+        out[latest["group_id"]] = latest
+    return out
+
+
+def _report(group_id: str) -> dict | None:
+    return _reports().get(group_id)
+
+
 def _session_extras(group_id: str) -> tuple[dict[str, dict], list[str]]:
-    """The guarded assignment and the best fixed fraction of this session's launch of ``group_id`` (they are not
-    in the results store), with lines saying what they are."""
-    report = st.session_state.get(K_LAST_VALIDATION) or {}
-    if report.get("group_id") != group_id:
+    """The guarded assignment and the best fixed fraction of the validation ``group_id`` from its report (they are
+    not in the results store), with lines saying what they are."""
+    report = _report(group_id) or {}
+    if not report:
         return {}, []
     extras, notes = {}, []
     guarded = report.get("guarded")
@@ -403,24 +441,63 @@ def _offer_anchor(data: dict[str, dict[str, float]]) -> None:
         st.switch_page("pages/selection.py")
 
 
-def _show_group(group_id: str) -> None:
+def _verdicts(data: dict[str, dict[str, float]], report: dict | None, config: dict) -> None:
+    """The verdicts as the validation judged them: the raw pick's and, when the guard ran, the shipped one's (from
+    the report); without a report, the pick's by the objective the runs were made with."""
+    if report:
+        v = report.get("verdict") or {}
+        picked = ("Improvement: " if v.get("improvement") else "Not an improvement: ") + "the selected assignment "
+        picked += "as picked " + str(v.get("reason", ""))
+        guarded = report.get("guarded")
+        if guarded:
+            st.info(picked + ".")
+            g = guarded.get("verdict") or {}
+            (st.success if g.get("improvement") else st.warning)(
+                f"What ships (the guarded assignment): {g.get('summary', '')}."
+            )
+        else:
+            (st.success if v.get("improvement") else st.warning)(picked + ". This is what Export ships.")
+        return
+    from bsel.objective import Objective
+    from bsel.validation import verdict
+
+    d, s = data["default"], data["selected"]
+    if "total_kwh" in d and "discomfort_kh" in d:
+        objective = Objective.from_dict(config["objective"]) if config.get("objective") else get_objective()
+        v = verdict(d, s, objective=objective)
+        (st.success if v["improvement"] else st.warning)(
+            ("Improvement: " if v["improvement"] else "Not an improvement: ") + v["reason"]
+        )
+
+
+def _show_group(group_id: str, days: int | None) -> None:
     settings = get_settings()
-    detail = validation_detail(str(settings.store_path), group_id)
+    report = _report(group_id)
+    runs = validation_runs(str(settings.store_path), group_id)
+    names = label_runs(runs, report)
+    extra = tuple(r for r, n in names.items() if r not in set(runs.loc[runs["kind"] == "validation", "run_id"]))
+    detail = validation_detail(str(settings.store_path), group_id, extra)
     kpis = detail["kpis"]
     if kpis.empty:
         st.info("This validation has no finished run yet.")
         return
+    inputs_logs = load_inputs().logs
+    advice = period_advice(
+        days,
+        inputs_logs.days if inputs_logs is not None else None,
+        str(inputs_logs.start.date()) if inputs_logs is not None else None,
+    )
+    if advice:
+        st.warning(advice)
     extras, notes = _session_extras(group_id)
     data = _columns_kpis(kpis, extras)
     if data:
-        from bsel.validation import verdict
-
-        d, s = data["default"], data["selected"]
-        if "total_kwh" in d and "discomfort_kh" in d:
-            v = verdict(d, s)
-            (st.success if v["improvement"] else st.warning)(
-                ("Improvement: " if v["improvement"] else "Not an improvement: ") + v["reason"]
-            )
+        config = json.loads(runs["config_json"].iloc[-1] or "{}") if len(runs) else {}
+        _verdicts(data, report, config)
+        if report and report.get("guarded"):
+            _guard_sections(report["guarded"])
+        shown = SHIPPED if SHIPPED in data else "selected"
+        d, s = data["default"], data[shown]
         c = st.columns(4)
         for i, k in enumerate(("total_kwh", "gas_kwh", "hvac_electricity_kwh", "discomfort_kh")):
             if k in s:
@@ -433,6 +510,10 @@ def _show_group(group_id: str) -> None:
                 )
                 if not np.isfinite(change):
                     c[i].caption("change vs default: n/a (the default's value is zero)")
+        st.caption(
+            "The figures above are those of "
+            + ("the guarded assignment, the one Export ships." if shown == SHIPPED else "the selected assignment.")
+        )
         st.dataframe(_kpi_table(data), hide_index=True, width="stretch", key="validation_kpi_table")
         st.caption(_ventilation_line(data))
         st.caption(
@@ -450,37 +531,72 @@ def _show_group(group_id: str) -> None:
         comfort = pd.DataFrame([{"controller": c, **{k: v.get(k) for k in _COMFORT}} for c, v in data.items()])
         comfort = comfort.rename(columns=_KPI_LABELS)
         c2.plotly_chart(
-            kpi_comparison_bar(comfort, [_kpi_label(k) for k in _COMFORT], "Comfort (K*h, h)"),
+            kpi_comparison_bar(comfort, [_kpi_label(k) for k in _COMFORT], "Comfort (K*h, h)", number_format=",.2f"),
             width="stretch",
             key="validation_comfort_chart",
         )
+    _per_zone(detail["zones"], names, report)
+    _over_time(detail["timeseries"], names, report)
 
-    zones = detail["zones"]
-    if not zones.empty:
-        zones = zones.assign(controller=zones["controller"].where(zones["controller"] == "default", "selected"))
-        value_cols = [c for c in _ZONE_METRICS if c in zones and zones[c].notna().any()]
-        per_zone = zones.groupby(["zone", "controller"], sort=True)[value_cols].sum(min_count=1).reset_index()
-        metric = st.selectbox(
-            "Per-zone result", value_cols, format_func=_ZONE_METRICS.get, key="validation_zone_metric"
+
+def _relabel(frame: pd.DataFrame, names: dict[str, list[str]]) -> pd.DataFrame:
+    """Rows of each run once per controller name it stands for (default, selected, guarded)."""
+    parts = [frame[frame["run_id"] == r].assign(controller=n) for r, ns in names.items() for n in ns]
+    parts = [p for p in parts if len(p)]
+    return pd.concat(parts, ignore_index=True) if parts else frame.iloc[0:0]
+
+
+def _shipped_note(names: dict[str, list[str]], report: dict | None, what: str) -> str | None:
+    """Why the shipped assignment is not on a chart, or what it equals; ``None`` when there is nothing to say."""
+    if not report:
+        return None
+    both = [ns for ns in names.values() if SHIPPED in ns]
+    if not both:
+        return (
+            f"The guarded assignment (what Export ships) is not on the {what}: its run is not in the results store "
+            "(the guard's own runs are not stored); its totals are in the table above."
         )
-        label = _ZONE_METRICS[metric]
-        if (per_zone[metric].fillna(0).abs() < 1e-9).all():
-            st.info(f"{label}: zero in every zone over this period.")
-        else:
-            sums = per_zone.groupby("controller", sort=False)[metric].sum()
-            title = f"{label.split(' (')[0]} per zone"
-            if metric == "hvac_kwh":
-                title += " (sums: " + ", ".join(f"{c} {v:,.2f} kWh" for c, v in sums.items()) + ")"
-            chart = zone_energy_bar(per_zone.rename(columns={metric: label}), label, title)
-            st.plotly_chart(chart, width="stretch", key="validation_zone_chart")
-    series = detail["timeseries"]
-    if not series.empty:
-        series = series.assign(controller=series["controller"].where(series["controller"] == "default", "selected"))
-        zone = st.selectbox("Zone over time", sorted(series["zone"].unique()), key="validation_ts_zone")
-        part = series[series["zone"] == zone]
-        st.plotly_chart(timeseries_figure(part, ["zone_temp_c"], f"{zone}: zone temperature (degC)"), width="stretch")
-        st.plotly_chart(timeseries_figure(part, ["action"], f"{zone}: minimum air-flow fraction"), width="stretch")
-        _building_over_time(series)
+    if len(both[0]) > 1:
+        return f"guarded (what Export ships) is the {both[0][0]} assignment itself, so their bars are the same."
+    return None
+
+
+def _per_zone(zones: pd.DataFrame, names: dict[str, list[str]], report: dict | None) -> None:
+    if zones.empty:
+        return
+    zones = _relabel(zones, names)
+    value_cols = [c for c in _ZONE_METRICS if c in zones and zones[c].notna().any()]
+    per_zone = zones.groupby(["zone", "controller"], sort=True)[value_cols].sum(min_count=1).reset_index()
+    metric = st.selectbox("Per-zone result", value_cols, format_func=_ZONE_METRICS.get, key="validation_zone_metric")
+    label = _ZONE_METRICS[metric]
+    if (per_zone[metric].fillna(0).abs() < 1e-9).all():
+        st.info(f"{label}: zero in every zone over this period.")
+    else:
+        sums = per_zone.groupby("controller", sort=False)[metric].sum()
+        title = f"{label.split(' (')[0]} per zone"
+        if metric == "hvac_kwh":
+            title += " (sums: " + ", ".join(f"{c} {v:,.2f} kWh" for c, v in sums.items()) + ")"
+        chart = zone_energy_bar(per_zone.rename(columns={metric: label}), label, title)
+        st.plotly_chart(chart, width="stretch", key="validation_zone_chart")
+    note = _shipped_note(names, report, "per-zone chart")
+    if note:
+        st.caption(note)
+
+
+def _over_time(series: pd.DataFrame, names: dict[str, list[str]], report: dict | None) -> None:
+    if series.empty:
+        return
+    series = _relabel(series, names)
+    zone = st.selectbox("Zone over time", sorted(series["zone"].unique()), key="validation_ts_zone")
+    part = series[series["zone"] == zone]
+    st.plotly_chart(timeseries_figure(part, ["zone_temp_c"], f"{zone}: zone temperature (degC)"), width="stretch")
+    st.plotly_chart(timeseries_figure(part, ["action"], f"{zone}: minimum air-flow fraction"), width="stretch")
+    _building_over_time(series)
+    if report and SHIPPED not in set(series["controller"]):
+        st.caption(
+            "The guarded assignment (what Export ships) has no time series: the refinement's and the guard's runs "
+            "are stored without them. Its per-zone results are in the chart above where its run is stored."
+        )
 
 
 def _building_over_time(series: pd.DataFrame) -> None:
@@ -517,28 +633,25 @@ def _history(building: str, preferred: str | None) -> None:
     if groups.empty:
         st.info(f"No validation of {building} in the results store yet.")
         return
-    shown = groups.assign(
-        rotate=groups["rotate"].map({True: "yes", False: "no"}),
-        label=groups["label"].fillna(""),
-        created_at=pd.to_datetime(groups["created_at"]).dt.strftime("%Y-%m-%d %H:%M UTC"),
-    ).rename(
-        columns={
-            "group_id": "validation",
-            "created_at": "started",
-            "n_runs": "simulations",
-            "start": "first day (MM-DD)",
-            "rotate": "policy rotation",
-        }
+    table = history_table(groups, _reports())
+    st.dataframe(table, hide_index=True, width="stretch", key="validation_history")
+    st.caption(
+        "Simulations: every run of the validation (the default and the selected assignment, or one per month with "
+        "rotation; the refinement's; the guard's; the fixed-fraction reference's). The guard's and the "
+        "reference's are known from the validation's report, which this app keeps for the validations it ran."
     )
-    st.dataframe(shown, hide_index=True, width="stretch", key="validation_history")
     finished = groups[groups["status"] == "done"]["group_id"].tolist()
     if not finished:
         return
+    names = dict(zip(table["id"], table["validation"], strict=True))
     default = preferred if preferred in finished else st.session_state.get(_PICKED, finished[0])
     index = finished.index(default) if default in finished else 0
-    gid = st.selectbox("Show validation", finished, index=index, key="validation_group_pick")
+    gid = st.selectbox(
+        "Show validation", finished, index=index, format_func=lambda g: names.get(g, g), key="validation_group_pick"
+    )
     st.session_state[_PICKED] = gid
-    _show_group(gid)
+    days = groups.loc[groups["group_id"] == gid, "days"].iloc[0]
+    _show_group(gid, int(days) if days is not None and days == days else None)
 
 
 def _render() -> None:

@@ -23,6 +23,10 @@ __all__ = [
     "zone_energy_bar",
 ]
 
+#: Plotly number formats: values (bar labels, hovers) with thousands separated and a fixed number of decimals,
+#: axis ticks without trailing zeros; never an SI prefix (plotly's default writes 0.122 kWh as "122m").
+VALUE_FORMAT = ",.1f"
+TICK_FORMAT = ",.3~f"
 _LAYOUT = dict(margin=dict(l=10, r=10, t=40, b=10), legend=dict(orientation="h", y=-0.2))
 #: One colour per controller on every chart that compares them (the Validation page's bars, zones and lines).
 CONTROLLER_COLORS = {
@@ -31,6 +35,12 @@ CONTROLLER_COLORS = {
     "guarded": "#2ca02c",
     "best fixed fraction": "#ff7f0e",
 }
+
+
+def _plain_numbers(fig: go.Figure, value_format: str = VALUE_FORMAT) -> go.Figure:
+    """The y axis's ticks and hover values in plain numbers (:data:`TICK_FORMAT`, ``value_format``)."""
+    fig.update_yaxes(tickformat=TICK_FORMAT, hoverformat=value_format, exponentformat="none")
+    return fig
 
 
 def log_zone_figure(zone_frame: pd.DataFrame, zone: str) -> go.Figure:
@@ -54,7 +64,7 @@ def log_zone_figure(zone_frame: pd.DataFrame, zone: str) -> go.Figure:
     fig.add_trace(go.Scatter(x=t, y=zone_frame["reheat_kwh"], name="reheat", line=dict(width=1)), 3, 1)
     fig.add_trace(go.Scatter(x=t, y=zone_frame["cooling_kwh"], name="loop cooling", line=dict(width=1)), 3, 1)
     fig.update_layout(height=620, title=f"Logs of {zone}", **_LAYOUT)
-    return fig
+    return _plain_numbers(fig, ",.3f")
 
 
 def elbow_figure(k_range: Sequence[int], inertia: Sequence[float], k: int, k_source: str = "") -> go.Figure:
@@ -117,18 +127,38 @@ def cluster_sizes_bar(sizes: Sequence[int], top_cluster: int | None = None) -> g
     return fig
 
 
-def score_strip(scores: pd.DataFrame, labels: dict[str, str], highlight: Sequence[str] = ()) -> go.Figure:
-    """Per method, the scores of all policies of one zone (normalised to 0-1 per method for comparability).
+def score_strip(
+    scores: pd.DataFrame,
+    labels: dict[str, str],
+    highlight: Sequence[str] = (),
+    policy_names: dict[str, str] | None = None,
+) -> go.Figure:
+    """Per method, the scores of all policies of one zone (normalised to 0-1 per method for comparability); the
+    policies of ``highlight`` (the zone's pick) in the legend as "selected", the others as "other". A method that
+    gives every policy the same score is left out (it cannot rank).
 
-    ``scores``: columns ``method, policy_id, score``.
+    ``scores``: columns ``method, policy_id, score``; ``policy_names``: policy id -> plain label for the hover.
     """
     f = scores.copy()
     g = f.groupby("method")["score"]
     lo, hi = g.transform("min"), g.transform("max")
-    f["normalised score"] = np.where(hi > lo, (f["score"] - lo) / (hi - lo).where(hi > lo, 1), 0.5)
+    ranks = hi > lo
+    f, lo, hi = f[ranks], lo[ranks], hi[ranks]
+    f["normalised score"] = (f["score"] - lo) / (hi - lo)
     f["method"] = f["method"].map(lambda m: labels.get(m, m))
-    f["selected"] = f["policy_id"].isin(list(highlight))
-    fig = px.strip(f, x="method", y="normalised score", color="selected", hover_data=["policy_id", "score"])
+    f["policy"] = f["policy_id"].map(lambda p: (policy_names or {}).get(p, p))
+    f["pick"] = np.where(f["policy_id"].isin(list(highlight)), "selected", "other")
+    fig = px.strip(
+        f.sort_values("pick", ascending=True),  # "other" first: the selected policy is drawn on top
+        x="method",
+        y="normalised score",
+        color="pick",
+        color_discrete_map={"selected": "#d62728", "other": "#1f77b4"},
+        category_orders={"pick": ["selected", "other"]},
+        hover_data={"policy": True, "policy_id": True, "score": ":.4g", "pick": False},
+        labels={"pick": ""},
+    )
+    fig.update_traces(selector=dict(name="selected"), marker=dict(size=12, symbol="star"))
     fig.update_layout(title="Scores of all policies per method (min-max normalised)", height=380, **_LAYOUT)
     return fig
 
@@ -155,9 +185,11 @@ def agreement_heatmap(matrix: pd.DataFrame, title: str = "Spearman rank correlat
     return fig
 
 
-def kpi_comparison_bar(kpis: pd.DataFrame, columns: Sequence[str], title: str, y_title: str = "") -> go.Figure:
+def kpi_comparison_bar(
+    kpis: pd.DataFrame, columns: Sequence[str], title: str, y_title: str = "", number_format: str = VALUE_FORMAT
+) -> go.Figure:
     """Grouped bars of KPI columns, one group per KPI and one colour per controller (``kpis`` has a
-    ``controller`` column; colours of :data:`CONTROLLER_COLORS`)."""
+    ``controller`` column; colours of :data:`CONTROLLER_COLORS`); bar labels and hovers in ``number_format``."""
     long = kpis.melt(id_vars=["controller"], value_vars=[c for c in columns if c in kpis], var_name="kpi")
     fig = px.bar(
         long,
@@ -167,10 +199,10 @@ def kpi_comparison_bar(kpis: pd.DataFrame, columns: Sequence[str], title: str, y
         barmode="group",
         title=title,
         color_discrete_map=CONTROLLER_COLORS,
-        text_auto=".3s",
+        text_auto=number_format,
     )
     fig.update_layout(height=400, xaxis_title="", yaxis_title=y_title, **_LAYOUT)
-    return fig
+    return _plain_numbers(fig, number_format)
 
 
 def zone_energy_bar(zones: pd.DataFrame, value: str, title: str) -> go.Figure:
@@ -179,7 +211,7 @@ def zone_energy_bar(zones: pd.DataFrame, value: str, title: str) -> go.Figure:
         zones, x="zone", y=value, color="controller", barmode="group", title=title, color_discrete_map=CONTROLLER_COLORS
     )
     fig.update_layout(height=400, **_LAYOUT)
-    return fig
+    return _plain_numbers(fig, ",.2f")
 
 
 def building_energy_figure(series: pd.DataFrame, period: str, title: str) -> go.Figure:
@@ -205,7 +237,7 @@ def building_energy_figure(series: pd.DataFrame, period: str, title: str) -> go.
         xaxis=dict(tickformat="%H:%M\n%d %b" if period == "hour" else "%d %b"),
         **_LAYOUT,
     )
-    return fig
+    return _plain_numbers(fig, ",.2f")
 
 
 def timeseries_figure(series: pd.DataFrame, columns: Sequence[str], title: str) -> go.Figure:
@@ -226,4 +258,4 @@ def timeseries_figure(series: pd.DataFrame, columns: Sequence[str], title: str) 
                     )
                 )
     fig.update_layout(title=title, height=380, **_LAYOUT)
-    return fig
+    return _plain_numbers(fig, ",.2f")

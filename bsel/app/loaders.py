@@ -33,6 +33,7 @@ __all__ = [
     "store_ground_truth",
     "validation_detail",
     "validation_groups",
+    "validation_runs",
 ]
 
 
@@ -133,8 +134,9 @@ def store_ground_truth(
 
 @st.cache_data(ttl=3, show_spinner=False)
 def validation_groups(store_path: str, building: str | None = None) -> pd.DataFrame:
-    """One row per validation (group of runs): ``group_id, created_at, status, controllers, n_runs, start, days,
-    rotate, label``, newest first."""
+    """One row per validation (group of runs): ``group_id, created_at, status, controllers, n_runs`` (its default,
+    selected and rotation runs), ``n_refinement`` (the refinement's stored runs), ``start, days, rotate, label``,
+    newest first."""
     runs = _store(store_path).list_runs(kind="validation", building=building)
     if runs.empty:
         return pd.DataFrame(
@@ -145,6 +147,7 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
                 "status",
                 "controllers",
                 "n_runs",
+                "n_refinement",
                 "start",
                 "days",
                 "rotate",
@@ -153,6 +156,8 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
         )
     import json
 
+    refinement = _store(store_path).list_runs(kind="refinement", building=building)
+    n_refinement = refinement.groupby("group_id").size().to_dict() if len(refinement) else {}
     rows = []
     for gid, part in runs.groupby(runs["group_id"].fillna(runs["run_id"]), sort=False):
         cfg = json.loads(part["config_json"].iloc[-1] or "{}")
@@ -166,6 +171,7 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
                 "status": status,
                 "controllers": ", ".join(dict.fromkeys(part["controller"][::-1])),
                 "n_runs": len(part),
+                "n_refinement": int(n_refinement.get(gid, 0)),
                 "start": cfg.get("start"),
                 "days": cfg.get("days"),
                 "rotate": bool(cfg.get("rotate", False)),
@@ -176,13 +182,28 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
 
 
 @st.cache_data(ttl=3, show_spinner=False)
-def validation_detail(store_path: str, group_id: str) -> dict:
+def validation_runs(store_path: str, group_id: str) -> pd.DataFrame:
+    """Every stored run of one validation: its default, selected and rotation runs (kind ``validation``) and the
+    refinement's (kind ``refinement``, controller ``candidate``), with ``config_json``."""
+    store = _store(store_path)
+    parts = [store.list_runs(kind=k, group_id=group_id) for k in ("validation", "refinement")]
+    return pd.concat([p for p in parts if len(p)], ignore_index=True) if any(len(p) for p in parts) else parts[0]
+
+
+@st.cache_data(ttl=3, show_spinner=False)
+def validation_detail(store_path: str, group_id: str, extra_run_ids: tuple[str, ...] = ()) -> dict:
     """The runs of one validation with their KPIs, zone results and time series, each with a ``controller``
-    column (``default``, ``selected`` or ``rotation``)."""
+    column (``default``, ``selected`` or ``rotation``) and ``run_id``. ``extra_run_ids``: refinement runs of the
+    group whose zone results (and time series, where stored) are wanted too (``kpis`` holds only the validation
+    runs)."""
     store = _store(store_path)
     runs = store.list_runs(kind="validation", group_id=group_id)
     done = runs[runs["status"] == "done"]
     kpis = store.kpis(done["run_id"].tolist()) if len(done) else pd.DataFrame()
+    if extra_run_ids:
+        extra = store.list_runs(kind="refinement", group_id=group_id)
+        extra = extra[extra["run_id"].isin(extra_run_ids) & (extra["status"] == "done")]
+        done = pd.concat([done, extra], ignore_index=True)
     zones, series = [], []
     for r in done.itertuples():
         z = store.zone_results(r.run_id)

@@ -46,7 +46,15 @@ from bsel.selection.assignment import fixed_fraction
 from bsel.selection.records import Selection, jsonable
 from bsel.spaces import ACTION_HIGH, ACTION_LOW, ACTION_SPAN, STATE_DIM, STATE_NAMES, STATE_UNITS, action_map_name
 
-__all__ = ["EXPORT_FORMAT", "EXPORT_TOLERANCE", "ONNX_OPSET", "DeployedPolicy", "export_selection", "policy_to_onnx"]
+__all__ = [
+    "EXPORT_FORMAT",
+    "EXPORT_TOLERANCE",
+    "ONNX_OPSET",
+    "DeployedPolicy",
+    "export_plan",
+    "export_selection",
+    "policy_to_onnx",
+]
 
 #: ``format`` of the export manifest.
 EXPORT_FORMAT = "bsel-export/1"
@@ -275,6 +283,46 @@ def _validated_assignment(sel: Selection, validation, allow_unvalidated: bool) -
     return {"assignment": assignment, "manifest": manifest}
 
 
+def export_plan(
+    selection: Selection | Mapping[str, Any] | str | os.PathLike[str],
+    *,
+    validation: Mapping[str, Any] | None = None,
+    allow_unvalidated: bool = False,
+    zones: Iterable[str] | None = None,
+) -> list[dict[str, Any]]:
+    """What the zip of :func:`export_selection` (same arguments) holds, zone by zone, without building it.
+
+    Returns one dict per zone asked for, in order: ``zone``; ``policy_id``, the exported id (a library policy,
+    ``"fixed:F"`` for a constant fraction) or ``None`` for a zone the guard handed back to the building's own
+    controller (not in the zip); ``fixed_fraction`` (``None`` unless a constant); ``floor``, the zone's ventilation
+    floor applied inside its model (``None``: a scheduled minimum, or no validation to take it from);
+    ``selected_policy_id``; ``exported`` (``policy_id is not None``). Raises the ``ValueError`` of
+    :func:`export_selection` for a report it refuses (another building, other policies, no improvement without the
+    guard, no report without ``allow_unvalidated``)."""
+    sel = _load_selection(selection)
+    wanted = list(sel.zones) if zones is None else [str(z) for z in zones]
+    missing = [z for z in wanted if z not in sel.zones]
+    if missing:
+        raise ValueError(f"zones {missing} are not in the selection (it has {sorted(sel.zones)})")
+    checked = _validated_assignment(sel, validation, allow_unvalidated)
+    floors = dict(validation.get("floors") or {}) if validation is not None else {}
+    rows = []
+    for zone in wanted:
+        picked = sel.zones[zone].policy_id
+        pid = picked if checked["assignment"] is None else checked["assignment"].get(zone)
+        rows.append(
+            {
+                "zone": zone,
+                "policy_id": pid,
+                "fixed_fraction": None if pid is None else fixed_fraction(pid),
+                "floor": floors.get(zone) if pid is not None else None,
+                "selected_policy_id": picked,
+                "exported": pid is not None,
+            }
+        )
+    return rows
+
+
 def export_selection(
     selection: Selection | Mapping[str, Any] | str | os.PathLike[str],
     library: PolicyLibrary,
@@ -323,8 +371,9 @@ def export_selection(
         raise ValueError("the selection has no zones to export")
     sel.check_library(library)
     checked = _validated_assignment(sel, validation, allow_unvalidated)
+    plan = export_plan(sel, validation=validation, allow_unvalidated=allow_unvalidated, zones=wanted)
     if checked["assignment"] is not None:
-        wanted = [z for z in wanted if checked["assignment"].get(z) is not None]
+        wanted = [row["zone"] for row in plan if row["exported"]]
         if not wanted:
             raise ValueError(
                 "the guard handed every zone back to the building's own controller: no policy of this selection "
@@ -342,11 +391,11 @@ def export_selection(
     models: dict[str, bytes] = {}
     zones_out: dict[str, Any] = {}
     cfg_step5 = sel.config.step5_method  # selections from before per-zone methods were recorded
-    floors = dict(validation.get("floors") or {}) if validation is not None else {}
+    by_zone = {row["zone"]: row for row in plan}
     for zone in wanted:
         zs = sel.zones[zone]
-        pid = (checked["assignment"] or {}).get(zone) or zs.policy_id
-        floor = floors.get(zone)
+        pid = by_zone[zone]["policy_id"]
+        floor = by_zone[zone]["floor"]
         meta = {"bsel_format": EXPORT_FORMAT, "zone": zone, "policy_id": pid, "state_names": ",".join(STATE_NAMES)}
         constant = fixed_fraction(pid)
         if constant is not None:
