@@ -31,6 +31,7 @@ from bsel.app.validation_view import (
     history_table,
     label_runs,
     period_advice,
+    plain_verdict,
     saving_text,
 )
 from bsel.app.views import current_selection
@@ -187,7 +188,8 @@ def _job_status() -> str | None:
     st.session_state[K_LAST_VALIDATION] = result  # what Export ships (the guarded assignment)
     verdict = result.get("verdict") or {}
     text = (
-        f"Validation finished in {result.get('wall_s', 0):.0f} s. The selection as picked {verdict.get('reason', '')}."
+        f"Validation finished in {result.get('wall_s', 0):.0f} s. The selection as picked "
+        f"{plain_verdict(str(verdict.get('reason', '')))}."
     )
     guarded = result.get("guarded")
     if guarded is None:
@@ -202,7 +204,7 @@ def _job_status() -> str | None:
     line = (
         f"Guarded assignment ({kept} zone(s) keep a policy or a constant fraction, "
         f"{len(guarded.get('reverted') or {})} handed back, {guarded.get('runs', 0)} extra simulations): "
-        f"{g.get('summary', '')}. This is what Export ships."
+        f"{plain_verdict(str(g.get('summary', '')))}. This is what Export ships."
     )
     (st.success if g.get("improvement") else st.warning)(line)
     return result.get("group_id")
@@ -447,13 +449,13 @@ def _verdicts(data: dict[str, dict[str, float]], report: dict | None, config: di
     if report:
         v = report.get("verdict") or {}
         picked = ("Improvement: " if v.get("improvement") else "Not an improvement: ") + "the selected assignment "
-        picked += "as picked " + str(v.get("reason", ""))
+        picked += "as picked " + plain_verdict(str(v.get("reason", "")))
         guarded = report.get("guarded")
         if guarded:
             st.info(picked + ".")
             g = guarded.get("verdict") or {}
             (st.success if g.get("improvement") else st.warning)(
-                f"What ships (the guarded assignment): {g.get('summary', '')}."
+                f"What ships (the guarded assignment): {plain_verdict(str(g.get('summary', '')))}."
             )
         else:
             (st.success if v.get("improvement") else st.warning)(picked + ". This is what Export ships.")
@@ -466,7 +468,7 @@ def _verdicts(data: dict[str, dict[str, float]], report: dict | None, config: di
         objective = Objective.from_dict(config["objective"]) if config.get("objective") else get_objective()
         v = verdict(d, s, objective=objective)
         (st.success if v["improvement"] else st.warning)(
-            ("Improvement: " if v["improvement"] else "Not an improvement: ") + v["reason"]
+            ("Improvement: " if v["improvement"] else "Not an improvement: ") + plain_verdict(v["reason"])
         )
 
 

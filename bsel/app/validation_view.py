@@ -20,6 +20,7 @@ __all__ = [
     "history_table",
     "label_runs",
     "period_advice",
+    "plain_verdict",
     "report_runs",
     "saving_text",
     "shipped_assignment",
@@ -94,6 +95,21 @@ def label_runs(runs: pd.DataFrame, report: Mapping[str, Any] | None) -> dict[str
         if names:
             out[r.run_id] = names
     return out
+
+
+#: Store column names the verdicts' texts may name -> the words the pages use.
+_PLAIN_KPIS = {
+    "objective_energy": "objective energy (kWh-equivalent)",
+    "total_kwh": "HVAC energy",
+    "discomfort_kh": "discomfort",
+}
+
+
+def plain_verdict(text: str) -> str:
+    """A verdict's text with the KPI column names it may carry (``total_kwh``) in words."""
+    for key, words in _PLAIN_KPIS.items():
+        text = text.replace(key, words)
+    return text
 
 
 def saving_text(value: Any, base: Any, what: str = "energy") -> str:

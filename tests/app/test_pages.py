@@ -670,3 +670,190 @@ def test_the_validation_page_offers_an_anchor_only_when_the_fixed_fraction_beats
     # without the objective's energy on both sides, HVAC energy is compared
     offer = anchor_offer({"selected": {"total_kwh": 4298.0}, "best fixed fraction": best})
     assert offer is not None and "of HVAC energy" in offer[1]
+
+
+# ------------------------------------------------------------------------------------- one story across pages
+
+
+def _frame(at: AppTest, column: str) -> pd.DataFrame:
+    """The page's table that has ``column``."""
+    found = [d.value for d in at.dataframe if column in d.value.columns]
+    assert found, f"no table with a column {column!r} on the page"
+    return found[0]
+
+
+def _all_text(at: AppTest) -> str:
+    parts = [e.value for kind in (at.markdown, at.caption, at.info, at.success, at.warning, at.error) for e in kind]
+    return "\n".join(str(p) for p in parts)
+
+
+def _guarded_report(picks: dict[str, str], group: str) -> dict:
+    """A validation report as the Validation job leaves it (``bsel-validation/1``): the first zone keeps its pick,
+    the second a constant fraction found by the refinement, the third is handed back by the guard; the guard notes
+    a minimum below the library's range for the first and the third."""
+    z0, z1, z2 = list(picks)[:3]
+    note = "its own minimum fraction 0.094 lies below the library's range (0.1); no policy can reproduce it"
+    kpis = {"total_kwh": 70.0, "discomfort_kh": 1.0, "objective_energy": 70.0}
+    return {
+        "format": "bsel-validation/1",
+        "building": "B_Denver",
+        "start": "01-01",
+        "days": 1,
+        "group_id": group,
+        "assignment": dict(picks),
+        "default": {"total_kwh": 100.0, "discomfort_kh": 1.0, "objective_energy": 100.0},
+        "selected": {"total_kwh": 80.0, "discomfort_kh": 1.0, "objective_energy": 80.0},
+        "verdict": {"improvement": True, "reason": "saves 20.0 % of total_kwh with discomfort within tolerance"},
+        "refined": {"assignment": {z0: picks[z0], z1: "fixed:0.35", z2: picks[z2]}, "kpis": kpis, "runs": 1},
+        "guarded": {
+            "assignment": {z0: picks[z0], z1: "fixed:0.35", z2: None},
+            "kpis": kpis,
+            "verdict": {"improvement": True, "summary": "improvement: saves 30.0 % of total_kwh"},
+            "reverted": {
+                z2: "handing it back to the default controller saves 1.2 kWh-equivalent of energy and comfort "
+                "together (what it runs does not help)"
+            },
+            "notes": {z0: note, z2: note},
+            "choice": "kept zones",
+            "runs": 3,
+        },
+        "floors": {z0: 0.3, z1: 0.3, z2: None},
+    }
+
+
+def _store_guarded_validation(store_path: Path, report: dict) -> None:
+    """The stored runs of ``report``'s validation: default, selected, and the refinement's run of the assignment
+    the guard ships (its zone results differ from both)."""
+    from bsel.store import ResultsStore
+
+    store = ResultsStore(store_path)
+    group = report["group_id"]
+    zones = list(report["assignment"])
+    config = {"start": report["start"], "days": report["days"], "assignment": report["assignment"]}
+    runs = [
+        ("validation", "default", config, 1.0),
+        ("validation", "selected", config, 0.8),
+        ("refinement", "candidate", {**config, "assignment": report["guarded"]["assignment"]}, 0.7),
+    ]
+    for kind, controller, cfg, scale in runs:
+        run = store.start_run(kind, "B_Denver", controller, cfg, group_id=group)
+        kpis = {"total_kwh": 100 * scale, "discomfort_kh": 1.0, "reheat_kwh": 50 * scale, "floor_area_m2": 1000.0}
+        frame = pd.DataFrame({"zone": zones, "hvac_kwh": [100 * scale / len(zones)] * len(zones)})
+        series = None
+        if kind == "validation":
+            ts = pd.date_range("2017-01-01", periods=8, freq="15min")
+            series = pd.DataFrame(
+                {
+                    "timestamp": np.tile(ts, len(zones)),
+                    "zone": np.repeat(zones, len(ts)),
+                    "action": 0.3 * scale,
+                    "zone_temp_c": 21.0,
+                    "reheat_kwh": 0.1 * scale,
+                    "cooling_kwh": 0.0,
+                    "fan_kwh": 0.01,
+                    "hvac_kwh": 100 * scale / (len(zones) * len(ts)),
+                }
+            )
+        store.finish_run(run, kpis, frame, series)
+
+
+def test_validation_page_separates_handed_back_zones_from_notes_and_charts_what_ships(env):
+    """A guarded validation: the handed-back zone and the notes are two tables, the charts show the shipped
+    (guarded) assignment beside the pick and the default, the history counts every simulation (2 validation runs,
+    1 refinement run, 3 guard runs) under a name saying building, period and assignment, a one-day period carries
+    the advice to validate over a month, and no saving is written as a signed kWh figure."""
+    import json
+    import re
+
+    from bsel.app.state import K_LAST_VALIDATION
+
+    picks = {z: f"tiny_r0/{i}" for i, z in enumerate(ZONES[:3])}
+    report = _guarded_report(picks, "val-guarded")
+    _store_guarded_validation(env / "results" / "bsel.duckdb", report)
+    at = _app()
+    at.session_state[K_LAST_VALIDATION] = report
+    at.session_state["bsel_validation_group"] = "val-guarded"
+    at.switch_page("pages/validation.py").run()
+    _clean(at, "validation with a guarded report")
+    back = _frame(at, "why it goes back")
+    assert list(back["zone"]) == [ZONES[2]]
+    assert "saves 1.2 kWh-equivalent" in back["why it goes back"].iloc[0] and "0.094" in back["note"].iloc[0]
+    notes = _frame(at, "keeps")
+    assert list(notes["zone"]) == [ZONES[0]]  # keeps its policy: a note, not a hand-back
+    assert notes["keeps"].iloc[0] == picks[ZONES[0]]
+    history = _frame(at, "simulations").set_index("id")
+    row = history.loc["val-guarded"]
+    assert row["simulations"] == "6" and row["refinement"] == 1 and row["guard"] == "3"
+    assert row["validation"].startswith("B_Denver, 01-01 + 1 d: ships 1 of 3 zones with a policy, 1 with a constant")
+    specs = {c.proto.id: c.proto.spec for c in at.get("plotly_chart")}
+    zone_chart = next(s for k, s in specs.items() if "validation_zone_chart" in k)
+    zone_chart = json.loads(zone_chart)
+    assert {t["name"] for t in zone_chart["data"]} == {"default", "selected", "guarded"}
+    assert zone_chart["layout"]["yaxis"]["tickformat"] == ",.3~f"  # kWh in plain numbers, no SI prefix
+    text = _all_text(at)
+    assert "too few to trust the verdict" in text and "Validate over a month" in text
+    assert "What ships (the guarded assignment): improvement: saves 30.0 % of HVAC energy" in text
+    assert "total_kwh" not in text
+    assert not re.search(r"\+\s?\d[\d,.]*\s?kWh", text), "a saving written as a signed kWh figure"
+
+
+def _spy_media(monkeypatch) -> list[bytes]:
+    """The bytes every download button of the run hands out (Streamlit's in-memory media store, observed)."""
+    from streamlit.runtime.memory_media_file_storage import MemoryMediaFileStorage
+
+    seen: list[bytes] = []
+    real = MemoryMediaFileStorage.load_and_get_id
+
+    def spy(self, path_or_data, mimetype, kind, filename=None):
+        if isinstance(path_or_data, bytes):
+            seen.append(path_or_data)
+        return real(self, path_or_data, mimetype, kind, filename)
+
+    monkeypatch.setattr(MemoryMediaFileStorage, "load_and_get_id", spy)
+    return seen
+
+
+def test_export_table_is_what_the_zip_holds(env, monkeypatch):
+    """The Export page with a guarded validation report of its selection: its table rows are the zip's manifest
+    (the zones kept, with policy or constant fraction and floor; the handed-back zone marked as going back to the
+    building's controller and listed there as such), and the message counts the same zones."""
+    import io
+    import json
+    import zipfile
+
+    from bsel.app.export_view import HANDED_BACK
+    from bsel.app.state import K_LAST_VALIDATION
+
+    zones = ZONES[:3]
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("three.csv", _subset_csv(zones, days=3), "text/csv")).run()
+    at.button[0].click().run()
+    at.switch_page("pages/export.py").run()
+    _clean(at, "export before validation")
+    picks = dict(zip(*(_frame(at, "in the zip")[c] for c in ("zone", "selected policy id")), strict=True))
+    assert sorted(picks) == sorted(zones)
+    at.session_state[K_LAST_VALIDATION] = _guarded_report({z: picks[z] for z in zones}, "val-export")
+    at.run()
+    _clean(at, "export with the report")
+    table = _frame(at, "in the zip").set_index("zone")
+    assert table.loc[zones[2], "in the zip"] == HANDED_BACK
+    assert table.loc[zones[1], "constant fraction"] == "0.35" and table.loc[zones[0], "ventilation floor"] == "0.30"
+    assert any("The zip holds 2 of the 3 zone(s)" in s.value for s in at.success)
+    seen = _spy_media(monkeypatch)
+    [b for b in at.button if b.label == "Build the zip"][0].click().run()
+    _clean(at, "export zip")
+    assert seen, "no zip handed out"
+    with zipfile.ZipFile(io.BytesIO(seen[-1])) as z:
+        manifest = json.loads(z.read("manifest.json"))
+        onnx_files = sorted(n for n in z.namelist() if n.endswith(".onnx"))
+    shipped = table[table["in the zip"] != HANDED_BACK]
+    assert sorted(manifest["zones"]) == sorted(shipped.index)
+    assert len(onnx_files) == len(shipped)
+    for zone, row in shipped.iterrows():
+        entry = manifest["zones"][zone]
+        assert entry["policy_id"] == row["policy id"]
+        assert (entry.get("fixed_fraction") is None) == (row["constant fraction"] == "")
+        assert f"{entry['floor']:.2f}" == row["ventilation floor"]
+    back = sorted(table.index[table["in the zip"] == HANDED_BACK])
+    assert manifest["validation"]["default_controller_zones"] == back
