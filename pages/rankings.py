@@ -11,28 +11,34 @@ from bsel.app.charts import agreement_heatmap, score_strip
 from bsel.app.context import load_inputs
 from bsel.app.engine import method_agreement
 from bsel.app.frame import page_guard
+from bsel.app.labels import METHOD_GLOSSARY, policy_labels
 from bsel.app.loaders import library_digests, store_ground_truth, store_ground_truth_settings
 from bsel.app.state import REWARD_LABELS, get_options, get_settings
 from bsel.app.ui import show_error
-from bsel.app.views import current_rankings, policy_metadata
+from bsel.app.views import current_rankings, current_selection, policy_metadata, zone_logged_value
 from bsel.ope import METHOD_LABELS, method_label
 
+#: What a rank column says for a method that gives every policy of the zone the same score.
+CANNOT_RANK = "cannot rank (all scores equal)"
 
-def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
-    """One row per policy: rank and score of each method, best (by the first method) first."""
+
+def _side_by_side(zone_rank: pd.DataFrame, meta: pd.DataFrame, methods: list[str], names: dict) -> pd.DataFrame:
+    """One row per policy: its plain label and id, rank and score of each method ("cannot rank" for a method that
+    gives every policy the same score), best (by the first method that ranks) first."""
     wide_rank = zone_rank.pivot_table(index="policy_id", columns="method", values="rank", aggfunc="first")
     wide_score = zone_rank.pivot_table(index="policy_id", columns="method", values="score", aggfunc="first")
     out = pd.DataFrame(index=wide_rank.index)
+    ranking = [m for m in methods if m in wide_score and wide_score[m].nunique() > 1]
     for m in methods:
         if m in wide_rank:
             label = method_label(m)
-            out[f"{label} rank"] = wide_rank[m].astype("Int64")
+            out[f"{label} rank"] = wide_rank[m].astype("Int64") if m in ranking else CANNOT_RANK
             out[f"{label} score"] = wide_score[m]
-    out = out.reset_index().merge(meta, on="policy_id", how="left")
-    # sort by the first method (A, B, then the others) that does not tie every policy in this zone
-    informative = [m for m in methods if m in wide_score and wide_score[m].nunique() > 1] or methods
-    first = f"{method_label(informative[0])} rank"
-    return out.sort_values(first, kind="stable") if first in out else out
+    out = out.reset_index()
+    out.insert(0, "policy", out["policy_id"].map(lambda p: names.get(p, p)))
+    out = out.merge(meta, on="policy_id", how="left")
+    first = f"{method_label((ranking or methods)[0])} rank"
+    return out.sort_values(first, kind="stable") if first in out and ranking else out
 
 
 def _diagnostics(rankings: pd.DataFrame) -> pd.DataFrame:
@@ -69,11 +75,12 @@ def _num(v: float, fmt: str) -> str | None:
     return format(float(v), fmt) if v is not None and np.isfinite(float(v)) else None
 
 
-def _evidence(zone_rank: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
-    """Per method, the evidence for its best policy in one zone: effective sample size (and its share of the
-    rows), coverage of the logged actions, the estimator's interval, and a flag with the reasons when weak (the
-    rule of the selection's evidence, :func:`bsel.selection.evidence.sample_reasons`)."""
-    from bsel.selection.evidence import sample_reasons
+def _evidence(zone_rank: pd.DataFrame, methods: list[str], logged: float) -> pd.DataFrame:
+    """Per method, the evidence for its best policy in one zone among all the library's policies: effective sample
+    size (and its share of the rows), coverage of the logged actions, the estimator's interval, and "supported" or
+    "weak" with the reasons, by the rule the selection's pick is judged by
+    (:func:`bsel.selection.evidence.score_evidence`; ``logged``: the logged behaviour's own value)."""
+    from bsel.selection.evidence import score_evidence
 
     rows = []
     for m in methods:
@@ -81,28 +88,42 @@ def _evidence(zone_rank: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
         if part.empty:
             continue
         best = part.sort_values("rank", kind="stable").iloc[0]
-        reasons = []
-        if part["score"].nunique() <= 1:
-            reasons.append("every policy gets the same score: no ranking")
-        n = float(best.get("rows_used") or 0)
+        tied = part["score"].nunique() <= 1
+        n = int(best.get("rows_used") or 0)
         ess, cov = float(best.get("ess", np.nan)), float(best.get("coverage", np.nan))
-        reasons += sample_reasons(ess, int(n), cov)
-        lo, hi = _num(best.get("ci_low"), ".4g"), _num(best.get("ci_high"), ".4g")
+        lo_v, hi_v = float(best.get("ci_low", np.nan)), float(best.get("ci_high", np.nan))
+        evidence, reasons = score_evidence(m, part["score"].to_numpy(), ess, n, cov, lo_v, hi_v, logged)
+        lo, hi = _num(lo_v, ".4g"), _num(hi_v, ".4g")
         rows.append(
             {
                 "method": method_label(m),
-                "best policy": "none (all scores equal)" if part["score"].nunique() <= 1 else best["policy_id"],
-                "rows used": int(n),
+                "best policy": CANNOT_RANK if tied else best["policy_id"],
+                "rows used": n,
                 "effective sample size": (
                     f"{ess:,.1f} ({100 * ess / n:.1f} % of the rows)" if np.isfinite(ess) and n > 0 else "not computed"
                 ),
                 "coverage": f"{100 * cov:.0f} %" if np.isfinite(cov) else "not computed",
                 "interval of the score": f"{lo} .. {hi}" if lo and hi else "none (this method gives no interval)",
-                "evidence": "weak" if reasons else "supported",
+                "evidence": evidence,
                 "why weak": "; ".join(reasons),
             }
         )
     return pd.DataFrame(rows)
+
+
+def _ground_truth_how(building: str, reward: str) -> str:
+    """Which command simulates the ground truth (the app does not: one EnergyPlus run per policy)."""
+    store = get_settings().store_path
+    return (
+        "The app does not simulate it (one EnergyPlus run per policy of the library); the command "
+        f"`bsel ground-truth --building {building} --objective {reward} --db {store}` does, and Spearman and "
+        "Regret@k against it then appear here."
+    )
+
+
+def _glossary() -> None:
+    with st.expander("What the method names mean"):
+        st.markdown("\n".join(f"- **{name}**: {text}" for name, text in METHOD_GLOSSARY.items()))
 
 
 def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, top_k: int) -> None:
@@ -124,13 +145,12 @@ def _ground_truth(rankings: pd.DataFrame, library, building: str, reward: str, t
             st.info(
                 f"The ground truth stored for {building} with reward {REWARD_LABELS.get(reward, reward)} was "
                 "simulated with other weights than this library's (the library was retrained, or is another one "
-                "with the same policy ids), so it is not used. Spearman and Regret@k appear here once the ground "
-                "truth of this library's policies is simulated."
+                "with the same policy ids), so it is not used. " + _ground_truth_how(building, reward)
             )
         else:
             st.info(
                 f"No ground truth for {building} with reward {REWARD_LABELS.get(reward, reward)} in the results store "
-                "yet; Spearman and Regret@k appear here once it is simulated."
+                "yet. " + _ground_truth_how(building, reward)
             )
         return
     labels = [
@@ -176,6 +196,7 @@ def _render() -> None:
     rankings = current_rankings(inputs, options)
     if rankings is None:
         return
+    selection = current_selection(inputs, options)
     methods = [m for m in dict.fromkeys(rankings["method"])]
     order = [options.step3_method, options.step5_method] + [
         m for m in methods if m not in (options.step3_method, options.step5_method)
@@ -185,15 +206,32 @@ def _render() -> None:
         f"{len(inputs.library)} policies scored by {', '.join(method_label(m) for m in methods)} in "
         f"{rankings['zone'].nunique()} zones; reward {REWARD_LABELS[options.reward]}; higher score = better."
     )
+    _glossary()
     zones = sorted(rankings["zone"].unique())
     zone = st.selectbox("Zone", zones, key="rankings_zone")
     zone_rank = rankings[rankings["zone"] == zone]
     meta = policy_metadata(inputs)
+    names = policy_labels(inputs.library.manifest)
     st.subheader(f"{zone}: rankings side by side")
-    st.dataframe(_side_by_side(zone_rank, meta, methods), hide_index=True, width="stretch", height=360)
+    st.dataframe(
+        _side_by_side(zone_rank, meta, methods, names),
+        hide_index=True,
+        width="stretch",
+        height=360,
+        key="rankings_side_by_side",
+    )
+    tied = [method_label(m) for m in methods if zone_rank.loc[zone_rank["method"] == m, "score"].nunique() <= 1]
+    if tied:
+        st.caption(
+            f"{', '.join(tied)} cannot rank in {zone}: every policy gets the same score (the logs never explore, so "
+            "the weights are the same for every policy). They are left out of the chart below."
+        )
 
+    picked = [selection.zones[zone].policy_id] if selection is not None and zone in selection.zones else []
     c1, c2 = st.columns(2)
-    c1.plotly_chart(score_strip(zone_rank, METHOD_LABELS), width="stretch")
+    c1.plotly_chart(score_strip(zone_rank, METHOD_LABELS, picked, names), width="stretch", key="rankings_strip")
+    if picked:
+        c1.caption(f"selected: the zone's pick, {names.get(picked[0], picked[0])} ({picked[0]}).")
     agree = method_agreement(rankings, zone).rename(index=METHOD_LABELS, columns=METHOD_LABELS)
     c2.plotly_chart(agreement_heatmap(agree, f"Agreement in {zone} (Spearman)"), width="stretch")
     c2.caption("n/a: a method that gives every policy the same score here, so there is no ranking to compare.")
@@ -202,20 +240,24 @@ def _render() -> None:
         st.plotly_chart(agreement_heatmap(mean_agree, "Mean Spearman over zones"), width="stretch")
 
     st.subheader(f"{zone}: evidence for each method's best policy")
-    evidence = _evidence(zone_rank, methods)
+    evidence = _evidence(zone_rank, methods, zone_logged_value(inputs, zone, options))
     st.dataframe(evidence, hide_index=True, width="stretch", key="rankings_evidence")
-    weak_zones = sorted(
-        z for z in zones if (_evidence(rankings[rankings["zone"] == z], methods[:2])["evidence"] == "weak").any()
+    st.caption(
+        "Supported / weak: the rule the selection's pick is judged by (every score equal, effective sample size, "
+        "coverage, and for IPW, SNIPW and GK the interval against the logged behaviour's own value), applied here "
+        "to each method's best of the whole library."
     )
-    if weak_zones:
-        from bsel.selection.evidence import EXPLORATION_ADVICE
+    if selection is not None:
+        weak = sorted(z for z, zs in selection.zones.items() if zs.diagnostics.get("evidence") == "weak")
+        if weak:
+            from bsel.selection.evidence import EXPLORATION_ADVICE
 
-        st.warning(
-            f"Weak evidence for the best policy of {method_label(methods[0])} or {method_label(methods[1])} in "
-            f"{len(weak_zones)} of {len(zones)} zones ({', '.join(weak_zones)}): {EXPLORATION_ADVICE}."
-        )
-    else:
-        st.success(f"The logs support the best policy of the selection's two methods in all {len(zones)} zones.")
+            st.warning(
+                f"The logs give weak evidence for the pick in {len(weak)} of {len(selection.zones)} zones "
+                f"({', '.join(weak)}), as on the Overview and Selection pages: {EXPLORATION_ADVICE}."
+            )
+        else:
+            st.success(f"The logs support the pick in all {len(selection.zones)} zones.")
 
     st.subheader("Diagnostics")
     st.caption(
@@ -225,11 +267,11 @@ def _render() -> None:
     diag = _diagnostics(rankings)
     st.dataframe(diag[diag["zone"] == zone], hide_index=True, width="stretch")
     if (diag["distinct scores"] <= 1).any():
-        tied = diag.loc[diag["distinct scores"] <= 1, ["zone", "method"]]
+        ties = diag.loc[diag["distinct scores"] <= 1, ["zone", "method"]]
         st.info(
-            f"{len(tied)} (zone, method) pairs score every policy the same (nearly deterministic logs): those "
-            "rankings are ties. Logs recorded with exploration (the minimum fraction varied around the building's "
-            "own value) help."
+            f"{len(ties)} (zone, method) pairs score every policy the same (nearly deterministic logs): those "
+            "methods cannot rank there. Logs recorded with exploration (the minimum fraction varied around the "
+            "building's own value) help."
         )
     with st.expander("Diagnostics of all zones"):
         st.dataframe(diag, hide_index=True, width="stretch")

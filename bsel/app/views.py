@@ -8,6 +8,7 @@ import streamlit as st
 
 from bsel.app.context import Inputs, require
 from bsel.app.engine import compute_rankings, compute_selection
+from bsel.app.labels import policy_labels
 from bsel.app.state import SelectionOptions, get_options
 from bsel.app.ui import ProgressBar
 from bsel.ope import method_label
@@ -19,6 +20,7 @@ __all__ = [
     "current_selection",
     "policy_metadata",
     "show_assignment",
+    "zone_logged_value",
 ]
 
 
@@ -94,7 +96,9 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     table.insert(2, "evidence", table["zone"].map(evidence))
     table["why the evidence is weak"] = table["zone"].map(reasons)
     table["notes"] = table["zone"].map(warnings)
-    front = ["zone", "policy_id", "trained for zone", "variant", "diversity_weight"]
+    names = policy_labels(inputs.library.manifest)
+    table.insert(1, "policy", table["policy_id"].map(lambda p: names.get(p, p)))
+    front = ["zone", "policy", "policy_id", "trained for zone", "variant", "diversity_weight"]
     return table[[c for c in front if c in table] + [c for c in table.columns if c not in front]]
 
 
@@ -110,3 +114,15 @@ def show_assignment(selection, inputs: Inputs) -> None:
             f"{EXPLORATION_ADVICE}."
         )
     st.dataframe(table, hide_index=True, width="stretch", height=min(38 + 35 * len(table), 1100))
+
+
+def zone_logged_value(inputs: Inputs, zone: str, options: SelectionOptions | None = None) -> float:
+    """The logged behaviour's own value in ``zone`` under the session's reward (the mean logged reward of the rows
+    the OPE methods score): what a value estimator's interval is held against
+    (:func:`bsel.selection.evidence.score_evidence`). NaN for a zone without such rows."""
+    from bsel.app.engine import selection_config
+    from bsel.logs.loader import to_arrays
+    from bsel.selection.evidence import logged_value
+
+    config = selection_config(options or get_options())
+    return logged_value(to_arrays(inputs.logs, zone, include_hvac_off=config.include_hvac_off), config.reward)

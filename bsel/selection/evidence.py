@@ -18,9 +18,14 @@ __all__ = [
     "WEAK_ESS_SHARE",
     "anchor_distances",
     "anchor_evidence",
+    "logged_value",
     "pick_evidence",
     "sample_reasons",
+    "score_evidence",
 ]
+
+#: Estimators whose score is a value of the policy (with an interval to hold against the logged behaviour's own).
+VALUE_METHODS = ("ipw", "snipw", "gk")
 
 #: Below this share of the zone's rows as effective sample size, or this coverage, the logs barely inform the pick.
 WEAK_ESS_SHARE = 0.05
@@ -75,31 +80,64 @@ def anchor_evidence(anchor: float, distance: float) -> tuple[str, list[str]]:
     ]
 
 
+def logged_value(data, reward: str) -> float:
+    """The logged behaviour's own value on a zone's OPE data: the mean logged reward (NaN without rows)."""
+    if not len(data):
+        return float("nan")
+    from bsel.ope.rewards import compute_rewards
+
+    return float(np.mean(compute_rewards(data, reward)))
+
+
+def score_evidence(
+    method: str,
+    scores,
+    ess: float,
+    rows: int,
+    coverage: float,
+    ci_low: float = float("nan"),
+    ci_high: float = float("nan"),
+    logged: float = float("nan"),
+) -> tuple[str, list[str]]:
+    """Whether a method's best policy among its candidates is supported: ``("supported" | "weak", reasons)``.
+
+    Weak when the method gives every candidate (``scores``) the same score (the best is a tie-break), by
+    :func:`sample_reasons` on the best's ``ess`` of ``rows`` and its ``coverage``, or, for a value estimator
+    (:data:`VALUE_METHODS`), when the best's interval ``ci_low .. ci_high`` does not lie above ``logged``, the
+    logged behaviour's own value (:func:`logged_value`). The selection's pick (:func:`pick_evidence`) and the
+    app's Rankings page judge by it."""
+    reasons = []
+    finite = np.asarray(scores, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    if finite.size > 1 and np.ptp(finite) == 0:
+        reasons.append(f"{method} gives every candidate the same score: the pick is a tie-break")
+    reasons += sample_reasons(ess, rows, coverage)
+    if method in VALUE_METHODS and math.isfinite(ci_low) and math.isfinite(logged) and ci_low <= logged:
+        reasons.append(
+            f"its interval ({ci_low:.4g} .. {ci_high:.4g}) does not lie above the logged behaviour's own value "
+            f"{logged:.4g}"
+        )
+    return ("weak" if reasons else "supported"), reasons
+
+
 def pick_evidence(data, config, best, cluster_scores, member_scores, step5_method: str) -> tuple[str, list[str]]:
     """Whether the zone's logs support its pick: ``("supported" | "weak", reasons)``.
 
-    Weak when a step's method cannot tell its candidates apart (every score equal: the pick is a tie-break), when
-    the pick's effective sample size is under :data:`WEAK_ESS_SHARE` of the rows or its coverage of the logged
-    actions under :data:`WEAK_COVERAGE`, or, for a value estimator, when the pick's confidence interval does not
-    lie above the logged behaviour's own value (no evidence of a gain over what the building already does).
+    Weak when step 3's method cannot tell the clusters apart (every score equal: the kept cluster is a
+    tie-break), or by :func:`score_evidence` of the step-5 method on the kept cluster's members: every score
+    equal, the pick's effective sample size under :data:`WEAK_ESS_SHARE` of the rows or its coverage of the
+    logged actions under :data:`WEAK_COVERAGE`, or, for a value estimator, its confidence interval not above the
+    logged behaviour's own value (no evidence of a gain over what the building already does).
     """
     reasons = []
     finite = np.asarray(cluster_scores, dtype=float)
     finite = finite[np.isfinite(finite)]
     if finite.size > 1 and np.ptp(finite) == 0:
         reasons.append(f"{config.step3_method} gives every cluster the same score: the kept cluster is a tie-break")
-    members = np.asarray(member_scores, dtype=float)
-    members = members[np.isfinite(members)]
-    if members.size > 1 and np.ptp(members) == 0:
-        reasons.append(f"{step5_method} gives every candidate the same score: the pick is a tie-break")
-    reasons += sample_reasons(best.ess, len(data), best.coverage)
-    if step5_method in ("ipw", "snipw", "gk") and math.isfinite(best.ci_low) and len(data):
-        from bsel.ope.rewards import compute_rewards
-
-        logged = float(np.mean(compute_rewards(data, config.reward)))
-        if best.ci_low <= logged:
-            reasons.append(
-                f"its interval ({best.ci_low:.4g} .. {best.ci_high:.4g}) does not lie above the logged behaviour's "
-                f"own value {logged:.4g}"
-            )
+    needs_logged = step5_method in VALUE_METHODS and math.isfinite(best.ci_low)
+    logged = logged_value(data, config.reward) if needs_logged else float("nan")
+    _, step5 = score_evidence(
+        step5_method, member_scores, best.ess, len(data), best.coverage, best.ci_low, best.ci_high, logged
+    )
+    reasons += step5
     return ("weak" if reasons else "supported"), reasons

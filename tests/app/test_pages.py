@@ -115,6 +115,34 @@ def test_rankings_page_shows_methods_and_agreement(env):
     assert any("ground truth" in i.value.lower() for i in at.info)
 
 
+def test_rankings_page_says_cannot_rank_marks_the_pick_and_explains_the_names(env):
+    """On logs without exploration IPW and SNIPW give every policy the same score: their rank columns say
+    "cannot rank" (no made-up order) and the strip chart leaves them out; the zone's pick is "selected", the rest
+    "other"; policies carry a plain label beside their id; the glossary names every method; the ground-truth
+    notice names the command that simulates it; the evidence column speaks only "supported" / "weak"."""
+    import json
+
+    at = _app()
+    at.switch_page("pages/rankings.py").run()
+    _clean(at, "rankings")
+    table = _frame(at, "GK rank")
+    tied = [m for m in ("GK", "SNIP*", "IPW", "SNIPW", "GN*") if table[f"{m} score"].nunique() <= 1]
+    assert {"IPW", "SNIPW"} <= set(tied), tied  # the sample log holds the building's own constant minimum
+    for m in tied:
+        assert (table[f"{m} rank"] == "cannot rank (all scores equal)").all()
+    ranked = [m for m in ("GK", "SNIP*", "GN*") if m not in tied]
+    assert ranked and all(table[f"{m} rank"].dropna().astype(int).between(1, 30).all() for m in ranked)
+    assert table["policy"].str.contains("trained for").all() and table["policy_id"].str.startswith("tiny_r").all()
+    strip = next(json.loads(c.proto.spec) for c in at.get("plotly_chart") if "rankings_strip" in c.proto.id)
+    assert {t["name"] for t in strip["data"]} == {"selected", "other"}
+    assert not {t for tr in strip["data"] for t in tr["x"]} & set(tied)
+    text = _all_text(at)
+    for name in ("GK", "SNIP*", "IPW", "SNIPW", "ESS", "step 3", "step 5"):
+        assert f"**{name}**" in text
+    assert "bsel ground-truth --building B_Denver" in text
+    assert set(_frame(at, "why weak")["evidence"]) <= {"supported", "weak"}
+
+
 def test_app_rankings_agree_with_bsel_rank(env):
     """The Rankings page's table is what ``bsel rank`` computes (:func:`bsel.selection.rank_all` with the
     config the command builds from ``--reward`` and ``--seed``), method by method, ranks and ties included."""
