@@ -11,9 +11,10 @@ import streamlit as st
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import read_job, start_job
-from bsel.app.retraining import METHOD_LABELS, retraining_figure, summary_frame
+from bsel.app.retraining import METHOD_LABELS, finetune_verdict, retraining_figure, summary_frame
 from bsel.app.state import K_LAST_VALIDATION, get_options, get_settings, selection_library_folders
 from bsel.app.ui import job_progress, show_error
+from bsel.app.validation_view import plain_verdict
 from bsel.app.views import current_selection
 from bsel.objective import OBJECTIVE_LABELS
 from bsel.selection.assignment import is_library_id
@@ -124,16 +125,24 @@ def _show_result(result: dict) -> None:
         return
     guarded = checked.get("guarded") or {}
     verdict = guarded.get("verdict") or checked.get("verdict") or {}
-    (st.success if verdict.get("improvement") else st.warning)(
-        "Fine-tuned policies against the building's controller, with the guard: " + str(verdict.get("summary", ""))
+    st.caption(
+        "Fine-tuned policies against the building's controller, with the guard: "
+        + plain_verdict(str(verdict.get("summary", "")))
+        + "."
     )
-    if not verdict.get("improvement"):
-        st.info("The guard finds no saving from the fine-tuned policies: keep the building's own controller.")
+    improved, why = finetune_verdict(result)
+    if improved:
+        st.success(f"An improvement by the rule above: {why}.")
+        _download(result)
         return
-    _download(result)
+    st.warning(f"Not an improvement by the rule above: {why}. Keep the building's own controller.")
+    if st.checkbox(
+        "Export anyway: I know these policies fail the rule above", value=False, key="finetune_export_anyway"
+    ):
+        _download(result, anyway=True)
 
 
-def _download(result: dict) -> None:
+def _download(result: dict, anyway: bool = False) -> None:
     import tempfile
     from pathlib import Path
 
@@ -152,7 +161,8 @@ def _download(result: dict) -> None:
         show_error(exc, "The fine-tuned policies could not be exported")
         return
     st.download_button(
-        "Download the fine-tuned policies (ONNX, guarded)",
+        "Download the fine-tuned policies (ONNX, guarded"
+        + (", not an improvement by the rule above)" if anyway else ")"),
         target.read_bytes(),
         file_name="bsel_finetuned_policies.zip",
         mime="application/zip",

@@ -9,9 +9,10 @@ from typing import Any
 import pandas as pd
 import plotly.graph_objects as go
 
+from bsel.policies.curves import FIRST_EPISODES, LAST_EPISODES
 from bsel.policies.finetune import METHODS
 
-__all__ = ["METHOD_LABELS", "retraining_figure", "summary_frame"]
+__all__ = ["METHOD_LABELS", "finetune_verdict", "retraining_figure", "summary_frame"]
 
 #: Method -> the name an engineer reads.
 METHOD_LABELS = {
@@ -47,7 +48,52 @@ def retraining_figure(result: Mapping[str, Any]) -> go.Figure:
         margin=dict(l=10, r=10, t=40, b=10),
         legend=dict(orientation="h", y=-0.25),
     )
+    last = int(curves["episode"].max()) if len(curves) else 0
+    fig.update_xaxes(tickmode="linear", tick0=0, dtick=max(1, -(-last // 10)), tickformat="d")
+    fig.update_yaxes(tickformat=",.3~f", hoverformat=",.1f", exponentformat="none")
     return fig
+
+
+def finetune_verdict(result: Mapping[str, Any]) -> tuple[bool, str]:
+    """Whether the fine-tuned policies are an improvement by the page's rule, with the reason: the guard's check
+    against the building's controller says so, and the fine-tuned policies' cost over their last episodes lies
+    below the building's own controller and below the best fixed fraction where there is one (the flat lines)."""
+    checked = result.get("validation") or {}
+    verdict = (checked.get("guarded") or {}).get("verdict") or checked.get("verdict") or {}
+    transfer = next((r for r in result.get("summary") or [] if r.get("method") == "transfer"), None)
+    if transfer is None:
+        return False, "the fine-tuned policies have no curve to judge"
+    cost, default, fixed = float(transfer["last_mean"]), float(result["default"]), result.get("best_fixed")
+    why = []
+    if not verdict.get("improvement"):
+        why.append("the guard's check against the building's controller finds no saving")
+    if not cost < default:
+        why.append(f"their cost {cost:,.1f} kWh-equivalent is not below the building's controller's {default:,.1f}")
+    if fixed is not None and not cost < float(fixed):
+        why.append(
+            f"their cost {cost:,.1f} kWh-equivalent is not below the best fixed fraction's {float(fixed):,.1f} "
+            f"({result.get('best_fraction'):g} in every zone)"
+        )
+    if why:
+        return False, "; ".join(why)
+    against = " and the best fixed fraction" if fixed is not None else ""
+    return True, f"their cost {cost:,.1f} kWh-equivalent lies below the building's controller{against}"
+
+
+def _window_labels(episodes: list[int]) -> tuple[str, str]:
+    """Labels of the first and last windows of :func:`bsel.policies.curves.summarise_curves` for runs of
+    ``episodes`` training episodes: "First 10 episodes" / "Last 5 episodes" only when that many exist."""
+    if not episodes or min(episodes) != max(episodes):
+        return f"Episodes 1-{FIRST_EPISODES} or fewer (mean)", f"Last {LAST_EPISODES} episodes or fewer (mean)"
+    n = episodes[0]
+    first = (
+        f"First {FIRST_EPISODES} episodes (mean)"
+        if n >= FIRST_EPISODES
+        else ("Episode 1" if n == 1 else f"Episodes 1-{n} (mean)")
+    )
+    lo = n - LAST_EPISODES + 1
+    last = f"Last {LAST_EPISODES} episodes (mean)" if lo >= 1 else f"Episodes 0-{n} (mean, before training included)"
+    return first, last
 
 
 def summary_frame(result: Mapping[str, Any]) -> pd.DataFrame:
@@ -56,6 +102,7 @@ def summary_frame(result: Mapping[str, Any]) -> pd.DataFrame:
     def pct(v) -> str:
         return "n/a" if v is None or v != v else f"{100 * v:+.1f} %"
 
+    first, last = _window_labels([int(r["episodes"]) for r in result["summary"]])
     rows = []
     for r in result["summary"]:
         rows.append(
@@ -63,11 +110,11 @@ def summary_frame(result: Mapping[str, Any]) -> pd.DataFrame:
                 "Method": METHOD_LABELS.get(r["method"], r["method"]),
                 "Seeds": r["seeds"],
                 "Episodes": r["episodes"],
-                "Before training": round(r["episode_0"], 1),
-                "First 10 episodes (mean)": round(r["first_mean"], 1),
-                "Last 5 episodes (mean)": round(r["last_mean"], 1),
-                "Energy, last 5 (kWh)": round(r["last_energy"], 1),
-                "Discomfort, last 5 (K*h, mean per zone)": round(r["last_discomfort_kh"], 2),
+                "Before training (kWh-eq.)": round(r["episode_0"], 1),
+                f"{first} (kWh-eq.)": round(r["first_mean"], 1),
+                f"{last} (kWh-eq.)": round(r["last_mean"], 1),
+                "Energy, same episodes (kWh)": round(r["last_energy"], 1),
+                "Discomfort, same episodes (K*h, mean per zone)": round(r["last_discomfort_kh"], 2),
                 "vs building's controller": pct(r["vs_default"]),
                 "vs best fixed fraction": pct(r["vs_best_fixed"]),
             }

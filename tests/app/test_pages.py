@@ -566,7 +566,8 @@ def test_finetune_launch_trains_in_the_background(env):
     summary = next(d.value for d in at.dataframe if "Method" in d.value.columns)
     assert list(summary["Method"]) == ["Selected policies, fine-tuned", "Per-zone agents from scratch"]
     assert (summary["Episodes"] == 1).all()
-    assert any("Fine-tuned policies against the building's controller" in m.value for m in [*at.success, *at.warning])
+    assert "Fine-tuned policies against the building's controller" in _texts(at)
+    assert any("improvement by the rule above" in m.value for m in [*at.success, *at.warning])
     text = _texts(at)
     assert "nan" not in text.lower().split()
 
@@ -885,3 +886,69 @@ def test_export_table_is_what_the_zip_holds(env, monkeypatch):
         assert f"{entry['floor']:.2f}" == row["ventilation floor"]
     back = sorted(table.index[table["in the zip"] == HANDED_BACK])
     assert manifest["validation"]["default_controller_zones"] == back
+
+
+def _finetune_result(transfer_cost: float, guard_improves: bool) -> dict:
+    """A fine-tuning job's result (:func:`bsel.app.tasks.run_finetune`'s keys) after one training episode."""
+    rows = []
+    for method, cost in (("transfer", transfer_cost), ("marl", 130.0)):
+        rows.append(
+            {
+                "method": method,
+                "seeds": 1,
+                "episodes": 1,
+                "episode_0": 120.0,
+                "first_mean": cost,
+                "last_mean": (120.0 + cost) / 2,  # episodes 0 and 1: the last-5 window holds both
+                "last_energy": 100.0,
+                "last_discomfort_kh": 1.0,
+                "vs_default": (120.0 + cost) / 2 / 125.0 - 1,
+                "vs_best_fixed": (120.0 + cost) / 2 / 110.0 - 1,
+            }
+        )
+    verdict = {"improvement": guard_improves, "summary": "improvement: saves 4.0 % of total_kwh"}
+    return {
+        "summary": rows,
+        "mean_curves": [{"episode": 0, "transfer": 120.0, "marl": 120.0}, {"episode": 1, "transfer": transfer_cost}],
+        "default": 125.0,
+        "best_fixed": 110.0,
+        "best_fraction": 0.3,
+        "validation": {"format": "bsel-validation/1", "guarded": {"verdict": verdict}},
+    }
+
+
+def test_finetune_verdict_follows_the_rule_the_page_states():
+    """Below the building's controller is not enough: the result must lie below the best fixed fraction too (and
+    the guard must agree); the windows' labels say how many episodes they hold; episode ticks are whole."""
+    from bsel.app.retraining import finetune_verdict, retraining_figure, summary_frame
+
+    below_default_only = _finetune_result(transfer_cost=110.0, guard_improves=True)  # last mean 115
+    ok, why = finetune_verdict(below_default_only)
+    assert not ok and "not below the best fixed fraction's 110.0 (0.3 in every zone)" in why
+    ok, why = finetune_verdict(_finetune_result(transfer_cost=90.0, guard_improves=True))  # last mean 105
+    assert ok and "below the building's controller and the best fixed fraction" in why
+    ok, why = finetune_verdict(_finetune_result(transfer_cost=90.0, guard_improves=False))
+    assert not ok and "the guard's check" in why
+    columns = list(summary_frame(below_default_only).columns)
+    assert "Episode 1 (kWh-eq.)" in columns and "Episodes 0-1 (mean, before training included) (kWh-eq.)" in columns
+    assert not any("First 10" in c or "Last 5" in c for c in columns)
+    axis = retraining_figure(below_default_only).layout.xaxis
+    assert axis.tickformat == "d" and axis.dtick == 1
+
+
+def test_finetune_page_asks_before_exporting_a_result_that_fails_its_rule(env):
+    from bsel.app.jobs import write_json_atomic
+
+    jobs = env / "results" / "jobs" / "ft-test"
+    jobs.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(jobs / "job.json", {"task": "finetune", "params": {}, "created": time.time()})
+    result = {**_finetune_result(transfer_cost=110.0, guard_improves=True), "transfer_folder": str(env / "nowhere")}
+    write_json_atomic(jobs / "progress.json", {"state": "done", "result": result, "updated": time.time()})
+    at = _app()
+    at.session_state["bsel_finetune_job"] = "ft-test"
+    at.switch_page("pages/finetune.py").run()
+    _clean(at, "fine-tune result below the default only")
+    assert any("Not an improvement by the rule above" in w.value for w in at.warning)
+    assert not any("An improvement" in m.value for m in at.success)
+    assert [c for c in at.checkbox if c.key == "finetune_export_anyway"], "no explicit 'export anyway'"
+    assert not at.get("download_button")
