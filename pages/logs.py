@@ -26,6 +26,7 @@ from bsel.app.trend_upload import (
     provenance_frame,
     segments_frame,
 )
+from bsel.app.ui import page_help
 from bsel.app.uploads import LOG_TYPES, check_log_uploads, issues_frame
 from bsel.energy import CARRIER_GROUPS
 from bsel.logs import format_table_markdown
@@ -97,7 +98,7 @@ def _show_issues() -> None:
     frame = issues_frame(issues)
     first = issues[0]
     st.error(
-        f"The uploaded logs were not loaded: {len(issues)} problem(s). First: {first}. "
+        f"The uploaded logs were not loaded: {len(issues)} problem(s). First: {page_help(str(first))}. "
         "Each problem names the file, the CSV line (the header is line 1) and the column."
     )
     st.dataframe(frame, hide_index=True, width="stretch")
@@ -305,7 +306,8 @@ def _show_trend_issues() -> None:
     if not issues:
         return
     st.error(
-        f"The trend export was not imported: {len(issues)} problem(s). First: {issues[0]}. Each problem names "
+        f"The trend export was not imported: {len(issues)} problem(s). First: {page_help(str(issues[0]))}. Each "
+        "problem names "
         "the file, the CSV line (the header is line 1) and the column or point-map field; the logs in use are "
         "unchanged."
     )

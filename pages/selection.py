@@ -11,6 +11,7 @@ import streamlit as st
 from bsel.app.context import load_inputs
 from bsel.app.engine import methods, step5_choices
 from bsel.app.frame import page_guard
+from bsel.app.labels import policy_labels
 from bsel.app.state import REWARD_LABELS, SelectionOptions, get_options, get_settings, set_options
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
@@ -114,9 +115,9 @@ def _options_form(current: SelectionOptions) -> None:
             st.rerun()
 
 
-def _top_k_table(top_k, method: str) -> pd.DataFrame:
-    """A zone's top-k in plain words: rank, policy, score and the estimator's diagnostics ("not computed" where the
-    method has none)."""
+def _top_k_table(top_k, method: str, names: dict[str, str]) -> pd.DataFrame:
+    """A zone's top-k in plain words: rank, policy (its plain label, then its id), score and the estimator's
+    diagnostics ("not computed" where the method has none)."""
 
     def num(v: float, fmt: str, unit: str = "") -> str:
         return format(v, fmt) + unit if v is not None and math.isfinite(v) else "not computed"
@@ -125,7 +126,8 @@ def _top_k_table(top_k, method: str) -> pd.DataFrame:
         [
             {
                 "rank": r.rank,
-                "policy": r.policy_id,
+                "policy": names.get(r.policy_id, r.policy_id),
+                "policy id": r.policy_id,
                 f"score ({method})": num(r.score, ".5g"),
                 "effective sample size": num(r.ess, ",.1f"),
                 "coverage": num(100 * r.coverage, ".0f", " %") if math.isfinite(r.coverage) else "not computed",
@@ -166,7 +168,8 @@ def _render() -> None:
     zone = st.selectbox("Top-k of a zone", list(selection.zones), key="selection_zone")
     zs = selection.zones[zone]
     label_step5 = method_label(zs.diagnostics.get("step5_method", options.step5_method))
-    st.dataframe(_top_k_table(zs.top_k, label_step5), hide_index=True, width="stretch")
+    names = policy_labels(inputs.library.manifest)
+    st.dataframe(_top_k_table(zs.top_k, label_step5, names), hide_index=True, width="stretch")
     for note in zs.diagnostics.get("warnings") or []:
         st.warning(f"{zone}: {note}")
 

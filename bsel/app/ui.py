@@ -2,20 +2,37 @@
 
 from __future__ import annotations
 
+import re
+
 import streamlit as st
 
 from bsel.errors import BselError
 
-__all__ = ["ProgressBar", "error_message", "job_progress", "show_error"]
+__all__ = ["ProgressBar", "error_message", "job_progress", "page_help", "show_error"]
+
+#: A project document an error may name -> the help of the app that says the same (the app never sends an engineer
+#: to a file of the source tree).
+_DOC_HELP = {
+    "LOG_FORMAT.md": "the 'Log format: the columns' help on the Logs page",
+    "IMPORT.md": "the 'Trend exports and the point map' help on the Logs page",
+}
+_DOC_REF = re.compile(r"(?:docs/)?\b([A-Z][A-Z_]*\.md)\b(?: section [\d.]+| [\d]+(?:\.\d+)?)?")
+
+
+def page_help(text: str) -> str:
+    """``text`` with every reference to a project document (``docs/LOG_FORMAT.md``) replaced by the app's own
+    help that covers it (the page's help where there is no such piece)."""
+    return _DOC_REF.sub(lambda m: _DOC_HELP.get(m.group(1), "the help on this page"), text)
 
 
 def error_message(exc: BaseException) -> str:
-    """One line for the user: the error's own message (bsel errors are written for engineers), its type
-    only when the message is empty."""
+    """One line for the user: the error's own message (bsel errors are written for engineers) with references to
+    project documents turned into the app's own help (:func:`page_help`), its type only when the message is
+    empty."""
     text = str(exc).strip()
     if isinstance(exc, KeyError) and text.startswith(("'", '"')) and text.endswith(("'", '"')):
         text = text[1:-1]
-    return text or type(exc).__name__
+    return page_help(text) or type(exc).__name__
 
 
 def show_error(exc: BaseException, what: str | None = None) -> None:

@@ -113,7 +113,9 @@ def save_upload(name: str, data: bytes, folder: str | Path, *, allowed: Sequence
 
 def issues_frame(issues: Iterable[LogIssue]) -> pd.DataFrame:
     """The issues as a table ``file, row, column, message`` (``row`` is the 1-based CSV line, header = 1)."""
-    rows = [(i.file, i.row, i.column, i.message) for i in issues]
+    from bsel.app.ui import page_help
+
+    rows = [(i.file, i.row, i.column, page_help(i.message)) for i in issues]
     frame = pd.DataFrame(rows, columns=list(ISSUE_COLUMNS))
     frame["row"] = frame["row"].astype("Int64")
     return frame

@@ -952,3 +952,23 @@ def test_finetune_page_asks_before_exporting_a_result_that_fails_its_rule(env):
     assert not any("An improvement" in m.value for m in at.success)
     assert [c for c in at.checkbox if c.key == "finetune_export_anyway"], "no explicit 'export anyway'"
     assert not at.get("download_button")
+
+
+def test_log_errors_point_to_the_pages_own_help(env):
+    """An unexpected column's message sends the engineer to the Logs page's own help, never to a docs/ file."""
+    from bsel.app.ui import error_message
+    from bsel.errors import InputError
+
+    text = _subset_csv(("Core_bottom",), days=1).decode().splitlines()
+    text = [f"{line},{'x_extra' if i == 0 else '1'}" for i, line in enumerate(text)]
+    text[0] = text[0].replace("x_extra", "ventilation_note")
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("extra.csv", "\n".join(text).encode(), "text/csv")).run()
+    at.button[0].click().run()
+    _no_crash(at, "refused upload")
+    issues = _frame(at, "message")
+    shown = " ".join([*issues["message"], *(e.value for e in at.error)])
+    assert "ventilation_note" in shown and "'Log format: the columns' help on the Logs page" in shown
+    assert "docs/" not in shown and ".md" not in shown
+    assert "docs/" not in error_message(InputError("see docs/LOG_FORMAT.md for the expected columns"))
