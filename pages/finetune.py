@@ -9,6 +9,7 @@ import datetime as dt
 import streamlit as st
 
 from bsel.app.context import load_inputs
+from bsel.app.export_view import matching_validation
 from bsel.app.frame import page_guard
 from bsel.app.jobs import read_job, start_job
 from bsel.app.retraining import METHOD_LABELS, finetune_verdict, retraining_figure, summary_frame
@@ -30,12 +31,10 @@ def _jobs_root():
 def _assignment(selection) -> tuple[dict, str]:
     """The assignment to fine-tune and where it comes from: the guarded one of the session's latest validation
     of this selection, else the selection as picked."""
-    report = st.session_state.get(K_LAST_VALIDATION) or {}
-    validated = report.get("assignment") or {}
-    same = any(validated.values()) and all(
-        validated.get(z) == s.policy_id for z, s in selection.zones.items() if validated.get(z) is not None
+    report = matching_validation(
+        st.session_state.get(K_LAST_VALIDATION), {z: s.policy_id for z, s in selection.zones.items()}
     )
-    if same and report.get("guarded"):
+    if report and report.get("guarded"):
         return dict(report["guarded"]["assignment"]), "the guarded assignment of your latest validation"
     return (
         selection.assignment(),

@@ -14,6 +14,7 @@ from bsel.app.engine import (
     start_background_rankings,
 )
 from bsel.app.frame import page_guard
+from bsel.app.labels import policy_labels
 from bsel.app.state import REWARD_LABELS, get_options
 from bsel.app.views import current_rankings, current_selection, show_assignment, step5_text
 from bsel.ope import METHOD_LABELS, method_label
@@ -101,8 +102,18 @@ def _render() -> None:
     best.loc[mask, "policy_id"] = "cannot rank (all scores equal)"
     wide = best.pivot_table(index="zone", columns="method", values="policy_id", aggfunc="first")
     wide = wide.rename(columns=METHOD_LABELS)
-    agree = pd.Series({z: s.policy_id for z, s in selection.zones.items()}, name="selected")
+    names = policy_labels(inputs.library.manifest)
+    agree = pd.DataFrame(
+        {
+            "selected": {z: s.policy_id for z, s in selection.zones.items()},
+            "selected policy": {z: names.get(s.policy_id, s.policy_id) for z, s in selection.zones.items()},
+        }
+    )
     st.dataframe(wide.join(agree), width="stretch")
+    st.caption(
+        "Policy ids read variant_wW_sS/i: the trained variant, its diversity weight W, seed S and the zone i of the "
+        "source building it was trained for; the Rankings page names every policy in words."
+    )
     c1, c2, c3 = st.columns(3)
     c1.page_link("pages/rankings.py", label="Rankings and agreement", icon=":material/leaderboard:")
     c2.page_link("pages/clusters.py", label="Clusters", icon=":material/bubble_chart:")

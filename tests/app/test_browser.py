@@ -320,8 +320,10 @@ def test_every_page_validation_and_export(server, tmp_path):
             # the chart over time adds up to the KPI table's total, controller by controller
             total = _table_row(page, "HVAC energy, all carriers (kWh)")
             traces = {t["name"]: t for t in _chart(page, "Building HVAC energy per hour")}
-            assert set(traces) == {"default", "selected"}
-            for controller in ("default", "selected"):
+            # the guarded assignment is charted too when its run has a time series (the guard kept the pick or
+            # the default as it was)
+            assert {"default", "selected"} <= set(traces) <= {"default", "selected", "guarded"}
+            for controller in traces:
                 table_kwh = float(total[controller].replace(",", ""))
                 chart_kwh = sum(traces[controller]["y"])
                 assert len(traces[controller]["y"]) == 24, "a one-day run is charted per hour"

@@ -534,8 +534,9 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     # the guard ran (on by default) and says what Export ships
     assert any("Guarded assignment" in m.value and "Export ships" in m.value for m in [*at.success, *at.warning])
     frames = [d.value for d in at.dataframe]
-    history = [f for f in frames if "controllers" in f.columns]
-    assert history and any(c == "default, selected" for c in history[0]["controllers"])  # run history
+    history = [f for f in frames if "simulations" in f.columns]
+    assert history and history[0]["default and selected"].iloc[0] == 2  # run history, newest first
+    assert history[0]["guard"].iloc[0].isdigit()  # the job's report counts the guard's runs too
     kpi = next(f for f in frames if "KPI" in f.columns)
     assert {"HVAC energy, all carriers (kWh)", "Discomfort, mean per zone (K*h)"} <= set(kpi["KPI"])
 
