@@ -550,7 +550,7 @@ def _relabel(frame: pd.DataFrame, names: dict[str, list[str]]) -> pd.DataFrame:
 
 def _shipped_note(names: dict[str, list[str]], report: dict | None, what: str) -> str | None:
     """Why the shipped assignment is not on a chart, or what it equals; ``None`` when there is nothing to say."""
-    if not report:
+    if not report or not report.get("guarded"):
         return None
     both = [ns for ns in names.values() if SHIPPED in ns]
     if not both:
@@ -594,7 +594,7 @@ def _over_time(series: pd.DataFrame, names: dict[str, list[str]], report: dict |
     st.plotly_chart(timeseries_figure(part, ["zone_temp_c"], f"{zone}: zone temperature (degC)"), width="stretch")
     st.plotly_chart(timeseries_figure(part, ["action"], f"{zone}: minimum air-flow fraction"), width="stretch")
     _building_over_time(series)
-    if report and SHIPPED not in set(series["controller"]):
+    if report and report.get("guarded") and SHIPPED not in set(series["controller"]):
         st.caption(
             "The guarded assignment (what Export ships) has no time series: the refinement's and the guard's runs "
             "are stored without them. Its per-zone results are in the chart above where its run is stored."

@@ -59,10 +59,11 @@ def guard_tables(guarded: Mapping[str, Any]) -> tuple[pd.DataFrame, pd.DataFrame
 
 
 def shipped_assignment(report: Mapping[str, Any]) -> dict[str, str | None]:
-    """The assignment that ships: the guard's, else the refinement's, else the selected one."""
-    for block in ("guarded", "refined"):
-        if report.get(block) and report[block].get("assignment") is not None:
-            return dict(report[block]["assignment"])
+    """The assignment that ships, as the export reads the report (:func:`bsel.selection.export.export_plan`): the
+    guard's when the guard ran, else the selected one (a refinement without the guard is not shipped)."""
+    guarded = report.get("guarded")
+    if guarded and guarded.get("assignment") is not None:
+        return dict(guarded["assignment"])
     return dict(report.get("assignment") or {})
 
 
@@ -74,9 +75,9 @@ def _key(assignment: Mapping[str, Any] | None) -> frozenset:
 def label_runs(runs: pd.DataFrame, report: Mapping[str, Any] | None) -> dict[str, list[str]]:
     """Run id -> the controller names a done stored run of one validation stands for on the charts: ``default``,
     ``selected`` (the raw pick; every month of a rotation) and, with the validation's ``report``,
-    :data:`SHIPPED` for the run whose assignment is the one that ships (the default or selected run itself, or one
-    of the refinement's runs). A run may carry two names (the guard kept the pick as it was)."""
-    ship = _key(shipped_assignment(report)) if report else None
+    :data:`SHIPPED` (when the guard ran) for the run whose assignment is the guarded one (the default or selected
+    run itself, or one of the refinement's runs). A run may carry two names (the guard kept the pick as it was)."""
+    ship = _key(shipped_assignment(report)) if report and report.get("guarded") else None
     out: dict[str, list[str]] = {}
     shipped_found = False
     for r in runs.itertuples():

@@ -973,3 +973,33 @@ def test_log_errors_point_to_the_pages_own_help(env):
     assert "ventilation_note" in shown and "'Log format: the columns' help on the Logs page" in shown
     assert "docs/" not in shown and ".md" not in shown
     assert "docs/" not in error_message(InputError("see docs/LOG_FORMAT.md for the expected columns"))
+
+
+def test_the_shipped_assignment_is_found_among_the_stored_runs():
+    """The run charted as "guarded" is the one whose assignment the guard ships: the selected run when the guard
+    kept the pick, the default run when it handed every zone back, a refinement run for a refined assignment;
+    without the guard nothing is called guarded (the pick ships)."""
+    import json
+
+    from bsel.app.validation_view import label_runs
+
+    pick = {"A": "p1", "B": "p2"}
+    runs = pd.DataFrame(
+        [
+            ("r-default", "default", "done", {"assignment": pick}),
+            ("r-selected", "selected", "done", {"assignment": pick}),
+            ("r-refined", "candidate", "done", {"assignment": {"A": "fixed:0.30", "B": None}}),
+            ("r-failed", "candidate", "failed", {"assignment": {"A": None, "B": "p2"}}),
+        ],
+        columns=["run_id", "controller", "status", "config"],
+    ).assign(config_json=lambda f: f["config"].map(json.dumps))
+
+    def guarded(assignment):
+        return {"assignment": pick, "guarded": {"assignment": assignment}}
+
+    assert label_runs(runs, guarded(dict(pick)))["r-selected"] == ["selected", "guarded"]
+    assert label_runs(runs, guarded({"A": None, "B": None}))["r-default"] == ["default", "guarded"]
+    names = label_runs(runs, guarded({"A": "fixed:0.30", "B": None}))
+    assert names["r-refined"] == ["guarded"] and names["r-selected"] == ["selected"]
+    assert label_runs(runs, guarded({"A": None, "B": "p2"})).keys() == {"r-default", "r-selected"}  # not stored
+    assert "guarded" not in sum(label_runs(runs, {"assignment": pick}).values(), [])
