@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from bsel.selection import EXPORT_FORMAT, Selection, SelectionConfig, export_selection, select
+from bsel.selection.export import export_plan
 from bsel.spaces import STATE_NAMES, STATE_UNITS
 from tests.selection.test_two_step import KNOWN, STAMP, KnownScorer, build_library, build_logs
 
@@ -217,3 +218,17 @@ def test_export_ships_a_refined_assignment_with_constants_and_floors(setup, tmp_
     own = library.policy(library.ids.index(other)).act(_states(), deterministic=True).reshape(-1)
     np.testing.assert_allclose(actions[first], np.maximum(own, 0.45), atol=1e-5)  # the floor inside the model
     assert (actions[first] >= 0.45 - 1e-7).all()
+    # the plan the app's Export page shows is what the zip holds, zone by zone
+    plan = export_plan(sel, validation=report)
+    assert [r["zone"] for r in plan] == list(picked)
+    shipped = {r["zone"]: r for r in plan if r["exported"]}
+    assert set(shipped) == set(z)
+    for zone, row in shipped.items():
+        assert (row["policy_id"], row["fixed_fraction"], row["floor"]) == (
+            z[zone]["policy_id"],
+            z[zone].get("fixed_fraction"),
+            z[zone]["floor"],
+        )
+    assert sorted(r["zone"] for r in plan if not r["exported"]) == manifest["validation"]["default_controller_zones"]
+    with pytest.raises(ValueError, match="not better than the building's own controller"):
+        export_plan(sel, validation=_report(sel, picked, improvement=False))
