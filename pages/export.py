@@ -9,6 +9,7 @@ import streamlit as st
 from bsel.app.context import load_inputs
 from bsel.app.export_view import export_table, matching_validation
 from bsel.app.frame import page_guard
+from bsel.app.labels import plain_verdict
 from bsel.app.state import K_LAST_VALIDATION, get_options, session_dir
 from bsel.app.ui import show_error
 from bsel.app.uploads import safe_name
@@ -95,7 +96,8 @@ def _render() -> None:
             return
     else:
         verdict = (report.get("guarded") or report).get("verdict") or {}
-        validated = f"Validated {report.get('days')} day(s) from {report.get('start')}: {verdict.get('summary', '')}."
+        summary = plain_verdict(str(verdict.get("summary", "")))
+        validated = f"Validated {report.get('days')} day(s) from {report.get('start')}: {summary}."
         if not kept:
             st.warning(f"{validated} Nothing to export: every zone goes back to the building's own controller.")
             return

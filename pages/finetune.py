@@ -12,10 +12,10 @@ from bsel.app.context import load_inputs
 from bsel.app.export_view import matching_validation
 from bsel.app.frame import page_guard
 from bsel.app.jobs import read_job, start_job
+from bsel.app.labels import plain_verdict
 from bsel.app.retraining import METHOD_LABELS, finetune_verdict, retraining_figure, summary_frame
 from bsel.app.state import K_LAST_VALIDATION, get_options, get_settings, selection_library_folders
 from bsel.app.ui import job_progress, show_error
-from bsel.app.validation_view import plain_verdict
 from bsel.app.views import current_selection
 from bsel.objective import OBJECTIVE_LABELS
 from bsel.selection.assignment import is_library_id

@@ -15,6 +15,7 @@ from bsel.app.charts import building_energy_figure, kpi_comparison_bar, timeseri
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import list_jobs, read_job, start_job
+from bsel.app.labels import plain_verdict, policy_labels
 from bsel.app.loaders import validation_detail, validation_groups, validation_runs
 from bsel.app.state import (
     K_JOB,
@@ -31,7 +32,6 @@ from bsel.app.validation_view import (
     history_table,
     label_runs,
     period_advice,
-    plain_verdict,
     saving_text,
 )
 from bsel.app.views import current_selection
@@ -210,9 +210,9 @@ def _job_status() -> str | None:
     return result.get("group_id")
 
 
-def _guard_sections(guarded: dict) -> None:
+def _guard_sections(guarded: dict, names: dict[str, str]) -> None:
     """The zones the guard handed back, with why, apart from the notes on zones that keep their assignment."""
-    back, notes = guard_tables(guarded)
+    back, notes = guard_tables(guarded, names)
     if len(back):
         with st.expander(f"Zones handed back to the building's own controller ({len(back)}), and why"):
             st.dataframe(back, hide_index=True, width="stretch", key="validation_handed_back")
@@ -497,7 +497,8 @@ def _show_group(group_id: str, days: int | None) -> None:
         config = json.loads(runs["config_json"].iloc[-1] or "{}") if len(runs) else {}
         _verdicts(data, report, config)
         if report and report.get("guarded"):
-            _guard_sections(report["guarded"])
+            library = load_inputs().library
+            _guard_sections(report["guarded"], policy_labels(library.manifest) if library is not None else {})
         shown = SHIPPED if SHIPPED in data else "selected"
         d, s = data["default"], data[shown]
         c = st.columns(4)

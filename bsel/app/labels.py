@@ -15,6 +15,7 @@ __all__ = [
     "ENERGY_FORMAT",
     "METHOD_GLOSSARY",
     "assignment_label",
+    "plain_verdict",
     "policy_label",
     "policy_labels",
 ]
@@ -94,3 +95,18 @@ def assignment_label(assignment: Mapping[str, str | None]) -> str:
         return f"the building's own controller in all {n} zones"
     text = f"{policies} of {n} zones with a policy"
     return text + (f", {constants} with a constant fraction" if constants else "")
+
+
+#: Store column names the verdicts' texts may name -> the words the pages use.
+_PLAIN_KPIS = {
+    "objective_energy": "objective energy (kWh-equivalent)",
+    "total_kwh": "HVAC energy",
+    "discomfort_kh": "discomfort",
+}
+
+
+def plain_verdict(text: str) -> str:
+    """A verdict's text with the KPI column names it may carry (``total_kwh``) in words."""
+    for key, words in _PLAIN_KPIS.items():
+        text = text.replace(key, words)
+    return text

@@ -20,7 +20,6 @@ __all__ = [
     "history_table",
     "label_runs",
     "period_advice",
-    "plain_verdict",
     "report_runs",
     "saving_text",
     "shipped_assignment",
@@ -33,13 +32,16 @@ SHIPPED = "guarded"
 TRUSTWORTHY_DAYS = 28
 
 
-def guard_tables(guarded: Mapping[str, Any]) -> tuple[pd.DataFrame, pd.DataFrame]:
+def guard_tables(
+    guarded: Mapping[str, Any], names: Mapping[str, str] | None = None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The guard's decision as two tables: ``(handed_back, notes)``.
 
     ``handed_back``: one row per zone the guard handed back to the building's own controller: ``zone``, ``why it
     goes back`` and ``note`` (the guard's remark on it, if any). ``notes``: one row per zone that keeps its
     assignment but carries a remark (e.g. its own minimum fraction lies below the library's range): ``zone``,
-    ``keeps`` (what it runs, in plain words) and ``note``. ``guarded``: the report's ``guarded`` block."""
+    ``keeps`` (what it runs, in plain words, with ``names``: policy id -> its label), ``policy id`` and ``note``.
+    ``guarded``: the report's ``guarded`` block."""
     reverted = dict(guarded.get("reverted") or {})
     notes = dict(guarded.get("notes") or {})
     assignment = dict(guarded.get("assignment") or {})
@@ -49,11 +51,16 @@ def guard_tables(guarded: Mapping[str, Any]) -> tuple[pd.DataFrame, pd.DataFrame
     )
     kept = pd.DataFrame(
         [
-            {"zone": z, "keeps": policy_label(assignment.get(z)), "note": note}
+            {
+                "zone": z,
+                "keeps": (names or {}).get(assignment.get(z)) or policy_label(assignment.get(z)),
+                "policy id": assignment.get(z) or "",
+                "note": note,
+            }
             for z, note in notes.items()
             if z not in reverted
         ],
-        columns=["zone", "keeps", "note"],
+        columns=["zone", "keeps", "policy id", "note"],
     )
     return back, kept
 
@@ -96,21 +103,6 @@ def label_runs(runs: pd.DataFrame, report: Mapping[str, Any] | None) -> dict[str
         if names:
             out[r.run_id] = names
     return out
-
-
-#: Store column names the verdicts' texts may name -> the words the pages use.
-_PLAIN_KPIS = {
-    "objective_energy": "objective energy (kWh-equivalent)",
-    "total_kwh": "HVAC energy",
-    "discomfort_kh": "discomfort",
-}
-
-
-def plain_verdict(text: str) -> str:
-    """A verdict's text with the KPI column names it may carry (``total_kwh``) in words."""
-    for key, words in _PLAIN_KPIS.items():
-        text = text.replace(key, words)
-    return text
 
 
 def saving_text(value: Any, base: Any, what: str = "energy") -> str:

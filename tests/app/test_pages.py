@@ -810,7 +810,7 @@ def test_validation_page_separates_handed_back_zones_from_notes_and_charts_what_
     assert "saves 1.2 kWh-equivalent" in back["why it goes back"].iloc[0] and "0.094" in back["note"].iloc[0]
     notes = _frame(at, "keeps")
     assert list(notes["zone"]) == [ZONES[0]]  # keeps its policy: a note, not a hand-back
-    assert notes["keeps"].iloc[0] == picks[ZONES[0]]
+    assert notes["policy id"].iloc[0] == picks[ZONES[0]] and "trained for" in notes["keeps"].iloc[0]
     history = _frame(at, "simulations").set_index("id")
     row = history.loc["val-guarded"]
     assert row["simulations"] == "6" and row["refinement"] == 1 and row["guard"] == "3"
