@@ -472,7 +472,9 @@ def _verdicts(data: dict[str, dict[str, float]], report: dict | None, config: di
         )
 
 
-def _show_group(group_id: str, days: int | None) -> None:
+def _show_group(group_id: str, days: int | None, announced: bool = False) -> None:
+    """One validation: its verdicts (unless ``announced``: the finished job's message above already says them), the
+    guard's decision, KPIs, charts."""
     settings = get_settings()
     report = _report(group_id)
     runs = validation_runs(str(settings.store_path), group_id)
@@ -495,7 +497,8 @@ def _show_group(group_id: str, days: int | None) -> None:
     data = _columns_kpis(kpis, extras)
     if data:
         config = json.loads(runs["config_json"].iloc[-1] or "{}") if len(runs) else {}
-        _verdicts(data, report, config)
+        if not announced:
+            _verdicts(data, report, config)
         if report and report.get("guarded"):
             library = load_inputs().library
             _guard_sections(report["guarded"], policy_labels(library.manifest) if library is not None else {})
@@ -654,7 +657,7 @@ def _history(building: str, preferred: str | None) -> None:
     )
     st.session_state[_PICKED] = gid
     days = groups.loc[groups["group_id"] == gid, "days"].iloc[0]
-    _show_group(gid, int(days) if days is not None and days == days else None)
+    _show_group(gid, int(days) if days is not None and days == days else None, announced=gid == preferred)
 
 
 def _render() -> None:
@@ -663,8 +666,10 @@ def _render() -> None:
     selection = current_selection(inputs, get_options())
     if selection is not None:
         st.caption(
-            "Simulates the building twice over the period (default controller, then the selected policy per "
-            "zone) in a background process; the results go to the results store. You can leave the page."
+            "Simulates the building over the period with its own controller and with the selected policy per "
+            "zone, then (when switched on) refines the pick in the model and lets the guard hand back the zones "
+            "where it does not help, in a background process; every run goes to the results store. You can leave "
+            "the page."
         )
         _launch_form(inputs, selection)
     for warning in st.session_state.get(_PERIOD_WARNINGS, []):
