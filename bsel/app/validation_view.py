@@ -132,8 +132,8 @@ def report_runs(report: Mapping[str, Any]) -> dict[str, int]:
 def history_table(groups: pd.DataFrame, reports: Mapping[str, Mapping[str, Any]]) -> pd.DataFrame:
     """The run history as the page shows it: one row per validation, named by building, period and the assignment
     that ships, with every simulation counted: the default and selected runs (or the months of a rotation), the
-    refinement's, the guard's and the reference's (the last two known from the validation's report; "not
-    recorded" without it). ``groups``: :func:`bsel.app.loaders.validation_groups`; ``reports``: group id -> its
+    refinement's, the guard's and the reference's (the last two known from the validation's report only; "not
+    known" without it). ``groups``: :func:`bsel.app.loaders.validation_groups`; ``reports``: group id -> its
     ``bsel-validation/1`` report."""
     rows = []
     for g in groups.itertuples():
@@ -153,11 +153,11 @@ def history_table(groups: pd.DataFrame, reports: Mapping[str, Mapping[str, Any]]
                 "status": g.status,
                 "simulations": str(stored + sum(extra.values()))
                 if extra is not None
-                else f"{stored} (and the guard's, not recorded)",
+                else f"{stored} stored (guard and reference: no report)",
                 "default and selected": int(g.n_runs),
                 "refinement": int(getattr(g, "n_refinement", 0) or 0),
-                "guard": str(extra["guard"]) if extra is not None else "not recorded",
-                "reference": str(extra["reference"]) if extra is not None else "not recorded",
+                "guard": str(extra["guard"]) if extra is not None else "not known (no report)",
+                "reference": str(extra["reference"]) if extra is not None else "not known (no report)",
                 "policy rotation": "yes" if g.rotate else "no",
                 "id": g.group_id,
             }

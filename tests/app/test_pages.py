@@ -1003,3 +1003,32 @@ def test_the_shipped_assignment_is_found_among_the_stored_runs():
     assert names["r-refined"] == ["guarded"] and names["r-selected"] == ["selected"]
     assert label_runs(runs, guarded({"A": None, "B": "p2"})).keys() == {"r-default", "r-selected"}  # not stored
     assert "guarded" not in sum(label_runs(runs, {"assignment": pick}).values(), [])
+
+
+def test_the_history_counts_what_it_knows_and_says_what_it_does_not():
+    from bsel.app.validation_view import history_table
+
+    groups = pd.DataFrame(
+        [
+            {
+                "group_id": "val-0669ce2da512",
+                "created_at": pd.Timestamp("2026-01-05 10:00"),
+                "building": "B_SF",
+                "status": "done",
+                "n_runs": 2,
+                "n_refinement": 40,
+                "start": "01-15",
+                "days": 1,
+                "rotate": False,
+                "label": None,
+            }
+        ]
+    )
+    row = history_table(groups, {}).iloc[0]
+    assert row["validation"] == "B_SF, 01-15 + 1 d: selected assignment" and row["id"] == "val-0669ce2da512"
+    assert row["simulations"] == "42 stored (guard and reference: no report)" and row["guard"].startswith("not known")
+    report = {"assignment": {"A": "p", "B": "q"}, "guarded": {"assignment": {"A": "p", "B": None}, "runs": 2}}
+    report["baseline"] = {"fixed": [{"fraction": f / 10} for f in range(1, 11)]}
+    row = history_table(groups, {"val-0669ce2da512": report}).iloc[0]
+    assert row["simulations"] == str(2 + 40 + 2 + 11)  # default + selected, refinement, guard, reference
+    assert row["validation"] == "B_SF, 01-15 + 1 d: ships 1 of 2 zones with a policy"
