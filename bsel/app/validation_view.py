@@ -169,12 +169,12 @@ def period_advice(days: int | None, logs_days: float | None = None, logs_start: 
     """What would make a validation over ``days`` trustworthy, or ``None`` when it covers a month or more."""
     if days is None or days >= TRUSTWORTHY_DAYS:
         return None
-    logs = (
-        f", or the {logs_days:.0f} days the logs cover (from {logs_start})"
-        if logs_days is not None and logs_start
-        else ", or the period the logs cover"
-    )
+    if logs_days is not None and logs_start:
+        logs = f", or at least the {logs_days:.0f} days the logs cover (from {logs_start})" if logs_days > days else ""
+    else:
+        logs = ", or at least the period the logs cover"
     return (
-        f"{days} simulated day(s) are too few to trust the verdict: a few days hold one weather spell and part of a "
-        f"week. Validate over a month ({TRUSTWORTHY_DAYS} days or more){logs} before shipping the result."
+        f"{days} simulated day(s) are too few to trust the verdict: a short period holds few weather spells and "
+        "few of each weekday, so a saving there may not hold over the season. Validate over a month "
+        f"({TRUSTWORTHY_DAYS} days or more){logs} before shipping the result."
     )
