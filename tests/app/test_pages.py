@@ -795,11 +795,14 @@ def test_validation_page_separates_handed_back_zones_from_notes_and_charts_what_
     import json
     import re
 
+    from bsel.app.loaders import validation_detail, validation_groups, validation_runs
     from bsel.app.state import K_LAST_VALIDATION
 
     picks = {z: f"tiny_r0/{i}" for i, z in enumerate(ZONES[:3])}
     report = _guarded_report(picks, "val-guarded")
     _store_guarded_validation(env / "results" / "bsel.duckdb", report)
+    for cached in (validation_groups, validation_runs, validation_detail):  # the pages cache the store for 3 s
+        cached.clear()
     at = _app()
     at.session_state[K_LAST_VALIDATION] = report
     at.session_state["bsel_validation_group"] = "val-guarded"
