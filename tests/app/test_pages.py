@@ -115,6 +115,34 @@ def test_rankings_page_shows_methods_and_agreement(env):
     assert any("ground truth" in i.value.lower() for i in at.info)
 
 
+def test_rankings_page_says_cannot_rank_marks_the_pick_and_explains_the_names(env):
+    """On logs without exploration IPW and SNIPW give every policy the same score: their rank columns say
+    "cannot rank" (no made-up order) and the strip chart leaves them out; the zone's pick is "selected", the rest
+    "other"; policies carry a plain label beside their id; the glossary names every method; the ground-truth
+    notice names the command that simulates it; the evidence column speaks only "supported" / "weak"."""
+    import json
+
+    at = _app()
+    at.switch_page("pages/rankings.py").run()
+    _clean(at, "rankings")
+    table = _frame(at, "GK rank")
+    tied = [m for m in ("GK", "SNIP*", "IPW", "SNIPW", "GN*") if table[f"{m} score"].nunique() <= 1]
+    assert {"IPW", "SNIPW"} <= set(tied), tied  # the sample log holds the building's own constant minimum
+    for m in tied:
+        assert (table[f"{m} rank"] == "cannot rank (all scores equal)").all()
+    ranked = [m for m in ("GK", "SNIP*", "GN*") if m not in tied]
+    assert ranked and all(table[f"{m} rank"].dropna().astype(int).between(1, 30).all() for m in ranked)
+    assert table["policy"].str.contains("trained for").all() and table["policy_id"].str.startswith("tiny_r").all()
+    strip = next(json.loads(c.proto.spec) for c in at.get("plotly_chart") if "rankings_strip" in c.proto.id)
+    assert {t["name"] for t in strip["data"]} == {"selected", "other"}
+    assert not {t for tr in strip["data"] for t in tr["x"]} & set(tied)
+    text = _all_text(at)
+    for name in ("GK", "SNIP*", "IPW", "SNIPW", "ESS", "step 3", "step 5"):
+        assert f"**{name}**" in text
+    assert "bsel ground-truth --building B_Denver" in text
+    assert set(_frame(at, "why weak")["evidence"]) <= {"supported", "weak"}
+
+
 def test_app_rankings_agree_with_bsel_rank(env):
     """The Rankings page's table is what ``bsel rank`` computes (:func:`bsel.selection.rank_all` with the
     config the command builds from ``--reward`` and ``--seed``), method by method, ranks and ties included."""
@@ -506,8 +534,9 @@ def test_validation_launch_runs_energyplus_in_the_background(env):
     # the guard ran (on by default) and says what Export ships
     assert any("Guarded assignment" in m.value and "Export ships" in m.value for m in [*at.success, *at.warning])
     frames = [d.value for d in at.dataframe]
-    history = [f for f in frames if "controllers" in f.columns]
-    assert history and any(c == "default, selected" for c in history[0]["controllers"])  # run history
+    history = [f for f in frames if "simulations" in f.columns]
+    assert history and history[0]["default and selected"].iloc[0] == 2  # run history, newest first
+    assert history[0]["guard"].iloc[0].isdigit()  # the job's report counts the guard's runs too
     kpi = next(f for f in frames if "KPI" in f.columns)
     assert {"HVAC energy, all carriers (kWh)", "Discomfort, mean per zone (K*h)"} <= set(kpi["KPI"])
 
@@ -538,7 +567,8 @@ def test_finetune_launch_trains_in_the_background(env):
     summary = next(d.value for d in at.dataframe if "Method" in d.value.columns)
     assert list(summary["Method"]) == ["Selected policies, fine-tuned", "Per-zone agents from scratch"]
     assert (summary["Episodes"] == 1).all()
-    assert any("Fine-tuned policies against the building's controller" in m.value for m in [*at.success, *at.warning])
+    assert "Fine-tuned policies against the building's controller" in _texts(at)
+    assert any("improvement by the rule above" in m.value for m in [*at.success, *at.warning])
     text = _texts(at)
     assert "nan" not in text.lower().split()
 
@@ -670,3 +700,338 @@ def test_the_validation_page_offers_an_anchor_only_when_the_fixed_fraction_beats
     # without the objective's energy on both sides, HVAC energy is compared
     offer = anchor_offer({"selected": {"total_kwh": 4298.0}, "best fixed fraction": best})
     assert offer is not None and "of HVAC energy" in offer[1]
+
+
+# ------------------------------------------------------------------------------------- one story across pages
+
+
+def _frame(at: AppTest, column: str) -> pd.DataFrame:
+    """The page's table that has ``column``."""
+    found = [d.value for d in at.dataframe if column in d.value.columns]
+    assert found, f"no table with a column {column!r} on the page"
+    return found[0]
+
+
+def _all_text(at: AppTest) -> str:
+    parts = [e.value for kind in (at.markdown, at.caption, at.info, at.success, at.warning, at.error) for e in kind]
+    return "\n".join(str(p) for p in parts)
+
+
+def _guarded_report(picks: dict[str, str], group: str) -> dict:
+    """A validation report as the Validation job leaves it (``bsel-validation/1``): the first zone keeps its pick,
+    the second a constant fraction found by the refinement, the third is handed back by the guard; the guard notes
+    a minimum below the library's range for the first and the third."""
+    z0, z1, z2 = list(picks)[:3]
+    note = "its own minimum fraction 0.094 lies below the library's range (0.1); no policy can reproduce it"
+    kpis = {"total_kwh": 70.0, "discomfort_kh": 1.0, "objective_energy": 70.0}
+    return {
+        "format": "bsel-validation/1",
+        "building": "B_Denver",
+        "start": "01-01",
+        "days": 1,
+        "group_id": group,
+        "assignment": dict(picks),
+        "default": {"total_kwh": 100.0, "discomfort_kh": 1.0, "objective_energy": 100.0},
+        "selected": {"total_kwh": 80.0, "discomfort_kh": 1.0, "objective_energy": 80.0},
+        "verdict": {"improvement": True, "reason": "saves 20.0 % of total_kwh with discomfort within tolerance"},
+        "refined": {"assignment": {z0: picks[z0], z1: "fixed:0.35", z2: picks[z2]}, "kpis": kpis, "runs": 1},
+        "guarded": {
+            "assignment": {z0: picks[z0], z1: "fixed:0.35", z2: None},
+            "kpis": kpis,
+            "verdict": {"improvement": True, "summary": "improvement: saves 30.0 % of total_kwh"},
+            "reverted": {
+                z2: "handing it back to the default controller saves 1.2 kWh-equivalent of energy and comfort "
+                "together (what it runs does not help)"
+            },
+            "notes": {z0: note, z2: note},
+            "choice": "kept zones",
+            "runs": 3,
+        },
+        "floors": {z0: 0.3, z1: 0.3, z2: None},
+    }
+
+
+def _store_guarded_validation(store_path: Path, report: dict) -> None:
+    """The stored runs of ``report``'s validation: default, selected, and the refinement's run of the assignment
+    the guard ships (its zone results differ from both)."""
+    from bsel.store import ResultsStore
+
+    store = ResultsStore(store_path)
+    group = report["group_id"]
+    zones = list(report["assignment"])
+    config = {"start": report["start"], "days": report["days"], "assignment": report["assignment"]}
+    runs = [
+        ("validation", "default", config, 1.0),
+        ("validation", "selected", config, 0.8),
+        ("refinement", "candidate", {**config, "assignment": report["guarded"]["assignment"]}, 0.7),
+    ]
+    for kind, controller, cfg, scale in runs:
+        run = store.start_run(kind, "B_Denver", controller, cfg, group_id=group)
+        kpis = {"total_kwh": 100 * scale, "discomfort_kh": 1.0, "reheat_kwh": 50 * scale, "floor_area_m2": 1000.0}
+        frame = pd.DataFrame({"zone": zones, "hvac_kwh": [100 * scale / len(zones)] * len(zones)})
+        series = None
+        if kind == "validation":
+            ts = pd.date_range("2017-01-01", periods=8, freq="15min")
+            series = pd.DataFrame(
+                {
+                    "timestamp": np.tile(ts, len(zones)),
+                    "zone": np.repeat(zones, len(ts)),
+                    "action": 0.3 * scale,
+                    "zone_temp_c": 21.0,
+                    "reheat_kwh": 0.1 * scale,
+                    "cooling_kwh": 0.0,
+                    "fan_kwh": 0.01,
+                    "hvac_kwh": 100 * scale / (len(zones) * len(ts)),
+                }
+            )
+        store.finish_run(run, kpis, frame, series)
+
+
+def test_validation_page_separates_handed_back_zones_from_notes_and_charts_what_ships(env):
+    """A guarded validation: the handed-back zone and the notes are two tables, the charts show the shipped
+    (guarded) assignment beside the pick and the default, the history counts every simulation (2 validation runs,
+    1 refinement run, 3 guard runs) under a name saying building, period and assignment, a one-day period carries
+    the advice to validate over a month, and no saving is written as a signed kWh figure."""
+    import json
+    import re
+
+    from bsel.app.loaders import validation_detail, validation_groups, validation_runs
+    from bsel.app.state import K_LAST_VALIDATION
+
+    picks = {z: f"tiny_r0/{i}" for i, z in enumerate(ZONES[:3])}
+    report = _guarded_report(picks, "val-guarded")
+    _store_guarded_validation(env / "results" / "bsel.duckdb", report)
+    for cached in (validation_groups, validation_runs, validation_detail):  # the pages cache the store for 3 s
+        cached.clear()
+    at = _app()
+    at.session_state[K_LAST_VALIDATION] = report
+    at.session_state["bsel_validation_group"] = "val-guarded"
+    at.switch_page("pages/validation.py").run()
+    _clean(at, "validation with a guarded report")
+    back = _frame(at, "why it goes back")
+    assert list(back["zone"]) == [ZONES[2]]
+    assert "saves 1.2 kWh-equivalent" in back["why it goes back"].iloc[0] and "0.094" in back["note"].iloc[0]
+    notes = _frame(at, "keeps")
+    assert list(notes["zone"]) == [ZONES[0]]  # keeps its policy: a note, not a hand-back
+    assert notes["policy id"].iloc[0] == picks[ZONES[0]] and "trained for" in notes["keeps"].iloc[0]
+    history = _frame(at, "simulations").set_index("id")
+    row = history.loc["val-guarded"]
+    assert row["simulations"] == "6" and row["refinement"] == 1 and row["guard"] == "3"
+    assert row["validation"].startswith("B_Denver, 01-01 + 1 d: ships 1 of 3 zones with a policy, 1 with a constant")
+    specs = {c.proto.id: c.proto.spec for c in at.get("plotly_chart")}
+    zone_chart = next(s for k, s in specs.items() if "validation_zone_chart" in k)
+    zone_chart = json.loads(zone_chart)
+    assert {t["name"] for t in zone_chart["data"]} == {"default", "selected", "guarded"}
+    assert zone_chart["layout"]["yaxis"]["tickformat"] == ",.3~f"  # kWh in plain numbers, no SI prefix
+    text = _all_text(at)
+    assert "too few to trust the verdict" in text and "Validate over a month" in text
+    assert "What ships (the guarded assignment): improvement: saves 30.0 % of HVAC energy" in text
+    assert "total_kwh" not in text
+    assert not re.search(r"\+\s?\d[\d,.]*\s?kWh", text), "a saving written as a signed kWh figure"
+
+
+def _spy_media(monkeypatch) -> list[bytes]:
+    """The bytes every download button of the run hands out (Streamlit's in-memory media store, observed)."""
+    from streamlit.runtime.memory_media_file_storage import MemoryMediaFileStorage
+
+    seen: list[bytes] = []
+    real = MemoryMediaFileStorage.load_and_get_id
+
+    def spy(self, path_or_data, mimetype, kind, filename=None):
+        if isinstance(path_or_data, bytes):
+            seen.append(path_or_data)
+        return real(self, path_or_data, mimetype, kind, filename)
+
+    monkeypatch.setattr(MemoryMediaFileStorage, "load_and_get_id", spy)
+    return seen
+
+
+def test_export_table_is_what_the_zip_holds(env, monkeypatch):
+    """The Export page with a guarded validation report of its selection: its table rows are the zip's manifest
+    (the zones kept, with policy or constant fraction and floor; the handed-back zone marked as going back to the
+    building's controller and listed there as such), and the message counts the same zones."""
+    import io
+    import json
+    import zipfile
+
+    from bsel.app.export_view import HANDED_BACK
+    from bsel.app.state import K_LAST_VALIDATION
+
+    zones = ZONES[:3]
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("three.csv", _subset_csv(zones, days=3), "text/csv")).run()
+    at.button[0].click().run()
+    at.switch_page("pages/export.py").run()
+    _clean(at, "export before validation")
+    picks = dict(zip(*(_frame(at, "in the zip")[c] for c in ("zone", "selected policy id")), strict=True))
+    assert sorted(picks) == sorted(zones)
+    at.session_state[K_LAST_VALIDATION] = _guarded_report({z: picks[z] for z in zones}, "val-export")
+    at.run()
+    _clean(at, "export with the report")
+    table = _frame(at, "in the zip").set_index("zone")
+    assert table.loc[zones[2], "in the zip"] == HANDED_BACK
+    assert table.loc[zones[1], "constant fraction"] == "0.35" and table.loc[zones[0], "ventilation floor"] == "0.30"
+    assert any("The zip holds 2 of the 3 zone(s)" in s.value for s in at.success)
+    seen = _spy_media(monkeypatch)
+    [b for b in at.button if b.label == "Build the zip"][0].click().run()
+    _clean(at, "export zip")
+    assert seen, "no zip handed out"
+    with zipfile.ZipFile(io.BytesIO(seen[-1])) as z:
+        manifest = json.loads(z.read("manifest.json"))
+        onnx_files = sorted(n for n in z.namelist() if n.endswith(".onnx"))
+    shipped = table[table["in the zip"] != HANDED_BACK]
+    assert sorted(manifest["zones"]) == sorted(shipped.index)
+    assert len(onnx_files) == len(shipped)
+    for zone, row in shipped.iterrows():
+        entry = manifest["zones"][zone]
+        assert entry["policy_id"] == row["policy id"]
+        assert (entry.get("fixed_fraction") is None) == (row["constant fraction"] == "")
+        assert f"{entry['floor']:.2f}" == row["ventilation floor"]
+    back = sorted(table.index[table["in the zip"] == HANDED_BACK])
+    assert manifest["validation"]["default_controller_zones"] == back
+
+
+def _finetune_result(transfer_cost: float, guard_improves: bool) -> dict:
+    """A fine-tuning job's result (:func:`bsel.app.tasks.run_finetune`'s keys) after one training episode."""
+    rows = []
+    for method, cost in (("transfer", transfer_cost), ("marl", 130.0)):
+        rows.append(
+            {
+                "method": method,
+                "seeds": 1,
+                "episodes": 1,
+                "episode_0": 120.0,
+                "first_mean": cost,
+                "last_mean": (120.0 + cost) / 2,  # episodes 0 and 1: the last-5 window holds both
+                "last_energy": 100.0,
+                "last_discomfort_kh": 1.0,
+                "vs_default": (120.0 + cost) / 2 / 125.0 - 1,
+                "vs_best_fixed": (120.0 + cost) / 2 / 110.0 - 1,
+            }
+        )
+    verdict = {"improvement": guard_improves, "summary": "improvement: saves 4.0 % of total_kwh"}
+    return {
+        "summary": rows,
+        "mean_curves": [{"episode": 0, "transfer": 120.0, "marl": 120.0}, {"episode": 1, "transfer": transfer_cost}],
+        "default": 125.0,
+        "best_fixed": 110.0,
+        "best_fraction": 0.3,
+        "validation": {"format": "bsel-validation/1", "guarded": {"verdict": verdict}},
+    }
+
+
+def test_finetune_verdict_follows_the_rule_the_page_states():
+    """Below the building's controller is not enough: the result must lie below the best fixed fraction too (and
+    the guard must agree); the windows' labels say how many episodes they hold; episode ticks are whole."""
+    from bsel.app.retraining import finetune_verdict, retraining_figure, summary_frame
+
+    below_default_only = _finetune_result(transfer_cost=110.0, guard_improves=True)  # last mean 115
+    ok, why = finetune_verdict(below_default_only)
+    assert not ok and "not below the best fixed fraction's 110.0 (0.3 in every zone)" in why
+    ok, why = finetune_verdict(_finetune_result(transfer_cost=90.0, guard_improves=True))  # last mean 105
+    assert ok and "below the building's controller and the best fixed fraction" in why
+    ok, why = finetune_verdict(_finetune_result(transfer_cost=90.0, guard_improves=False))
+    assert not ok and "the guard's check" in why
+    columns = list(summary_frame(below_default_only).columns)
+    assert "Episode 1 (kWh-eq.)" in columns and "Episodes 0-1 (mean, before training included) (kWh-eq.)" in columns
+    assert not any("First 10" in c or "Last 5" in c for c in columns)
+    axis = retraining_figure(below_default_only).layout.xaxis
+    assert axis.tickformat == "d" and axis.dtick == 1
+
+
+def test_finetune_page_asks_before_exporting_a_result_that_fails_its_rule(env):
+    from bsel.app.jobs import write_json_atomic
+
+    jobs = env / "results" / "jobs" / "ft-test"
+    jobs.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(jobs / "job.json", {"task": "finetune", "params": {}, "created": time.time()})
+    result = {**_finetune_result(transfer_cost=110.0, guard_improves=True), "transfer_folder": str(env / "nowhere")}
+    write_json_atomic(jobs / "progress.json", {"state": "done", "result": result, "updated": time.time()})
+    at = _app()
+    at.session_state["bsel_finetune_job"] = "ft-test"
+    at.switch_page("pages/finetune.py").run()
+    _clean(at, "fine-tune result below the default only")
+    assert any("Not an improvement by the rule above" in w.value for w in at.warning)
+    assert not any("An improvement" in m.value for m in at.success)
+    assert [c for c in at.checkbox if c.key == "finetune_export_anyway"], "no explicit 'export anyway'"
+    assert not at.get("download_button")
+
+
+def test_log_errors_point_to_the_pages_own_help(env):
+    """An unexpected column's message sends the engineer to the Logs page's own help, never to a docs/ file."""
+    from bsel.app.ui import error_message
+    from bsel.errors import InputError
+
+    text = _subset_csv(("Core_bottom",), days=1).decode().splitlines()
+    text = [f"{line},{'x_extra' if i == 0 else '1'}" for i, line in enumerate(text)]
+    text[0] = text[0].replace("x_extra", "ventilation_note")
+    at = _app()
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value(("extra.csv", "\n".join(text).encode(), "text/csv")).run()
+    at.button[0].click().run()
+    _no_crash(at, "refused upload")
+    issues = _frame(at, "message")
+    shown = " ".join([*issues["message"], *(e.value for e in at.error)])
+    assert "ventilation_note" in shown and "'Log format: the columns' help on the Logs page" in shown
+    assert "docs/" not in shown and ".md" not in shown
+    assert "docs/" not in error_message(InputError("see docs/LOG_FORMAT.md for the expected columns"))
+
+
+def test_the_shipped_assignment_is_found_among_the_stored_runs():
+    """The run charted as "guarded" is the one whose assignment the guard ships: the selected run when the guard
+    kept the pick, the default run when it handed every zone back, a refinement run for a refined assignment;
+    without the guard nothing is called guarded (the pick ships)."""
+    import json
+
+    from bsel.app.validation_view import label_runs
+
+    pick = {"A": "p1", "B": "p2"}
+    runs = pd.DataFrame(
+        [
+            ("r-default", "default", "done", {"assignment": pick}),
+            ("r-selected", "selected", "done", {"assignment": pick}),
+            ("r-refined", "candidate", "done", {"assignment": {"A": "fixed:0.30", "B": None}}),
+            ("r-failed", "candidate", "failed", {"assignment": {"A": None, "B": "p2"}}),
+        ],
+        columns=["run_id", "controller", "status", "config"],
+    ).assign(config_json=lambda f: f["config"].map(json.dumps))
+
+    def guarded(assignment):
+        return {"assignment": pick, "guarded": {"assignment": assignment}}
+
+    assert label_runs(runs, guarded(dict(pick)))["r-selected"] == ["selected", "guarded"]
+    assert label_runs(runs, guarded({"A": None, "B": None}))["r-default"] == ["default", "guarded"]
+    names = label_runs(runs, guarded({"A": "fixed:0.30", "B": None}))
+    assert names["r-refined"] == ["guarded"] and names["r-selected"] == ["selected"]
+    assert label_runs(runs, guarded({"A": None, "B": "p2"})).keys() == {"r-default", "r-selected"}  # not stored
+    assert "guarded" not in sum(label_runs(runs, {"assignment": pick}).values(), [])
+
+
+def test_the_history_counts_what_it_knows_and_says_what_it_does_not():
+    from bsel.app.validation_view import history_table
+
+    groups = pd.DataFrame(
+        [
+            {
+                "group_id": "val-0669ce2da512",
+                "created_at": pd.Timestamp("2026-01-05 10:00"),
+                "building": "B_SF",
+                "status": "done",
+                "n_runs": 2,
+                "n_refinement": 40,
+                "start": "01-15",
+                "days": 1,
+                "rotate": False,
+                "label": None,
+            }
+        ]
+    )
+    row = history_table(groups, {}).iloc[0]
+    assert row["validation"] == "B_SF, 01-15 + 1 d: selected assignment" and row["id"] == "val-0669ce2da512"
+    assert row["simulations"] == "42 stored (guard and reference: no report)" and row["guard"].startswith("not known")
+    report = {"assignment": {"A": "p", "B": "q"}, "guarded": {"assignment": {"A": "p", "B": None}, "runs": 2}}
+    report["baseline"] = {"fixed": [{"fraction": f / 10} for f in range(1, 11)]}
+    row = history_table(groups, {"val-0669ce2da512": report}).iloc[0]
+    assert row["simulations"] == str(2 + 40 + 2 + 11)  # default + selected, refinement, guard, reference
+    assert row["validation"] == "B_SF, 01-15 + 1 d: ships 1 of 2 zones with a policy"
