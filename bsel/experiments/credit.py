@@ -10,7 +10,7 @@ zone's own share.
 Per building, exploration band (0: the building's own controller; ``b``: its minimum fraction plus seeded uniform
 noise in ``[-b, b]``, independently per zone and step, :class:`bsel.logs.generate.ExplorationController`), credit
 and OPE method, every sampled policy is scored on each zone's logs and the scores are compared with the ground
-truth per zone (signed Spearman, normalised Regret@1 and @5, :mod:`bsel.experiments.metrics`).
+truth per zone (signed Spearman, normalised Regret@1 and @5, :mod:`bsel.ope.metrics`).
 
 Credits compared (:data:`STUDY_CREDITS`):
 
@@ -36,8 +36,8 @@ import numpy as np
 import pandas as pd
 
 from bsel.experiments.ground_truth import building_name, ground_truth, library_subset
-from bsel.experiments.metrics import ranking_metrics, spearman
 from bsel.ope.methods import METHOD_LABELS, METHODS
+from bsel.ope.metrics import ranking_metrics, spearman
 
 __all__ = [
     "CREDIT_COLUMNS",
@@ -442,7 +442,7 @@ def period_agreement(
     as :func:`credit_study`; what is missing is simulated into ``store``). Columns ``zone, spearman, n_policies,
     same_best`` (whether both periods have the same best policy)."""
     from bsel.buildings import get_building
-    from bsel.experiments.metrics import spearman
+    from bsel.ope.metrics import spearman
     from bsel.policies.sets import load_library_sets
 
     library = load_library_sets([objective]) if library is None else library
