@@ -113,11 +113,9 @@ def _evidence(zone_rank: pd.DataFrame, methods: list[str], logged: float) -> pd.
 
 def _ground_truth_how(building: str, reward: str) -> str:
     """Which command simulates the ground truth (the app does not: one EnergyPlus run per policy)."""
-    store = get_settings().store_path
     return (
-        "The app does not simulate it (one EnergyPlus run per policy of the library); the command "
-        f"`bsel ground-truth --building {building} --objective {reward} --db {store}` does, and Spearman and "
-        "Regret@k against it then appear here."
+        "The app does not simulate it: a ground truth needs one EnergyPlus run per policy of the library for "
+        f"{building} under the {reward} objective, which is a job for the command line, not for this page."
     )
 
 

@@ -94,7 +94,7 @@ def test_upload_select_and_see_the_assignment(server, tmp_path):
             page.goto(f"{url}/logs")
             page.get_by_role("heading", name="Logs").first.wait_for()
 
-            page.locator('[data-testid="stFileUploaderDropzoneInput"]').set_input_files(str(UPLOAD))
+            page.locator('[data-testid="stFileUploaderDropzoneInput"]').first.set_input_files(str(UPLOAD))
             page.locator(f'[data-testid="stFileChipName"][title="{UPLOAD.name}"]').first.wait_for()
             page.get_by_role("button", name="Use these logs").click()
             page.get_by_text("Using 1 uploaded file(s)").wait_for()
@@ -282,7 +282,9 @@ def test_every_page_validation_and_export(server, tmp_path):
                 _screenshot(page, tmp_path, title.lower())
             # an uploaded log (two zones, three days) for the export and the one-day validation
             _go(page, "Logs")
-            page.locator('[data-testid="stFileUploaderDropzoneInput"]').set_input_files(str(_two_zone_log(tmp_path)))
+            page.locator('[data-testid="stFileUploaderDropzoneInput"]').first.set_input_files(
+                str(_two_zone_log(tmp_path))
+            )
             page.get_by_role("button", name="Use these logs").click()
             page.get_by_text("Using 1 uploaded file(s)").wait_for()
             _settle(page)

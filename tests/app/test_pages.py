@@ -119,7 +119,8 @@ def test_rankings_page_says_cannot_rank_marks_the_pick_and_explains_the_names(en
     """On logs without exploration IPW and SNIPW give every policy the same score: their rank columns say
     "cannot rank" (no made-up order) and the strip chart leaves them out; the zone's pick is "selected", the rest
     "other"; policies carry a plain label beside their id; the glossary names every method; the ground-truth
-    notice names the command that simulates it; the evidence column speaks only "supported" / "weak"."""
+    notice says the app does not simulate it (no promise it cannot keep); the evidence column speaks only
+    "supported" / "weak"."""
     import json
 
     at = _app()
@@ -139,7 +140,7 @@ def test_rankings_page_says_cannot_rank_marks_the_pick_and_explains_the_names(en
     text = _all_text(at)
     for name in ("GK", "SNIP*", "IPW", "SNIPW", "ESS", "step 3", "step 5"):
         assert f"**{name}**" in text
-    assert "bsel ground-truth --building B_Denver" in text
+    assert "The app does not simulate it" in text and "Spearman and Regret@k appear here" not in text
     assert set(_frame(at, "why weak")["evidence"]) <= {"supported", "weak"}
 
 
