@@ -40,6 +40,11 @@ REPORTING_OBJECTS = (
     "OutputControl:ReportingTolerances",
 )
 ACTUATOR_SUFFIX = " MinFlow Sched"
+#: warm-up days EnergyPlus may take before the run period (``Building.maximum_number_of_warmup_days``, EnergyPlus's
+#: own default): the bundled models converge within about 11; a model that never converges (the outpatient's
+#: operating rooms oscillate by about 0.4 K against a 0.2 K tolerance) would otherwise repeat its first day up to the
+#: model's own limit (50) before every run, whatever the run's length.
+MAX_WARMUP_DAYS = 25
 
 
 @dataclass(frozen=True)
@@ -54,7 +59,8 @@ class PatchOptions:
     north_axis_deg : degrees added to ``Building.north_axis`` (rotation of the whole building).
     blinds : add interior shades switched on by high solar on the window (200 W/m2).
     no_lunch_dip : lift the occupancy schedules' 12:00-13:00 dip to the level around it.
-    max_warmup_days : ``Building.maximum_number_of_warmup_days``.
+    max_warmup_days : ``Building.maximum_number_of_warmup_days`` (replaces the model's; its minimum is lowered to
+        it where the model asks for more).
     controllable : size each terminal for the lowest action (design minimum ``min(model value, 0.1)``) so that
         the whole action range [0.1, 1] takes effect. EnergyPlus never lets a VAV box's flow go below the design
         minimum fraction it was sized with (the schedule's value at sizing), whatever the actuator says; with
@@ -78,7 +84,7 @@ class PatchOptions:
     north_axis_deg: float = 0.0
     blinds: bool = False
     no_lunch_dip: bool = False
-    max_warmup_days: int = 50
+    max_warmup_days: int = MAX_WARMUP_DAYS
     controllable: bool = True
     ventilation_floor: bool = True
     meter_report: bool = False
@@ -342,8 +348,9 @@ def patch_model(model: BuildingModel, options: PatchOptions, out_dir: str | Path
     _set_run_period(epjson, first, last)
     epjson["Timestep"] = {"Timestep 1": {"number_of_timesteps_per_hour": options.timesteps_per_hour}}
     for building in epjson.get("Building", {}).values():
-        building["maximum_number_of_warmup_days"] = max(
-            int(building.get("maximum_number_of_warmup_days", 25)), options.max_warmup_days
+        building["maximum_number_of_warmup_days"] = int(options.max_warmup_days)
+        building["minimum_number_of_warmup_days"] = min(
+            int(building.get("minimum_number_of_warmup_days", 1)), int(options.max_warmup_days)
         )
         building["north_axis"] = float(building.get("north_axis", 0.0)) + options.north_axis_deg
     actuators, defaults = _add_min_flow_schedules(epjson, model, options.controllable)

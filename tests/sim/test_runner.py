@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sqlite3
 
@@ -10,6 +11,7 @@ import pytest
 
 from bsel.buildings import get_building
 from bsel.sim import PatchOptions, SimulationError, SimulationRunner, build_runner, patch_model
+from bsel.sim.patch import MAX_WARMUP_DAYS
 
 
 def _sql_run_period_meters(out_dir) -> dict[str, float]:
@@ -42,6 +44,18 @@ def test_discovers_vav_zones_loops_and_area(key, n_zones, reheat, n_loops):
         assert model.floor_area_m2 == pytest.approx(4982.2, rel=1e-3)  # medium office, 53 628 ft2
 
 
+def test_warmup_is_capped_for_models_that_never_converge(tmp_path):
+    """The model's own warm-up limits are replaced by the cap; a minimum above the cap is lowered to it (a model
+    that asks for at least 6 and at most 50 warm-up days, as the outpatient prototype does, gets at most the cap)."""
+    cached = get_building("B_Denver").load()
+    model = dataclasses.replace(cached, epjson=cached.copy_epjson())  # the cached model stays as it is
+    (building,) = model.epjson["Building"].values()
+    building["minimum_number_of_warmup_days"], building["maximum_number_of_warmup_days"] = 6, 50
+    data = json.loads(patch_model(model, PatchOptions(days=1, max_warmup_days=4), tmp_path).path.read_text())
+    (patched,) = data["Building"].values()
+    assert (patched["minimum_number_of_warmup_days"], patched["maximum_number_of_warmup_days"]) == (4, 4)
+
+
 def test_patch_is_a_copy(tmp_path):
     spec = get_building("B_Denver")
     before = spec.model_path.read_bytes()
@@ -51,7 +65,7 @@ def test_patch_is_a_copy(tmp_path):
     (period,) = data["RunPeriod"].values()
     assert (period["begin_month"], period["begin_day_of_month"], period["end_day_of_month"]) == (1, 2, 3)
     assert data["Timestep"]["Timestep 1"]["number_of_timesteps_per_hour"] == 4
-    assert data["Building"]["OfficeMedium"]["maximum_number_of_warmup_days"] == 50
+    assert data["Building"]["OfficeMedium"]["maximum_number_of_warmup_days"] == MAX_WARMUP_DAYS
     term = data["AirTerminal:SingleDuct:VAV:Reheat"]["Core_mid VAV Box Component"]
     assert term["minimum_air_flow_fraction_schedule_name"] == "Core_mid MinFlow Sched"
 
