@@ -4,7 +4,7 @@ KPIs."""
 from bsel.sim.kpis import RunKPIs, compute_kpis
 from bsel.sim.model import AirLoopInfo, BuildingModel, ModelError, ZoneInfo, load_model
 from bsel.sim.patch import PatchedModel, PatchOptions, patch_model
-from bsel.sim.runner import Controller, SimulationError, SimulationResult, SimulationRunner, StepInfo
+from bsel.sim.runner import Controller, SimulationError, SimulationResult, SimulationRunner, SimulationTimeout, StepInfo
 from bsel.sim.session import build_runner
 
 __all__ = [
@@ -16,6 +16,7 @@ __all__ = [
     "PatchedModel",
     "RunKPIs",
     "SimulationError",
+    "SimulationTimeout",
     "SimulationResult",
     "SimulationRunner",
     "StepInfo",

@@ -88,6 +88,10 @@ class SimulationError(SimulationFailure):
         super().__init__(message + (f"\n{detail}" if detail else ""))
 
 
+class SimulationTimeout(SimulationError):
+    """A run went past its wall-time limit (``SimulationRunner.run(max_wall_s=...)``) and was stopped."""
+
+
 @dataclass(frozen=True)
 class StepInfo:
     """What a controller is told besides the states, at the start of step ``step``.
@@ -269,10 +273,12 @@ class SimulationRunner:
         controller: Controller | None = None,
         *,
         progress: Callable[[int, int], None] | None = None,
+        max_wall_s: float | None = None,
     ) -> SimulationResult:
         """Simulate the period; ``controller=None`` runs the model's own (default) controller.
 
-        ``progress(step, n_steps)`` is called about every simulated day.
+        ``progress(step, n_steps)`` is called about every simulated day. ``max_wall_s``: stop EnergyPlus and raise
+        :class:`SimulationTimeout` once the run (sizing and warm-up included) has taken this many seconds.
         """
         api = energyplus_api()
         ex = api.exchange
@@ -457,6 +463,11 @@ class SimulationRunner:
             if ctx["error"] is not None:
                 return
             try:
+                if max_wall_s is not None and time.perf_counter() - started > max_wall_s:
+                    raise SimulationTimeout(
+                        f"{self.model.source.name}: stopped after {max_wall_s:.0f} s of wall time (its limit), "
+                        f"at step {ctx['step'] + 1} of {n_steps}"
+                    )
                 if not active(st):
                     return
                 k = ctx["step"] + 1

@@ -8,6 +8,7 @@ per core.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -26,10 +27,11 @@ def candidate_tasks(
     fractions: Mapping[str, float] | None = None,
     library=None,
     controllable: bool = True,
+    max_wall_s: float | None = None,
 ) -> list:
     """One :class:`~bsel.validation.sweeps.SimTask` per candidate (fixed fractions first), each carrying only the
     policies it runs. ``assignments``: label -> :class:`~bsel.selection.Assignment`; ``fractions``: label ->
-    fraction."""
+    fraction. ``max_wall_s``: each task's wall-time limit (:class:`~bsel.sim.SimulationTimeout` past it)."""
     from bsel.validation.sweeps import SimTask, stack_policies
 
     tasks = []
@@ -66,6 +68,8 @@ def candidate_tasks(
                 fixed=fixed,
             )
         )
+    if max_wall_s is not None:
+        tasks = [dataclasses.replace(t, max_wall_s=float(max_wall_s)) for t in tasks]
     return tasks
 
 
@@ -85,6 +89,8 @@ def simulate_candidates(
     store=None,
     group_id: str | None = None,
     kind: str = "candidate",
+    max_wall_s: float | None = None,
+    on_timeout: Callable[[str, Exception], None] | None = None,
 ) -> dict[str, Any]:
     """Simulate every candidate; returns ``{label: TaskOutput}`` (KPIs as a dict, per-zone KPIs).
 
@@ -99,14 +105,19 @@ def simulate_candidates(
     store, group_id, kind : with a :class:`~bsel.store.ResultsStore`, every run is recorded there (``'running'``
         while it simulates, ``'done'`` with its KPIs and per-zone results, ``'failed'`` with the error), named by
         building, period and candidate label.
+    max_wall_s, on_timeout : each run's wall-time limit; a run stopped by it is stored as failed and reported as
+        ``on_timeout(label, error)`` (it is absent from the result); without ``on_timeout`` it fails the call like
+        any other error.
     """
-    from bsel.parallel import execute, fail_stored_run
+    from bsel.parallel import SweepError, execute, fail_stored_run
+    from bsel.sim import SimulationTimeout
     from bsel.validation.records import zone_frame_from_kpis
     from bsel.validation.sweeps import simulate_task
 
     tasks = candidate_tasks(
-        spec, start, days, assignments=assignments, fractions=fractions, library=library, controllable=controllable
-    )
+        spec, start, days, assignments=assignments, fractions=fractions, library=library,
+        controllable=controllable, max_wall_s=max_wall_s,
+    )  # fmt: skip
     outputs: dict[str, Any] = {}
 
     labels = {str(k): a.assignment() for k, a in (assignments or {}).items()}
@@ -133,7 +144,7 @@ def simulate_candidates(
         if on_done is not None:
             on_done(task.key, out)
 
-    execute(
+    results = execute(
         simulate_task,
         tasks,
         workers=workers,
@@ -143,5 +154,15 @@ def simulate_candidates(
         on_error=fail_stored_run(store),
         progress=progress,
         desc=f"{spec.key} candidates",
+        raise_errors=on_timeout is None,
     )
+    failures = [(task, out) for task, out in results if isinstance(out, BaseException)]
+    others = [(task, exc) for task, exc in failures if not isinstance(exc, SimulationTimeout)]
+    if others:
+        first = others[0][1]
+        raise SweepError(
+            f"{len(others)} of {len(tasks)} task(s) failed; first: {type(first).__name__}: {first}", others
+        )
+    for task, exc in failures:
+        on_timeout(task.key, exc)
     return outputs

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import statistics
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -58,6 +59,10 @@ REFINE_FORMAT = "bsel-refinement/1"
 REFINE_FRACTIONS: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.7)
 #: Up to this many zones, every move is one zone's; above, the first sweeps move groups (:func:`auto_group_size`).
 SINGLE_ZONE_MOVES_UP_TO = 30
+#: a search run is stopped once it has taken this many times the median wall time of the runs of the same period
+#: before it (a candidate that makes EnergyPlus's HVAC iterate without end): it counts as a run, is stored as
+#: failed, and the search treats it as infeasible (never accepted)
+RUN_WALL_FACTOR = 4.0
 
 #: ``evaluate({label: Assignment}) -> {label: KPI dict}``: simulate the candidates (in parallel).
 Evaluate = Callable[[Mapping[str, Assignment]], Mapping[str, Mapping[str, float]]]
@@ -82,6 +87,7 @@ class RefineResult:
     wall_s : wall-clock seconds.
     screen : with a screening period: ``{days, kpis, default_kpis}`` of the search over it (``kpis`` is then the
         whole period's run of ``assignment``); ``None`` when the search ran over the whole period.
+    timed_out : labels of the search's runs stopped by their wall-time limit (:data:`RUN_WALL_FACTOR`).
     """
 
     assignment: dict[str, str | None]
@@ -96,6 +102,7 @@ class RefineResult:
     discomfort_limit_kh: float = 0.0
     wall_s: float = 0.0
     screen: dict[str, Any] | None = None
+    timed_out: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``bsel-refinement/1`` object (JSON-ready)."""
@@ -104,7 +111,7 @@ class RefineResult:
             "assignment": dict(self.assignment),
             "kpis": dict(self.kpis),
             "start": self.start,
-            "starts": {k: dict(v) for k, v in self.starts.items()},
+            "starts": {k: {f: _finite_or_none(x) for f, x in v.items()} for k, v in self.starts.items()},
             "moves": [dict(m) for m in self.moves],
             "runs": self.runs,
             "budget": self.budget,
@@ -113,6 +120,7 @@ class RefineResult:
             "discomfort_limit_kh": self.discomfort_limit_kh,
             "wall_s": self.wall_s,
             "screen": self.screen,
+            "timed_out": list(self.timed_out),
         }
 
     @classmethod
@@ -134,9 +142,15 @@ class RefineResult:
                 discomfort_limit_kh=float(data.get("discomfort_limit_kh", 0.0)),
                 wall_s=float(data.get("wall_s", 0.0)),
                 screen=data.get("screen"),
+                timed_out=[str(x) for x in data.get("timed_out", [])],
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{REFINE_FORMAT}: missing or malformed field {exc}") from None
+
+
+def _finite_or_none(x: Any) -> Any:
+    """``None`` for an infinite or NaN float (a run stopped by its wall-time limit), else ``x`` (JSON has no inf)."""
+    return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
 def zone_candidates(
@@ -443,10 +457,20 @@ def model_floors(spec) -> dict[str, float | None]:
     return {z.name: z.min_flow_fraction for z in spec.load().zones}
 
 
-def _simulator(spec, library, start, days, *, workers, ray_address, store, group_id, kind) -> Evaluate:
+def _simulator(
+    spec, library, start, days, *, workers, ray_address, store, group_id, kind, timed_out: list[str] | None = None
+) -> Evaluate:
+    """The search's ``evaluate``: simulates a batch in parallel. With ``timed_out`` (a list it appends the labels
+    to), a run is limited to :data:`RUN_WALL_FACTOR` times the median wall time of the runs before it (none on the
+    first batch) and a run stopped by that limit gets infinite energy and discomfort (infeasible)."""
     from bsel.validation.candidates import simulate_candidates
 
+    walls: list[float] = []
+    template: dict[str, float] = {}
+
     def evaluate(batch: Mapping[str, Assignment]) -> dict[str, dict[str, float]]:
+        limited = timed_out is not None and bool(walls)
+        stopped: list[str] = []
         outputs = simulate_candidates(
             spec,
             start,
@@ -458,8 +482,17 @@ def _simulator(spec, library, start, days, *, workers, ray_address, store, group
             store=store,
             group_id=group_id,
             kind=kind,
+            max_wall_s=RUN_WALL_FACTOR * statistics.median(walls) if limited else None,
+            on_timeout=(lambda label, _exc: stopped.append(label)) if limited else None,
         )
-        return {label: dict(out.kpis) for label, out in outputs.items()}
+        walls.extend(float(out.wall_s) for out in outputs.values())
+        kpis = {label: dict(out.kpis) for label, out in outputs.items()}
+        if kpis and not template:
+            template.update(next(iter(kpis.values())))
+        for label in stopped:
+            kpis[label] = {k: math.inf for k in template}
+            timed_out.append(label)
+        return kpis
 
     return evaluate
 
@@ -547,6 +580,7 @@ def refine_in_model(
         starts[f"uniform {float(f):.2f}"] = Assignment(
             {z: fixed_id(f) if floors[z] is None or float(f) > floors[z] + 1e-9 else None for z in zones}
         )
+    timed_out: list[str] = []
     evaluate = _simulator(
         spec,
         library,
@@ -557,6 +591,7 @@ def refine_in_model(
         store=store,
         group_id=group_id,
         kind=kind,
+        timed_out=timed_out,
     )
     extra = 0
     with _session(workers, ray_address):
@@ -609,6 +644,7 @@ def refine_in_model(
             result.kpis = {**whole, "objective_energy": get_objective(objective).energy(whole)}
     result.runs += extra
     result.budget = int(max_runs)
+    result.timed_out = timed_out
     # every zone of the building, those that did not move with the building's own controller
     result.assignment = {z: result.assignment.get(z) for z in building_zones}
     return result

@@ -37,6 +37,7 @@ class SimTask:
     meta : anything the driver wants back with the result.
     fixed_fraction : run this minimum fraction in every zone, every step (instead of an assignment).
     fixed : zone name -> a constant minimum fraction for that zone (zones of ``assignment`` excluded).
+    max_wall_s : stop the run after this many seconds of wall time (:class:`bsel.sim.SimulationTimeout`).
     """
 
     key: str
@@ -52,6 +53,7 @@ class SimTask:
     meta: Mapping[str, Any] = field(default_factory=dict)
     fixed_fraction: float | None = None
     fixed: Mapping[str, float] | None = None
+    max_wall_s: float | None = None
 
 
 @dataclass
@@ -116,7 +118,7 @@ def simulate_task(task: SimTask) -> TaskOutput:
             controller = AssignmentController(bank, [local.get(z) for z in zones], [constants.get(z) for z in zones])
             ids.update({z: bank.ids[i] for z, i in local.items()})
             ids.update({z: fixed_id(f) for z, f in constants.items()})
-        result = runner.run(controller)
+        result = runner.run(controller, max_wall_s=task.max_wall_s)
     zk = result.zone_kpis.copy()
     zk["policy_id"] = zk["zone"].map(ids).astype(object)
     return TaskOutput(

@@ -9,6 +9,8 @@ budget and say whether it converged.
 from __future__ import annotations
 
 import itertools
+import json
+import math
 
 import pytest
 
@@ -257,3 +259,23 @@ def test_hand_backs_by_groups_find_the_zones_that_do_not_help_in_fewer_runs_than
     assert hand_back_search(move_groups(zones, 1), gains).keys() == harmful  # one zone a run: the same answer
     whole = hand_back_search([["a", "b"]], lambda groups: [1.0 if len(g) == 2 else -1.0 for g in groups])
     assert whole == {"a": (1.0, 2), "b": (1.0, 2)}  # neither alone helps, together they go back
+
+
+def test_a_run_stopped_by_its_wall_limit_is_never_accepted():
+    """The search's evaluator gives a stopped run infinite KPIs (``_simulator``): the best zone constant, stopped,
+    must be passed over for the next best, and the result stays finite."""
+    stopped = {"b": fixed_id(BEST["b"])}
+
+    def evaluate(batch):
+        out = {}
+        for label, a in batch.items():
+            k = fake_kpis(a.assignment())
+            if all(a.assignment().get(z) == c for z, c in stopped.items()):
+                k = {key: math.inf for key in k}
+            out[label] = k
+        return out
+
+    result, default = _search(evaluate, max_runs=300, max_sweeps=5)
+    assert result.assignment["b"] != stopped["b"]
+    assert math.isfinite(result.kpis["total_kwh"]) and result.kpis["total_kwh"] < default["total_kwh"]
+    assert json.loads(json.dumps(result.to_dict(), allow_nan=False))["format"] == "bsel-refinement/1"

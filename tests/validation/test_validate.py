@@ -297,3 +297,28 @@ def test_validation_refines_in_the_model_stores_every_run_and_guards_the_result(
     assert report.objective.energy(g.kpis) <= report.objective.energy(report.default) + 1e-9
     data = report.to_dict()
     assert data["refined"]["format"] == "bsel-refinement/1" and data["floors"]["Core_mid"] is not None
+
+
+def test_a_run_past_its_wall_limit_is_stopped_stored_failed_and_reported(tmp_path):
+    """A candidate run with a wall-time limit far below what EnergyPlus needs is stopped within about the limit
+    (the limit is checked every zone timestep, sizing and warm-up included), stored as failed, and reported
+    through ``on_timeout``; without ``on_timeout`` the same run fails the call."""
+    import time
+
+    from bsel.parallel import SweepError
+    from bsel.validation.candidates import simulate_candidates
+
+    spec = get_building("B_SF")
+    store = ResultsStore(tmp_path / "runs.duckdb")
+    stopped: list[tuple[str, str]] = []
+    t0 = time.perf_counter()
+    out = simulate_candidates(
+        spec, "01-02", 1, fractions={"uniform 0.3": 0.3}, workers=0, store=store, max_wall_s=0.2,
+        on_timeout=lambda label, exc: stopped.append((label, type(exc).__name__)),
+    )  # fmt: skip
+    assert time.perf_counter() - t0 < 20
+    assert out == {} and stopped == [("uniform 0.3", "SimulationTimeout")]
+    runs = store.list_runs(kind="candidate")
+    assert runs["status"].tolist() == ["failed"] and "wall time" in runs["error"].iloc[0]
+    with pytest.raises(SweepError, match="SimulationTimeout"):
+        simulate_candidates(spec, "01-02", 1, fractions={"uniform 0.3": 0.3}, workers=0, max_wall_s=0.2)
