@@ -1,4 +1,4 @@
-"""``bsel experiments ppo-check / thesis / seasonality``: the thesis experiments and docs/RESULTS.md."""
+"""``bsel experiments ppo-check / thesis / seasonality``: the thesis experiments and docs/THESIS_RESULTS.md."""
 
 from __future__ import annotations
 
@@ -18,7 +18,9 @@ from bsel.cli.common import (
     resolve_building,
 )
 
-app = typer.Typer(name="experiments", help="Regenerate the thesis experiments (docs/RESULTS.md).", no_args_is_help=True)
+app = typer.Typer(
+    name="experiments", help="Regenerate the thesis experiments (docs/THESIS_RESULTS.md).", no_args_is_help=True
+)
 
 
 @command(app, "ppo-check")
@@ -83,7 +85,7 @@ def experiments_ppo_check(
 @command(app, "thesis")
 def experiments_thesis(
     budget: str = typer.Option("small", "--budget", help="tiny, small, medium or full"),
-    out_dir: Path = typer.Option(Path("docs"), "--out", help="folder for RESULTS.md and its plots"),
+    out_dir: Path = typer.Option(Path("docs"), "--out", help="folder for THESIS_RESULTS.md and its plots"),
     parts: str = typer.Option(
         "headroom,ranking,transfer,retraining,seasonality",
         "--parts",
@@ -97,7 +99,8 @@ def experiments_thesis(
     policies: int | None = typer.Option(None, "--policies", help="override the budget's number of policies"),
 ) -> None:
     """The results document: headroom, ranking against exploration, transfer, retraining, seasonality and the cost
-    of each; writes docs/RESULTS.md with figures and CSVs. Resumable: simulations are found again in --db."""
+    of each; writes docs/THESIS_RESULTS.md with figures and CSVs. Resumable: simulations are found again in
+    --db."""
     from bsel.experiments.thesis import run_thesis_experiments
 
     command = f"bsel experiments thesis --budget {budget} --parts {parts} --workers {workers}"

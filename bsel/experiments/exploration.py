@@ -212,7 +212,7 @@ def _product_default(table: pd.DataFrame) -> list[str]:
 
 
 def exploration_markdown(budget, part: ExplorationPart) -> str:
-    """Section 2 of RESULTS.md."""
+    """Section 2 of THESIS_RESULTS.md."""
     t = part.table
     shown = pd.DataFrame(
         {

@@ -119,7 +119,7 @@ def headroom_part(ctx: StudyContext) -> pd.DataFrame:
 
 
 def headroom_markdown(budget, rows: pd.DataFrame) -> str:
-    """Section 1 of RESULTS.md."""
+    """Section 1 of THESIS_RESULTS.md."""
     carriers = carrier_columns(rows)
     table = pd.DataFrame(
         {

@@ -87,7 +87,7 @@ def retraining_part(ctx: StudyContext, folder: str | Path) -> RetrainingPart:
 
 
 def retraining_markdown(budget, part: RetrainingPart) -> str:
-    """Section 4 of RESULTS.md."""
+    """Section 4 of THESIS_RESULTS.md."""
     blocks = []
     for b, summary in part.summaries.items():
         blocks += [f"### {b}", "", summary.to_markdown(), ""]

@@ -1,4 +1,5 @@
-"""The results document, regenerated under a compute budget: ``docs/RESULTS.md`` with PNG figures and CSVs beside it.
+"""The thesis reproduction, regenerated under a compute budget: ``docs/THESIS_RESULTS.md`` with PNG figures and
+CSVs beside it.
 
 :func:`run_thesis_experiments` runs, as far as the budget allows,
 
@@ -12,7 +13,7 @@
 5. *Seasonality* (Figure 5.6): :func:`bsel.experiments.seasonality.seasonality_study` on B_Denver.
 6. *Cost*: the wall time and simulations of each part on this machine.
 
-and writes ``RESULTS.md`` (every number in it comes from this run, from the results store it resumes from, or,
+and writes ``THESIS_RESULTS.md`` (every number in it comes from this run, from the results store it resumes from, or,
 marked as such, from the thesis text), CSV tables and the figures. Nothing in the file is written by hand: rerun
 the command to refresh it. The simulations and the ground truth are kept in the results store and found again by
 what they simulated (:mod:`bsel.experiments.study_runs`), the retraining runs in their folders, so an interrupted
@@ -85,7 +86,7 @@ class ThesisBudget:
 
     Attributes
     ----------
-    name : the preset's name (recorded in RESULTS.md).
+    name : the preset's name (recorded in THESIS_RESULTS.md).
     n_policies, sample_policies : library policies used throughout (``None``: all); a seeded sample (else the
         first N).
     gt_protocol : ground-truth protocol (thesis: ``"one-zone"``).
@@ -369,7 +370,7 @@ def transfer_table(transfer: pd.DataFrame) -> pd.DataFrame:
 
 
 def transfer_markdown(budget: ThesisBudget, table: pd.DataFrame) -> str:
-    """Section 3 of RESULTS.md."""
+    """Section 3 of THESIS_RESULTS.md."""
     return "\n".join(
         [
             "## 3. Transfer at episode 0: GK-SNIP*, GK-GK, SNIP*-SNIP*, Best GT and the guarded pick "
@@ -459,7 +460,7 @@ def seasonality_table(summary: pd.DataFrame) -> pd.DataFrame:
 
 
 def seasonality_markdown(res, sb: SeasonalityBudget, table: pd.DataFrame) -> str:
-    """Section 3 of RESULTS.md."""
+    """Section 3 of THESIS_RESULTS.md."""
     return "\n".join(
         [
             "## 5. Seasonality: annual energy per approach (thesis Figure 5.6)",
@@ -492,7 +493,7 @@ def seasonality_markdown(res, sb: SeasonalityBudget, table: pd.DataFrame) -> str
 
 
 def cost_markdown(cost: pd.DataFrame, workers) -> str:
-    """Section 6 of RESULTS.md: the wall time and simulations of each part."""
+    """Section 6 of THESIS_RESULTS.md: the wall time and simulations of each part."""
     shown = cost.rename(
         columns={
             "part": "part",
@@ -522,7 +523,7 @@ def cost_markdown(cost: pd.DataFrame, workers) -> str:
 def header_markdown(
     budget: ThesisBudget, library, lib, *, out_dir, parts, workers, overrides, wall: Mapping[str, float], command
 ) -> str:
-    """The head of RESULTS.md: how it was generated, on what, and what is reduced compared with the thesis."""
+    """The head of THESIS_RESULTS.md: how it was generated, on what, and what is reduced compared with the thesis."""
     infos = [library.info] if isinstance(library.info, Mapping) else []
     infos = [s for i in infos for s in (i.get("sets") or {"": i}).values() if isinstance(s, Mapping)]
     runs = [r for i in infos for r in (i.get("runs") or {}).values()]
@@ -574,11 +575,11 @@ def run_thesis_experiments(
     progress: bool = True,
     command: str | None = None,
 ) -> dict[str, Any]:
-    """Run the study under ``budget`` and write ``<out_dir>/RESULTS.md`` with its figures and CSVs.
+    """Run the study under ``budget`` and write ``<out_dir>/THESIS_RESULTS.md`` with its figures and CSVs.
 
     Parameters
     ----------
-    out_dir : where ``RESULTS.md``, ``results_*.png`` and ``results_*.csv`` are written.
+    out_dir : where ``THESIS_RESULTS.md``, ``results_*.png`` and ``results_*.csv`` are written.
     budget : a preset name of :data:`BUDGETS` (``tiny``, ``small``, ``medium``, ``full``) or a
         :class:`ThesisBudget`; ``overrides`` replaces fields of it.
     library, library_dir : the policy library (default ``policy_library/``).
@@ -711,7 +712,7 @@ def run_thesis_experiments(
         command=command,
     )  # fmt: skip
     text = header + "\n" + "\n\n".join(sections) + "\n"
-    results = out / "RESULTS.md"
+    results = out / "THESIS_RESULTS.md"
     tmp = results.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(results)

@@ -62,7 +62,7 @@ def exploration_band(action_std: float) -> float:
 def auto_step5_method(action_std: float, distinct: int) -> str:
     """Step-5 method for a zone whose logged actions have standard deviation ``action_std`` and ``distinct`` values.
 
-    The rule follows the ranking study of docs/RESULTS.md (section 2, Regret@1 of the top pick per exploration
+    The rule follows the ranking study of docs/THESIS_RESULTS.md (section 2, Regret@1 of the top pick per exploration
     band): on a building's own logs and on logs exploring about +-0.05, SNIP* (``snip``) picks best within the
     top cluster, IPW and SNIPW have nothing to weigh; on logs exploring +-0.1 or more, SNIPW (``snipw``) picks
     better than SNIP*. The threshold :data:`EXPLORING_BAND` lies between the bands the study measured.

@@ -34,7 +34,7 @@ def document(tiny_library, ray_local, tmp_path_factory):
 @pytest.mark.slow
 def test_every_part_is_written_and_a_rerun_simulates_nothing(document, tiny_library):
     root, summary = document
-    text = (root / "docs" / "RESULTS.md").read_text()
+    text = (root / "docs" / "THESIS_RESULTS.md").read_text()
     assert text.startswith("# Results") and "do not edit by hand" in text and "budget: `tiny`" in text
     for heading in ("## 1. Headroom", "## 2. Ranking", "## 3. Transfer", "## 4. Retraining", "## 5. Seasonality",
                     "## 6. Cost"):  # fmt: skip
@@ -100,7 +100,7 @@ def test_one_row_of_each_table_matches_the_cli(document, tiny_library, tmp_path)
         ["finetune-report", root / "study-tiny" / "retraining" / "B_Denver", "--baseline", tmp_path / "base.json"]
     )
     line = next(x for x in out.splitlines() if x.startswith("| transfer "))
-    assert line in (docs / "RESULTS.md").read_text()
+    assert line in (docs / "THESIS_RESULTS.md").read_text()
 
 
 @pytest.mark.slow
@@ -121,7 +121,7 @@ def test_the_seasonality_table_matches_the_cli(document, tiny_library, tmp_path)
     joined = ours.merge(theirs, on=key, suffixes=("", "_cli"), validate="one_to_one")
     assert len(joined) == len(ours) == len(theirs)
     pd.testing.assert_series_equal(joined["total_kwh"], joined["total_kwh_cli"], check_names=False, rtol=1e-9)
-    text = (root / "docs" / "RESULTS.md").read_text()
+    text = (root / "docs" / "THESIS_RESULTS.md").read_text()
     section = text[text.index("## 5. Seasonality") : text.index("## 6. Cost")]
     guard = cli_summary.loc[("Guard (SimplePolicyTransfer)", False)]
     row = next(x for x in section.splitlines() if x.startswith("| Guard (SimplePolicyTransfer) | no |"))
