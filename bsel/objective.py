@@ -163,8 +163,9 @@ class Objective:
             raise ObjectiveError(
                 f"objective {self.name!r} needs the column(s) {', '.join(missing)}, which the logs lack"
                 + (
-                    " (logs written before bsel recorded each zone's share of the building's HVAC energy; "
-                    "regenerate them, or use the thesis objective 'heating')"
+                    " (each zone's share of the building's HVAC energy: logs imported without a meter of that "
+                    "carrier or without every box's air flow, or written before bsel recorded the shares; "
+                    "bsel select then picks such zones by the model alone and says so)"
                     if any(c.startswith("zone_") for c in missing)
                     else ""
                 )

@@ -7,7 +7,7 @@ costs only its lookup.
 Rankings are also kept on disk (:mod:`bsel.app.ranking_cache`), so a restarted server finds them again, and the
 Overview fills them in the background (:func:`start_background_rankings`).
 Nothing here is an algorithm: the work is :func:`bsel.selection.rank_all` (the function behind ``bsel rank``) and
-:func:`bsel.selection.select`.
+:func:`bsel.workflows.select.select_from_logs` (the job of ``bsel select``).
 """
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ from bsel.app.context import Inputs
 from bsel.app.ranking_cache import RankingCache, background_fill, fill_status
 from bsel.app.state import SelectionOptions
 from bsel.ope import METHODS
-from bsel.selection import SelectionConfig, rank_all, select
+from bsel.selection import SelectionConfig, rank_all
 from bsel.selection.config import AUTO_METHOD
+from bsel.workflows.select import select_from_logs
 
 __all__ = [
     "compute_rankings",
@@ -140,7 +141,9 @@ def _select_unit(library_key: tuple, building: str, logs_key: tuple, zone: str, 
 
 
 def _select_zone(library, logs, config_json: str, zone: str, building: str):
-    return select(library, logs, SelectionConfig.from_dict(json.loads(config_json)), zones=[zone], building=building)
+    # the job of bsel select (bsel.workflows.select): a zone without meter-based credit rests on the model alone
+    config = SelectionConfig.from_dict(json.loads(config_json))
+    return select_from_logs(library, logs, config, zones=[zone], building=building)
 
 
 class _OncePerKey:
@@ -291,12 +294,18 @@ def compute_selection(
         )
     if progress is not None:
         progress(len(zone_list), len(zone_list), "done")
-    merged = {}
+    merged, model_only = {}, {}
     for part in parts:
         merged.update(part.zones)
+        model_only.update(part.model_only_zones)
     first = parts[0]
     return dataclasses.replace(
-        first, zones=merged, logs=first.logs, library=first.library, fingerprint=inputs.building.spec().fingerprint
+        first,
+        zones=merged,
+        logs=first.logs,
+        library=first.library,
+        fingerprint=inputs.building.spec().fingerprint,
+        model_only_zones=model_only,
     )
 
 

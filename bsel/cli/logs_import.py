@@ -22,6 +22,12 @@ def logs_import(
     timezone: str = typer.Option("UTC", "--timezone", help="IANA time zone of timestamps without an offset"),
     max_fill_minutes: int = typer.Option(30, "--max-fill-minutes", help="longest gap filled (and flagged)"),
     absent: list[str] = typer.Option([], "--absent-carrier", help="a carrier group the building does not use"),
+    meter_spread: str = typer.Option(
+        "heating",
+        "--meter-spread",
+        help="how a meter read hourly or daily is spread over its 15-minute steps: heating (gas, district heating "
+        "and other fuels by the heating proxy, the rest evenly) or even",
+    ),
     weather: Path | None = typer.Option(None, "--weather", help=WEATHER_HELP),
 ) -> None:
     """Import a trend export into bsel's log format and print where every column came from; ``--template``
@@ -37,7 +43,12 @@ def logs_import(
         return
     if not files or point_map is None:
         fail("logs import needs the export's files and --map (or --template to write a point map)", 2)
-    config = ImportConfig(timezone=timezone, max_fill_minutes=max_fill_minutes, absent_carriers=tuple(absent))
+    config = ImportConfig(
+        timezone=timezone,
+        max_fill_minutes=max_fill_minutes,
+        absent_carriers=tuple(absent),
+        meter_spread=meter_spread,
+    )
     result = import_trends(files, point_map, model, config, names=[str(f) for f in files], map_name=str(point_map))
     paths = result.write(out)
     typer.echo(result.report.to_text())

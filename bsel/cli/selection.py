@@ -141,18 +141,32 @@ def select(
     weak = []
     for z, sel in selection.zones.items():
         best = sel.top_k[0] if sel.top_k else None
+        anchored = sel.diagnostics.get("anchor", anchor_value)
         if best is None:
             score = "score -"
-        elif anchor_value is not None:
-            score = f"acts {-best.score:.4f} from {anchor_value:g}"
+        elif anchored is not None:
+            score = f"acts {-best.score:.4f} from {anchored:g}"
         else:
             score = f"score {best.score:.5g}"
         evidence = sel.diagnostics.get("evidence", "-")
+        if z in selection.model_only_zones:
+            evidence = "rests on the model alone"
         typer.echo(f"{z:<34} -> {sel.policy_id:<28} cluster {sel.cluster}/{sel.n_clusters}  {score}  {evidence}")
         if evidence == "weak":
             weak.append(z)
             for reason in sel.diagnostics.get("evidence_reasons", []):
                 typer.echo(f"    weak evidence: {reason}")
+    if selection.model_only_zones:
+        by_reason: dict[str, list[str]] = {}
+        for z, why in selection.model_only_zones.items():
+            by_reason.setdefault(why, []).append(z)
+        typer.echo(
+            f"{len(selection.model_only_zones)} zone(s) without meter-based credit under {reward}: their picks rest on "
+            "the model alone (no OPE score; the policy acting like the anchor, else like the zone's logged minimum "
+            "fraction); check them with bsel validate"
+        )
+        for why, names in by_reason.items():
+            typer.echo(f"    {', '.join(names)}: {why}")
     if weak:
         from bsel.selection.evidence import EXPLORATION_ADVICE
 

@@ -53,6 +53,10 @@ class ImportReport:
     absent : ``column -> why`` for optional columns not written.
     gaps : every gap found.
     ignored_points : points of the export mapped to ``ignore``.
+    model_only_zones : zone -> why its credit under the whole-building objectives (``site``, ``source``,
+        ``cost``, ``carbon``: its share of the building's metered energy and its comfort term) cannot be computed
+        from the imported points; such a zone's pick rests on the model alone (``bsel select`` says so too). A zone
+        left out of the logs is named here with the points it lacks.
     """
 
     files: list[str]
@@ -64,6 +68,7 @@ class ImportReport:
     absent: dict[str, str]
     gaps: list[GapRecord]
     ignored_points: list[str] = field(default_factory=list)
+    model_only_zones: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -101,4 +106,13 @@ class ImportReport:
             lines += [f"  {g.point}: {g.start} to {g.end} ({g.steps} steps) {g.action}" for g in self.gaps]
         if self.ignored_points:
             lines.append(f"ignored points: {', '.join(self.ignored_points)}")
+        if self.model_only_zones:
+            lines.append(
+                "zones whose credit under the whole-building objectives rests on the model alone "
+                f"({len(self.model_only_zones)}):"
+            )
+            by_reason: dict[str, list[str]] = {}
+            for zone, why in self.model_only_zones.items():
+                by_reason.setdefault(why, []).append(zone)
+            lines += [f"  {', '.join(zones)}: {why}" for why, zones in by_reason.items()]
         return "\n".join(lines)

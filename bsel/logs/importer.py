@@ -35,6 +35,14 @@ from bsel.energy import CARRIER_BY_KEY, CARRIER_GROUPS, group_column
 from bsel.logs.errors import LogIssue, TrendImportError
 from bsel.logs.import_report import ColumnProvenance, GapRecord, ImportReport
 from bsel.logs.loader import LogTable
+from bsel.logs.meters import (
+    DEFAULT_SPREAD,
+    HEATING_CARRIERS,
+    SPREAD_RULES,
+    heating_proxy,
+    spread_by_weights,
+    spread_rule_text,
+)
 from bsel.logs.pointmap import IGNORE, ROLE_BY_NAME, MappedPoint, PointMap, read_point_map
 from bsel.logs.resample import StepValues, fill_gaps, to_steps
 from bsel.logs.schema import STEP_MINUTES
@@ -65,12 +73,28 @@ class ImportConfig:
     max_meter_interval_hours : longest meter reading interval spread over its steps (24: daily gas readings).
     absent_carriers : carrier groups (``electricity``, ``natural_gas``, ...) the building does not use: their
         zone columns are written as 0 (stated in the report). A carrier neither metered nor listed is not written.
+    meter_spread : how a meter reading coarser than a step is spread over its steps (:mod:`bsel.logs.meters`):
+        ``"heating"`` (the heating carriers in proportion to the heating proxy, the others evenly) or ``"even"``.
     """
 
     timezone: str
     max_fill_minutes: int = 30
     max_meter_interval_hours: float = 24.0
     absent_carriers: tuple[str, ...] = ()
+    meter_spread: str = DEFAULT_SPREAD
+
+    def __post_init__(self) -> None:
+        if self.meter_spread not in SPREAD_RULES:
+            raise TrendImportError(
+                [
+                    LogIssue(
+                        "ImportConfig",
+                        None,
+                        "meter_spread",
+                        f"'{self.meter_spread}' is not a spread rule; choose one of {', '.join(SPREAD_RULES)}",
+                    )
+                ]
+            )
 
 
 @dataclass(eq=False)
@@ -153,8 +177,8 @@ def import_trends(
             ]
         )
     steps, gaps = _resample_all(series, used, grid, config)
-    derived = _derive(model, pmap, steps, grid, config)
-    return _assemble(model, pmap, series, derived, gaps, grid, config)
+    derived, left_out, absent = _derive(model, pmap, steps, grid, config)
+    return _assemble(model, pmap, series, derived, left_out, absent, gaps, grid, config)
 
 
 def _check_points(series: dict[str, PointSeries], pmap: PointMap) -> None:
@@ -251,7 +275,11 @@ class _Column:
     spread: np.ndarray  # [K, Z] bool
 
 
-def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -> dict[str, _Column]:
+def _derive(
+    model, pmap: PointMap, steps: dict[str, StepValues], grid, config
+) -> tuple[dict[str, _Column], dict[str, str], dict[str, str]]:
+    """The log columns ``[K, Z]`` of every model zone, the zones left out of the logs (zone -> why) and the
+    optional columns not written (column -> why)."""
     zones = model.zone_names
     n, nz = len(grid), len(zones)
     issues: list[LogIssue] = []
@@ -309,6 +337,8 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
     factor = _reheat_factor()
     scheduled: tuple[np.ndarray, dict[str, list[str]]] | None = None
     from_model: list[str] = []
+    left_out: dict[str, str] = {}  # zone -> why it is not in the logs
+    unplaced: list[LogIssue] = []  # why, as issues: raised only when no zone is left
     for zi_idx, zi in enumerate(model.zones):
         z, loop = zi.name, zi.air_loop
         for role, column, rule in (
@@ -367,25 +397,39 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
             per["reheat_kwh"].append((*get(rp), {z: [rp.point]}))
             rules["reheat_kwh"] = "integral of the reheat power over the step, in kWh"
         else:
-            da, sat = need("discharge_temp", z, "reheat_kwh"), need("supply_temp", loop, "reheat_kwh")
-            if flow_p is None:
-                need("airflow", z, "reheat_kwh")
-            vv, vf, vs = get(flow_p)
-            dv, df, ds = get(da)
-            sv_, sf, ss = get(sat)
-            q = np.maximum(factor * vv * (dv - sv_), 0.0)
-            per["reheat_kwh"].append(
-                (
-                    q,
-                    vf | df | sf,
-                    vs | ds | ss,
-                    {z: [x.point for x in (flow_p, da) if x], loop: [sat.point] if sat else []},
+            da, sat = pmap.find("discharge_temp", z), pmap.find("supply_temp", loop)
+            lacking = [
+                (r, t)
+                for r, t, q in (("airflow", z, flow_p), ("discharge_temp", z, da), ("supply_temp", loop, sat))
+                if q is None
+            ]
+            if lacking:
+                # the zone's reheat cannot be derived: it is left out of the logs (reheat_kwh is a required
+                # column), stated in the report; the others are imported
+                names = " and no ".join(r if r != "supply_temp" else f"{r} (air loop {t})" for r, t in lacking)
+                left_out[z] = (
+                    f"left out of the logs: no {names} point, so its reheat_kwh cannot be derived "
+                    "(a reheat_power point would serve)"
                 )
-            )
-            rules["reheat_kwh"] = (
-                f"max(0, rho*cp*airflow*(discharge_temp - supply_temp of the air loop)) * {STEP_MINUTES} min, "
-                f"rho = {AIR_DENSITY}, cp = {AIR_SPECIFIC_HEAT}, on the step means"
-            )
+                unplaced.extend(
+                    LogIssue(
+                        pmap.source, None, "role", f"no point of role '{r}' for {_label(r, t)}: reheat_kwh needs it"
+                    )
+                    for r, t in lacking
+                )
+                per["reheat_kwh"].append((np.full(n, np.nan), np.zeros(n, bool), np.zeros(n, bool), {}))
+            else:
+                vv, vf, vs = get(flow_p)
+                dv, df, ds = get(da)
+                sv_, sf, ss = get(sat)
+                q = np.maximum(factor * vv * (dv - sv_), 0.0)
+                per["reheat_kwh"].append(
+                    (q, vf | df | sf, vs | ds | ss, {z: [flow_p.point, da.point], loop: [sat.point]})
+                )
+                rules["reheat_kwh"] = (
+                    f"max(0, rho*cp*airflow*(discharge_temp - supply_temp of the air loop)) * {STEP_MINUTES} min, "
+                    f"rho = {AIR_DENSITY}, cp = {AIR_SPECIFIC_HEAT}, on the step means"
+                )
         cp_ = need("cooling_power", loop, "cooling_kwh")
         per["cooling_kwh"].append((*get(cp_), {loop: [cp_.point] if cp_ else []}))
         rules["cooling_kwh"] = (
@@ -399,6 +443,8 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
             p = pmap.find(role, target)
             opt[column].append((*get(p), {target: [p.point]}) if p else None)
             rules[column] = rule
+    if len(left_out) == nz:
+        issues.extend(unplaced)
     if issues:
         raise TrendImportError(issues)
     rules["occupied"] = _occupancy_rule(from_model, scheduled[1] if scheduled else {}, nz)
@@ -407,8 +453,8 @@ def _derive(model, pmap: PointMap, steps: dict[str, StepValues], grid, config) -
     for column, per_zone in opt.items():
         if all(x is not None for x in per_zone):
             put(column, rules[column], per_zone)
-    _shares(model, pmap, steps, cols, airflow, config, put)
-    return cols
+    absent = _shares(model, pmap, steps, cols, airflow, left_out, config, put)
+    return cols, left_out, absent
 
 
 def _scheduled_occupancy(model, grid, issues: list[LogIssue]) -> tuple[np.ndarray, dict[str, list[str]]]:
@@ -438,48 +484,67 @@ def _occupancy_rule(from_model: list[str], schedules: dict[str, list[str]], n_zo
     return f"occupancy point ({point_rule}) where mapped; {rule} for {', '.join(from_model)}"
 
 
-def _shares(model, pmap, steps, cols, airflow, config, put) -> None:
-    """The ``zone_<carrier>_kwh`` columns from the building's HVAC meters, by the split of bsel.sim.attribution."""
+def _shares(model, pmap, steps, cols, airflow, left_out, config, put) -> dict[str, str]:
+    """The ``zone_<carrier>_kwh`` columns from the building's HVAC meters, by the split of bsel.sim.attribution;
+    a coarse meter of a heating carrier is first spread by the heating proxy (:mod:`bsel.logs.meters`). Returns
+    ``column -> why`` for each carrier column not written."""
     groups = list(CARRIER_GROUPS)
     meters = {g: pmap.find(f"meter_{g}", "") for g in groups}
-    if not any(meters.values()) or any(a is None for a in airflow):
-        return
     n, nz = cols["reheat_kwh"].values.shape
+    none = (np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), {})
+    no_air = [z.name for z, a in zip(model.zones, airflow, strict=True) if a is None]
+    group_of = [groups.index(CARRIER_BY_KEY[z.reheat_carrier].group) if z.reheat_carrier else None for z in model.zones]
+    reheat = cols["reheat_kwh"].values
+    proxy = heating_proxy(cols["outdoor_temp_c"].values[:, 0], cols["hvac_on"].values)
+    why: dict[str, str] = {}
     building = np.zeros((n, len(groups)))
-    filled = np.zeros(n, bool)
-    spread = np.zeros(n, bool)
-    written = []
+    split: list[tuple[int, MappedPoint, StepValues, str]] = []
     for gi, g in enumerate(groups):
-        p = meters[g]
-        if p is not None:
-            sv = steps[p.point]
-            building[:, gi], filled, spread = sv.values, filled | sv.filled, spread | sv.spread
-            written.append(gi)
-        elif g in config.absent_carriers:
-            written.append(gi)
-    group_of = []
-    for z in model.zones:
-        carrier = z.reheat_carrier
-        group_of.append(groups.index(CARRIER_BY_KEY[carrier].group) if carrier else None)
-    reheat = np.nan_to_num(cols["reheat_kwh"].values)
-    air = np.nan_to_num(np.stack(airflow, axis=1))
+        column, p = group_column(g), meters[g]
+        if p is None:
+            if g in config.absent_carriers:
+                put(column, f"0: stated absent ({g} in ImportConfig.absent_carriers)", [none] * nz)
+            else:
+                why[column] = f"no meter_{g} point (and {g} not stated absent in ImportConfig.absent_carriers)"
+            continue
+        if no_air:
+            why[column] = f"no airflow point for {', '.join(no_air)}: the {g} meter cannot be split over the zones"
+            continue
+        unknown = [z.name for z, k in zip(model.zones, group_of, strict=True) if k == gi and z.name in left_out]
+        if unknown:
+            why[column] = (
+                f"the {g} reheat of {', '.join(unknown)} (left out of the logs) is unknown: the {g} meter cannot be "
+                "split over the zones"
+            )
+            continue
+        sv = steps[p.point]
+        spread_text = ""
+        if sv.spread.any():
+            if config.meter_spread == "heating" and g in HEATING_CARRIERS:
+                spread_by_weights(sv, proxy, STEP_MINUTES / 60)
+            spread_text = "; " + spread_rule_text(config.meter_spread, g)
+        building[:, gi] = sv.values
+        split.append((gi, p, sv, spread_text))
+    if not split:
+        return why
+    air = np.stack(airflow, axis=1)
     areas = np.array([z.floor_area_m2 for z in model.zones])
     zero = np.zeros((n, len(groups)))
-    zone, _own = split_zone_energy(np.nan_to_num(building), zero, reheat, group_of, zero, np.zeros(n), air, areas)
-    bad = np.isnan(building).any(axis=1) | np.isnan(cols["reheat_kwh"].values).any(axis=1)
-    for gi in written:
+    zone, _own = split_zone_energy(
+        np.nan_to_num(building), zero, np.nan_to_num(reheat), group_of, zero, np.zeros(n), np.nan_to_num(air), areas
+    )
+    for gi, p, sv, spread_text in split:
         g = groups[gi]
-        p = meters[g]
-        if p is None:
-            rule = f"0: stated absent ({g} in ImportConfig.absent_carriers)"
-            put(group_column(g), rule, [(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), {})] * nz)
-            continue
+        own = [k for k, grp in enumerate(group_of) if grp == gi]
+        bad = np.isnan(building[:, gi]) | np.isnan(air).any(axis=1) | np.isnan(reheat[:, own]).any(axis=1)
         v = np.where(bad[:, None], np.nan, zone[:, :, gi])
         rule = (
             f"the building's {g} meter ({'power integrated' if _is_power(p.unit) else 'energy'} per step) "
             "split over the zones: own electric/fuel reheat, the rest by the boxes' air flow (floor area when no flow)"
+            + spread_text
         )
-        put(group_column(g), rule, [(v[:, k], filled, spread, {"building": [p.point]}) for k in range(nz)])
+        put(group_column(g), rule, [(v[:, k], sv.filled, sv.spread, {"building": [p.point]}) for k in range(nz)])
+    return why
 
 
 def _is_power(unit: str) -> bool:
@@ -495,8 +560,14 @@ def _label(role: str, target: str) -> str:
     return {"zone": f"zone '{target}'", "loop": f"air loop '{target}'"}.get(scope, "the building")
 
 
-def _assemble(model, pmap, series, cols: dict[str, _Column], gaps, grid, config) -> ImportResult:
-    zones = model.zone_names
+def _assemble(
+    model, pmap, series, cols: dict[str, _Column], left_out: dict[str, str], why: dict[str, str], gaps, grid, config
+) -> ImportResult:
+    keep = [k for k, z in enumerate(model.zone_names) if z not in left_out]
+    zones = [model.zone_names[k] for k in keep]
+    cols = {
+        c: _Column(v.values[:, keep], v.rule, v.points, v.filled[:, keep], v.spread[:, keep]) for c, v in cols.items()
+    }
     n, nz = len(grid), len(zones)
     order = [
         c
@@ -569,9 +640,8 @@ def _assemble(model, pmap, series, cols: dict[str, _Column], gaps, grid, config)
     for c in ("fan_kwh", "heating_setpoint_c", "cooling_setpoint_c"):
         if c not in cols:
             absent[c] = "no point of its role for every zone / air loop"
-    for g in CARRIER_GROUPS:
-        if group_column(g) not in cols:
-            absent[group_column(g)] = f"no meter_{g} point (and not stated absent), or no airflow point for every zone"
+    absent.update(why)
+    model_only = _model_only(zones, left_out, absent)
     year = int(pd.Timestamp(grid[0]).year)
     offset = standard_offset(ZoneInfo(config.timezone), year).total_seconds() / 3600
     report = ImportReport(
@@ -584,5 +654,16 @@ def _assemble(model, pmap, series, cols: dict[str, _Column], gaps, grid, config)
         absent=absent,
         gaps=gaps,
         ignored_points=[p.point for p in pmap.points if p.role == IGNORE],
+        model_only_zones=model_only,
     )
     return ImportResult(logs, report)
+
+
+def _model_only(zones: list[str], left_out: dict[str, str], absent: dict[str, str]) -> dict[str, str]:
+    """Zone -> why its credit under the whole-building objectives (``site``, ``source``, ``cost``, ``carbon``)
+    cannot be computed from the imported points: the zones left out of the logs, and every logged zone when a
+    carrier's share or the comfort term's setpoints are not written (``docs/IMPORT.md``)."""
+    missing = [c for c in (*(group_column(g) for g in CARRIER_GROUPS), "heating_setpoint_c", "cooling_setpoint_c")]
+    reasons = [f"{c} not written ({absent[c]})" for c in missing if c in absent]
+    out = {z: "; ".join(reasons) for z in zones} if reasons else {}
+    return {**out, **left_out}

@@ -28,13 +28,22 @@ _HOUR = np.timedelta64(3600, "s")
 
 class StepValues:
     """One point on the step grid: ``values [K]`` (NaN where missing), ``observed [K]``, ``spread [K]`` (a meter
-    reading coarser than the step was spread), ``filled [K]`` (set by :func:`fill_gaps`)."""
+    reading coarser than the step was spread), ``filled [K]`` (set by :func:`fill_gaps`); for a meter,
+    ``readings``: its reading times ``[M]`` (hours from the grid's first step) and running totals ``[M]`` (the
+    unit of ``values``), from which :func:`bsel.logs.meters.spread_by_weights` spreads a coarse reading again."""
 
-    def __init__(self, values: np.ndarray, observed: np.ndarray, spread: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        values: np.ndarray,
+        observed: np.ndarray,
+        spread: np.ndarray | None = None,
+        readings: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         self.values = values
         self.observed = observed
         self.spread = np.zeros(len(values), dtype=bool) if spread is None else spread
         self.filled = np.zeros(len(values), dtype=bool)
+        self.readings = readings
 
 
 def _hours(times: np.ndarray, origin: np.datetime64) -> np.ndarray:
@@ -109,7 +118,7 @@ def to_steps(
     observed = covered & (span <= limit + 1e-9)
     spread = observed & (span > STEP_MINUTES / 60 + 1e-9)
     out[observed] = energy[observed]
-    return StepValues(out, observed, spread)
+    return StepValues(out, observed, spread, readings=(np.asarray(t_h, dtype=np.float64), np.asarray(cum, float)))
 
 
 def fill_gaps(sv: StepValues, max_steps: int, rule: str) -> list[tuple[int, int, bool]]:

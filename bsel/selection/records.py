@@ -257,7 +257,10 @@ class Selection:
     ``source, start, end, rows`` of the logs used, ``library`` ``name, n_policies, digest`` of the library;
     ``fingerprint`` identifies the building (:attr:`bsel.buildings.BuildingSpec.fingerprint`: model and weather
     digests, rotation; empty when the caller did not give one). :meth:`check_building` and
-    :meth:`check_library` refuse a building or library the selection was not made for.
+    :meth:`check_library` refuse a building or library the selection was not made for. ``model_only_zones``:
+    zone -> why its credit under the objective cannot be computed from the logs (no meter of a carrier, no air flow
+    to split the meters, no setpoints, or not in the logs; :func:`bsel.logs.credit_basis.zones_without_meter_credit`):
+    its pick, if it has one, is not scored on the building's meters and rests on the model alone.
     """
 
     building: str
@@ -268,6 +271,7 @@ class Selection:
     config: SelectionConfig
     zones: dict[str, ZoneSelection]
     fingerprint: dict[str, Any] = field(default_factory=dict)
+    model_only_zones: dict[str, str] = field(default_factory=dict)
 
     # -- consistency -------------------------------------------------------------------------------------------
     def check_building(self, spec) -> None:
@@ -322,6 +326,8 @@ class Selection:
             "options": self.config.to_dict(),
             "building_fingerprint": jsonable(self.fingerprint),
             "zones": {z: s.to_dict() for z, s in self.zones.items()},
+            # only when some zone has no meter-based credit (files of selections without it stay as they were)
+            **({"model_only_zones": dict(self.model_only_zones)} if self.model_only_zones else {}),
         }
 
     @classmethod
@@ -338,6 +344,7 @@ class Selection:
             config=SelectionConfig.from_dict(d.get("options", {})),
             zones={str(z): ZoneSelection.from_dict(str(z), v) for z, v in d.get("zones", {}).items()},
             fingerprint=dict(d.get("building_fingerprint") or {}),
+            model_only_zones={str(z): str(w) for z, w in (d.get("model_only_zones") or {}).items()},
         )
 
     def to_json(self, path: str | os.PathLike[str] | None = None, *, indent: int | None = 2) -> str:
