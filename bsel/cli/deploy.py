@@ -24,13 +24,27 @@ def deploy(
     interval: float = typer.Option(900.0, "--interval", help="seconds between steps"),
     log_dir: Path | None = typer.Option(None, "--log-dir", help="the runtime's log folder"),
     steps: int | None = typer.Option(None, "--steps", help="stop after this many steps (default: until a signal)"),
+    stale_after: float = typer.Option(
+        1.0,
+        "--stale-after",
+        help="a point measured more than this many steps before the step's time is stale and hands its zone back",
+    ),
+    frozen_after: float = typer.Option(
+        16.0,
+        "--frozen-after",
+        help="a zone or outdoor temperature or humidity whose value has not changed for more than this many steps "
+        "is frozen and hands its zone back (BACnet readings are stamped when read: this is their staleness rule); "
+        "0 turns the rule off",
+    ),
 ) -> None:
     """Each step: read the zones' points, run the policies, write each zone's minimum-flow setpoint; every zone
-    goes back to the building's own controller on stale or bad inputs, a policy error, and on exit."""
+    goes back to the building's own controller on stale, frozen or bad inputs, a policy error, and on exit."""
+    from bsel.runtime import SafetyConfig
     from bsel.runtime import deploy as run_deploy
 
+    safety = SafetyConfig(stale_after_steps=stale_after, frozen_after_steps=frozen_after if frozen_after else None)
     n = run_deploy(
         package, transport=transport, folder=folder, bacnet_map=bacnet_map, shadow=shadow, zones=zones or None,
-        interval_s=interval, log_dir=log_dir, steps=steps,
+        interval_s=interval, log_dir=log_dir, steps=steps, safety=safety,
     )  # fmt: skip
     typer.echo(f"{n} step(s) run; every zone handed back to the building's controller")

@@ -34,7 +34,7 @@ from bsel.runtime.points import (
     Reading,
     point_name,
 )
-from bsel.runtime.safety import SafetyConfig, check_inputs, limit_setpoint
+from bsel.runtime.safety import SafetyConfig, ValueWatch, check_inputs, limit_setpoint
 from bsel.runtime.transports import Transport
 
 __all__ = ["DEFAULT_INTERVAL_S", "DeployConfig", "DeployRuntime", "StepReport", "ZoneStep", "deploy", "run_loop"]
@@ -132,6 +132,8 @@ class DeployRuntime:
         self._state = {z: _ZoneState() for z in self.zones}
         self._started = False
         self._last_now: dt.datetime | None = None
+        self._watch = ValueWatch()  # since when each point holds its value (the frozen-value rule)
+        self._held: dict[str, tuple[float, str]] = {}
         self._inputs = {
             z: [point_name(SITE, n) for n in SITE_INPUTS]
             + [point_name(z, n) for n in ZONE_INPUTS]
@@ -183,6 +185,7 @@ class DeployRuntime:
         for problem in getattr(self.transport, "problems", []) or []:
             self.log.event(now, "", "bad-point", detail=problem)
         self.log.reads(now, readings)
+        self._held = self._watch.update(readings, now)
         self._complete_rows(readings, now)
         out: dict[str, ZoneStep] = {}
         for zone in self.zones:
@@ -209,7 +212,7 @@ class DeployRuntime:
         safety = self.config.safety
         reasons = getattr(self.transport, "reasons", None)
         values, problems = check_inputs(
-            {n: readings.get(n) for n in self._inputs[zone]}, now, self.config.interval_s, safety, reasons
+            {n: readings.get(n) for n in self._inputs[zone]}, now, self.config.interval_s, safety, reasons, self._held
         )
         row = {"timestamp": now, "zone": zone, "hour": now.hour, "x_mode": self.mode, "x_policy_id": entry.policy_id}
         for n in SITE_INPUTS:

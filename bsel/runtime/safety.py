@@ -3,8 +3,11 @@
 Every step, for every zone (:func:`check_inputs`):
 
 - an input that is **missing**, **stale** (measured more than ``stale_after_steps`` steps before now, or later
-  than now by more than ``future_tolerance_s``: a clock problem) or **out of range** (outside the log format's
-  physical range, not finite, a flag that is not 0/1) makes the zone go back to the building's controller;
+  than now by more than ``future_tolerance_s``: a clock problem), **frozen** (a sensor of :data:`FROZEN_CHECKED`
+  whose value has not changed for more than ``frozen_after_steps`` steps: a BACnet reading is stamped when it is
+  read, so a dead sensor or a device serving a cached value is never stale by its time, only by its value) or
+  **out of range** (outside the log format's physical range, not finite, a flag that is not 0/1) makes the zone go
+  back to the building's controller;
 
 and for a zone whose inputs are good, the policy's action becomes the setpoint (:func:`limit_setpoint`):
 
@@ -30,7 +33,12 @@ from dataclasses import dataclass, field
 from bsel.errors import InputError
 from bsel.runtime.points import Reading, range_problem
 
-__all__ = ["SafetyConfig", "check_inputs", "limit_setpoint"]
+__all__ = ["FROZEN_CHECKED", "SafetyConfig", "ValueWatch", "check_inputs", "limit_setpoint"]
+
+#: The points whose value a working sensor keeps changing (a measured temperature or humidity, read to a tenth):
+#: the frozen-value rule applies to them only. Flags, setpoints, the solar irradiance (0 all night) and the
+#: building's own minimum may rightly hold a value for hours.
+FROZEN_CHECKED: frozenset[str] = frozenset({"outdoor_temp_c", "zone_temp_c", "zone_rh_pct"})
 
 
 @dataclass(frozen=True)
@@ -41,6 +49,9 @@ class SafetyConfig:
     ----------
     stale_after_steps : a reading measured more than this many steps before now is stale (default 1: a value of
         the previous step is still used, one older hands the zone back).
+    frozen_after_steps : a point of :data:`FROZEN_CHECKED` whose value has not changed for more than this many
+        steps (since the measurement time of its first reading with that value) is frozen and hands its zone back
+        (default 16: four hours of 15-minute steps); ``None`` turns the rule off.
     max_step_change : largest change of a zone's setpoint between two consecutive steps (fraction of the
         maximum flow per step; default 0.1).
     resume_after_steps : after a hand-back for bad inputs, the number of consecutive steps with good inputs
@@ -51,6 +62,7 @@ class SafetyConfig:
     """
 
     stale_after_steps: float = 1.0
+    frozen_after_steps: float | None = 16.0
     max_step_change: float = 0.1
     resume_after_steps: int = 4
     future_tolerance_s: float = 60.0
@@ -59,6 +71,8 @@ class SafetyConfig:
     def __post_init__(self):
         if not self.stale_after_steps > 0:
             raise InputError(f"stale_after_steps must be > 0, got {self.stale_after_steps}")
+        if self.frozen_after_steps is not None and not self.frozen_after_steps > 0:
+            raise InputError(f"frozen_after_steps must be > 0 (or None: off), got {self.frozen_after_steps}")
         if not 0.0 < self.max_step_change <= 1.0:
             raise InputError(f"max_step_change must be in (0, 1], got {self.max_step_change}")
         if self.resume_after_steps < 1:
@@ -77,19 +91,44 @@ class SafetyConfig:
         return 0.0, 1.0
 
 
+class ValueWatch:
+    """Since when each point has held its value: the runtime feeds it every step's readings
+    (:meth:`update`) and :func:`check_inputs` judges the frozen-value rule on what it returns."""
+
+    def __init__(self) -> None:
+        self._since: dict[str, tuple[float, dt.datetime]] = {}
+
+    def update(self, readings: Mapping[str, Reading | None], now: dt.datetime) -> dict[str, tuple[float, str]]:
+        """Point name -> ``(seconds, since)``: how long before ``now`` its current value was first measured (a
+        missing or non-finite reading forgets the point) and that time as text."""
+        out: dict[str, tuple[float, str]] = {}
+        for name, reading in readings.items():
+            if reading is None or not math.isfinite(float(reading.value)):
+                self._since.pop(name, None)
+                continue
+            kept = self._since.get(name)
+            if kept is None or kept[0] != float(reading.value):
+                kept = self._since[name] = (float(reading.value), reading.timestamp)
+            out[name] = ((now - kept[1]).total_seconds(), f"{kept[1]:%Y-%m-%d %H:%M:%S}")
+        return out
+
+
 def check_inputs(
     readings: Mapping[str, Reading | None],
     now: dt.datetime,
     interval_s: float,
     config: SafetyConfig,
     reasons: Mapping[str, str] | None = None,
+    held: Mapping[str, tuple[float, str]] | None = None,
 ) -> tuple[dict[str, float], list[str]]:
     """The usable values of ``readings`` (point name -> reading or ``None`` when the point is missing) and the
-    problems found (one sentence per point: missing, stale, from the future, out of range); ``reasons`` (point
-    name -> the transport's explanation) completes the sentence of a missing point."""
+    problems found (one sentence per point: missing, stale, from the future, frozen, out of range); ``reasons``
+    (point name -> the transport's explanation) completes the sentence of a missing point; ``held`` (from
+    :meth:`ValueWatch.update`) is how long each point has held its value, for the frozen-value rule."""
     values: dict[str, float] = {}
     problems: list[str] = []
     max_age = config.stale_after_steps * interval_s
+    max_held = None if config.frozen_after_steps is None else config.frozen_after_steps * interval_s
     for name, reading in readings.items():
         short = name.rsplit("/", 1)[-1]
         if reading is None:
@@ -102,6 +141,12 @@ def check_inputs(
             continue
         if -age > config.future_tolerance_s:
             problems.append(f"{name}: measured {-age:g} s after now ({reading.timestamp:%Y-%m-%d %H:%M:%S})")
+            continue
+        if max_held is not None and short in FROZEN_CHECKED and held and name in held and held[name][0] > max_held:
+            seconds, since = held[name]
+            problems.append(
+                f"{name}: frozen (the value {float(reading.value):g} unchanged since {since}, {seconds:g} s)"
+            )
             continue
         why = range_problem(short, float(reading.value))
         if why is not None:
