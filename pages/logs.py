@@ -332,6 +332,15 @@ def _show_provenance(report) -> None:
             st.dataframe(pd.DataFrame([vars(g) for g in report.gaps]), hide_index=True, width="stretch")
         if report.ignored_points:
             st.caption(f"Ignored points: {', '.join(report.ignored_points)}")
+        if report.model_only_zones:
+            by_reason: dict[str, list[str]] = {}
+            for zone, why in report.model_only_zones.items():
+                by_reason.setdefault(why, []).append(zone)
+            st.warning(
+                f"{len(report.model_only_zones)} zone(s) have no credit under the whole-building objectives from "
+                "these points: their picks rest on the model alone (the Selection page names them; validation "
+                "judges them).\n\n" + "\n\n".join(f"**{', '.join(z)}**: {why}" for why, z in by_reason.items())
+            )
 
 
 with page_guard("Logs"):

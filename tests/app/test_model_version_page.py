@@ -15,22 +15,10 @@ from bsel.app.state import K_PAGE_ERROR, BuildingChoice
 from bsel.buildings import get_building
 from bsel.sim.model import read_epjson
 from bsel.sim.versions import engine_version
-from tests.app import make_tiny_library
 
 ROOT = Path(__file__).resolve().parents[2]
 APP = str(ROOT / "app.py")
 ENGINE = "{}.{}".format(*engine_version())
-
-
-@pytest.fixture(scope="module")
-def env(tmp_path_factory):
-    root = tmp_path_factory.mktemp("app-version")
-    library = make_tiny_library(root / "library")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("BSEL_LIBRARY_DIR", str(library))
-        mp.setenv("BSEL_STORE", str(root / "results" / "bsel.duckdb"))
-        mp.setenv("BSEL_APP_TMP", str(root / "tmp"))
-        yield root
 
 
 def _idf_93() -> bytes:
@@ -66,7 +54,7 @@ def _refused_cleanly(at: AppTest, name: str, version: str) -> None:
 @pytest.mark.parametrize(
     ("name", "data", "version"), [("office93.idf", _idf_93, "9.3"), ("office94.epJSON", _epjson_94, "9.4")]
 )
-def test_uploading_a_9x_model_shows_the_version_and_the_transition_path(env, name, data, version):
+def test_uploading_a_9x_model_shows_the_version_and_the_transition_path(app_env, name, data, version):
     spec = get_building("B_Denver")
     at = AppTest.from_file(APP, default_timeout=240)
     at.switch_page("pages/building.py").run()
@@ -80,12 +68,11 @@ def test_uploading_a_9x_model_shows_the_version_and_the_transition_path(env, nam
     assert at.session_state["bsel_building"].ident == "B_Denver"  # the building in use is unchanged
 
 
-def test_a_9x_model_held_by_path_is_refused_on_every_page_that_needs_it(env, tmp_path):
+def test_a_9x_model_held_by_path_is_refused_on_every_page_that_needs_it(app_env, tmp_path):
     spec = get_building("B_Denver")
     model = tmp_path / "office93.idf"
     model.write_bytes(_idf_93())
     at = AppTest.from_file(APP, default_timeout=240)
-    at.run()
     at.session_state["bsel_building"] = BuildingChoice("custom", str(model), str(spec.weather_path), 0.0)
     for page in ("pages/building.py", "pages/selection.py"):
         at.switch_page(page).run()
