@@ -6,13 +6,17 @@ interpolation of the running total). With the ``"heating"`` rule (:data:`DEFAULT
 heating carriers (:data:`HEATING_CARRIERS`) are spread again, interval by interval, in proportion to a heating
 demand proxy the logs have (:func:`heating_proxy`): the share of the zones whose air loop runs in the step times
 the heating degrees below :data:`HEATING_BASE_C` of the outdoor temperature. Each reading interval keeps its
-energy exactly; an interval where the proxy is 0 or unknown at every step, one whose steps are not all observed and
-one that reaches past the logged period keep the even spread. Electricity and district cooling stay even.
+energy exactly; an interval where the proxy is unknown at a step or 0 at every step, one whose steps are not all
+observed and one that reaches past the logged period keep the even spread. Electricity and district cooling stay
+even.
 
-Why that proxy: on two simulated January days (10-11) of the bundled buildings, daily gas readings spread by it
-are nearer the simulated per-step gas than the even spread, and hourly ones no further (``bsel logs
-spread-check`` prints the figures; the office B_SF burns its gas in the air handlers' furnaces, the school C in a
-boiler serving hot-water reheat, so the zones' reheat is no proxy for the office's gas).
+Why that proxy: on two simulated January days (10-11) of the bundled buildings under their own controllers, daily
+gas readings spread by it are nearer the simulated per-step gas than the even spread (B_SF 0.82 against 1.16 of
+the gas, C 0.53 against 1.03, as sum |error| / sum gas), and hourly ones no further (0.20 against 0.21, 0.13
+against 0.14): ``python scripts/meter_spread_study.py`` prints them (:mod:`bsel.experiments.meter_spread`). The
+office B_SF burns its gas in the air handlers' gas coils, the school C in those and in a boiler serving hot-water
+reheat, so the zones' reheat is no proxy for the office's gas; the heating degrees of the running air loops are
+one for both.
 """
 
 from __future__ import annotations
