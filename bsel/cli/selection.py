@@ -161,9 +161,9 @@ def select(
         for z, why in selection.model_only_zones.items():
             by_reason.setdefault(why, []).append(z)
         typer.echo(
-            f"{len(selection.model_only_zones)} zone(s) without meter-based credit under {reward}: their picks rest on "
-            "the model alone (no OPE score; the policy acting like the anchor, else like the zone's logged minimum "
-            "fraction); check them with bsel validate"
+            f"{len(selection.model_only_zones)} zone(s) without meter-based credit under {reward} (the pick of such "
+            "a zone rests on the model alone: no OPE score, the policy acting like the anchor, else like the zone's "
+            "logged minimum fraction; check it with bsel validate):"
         )
         for why, names in by_reason.items():
             typer.echo(f"    {', '.join(names)}: {why}")

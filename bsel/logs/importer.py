@@ -18,7 +18,13 @@ Formulas (per zone and step):
 - ``occupied = occupancy >= 0.5``, or, for a zone without an occupancy point, from the model's ``People``
   schedules (:func:`bsel.sim.schedules.zone_occupancy`: 1 where a schedule is above 0 at the step's start);
 - ``zone_<carrier>_kwh``: the building's HVAC meter of the carrier split over the zones by
-  :func:`bsel.sim.attribution.split_zone_energy` (own electric or fuel reheat, the rest by the boxes' air flow).
+  :func:`bsel.sim.attribution.split_zone_energy` (own electric or fuel reheat, the rest by the boxes' air flow);
+  a meter read more coarsely than the step is first spread over its steps by ``ImportConfig.meter_spread``
+  (:mod:`bsel.logs.meters`: the heating carriers by the heating proxy, each reading interval's energy kept).
+
+A zone without the points to derive its reheat is left out of the logs; it, and every zone when a carrier's share
+or the setpoints cannot be written, is named in the report's ``model_only_zones``: its credit under the
+whole-building objectives rests on the model alone (:mod:`bsel.logs.credit_basis`).
 """
 
 from __future__ import annotations
@@ -663,7 +669,7 @@ def _model_only(zones: list[str], left_out: dict[str, str], absent: dict[str, st
     """Zone -> why its credit under the whole-building objectives (``site``, ``source``, ``cost``, ``carbon``)
     cannot be computed from the imported points: the zones left out of the logs, and every logged zone when a
     carrier's share or the comfort term's setpoints are not written (``docs/IMPORT.md``)."""
-    missing = [c for c in (*(group_column(g) for g in CARRIER_GROUPS), "heating_setpoint_c", "cooling_setpoint_c")]
-    reasons = [f"{c} not written ({absent[c]})" for c in missing if c in absent]
+    needed = (*(group_column(g) for g in CARRIER_GROUPS), "heating_setpoint_c", "cooling_setpoint_c")
+    reasons = [f"{c} not written ({absent[c]})" for c in needed if c in absent]
     out = {z: "; ".join(reasons) for z in zones} if reasons else {}
     return {**out, **left_out}

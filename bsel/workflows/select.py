@@ -29,7 +29,14 @@ from bsel.selection import Selection, SelectionConfig
 from bsel.selection import select as two_step_select
 from bsel.spaces import ACTION_HIGH, ACTION_LOW
 
-__all__ = ["AnchorChoice", "best_fixed_anchor", "logged_anchor", "select_from_logs", "select_policies"]
+__all__ = [
+    "MODEL_ONLY_CREDIT",
+    "AnchorChoice",
+    "best_fixed_anchor",
+    "logged_anchor",
+    "select_from_logs",
+    "select_policies",
+]
 
 #: The diagnostics entry of a zone whose pick rests on the model alone.
 MODEL_ONLY_CREDIT = "model alone"
