@@ -69,9 +69,7 @@ def test_a_value_that_stops_changing_hands_its_zone_back_at_the_first_step_past_
     # unchanged for 0, 1, 2, 3 steps: used; at 10:00 for 4 > 3 steps: frozen, handed back; 10:15: it changed
     # again (good inputs for one step: taken again, resume_after_steps=1)
     assert commands == ["write"] * 4 + ["release", "write", "write"]
-    assert notes[4] == (
-        "Core_mid/zone_temp_c: frozen (the value 21 unchanged since 2017-01-03 09:00:00, 3600 s)"
-    )
+    assert notes[4] == ("Core_mid/zone_temp_c: frozen (the value 21 unchanged since 2017-01-03 09:00:00, 3600 s)")
     runtime.close(T0 + 7 * STEP)
 
 
