@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
 from bsel.buildings import get_building
+from bsel.cli import app
 from bsel.energy import CARRIER_GROUPS, group_column
 from bsel.logs.credit_basis import NOT_LOGGED, zones_without_meter_credit
 from bsel.logs.errors import TrendImportError
@@ -269,3 +271,21 @@ def test_no_zone_with_reheat_points_is_an_error(model, export):
 def test_bad_spread_rule_is_an_input_error():
     with pytest.raises(TrendImportError, match="meter_spread.*'hourly' is not a spread rule"):
         ImportConfig(TZ, meter_spread="hourly")
+
+
+def test_bsel_logs_import_takes_the_spread_rule_and_prints_the_zones(model, export, tmp_path):
+    frame, path, pmap = export
+    keep_readings(path, "MAIN/GAS-KBTU", "hour")
+    base = ["logs", "import", str(path), "--map", str(pmap), "-b", "B_SF", "--timezone", TZ]
+    base += [x for c in ABSENT for x in ("--absent-carrier", c)]
+    runner = CliRunner()
+    result = runner.invoke(app, [*base, "--meter-spread", "even", "--out", str(tmp_path / "out" / "logs.csv")])
+    assert result.exit_code == 0, result.output
+    assert "zone_natural_gas_kwh: the building's natural_gas meter" in result.output
+    assert "spread evenly over its steps" in result.output
+    drop_points(path, pmap, ("MAIN/ELEC-KWH",))
+    result = runner.invoke(app, [*base, "--out", str(tmp_path / "out2" / "logs.csv")])
+    assert result.exit_code == 0, result.output
+    assert "zones whose credit under the whole-building objectives rests on the model alone (15):" in result.output
+    bad = runner.invoke(app, [*base, "--meter-spread", "hourly", "--out", str(tmp_path / "x.csv")])
+    assert bad.exit_code == 2 and "'hourly' is not a spread rule" in bad.output
