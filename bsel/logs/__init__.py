@@ -5,6 +5,7 @@ The public names of those modules are re-exported here; ``from bsel.logs import 
 usual entry point.
 """
 
+from bsel.logs.credit_basis import zones_without_meter_credit
 from bsel.logs.errors import (
     MAX_ISSUES,
     MAX_ISSUES_PER_CHECK,
@@ -28,6 +29,7 @@ from bsel.logs.loader import (
     load_logs,
     to_arrays,
 )
+from bsel.logs.meters import SPREAD_RULES
 from bsel.logs.pointmap import PointMap, point_map_template, read_point_map, suggest_points, write_point_map_template
 from bsel.logs.schema import (
     ALL_COLUMNS,
@@ -85,5 +87,8 @@ __all__ = [
     "read_point_map",
     "suggest_points",
     "write_point_map_template",
+    # meters of an import: how coarse ones are spread, which zones have no meter-based credit
+    "SPREAD_RULES",
+    "zones_without_meter_credit",
     # generation: bsel.logs.generate adds "generate_logs" (import and name) here
 ]
