@@ -407,7 +407,7 @@ def validate(
                 selected=Assignment(assignment),
                 selected_kpis=selected,
                 policies=_top_policies(selection, refine_top_k),
-                zones=list(selection.zones) if made_by_selection else None,
+                zones=_refined_zones(selection) if made_by_selection else None,
                 default_zone_kpis=default_result.zone_kpis,
                 objective=objective,
                 tolerance=tolerance,
@@ -474,6 +474,13 @@ def validate(
             floors={z.name: z.min_flow_fraction for z in spec.load().zones},
         )
         return report
+
+
+def _refined_zones(selection: Selection) -> list[str]:
+    """The zones the refinement may move: the selection's, and the building's zones that its logs lack (named in
+    ``model_only_zones``; the model alone can choose for them)."""
+    zones = list(selection.zones)
+    return zones + [z for z in getattr(selection, "model_only_zones", {}) or {} if z not in selection.zones]
 
 
 def _assignment_ids(library, zones, indices, constants) -> dict[str, str | None]:

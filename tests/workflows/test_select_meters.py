@@ -81,6 +81,10 @@ def test_zones_of_the_building_the_logs_lack_are_named(spec, library, frame):
     assert list(sel.zones) == ["Core_mid"]
     lacking = set(spec.load().zone_names) - {"Core_mid"}
     assert set(sel.model_only_zones) == lacking and {sel.model_only_zones[z] for z in lacking} == {NOT_LOGGED}
+    # the refinement in the model may move them too (the model alone can choose for them)
+    from bsel.validation.validate import _refined_zones
+
+    assert _refined_zones(sel)[0] == "Core_mid" and set(_refined_zones(sel)) == set(spec.load().zone_names)
 
 
 def test_bsel_select_prints_and_writes_them(spec, library, frame, tmp_path):
