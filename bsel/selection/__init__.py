@@ -7,6 +7,7 @@ the ``bsel-selection/1`` file); an :class:`Assignment` is a per-zone assignment 
 """
 
 from bsel.selection.assignment import Assignment
+from bsel.selection.cluster_ranking import zone_rng
 from bsel.selection.clustering import (
     ELBOW_CURVES,
     ClusteringResult,
@@ -19,15 +20,10 @@ from bsel.selection.clustering import (
 from bsel.selection.config import REWARDS, SelectionConfig
 from bsel.selection.export import EXPORT_FORMAT, DeployedPolicy, export_selection, policy_to_onnx
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
+from bsel.selection.ranking import rank_all
 from bsel.selection.records import SELECTION_FORMAT, RankedPolicy, Selection, ZoneSelection
-from bsel.selection.two_step import (
-    Scorer,
-    rank_all,
-    rank_order,
-    select,
-    select_zone,
-    zone_rng,
-)
+from bsel.selection.scoring import Scorer
+from bsel.selection.two_step import select, select_zone
 
 __all__ = [
     "Assignment",
@@ -54,7 +50,6 @@ __all__ = [
     "policy_to_onnx",
     "pooled_feature_states",
     "rank_all",
-    "rank_order",
     "select",
     "select_zone",
     "zone_rng",
