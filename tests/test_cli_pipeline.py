@@ -11,14 +11,15 @@ from typer.testing import CliRunner
 
 from bsel.cli import app
 from bsel.store import ResultsStore
-from tests.selection.test_two_step import build_library, build_logs
+from tests.factories import GROUPED, make_library
+from tests.selection.test_two_step import build_logs
 
 runner = CliRunner()
 
 
 @pytest.mark.slow
 def test_rank_select_export_validate(tmp_path):
-    build_library(tmp_path / "lib")
+    make_library(tmp_path / "lib", **GROUPED)
     logs = tmp_path / "logs.csv"
     build_logs().to_csv(logs)
     lib = ["--library", str(tmp_path / "lib")]
@@ -128,7 +129,7 @@ def test_rank_select_export_validate(tmp_path):
 
 
 def test_select_with_bad_logs_fails_cleanly(tmp_path):
-    build_library(tmp_path / "lib")
+    make_library(tmp_path / "lib", **GROUPED)
     bad = tmp_path / "bad.csv"
     bad.write_text("timestamp;zone;action\n2017-01-01 00:00;Core_mid;0.3\n")
     result = runner.invoke(app, ["select", str(bad), "-b", "B_Denver", "--library", str(tmp_path / "lib")])
@@ -139,7 +140,7 @@ def test_select_with_bad_logs_fails_cleanly(tmp_path):
 
 @pytest.mark.slow
 def test_ground_truth_then_metrics(tmp_path):
-    build_library(tmp_path / "lib")
+    make_library(tmp_path / "lib", **GROUPED)
     logs = tmp_path / "logs.csv"
     build_logs().to_csv(logs)
     common = ["-b", "B_Denver", "--start", "01-03", "--days", "1", "--db", str(tmp_path / "bsel.duckdb")]
@@ -164,7 +165,7 @@ def test_select_anchored_at_a_fixed_fraction(tmp_path):
     """`bsel select --anchor F`: every zone gets the library policy acting most like F on its logged steps, the
     file records the anchor, the output says how far the pick acts from it; an anchor outside the action range
     is refused with the field named."""
-    build_library(tmp_path / "lib")
+    make_library(tmp_path / "lib", **GROUPED)
     logs = tmp_path / "logs.csv"
     build_logs().to_csv(logs)
     lib = ["--library", str(tmp_path / "lib")]
@@ -188,7 +189,7 @@ def test_select_anchored_at_a_fixed_fraction(tmp_path):
 def test_select_anchored_at_the_best_fixed_fraction_of_the_logged_period(tmp_path):
     """`--anchor best` simulates the fixed fractions over the logs' own period (2 days from 01-02) and anchors at
     the best one, the same that `bsel baseline` finds for that period; none beating the default means no anchor."""
-    build_library(tmp_path / "lib")
+    make_library(tmp_path / "lib", **GROUPED)
     logs = tmp_path / "logs.csv"
     build_logs().to_csv(logs)
     out = tmp_path / "best.json"

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import torch
 
 #: Zones of the bundled B_Denver building (the zones of the sample log and of the source building's library).
 ZONES = (
@@ -25,38 +22,17 @@ ZONES = (
     "Perimeter_top_ZN_3",
     "Perimeter_top_ZN_4",
 )
-_OBS_MEAN = np.array([0.0, 100.0, 11.5, 30.0, 22.0, 0.4])
-_OBS_VAR = np.array([80.0, 4e4, 48.0, 150.0, 4.0, 0.24])
-
-
-def make_tiny_library(directory: str | Path, n_runs: int = 2, seed: int = 0) -> Path:
-    """A seeded library of ``n_runs * 15`` random policies (one per zone and run) in the real on-disk format."""
-    from bsel.policies import ZonePolicy, save_run
-
-    directory = Path(directory)
-    rng = np.random.default_rng(seed)
-    for run in range(n_runs):
-        g = torch.Generator().manual_seed(seed * 100 + run)
-        policies, rows = [], []
-        for i, zone in enumerate(ZONES):
-            pol = ZonePolicy(generator=g)
-            with torch.no_grad():
-                pol.actor[4].weight.mul_(30.0)
-                pol.actor[4].bias.fill_(float(rng.normal(0.0, 1.5)))
-                pol.log_std.fill_(-1.0)
-            pol.set_obs_stats(_OBS_MEAN, _OBS_VAR)
-            policies.append(pol)
-            rows.append(
-                dict(
-                    zone=zone,
-                    variant=("base", "blinds")[run % 2],
-                    diversity_weight=float(run),
-                    seed=run,
-                    episodes=1,
-                    final_return=-float(i),
-                )
-            )
-        states = _OBS_MEAN + np.sqrt(_OBS_VAR) * rng.normal(size=(len(ZONES), 40, 6))
-        states[..., 5] = (states[..., 5] > 0.4).astype(float)
-        save_run(directory, f"tiny_r{run}", policies, rows, states.astype(np.float32), git_commit="test")
-    return directory
+#: The app's library: 30 seeded random policies, two per zone (variant ``base`` with diversity weight 0, then
+#: ``blinds`` with 1; ids ``tiny/0`` ... ``tiny/29``), whose actions differ between policies and with the state:
+#: ``make_library(directory, **TINY_LIBRARY)`` (:func:`tests.factories.make_library`).
+TINY_LIBRARY = dict(
+    n_policies=2 * len(ZONES),
+    zones=ZONES,
+    spread=30.0,
+    bias=tuple(np.random.default_rng(0).normal(0.0, 1.5, 2 * len(ZONES))),
+    log_std=-1.0,
+    variant=("base",) * len(ZONES) + ("blinds",) * len(ZONES),
+    diversity_weight=(0.0,) * len(ZONES) + (1.0,) * len(ZONES),
+    n_states=40,
+    run="tiny",
+)

@@ -22,7 +22,8 @@ import pandas as pd
 import pytest
 
 from bsel.bench.app import free_port, start_server, wait_until_healthy
-from tests.app import ZONES, make_tiny_library
+from tests.app import TINY_LIBRARY, ZONES
+from tests.factories import make_library
 
 ROOT = Path(__file__).resolve().parents[2]
 UPLOAD = ROOT / "sample_logs" / "B_Denver_jan_explore.csv"
@@ -51,7 +52,7 @@ def _chromium() -> str:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     root = tmp_path_factory.mktemp("browser")
-    library = Path(os.environ.get("BSEL_BROWSER_LIBRARY") or make_tiny_library(root / "library"))
+    library = Path(os.environ.get("BSEL_BROWSER_LIBRARY") or make_library(root / "library", **TINY_LIBRARY).directory)
     port = free_port()
     env = {
         **os.environ,

@@ -20,7 +20,8 @@ from bsel.app.jobs import cancel_job, list_jobs, read_job, start_job
 from bsel.app.state import K_PAGE_ERROR
 from bsel.app.tasks import PhaseProgress
 from bsel.app.uploads import UploadError, check_log_uploads, safe_name, save_upload
-from tests.app import ZONES, make_tiny_library
+from tests.app import TINY_LIBRARY, ZONES
+from tests.factories import make_library
 
 ROOT = Path(__file__).resolve().parents[2]
 APP = str(ROOT / "app.py")
@@ -32,7 +33,7 @@ TIMEOUT = 240
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
     root = tmp_path_factory.mktemp("app")
-    library = make_tiny_library(root / "library")
+    library = make_library(root / "library", **TINY_LIBRARY).directory
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("BSEL_LIBRARY_DIR", str(library))
         mp.setenv("BSEL_STORE", str(root / "results" / "bsel.duckdb"))
@@ -97,7 +98,7 @@ def test_default_flow_every_page(env):
     assert "Selecting a policy per zone in the background" in seen
     assignment = at.dataframe[0].value
     assert sorted(assignment["zone"]) == sorted(ZONES)
-    assert assignment["policy_id"].str.startswith("tiny_r").all()
+    assert assignment["policy_id"].str.startswith("tiny/").all()
     for page in PAGES:
         at.switch_page(f"pages/{page}.py").run()
         _clean(at, page)
@@ -133,7 +134,7 @@ def test_rankings_page_says_cannot_rank_marks_the_pick_and_explains_the_names(en
         assert (table[f"{m} rank"] == "cannot rank (all scores equal)").all()
     ranked = [m for m in ("GK", "SNIP*", "GN*") if m not in tied]
     assert ranked and all(table[f"{m} rank"].dropna().astype(int).between(1, 30).all() for m in ranked)
-    assert table["policy"].str.contains("trained for").all() and table["policy_id"].str.startswith("tiny_r").all()
+    assert table["policy"].str.contains("trained for").all() and table["policy_id"].str.startswith("tiny/").all()
     strip = next(json.loads(c.proto.spec) for c in at.get("plotly_chart") if "rankings_strip" in c.proto.id)
     assert {t["name"] for t in strip["data"]} == {"selected", "other"}
     assert not {t for tr in strip["data"] for t in tr["x"]} & set(tied)
@@ -799,7 +800,7 @@ def test_validation_page_separates_handed_back_zones_from_notes_and_charts_what_
     from bsel.app.loaders import validation_detail, validation_groups, validation_runs
     from bsel.app.state import K_LAST_VALIDATION
 
-    picks = {z: f"tiny_r0/{i}" for i, z in enumerate(ZONES[:3])}
+    picks = {z: f"tiny/{i}" for i, z in enumerate(ZONES[:3])}
     report = _guarded_report(picks, "val-guarded")
     _store_guarded_validation(env / "results" / "bsel.duckdb", report)
     for cached in (validation_groups, validation_runs, validation_detail):  # the pages cache the store for 3 s

@@ -21,7 +21,7 @@ from bsel.experiments.ground_truth import (
     summarize_metrics,
 )
 from bsel.store import ResultsStore
-from tests.experiments.conftest import make_library
+from tests.factories import make_library
 
 START, DAYS = "01-03", 1
 
@@ -138,7 +138,7 @@ def test_retrained_library_is_simulated_again(gt_store, tiny_library, tmp_path):
     stored, first = gt_store
     shutil.copy(stored.path, tmp_path / "bsel.duckdb")  # leave the module's store alone
     store = ResultsStore(tmp_path / "bsel.duckdb")
-    retrained = make_library(tmp_path / "retrained", n=4, seed_offset=10)
+    retrained = make_library(tmp_path / "retrained", n_policies=4, seed=10)
     assert retrained.ids == tiny_library.ids
     spec = get_building("B_Denver")
     kwargs = dict(policies=[retrained.ids[0]], zones=["Core_mid"], workers=2, store=store, progress=False)
@@ -156,7 +156,7 @@ def test_retrained_library_is_simulated_again(gt_store, tiny_library, tmp_path):
 def test_stored_truth_of_other_weights_is_never_used(tiny_library, tmp_path):
     """No simulation: values stored for the tiny library's weights are invisible to a retrained library with the
     same ids in the metrics table and the protocol comparison; a subset keeps its policies' digests."""
-    retrained = make_library(tmp_path / "retrained", n=4, seed_offset=10)
+    retrained = make_library(tmp_path / "retrained", n_policies=4, seed=10)
     assert retrained.ids == tiny_library.ids
     assert not set(retrained.policy_digests) & set(tiny_library.policy_digests)
     sub = library_subset(tiny_library, [1, 3])

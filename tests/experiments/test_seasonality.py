@@ -28,9 +28,9 @@ def test_stored_chains_are_not_reused_for_retrained_weights(tiny_library, tmp_pa
     """A chain's stored result is found by a hash of its config and the library's (id, digest) pairs: the same
     ids with new weights (a retrained library) hash differently."""
     from bsel.experiments.seasonality import Chain, _chain_hash
-    from tests.experiments.conftest import make_library
+    from tests.factories import make_library
 
-    retrained = make_library(tmp_path / "retrained", n=4, seed_offset=10)
+    retrained = make_library(tmp_path / "retrained", n_policies=4, seed=10)
     assert retrained.ids == tiny_library.ids
     spec = get_building("B_Denver")
     chain = Chain("Default", "Default", False, None, "default", spec, tiny_library, (("01-02", 1),))

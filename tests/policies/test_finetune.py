@@ -22,7 +22,8 @@ from bsel.selection import SelectionConfig, select
 from bsel.sim import PatchOptions, build_runner
 from bsel.store import ResultsStore
 from bsel.validation.controllers import AssignmentController, resolve_assignment
-from tests.selection.test_two_step import ZONES, build_library, build_logs
+from tests.factories import GROUPED, SELECTION_ZONES, make_library
+from tests.selection.test_two_step import build_logs
 
 #: one-day episodes (a Tuesday: the air loops run) with one PPO update per episode
 DAY = {"start": "01-03", "days": 1, "n_steps": 96, "batch_size": 32}
@@ -30,7 +31,7 @@ DAY = {"start": "01-03", "days": 1, "n_steps": 96, "batch_size": 32}
 
 @pytest.fixture(scope="module")
 def picked(tmp_path_factory):
-    library = build_library(tmp_path_factory.mktemp("lib"))
+    library = make_library(tmp_path_factory.mktemp("lib"), **GROUPED)
     spec = get_building("B_Denver")
     sel = select(library, build_logs(), SelectionConfig(seed=1, n_bootstrap=0), building="B_Denver")
     return spec, library, sel
@@ -143,13 +144,13 @@ def test_the_joint_agent_resumes_after_its_last_saved_episode(picked, tmp_path):
 def test_behaviour_cloning_reproduces_the_logged_actions(layout):
     """Fitted to two days of the default controller's logs, the cloned policies set the logged minimum fraction
     within 0.05 in at least 95 % of the steps with the air loop on (mean error under 0.02)."""
-    steps = logged_steps(build_logs(), ZONES)
+    steps = logged_steps(build_logs(), SELECTION_ZONES)
     if layout == "per-zone":
-        agent = BatchedPPO(len(ZONES), PPOConfig(seed=0), zone_names=ZONES)
+        agent = BatchedPPO(len(SELECTION_ZONES), PPOConfig(seed=0), zone_names=SELECTION_ZONES)
         before = np.stack([agent.predict(s) for s in steps.states])
         fit = clone_zone_policies(agent, steps)
     else:
-        agent = JointAgent(ZONES, ppo_settings(FinetuneConfig()), seed=0, init_action=0.9)
+        agent = JointAgent(SELECTION_ZONES, ppo_settings(FinetuneConfig()), seed=0, init_action=0.9)
         before = np.stack([agent.predict(s.reshape(-1)) for s in steps.states])
         fit = clone_joint_policy(agent, steps)
     assert np.abs(before - steps.actions)[steps.active].mean() > 0.1  # an untrained policy does not match

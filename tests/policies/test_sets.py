@@ -18,7 +18,7 @@ from bsel.policies.sets import (
     parse_library_sets,
     sets_of_record,
 )
-from tests.experiments.conftest import make_library
+from tests.factories import make_library
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,8 +43,8 @@ def test_set_names_are_parsed_and_checked():
 
 
 def test_combined_sets_keep_every_policy_its_weights_and_states(tmp_path):
-    first = make_library(tmp_path / "a", n=3)
-    second = make_library(tmp_path / "b", n=2, seed_offset=10)
+    first = make_library(tmp_path / "a", n_policies=3)
+    second = make_library(tmp_path / "b", n_policies=2, seed=10)
     combined = load_library_folders([("a", tmp_path / "a"), ("b", tmp_path / "b")])
     assert len(combined) == 5 and combined.name == "a+b"
     assert combined.ids == ["a:rand/0", "a:rand/1", "a:rand/2", "b:rand/0", "b:rand/1"]

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from bsel.selection import SelectionConfig, export_selection, select
-from tests.selection.test_two_step import KNOWN, KnownScorer, build_library, build_logs
+from tests.factories import GROUPED, make_library
+from tests.selection.test_two_step import KNOWN, KnownScorer, build_logs
 
 #: The building of the rehearsal tests (the same model as B_Denver, whose logs the test selection is made from).
 BUILDING = "B_SF"
@@ -13,7 +14,7 @@ BUILDING = "B_SF"
 
 @pytest.fixture(scope="session")
 def library(tmp_path_factory):
-    return build_library(tmp_path_factory.mktemp("runtime-lib"))
+    return make_library(tmp_path_factory.mktemp("runtime-lib"), **GROUPED)
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,8 @@ import torch
 from bsel.selection import EXPORT_FORMAT, Selection, SelectionConfig, export_selection, select
 from bsel.selection.export import export_plan
 from bsel.spaces import STATE_NAMES, STATE_UNITS
-from tests.selection.test_two_step import KNOWN, STAMP, KnownScorer, build_library, build_logs
+from tests.factories import GROUPED, make_library
+from tests.selection.test_two_step import KNOWN, STAMP, KnownScorer, build_logs
 
 # Runs in a fresh interpreter: only the standard library, numpy and onnxruntime.
 _CHILD = textwrap.dedent(
@@ -43,7 +44,7 @@ _CHILD = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    library = build_library(tmp_path_factory.mktemp("lib"))
+    library = make_library(tmp_path_factory.mktemp("lib"), **GROUPED)
     logs = build_logs()
     config = SelectionConfig(n_representatives=2, seed=2)
     sel = select(library, logs, config, scorer=KnownScorer(KNOWN), **STAMP)

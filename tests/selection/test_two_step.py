@@ -13,53 +13,16 @@ import pytest
 import torch
 
 from bsel.logs import LogTable, UnknownZoneError, load_logs, to_arrays
-from bsel.policies import PolicyLibrary, ZonePolicy, save_run
+from bsel.policies import PolicyLibrary
 from bsel.selection import SELECTION_FORMAT, Selection, SelectionConfig, rank_all, select, select_zone
+from tests.factories import GROUPED, SELECTION_ZONES, make_library
 
 torch.set_num_threads(1)
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "B_Denver_jan.csv"
-ZONES = ("Core_mid", "Perimeter_bot_ZN_1")
-GROUP_BIAS = (-2.0, 0.0, 2.0)  # actor output bias per group: actions near 0.21, 0.55, 0.89
-PER_GROUP = 4
-OBS_MEAN = np.array([0.0, 200.0, 12.0, 30.0, 21.0, 0.5])
-OBS_VAR = np.array([25.0, 1e4, 48.0, 100.0, 4.0, 0.25])
 STAMP = dict(building="B_Denver", created_utc="2026-01-01T00:00:00Z", code_version="bsel test")
 
 
-def build_library(directory: Path) -> PolicyLibrary:
-    """12 policies in 3 well-separated behaviour groups (4 each, in id order g0..., g1..., g2...)."""
-    policies, rows = [], []
-    for g, bias in enumerate(GROUP_BIAS):
-        for j in range(PER_GROUP):
-            pol = ZonePolicy(generator=torch.Generator().manual_seed(10 * g + j))
-            with torch.no_grad():
-                pol.actor[4].weight.mul_(5.0)
-                pol.actor[4].bias.fill_(bias)
-                pol.log_std.fill_(-0.5)
-            pol.set_obs_stats(OBS_MEAN, OBS_VAR)
-            policies.append(pol)
-            rows.append(
-                dict(
-                    policy_id=f"g{g}_p{j}",
-                    zone=ZONES[j % 2],
-                    variant="base",
-                    diversity_weight=float(g),
-                    seed=j,
-                    episodes=1,
-                    final_return=-1.0,
-                )
-            )
-    rng = np.random.default_rng(0)
-    low = np.array([-15.0, 0.0, 0.0, 10.0, 17.0, 0.0])
-    high = np.array([10.0, 800.0, 23.0, 60.0, 25.0, 1.0])
-    states = rng.uniform(low, high, size=(len(policies), 20, 6))
-    states[..., 2] = np.floor(states[..., 2])
-    states[..., 5] = np.round(states[..., 5])
-    save_run(directory, "toy", policies, rows, states.astype(np.float32), command="test", git_commit="0" * 40)
-    return PolicyLibrary.load(directory)
-
-
-def build_logs(zones=ZONES, start="2017-01-02", days=2) -> LogTable:
+def build_logs(zones=SELECTION_ZONES, start="2017-01-02", days=2) -> LogTable:
     """Two days of two zones of the bundled B_Denver sample (HVAC on from Monday morning)."""
     frame = load_logs(SAMPLE).frame
     t0 = pd.Timestamp(start)
@@ -110,7 +73,7 @@ KNOWN = {
 
 @pytest.fixture(scope="module")
 def library(tmp_path_factory) -> PolicyLibrary:
-    return build_library(tmp_path_factory.mktemp("lib"))
+    return make_library(tmp_path_factory.mktemp("lib"), **GROUPED)
 
 
 @pytest.fixture(scope="module")
@@ -250,7 +213,7 @@ def test_selection_json_round_trip(library, logs, tmp_path):
     assert back.to_dict() == sel.to_dict()
     assert Selection.from_json(text).to_json() == text
     assert back.config == sel.config and back.assignment() == sel.assignment()
-    assert list(back.table()["zone"]) == list(ZONES)
+    assert list(back.table()["zone"]) == list(SELECTION_ZONES)
     with pytest.raises(ValueError, match="bsel-selection/1"):
         Selection.from_dict({**data, "format": "other"})
     with pytest.raises(ValueError, match="unknown selection options"):
@@ -267,7 +230,7 @@ def test_rank_all(library, logs):
     assert set(df.loc[df["policy_id"].str.startswith("g1"), "diversity_weight"]) == {1.0}
     assert scorer.calls[0]["options"] == {"bandwidth": 0.3} and len(scorer.calls[0]["ids"]) == 12
     both = rank_all(library, logs, "snip", SelectionConfig(), scorer=scorer)
-    assert list(both["zone"].unique()) == list(ZONES) and len(both) == 24
+    assert list(both["zone"].unique()) == list(SELECTION_ZONES) and len(both) == 24
 
 
 @pytest.mark.parametrize(

@@ -12,11 +12,11 @@ from typer.testing import CliRunner
 from bsel.app.tasks import run_validation
 from bsel.buildings import get_building
 from bsel.cli import app
-from bsel.policies import PolicyLibrary
 from bsel.selection import SelectionConfig
 from bsel.workflows.select import select_policies
 from bsel.workflows.validate import ValidateOptions
-from tests.selection.test_two_step import build_library, build_logs
+from tests.factories import GROUPED, make_library
+from tests.selection.test_two_step import build_logs
 
 #: What differs between two runs of the same validation: ids of the stored runs and wall-clock times.
 VOLATILE = ("group_id", "run_ids", "wall_s")
@@ -33,8 +33,7 @@ def _stable(report: dict) -> dict:
 @pytest.mark.slow
 def test_cli_and_app_job_give_the_same_report(tmp_path):
     spec = get_building("B_Denver")
-    build_library(tmp_path / "lib")
-    library = PolicyLibrary.load(tmp_path / "lib")
+    library = make_library(tmp_path / "lib", **GROUPED)
     selection = select_policies(spec, library, build_logs(), SelectionConfig(step5_method="snip", top_k=3, seed=1))
     sel_path = tmp_path / "selection.json"
     selection.to_json(sel_path)
