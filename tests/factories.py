@@ -17,12 +17,12 @@ import torch
 
 from bsel.policies import PolicyLibrary, ZonePolicy, save_run
 
-__all__ = ["GROUPED", "GROUP_BIAS", "OBS_MEAN", "OBS_VAR", "PER_GROUP", "SELECTION_ZONES", "make_library"]
+__all__ = ["GROUPED", "SELECTION_ZONES", "make_library"]
 
 #: Observation statistics (state order of :mod:`bsel.spaces`) of a plausible building state, frozen into every
 #: policy, so that random policies act differently per state.
-OBS_MEAN = np.array([0.0, 200.0, 12.0, 30.0, 21.0, 0.5])
-OBS_VAR = np.array([25.0, 1e4, 48.0, 100.0, 4.0, 0.25])
+_OBS_MEAN = np.array([0.0, 200.0, 12.0, 30.0, 21.0, 0.5])
+_OBS_VAR = np.array([25.0, 1e4, 48.0, 100.0, 4.0, 0.25])
 #: The range of the visited states: outdoor temperature (C), solar (W/m2), hour, humidity (%), zone temperature
 #: (C), occupied (0/1).
 _STATE_LOW = np.array([-15.0, 0.0, 0.0, 10.0, 17.0, 0.0])
@@ -31,21 +31,21 @@ _STATE_HIGH = np.array([10.0, 800.0, 23.0, 60.0, 25.0, 1.0])
 #: Two zones of B_Denver (and of its sample logs) the selection tests select for.
 SELECTION_ZONES = ("Core_mid", "Perimeter_bot_ZN_1")
 #: Actor output bias of each behaviour group of :data:`GROUPED`: actions near 0.21, 0.55, 0.89.
-GROUP_BIAS = (-2.0, 0.0, 2.0)
-PER_GROUP = 4
+_GROUP_BIAS = (-2.0, 0.0, 2.0)
+_PER_GROUP = 4
 #: The selection tests' library: 12 policies in 3 well-separated behaviour groups of 4 (ids ``g0_p0`` ...
 #: ``g2_p3`` in id order, diversity weight = group, seed ``10 * group + j``), trained for the two
 #: :data:`SELECTION_ZONES` in turn. The known scores of ``tests/selection/test_two_step.py`` are keyed by these
 #: ids; the runtime, export and command-line tests read the actions of these weights.
 GROUPED = dict(
-    n_policies=len(GROUP_BIAS) * PER_GROUP,
+    n_policies=len(_GROUP_BIAS) * _PER_GROUP,
     zones=SELECTION_ZONES,
-    seed=tuple(10 * g + j for g in range(len(GROUP_BIAS)) for j in range(PER_GROUP)),
+    seed=tuple(10 * g + j for g in range(len(_GROUP_BIAS)) for j in range(_PER_GROUP)),
     spread=5.0,
-    bias=tuple(b for b in GROUP_BIAS for _ in range(PER_GROUP)),
+    bias=tuple(b for b in _GROUP_BIAS for _ in range(_PER_GROUP)),
     log_std=-0.5,
-    ids=tuple(f"g{g}_p{j}" for g in range(len(GROUP_BIAS)) for j in range(PER_GROUP)),
-    diversity_weight=tuple(float(g) for g in range(len(GROUP_BIAS)) for _ in range(PER_GROUP)),
+    ids=tuple(f"g{g}_p{j}" for g in range(len(_GROUP_BIAS)) for j in range(_PER_GROUP)),
+    diversity_weight=tuple(float(g) for g in range(len(_GROUP_BIAS)) for _ in range(_PER_GROUP)),
     n_states=20,
     run="toy",
 )
@@ -118,7 +118,7 @@ def make_library(
                 pol.actor[4].bias.fill_(float(biases[i]))
             if log_std is not None:
                 pol.log_std.fill_(log_std)
-        pol.set_obs_stats(OBS_MEAN, OBS_VAR)
+        pol.set_obs_stats(_OBS_MEAN, _OBS_VAR)
         policies.append(pol)
         row = dict(
             zone=zones[i % len(zones)],
