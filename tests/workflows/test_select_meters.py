@@ -15,11 +15,11 @@ from bsel.buildings import get_building
 from bsel.cli import app
 from bsel.logs import LogTable, to_arrays
 from bsel.logs.credit_basis import NOT_LOGGED
-from bsel.policies import PolicyLibrary
 from bsel.selection import Selection, SelectionConfig, select
 from bsel.selection.evidence import anchor_distances
 from bsel.workflows.select import MODEL_ONLY_CREDIT, logged_anchor, select_policies
-from tests.app import make_tiny_library
+from tests.app import TINY_LIBRARY
+from tests.factories import make_library
 
 ZONES = ["Core_mid", "Perimeter_mid_ZN_1"]
 METERS = ["zone_electricity_kwh", "zone_natural_gas_kwh"]
@@ -33,7 +33,7 @@ def spec():
 
 @pytest.fixture(scope="module")
 def library(tmp_path_factory):
-    return PolicyLibrary.load(make_tiny_library(tmp_path_factory.mktemp("lib") / "library"))
+    return make_library(tmp_path_factory.mktemp("lib") / "library", **TINY_LIBRARY)
 
 
 @pytest.fixture(scope="module")
