@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bsel.app.settings import AppSettings
+
 __all__ = ["TASKS", "JobStatus", "cancel_job", "list_jobs", "read_job", "start_job", "write_json_atomic"]
 
 #: Task names a job may run -> ``module:function`` called as ``function(params, progress)``.
@@ -141,7 +143,7 @@ def start_job(
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             cwd=str(Path(__file__).resolve().parents[2]),
-            env={**os.environ, **(env or {})},
+            env={**os.environ, **AppSettings.from_env().job_env(), **(env or {})},
             start_new_session=True,  # survives the script rerun and the browser tab; not killed with Streamlit's group
         )
     finally:

@@ -11,6 +11,9 @@ BSEL_STORE           ``results/bsel.duckdb``               the DuckDB results st
 BSEL_APP_TMP         the system temporary folder           where per-session upload folders are made
 BSEL_MAX_CSV_MB      50                                    largest accepted log CSV
 BSEL_MAX_MODEL_MB    20                                    largest accepted IDF/epJSON or EPW
+BSEL_RAY_ADDRESS     ``RAY_ADDRESS``, else none            a running Ray cluster the app's simulation jobs
+                                                           run on (``host:port`` of ``ray start --head``);
+                                                           none: local processes
 ===================  ====================================  ==========================================
 """
 
@@ -53,6 +56,7 @@ class AppSettings:
     tmp_root : parent of the per-session upload folders.
     max_csv_mb : largest accepted log CSV, MB.
     max_model_mb : largest accepted model (IDF/epJSON) or weather file (EPW), MB.
+    ray_address : the Ray cluster the simulation jobs run on (``None``: processes on this machine).
     """
 
     library_dir: Path | None
@@ -60,6 +64,7 @@ class AppSettings:
     tmp_root: Path
     max_csv_mb: float = 50.0
     max_model_mb: float = 20.0
+    ray_address: str | None = None
 
     @classmethod
     def from_env(cls) -> AppSettings:
@@ -69,7 +74,13 @@ class AppSettings:
             tmp_root=Path(os.environ.get("BSEL_APP_TMP") or tempfile.gettempdir()),
             max_csv_mb=_float_env("BSEL_MAX_CSV_MB", 50.0),
             max_model_mb=_float_env("BSEL_MAX_MODEL_MB", 20.0),
+            ray_address=(os.environ.get("BSEL_RAY_ADDRESS") or os.environ.get("RAY_ADDRESS") or "").strip() or None,
         )
+
+    def job_env(self) -> dict[str, str]:
+        """Environment the job workers get on top of the app's: ``RAY_ADDRESS`` when a cluster is set (every
+        simulation stage reads it, :func:`bsel.parallel.ray_init`)."""
+        return {"RAY_ADDRESS": self.ray_address} if self.ray_address else {}
 
     @property
     def max_csv_bytes(self) -> int:

@@ -40,6 +40,8 @@ def render_sidebar() -> None:
                 st.markdown(f"**Library** {which}: {len(lib)} policies, trained for: {trained}")
             except Exception as exc:  # noqa: BLE001 - the page shows the full error when it needs the library
                 st.markdown(f"**Library** unreadable: {error_message(exc)}")
+        where = f"the Ray cluster at `{settings.ray_address}`" if settings.ray_address else "this machine"
+        st.markdown(f"**Simulations** run on {where}")
         st.markdown(
             f"**Selection** {method_label(options.step3_method)} then "
             f"{method_label(options.step5_method)}, objective "
