@@ -39,6 +39,19 @@ behaviour density ``q`` (or ``q = 1`` with ``behaviour="thesis"``).
 GN*, SNIP*: ``rho_t = pi_e(a_t | s_t) / q(a_t | s_t)`` with the policy's density (Jacobian included) and the same
 ``q`` (:class:`~bsel.ope.gradient.GradientProxy`).
 
+The clipped policy (``action_floor``)
+-------------------------------------
+The building raises every action to the zone's ventilation floor ``f`` (the model's minimum fraction), so what it
+runs is ``max(action, f)``. With ``action_floor`` every method scores that clipped policy (``None``, the default:
+the policies as they are, by the same code path as before). GK: the deterministic action ``max(squash(mu), f)``.
+IPW, SNIPW: the clipped policy's mass per bin, the Gaussian's mass below ``f`` moved onto the bin that holds
+``f`` (that bin's mass runs from ``-inf`` to its upper edge; bins wholly below ``f`` get 0), in each action map's
+pre-action space (:mod:`bsel.ope.floor`). GN*, SNIP*: the Gaussian about the clipped mean ``max(mu, x_f)`` with
+zero gradient where the mean is clipped (:meth:`~bsel.ope.gradient.GradientProxy.score` says why not the point
+mass). Two policies whose deterministic actions are below ``f`` on every row are then the same for GK and get 0
+from GN*/SNIP*; IPW/SNIPW evaluate the stochastic clipped policies, which still differ by their Gaussians' mass
+above the floor's bin (``tests/ope/test_floor.py``). ``info["action_floor"]`` records the floor used.
+
 Nearly deterministic logs (the default controller)
 --------------------------------------------------
 With one constant action per zone the action has a single Freedman-Diaconis bin: ``pi_b = 1`` on it and, the outer
@@ -79,7 +92,7 @@ include_hvac_off [None]         rows of ``data`` whose air loop was off: None us
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -99,6 +112,7 @@ from bsel.ope.base import (
     ranks,
 )
 from bsel.ope.behaviour import BehaviourModel, pre_squash_edges
+from bsel.ope.floor import check_action_floor, floor_bins
 from bsel.ope.gradient import GradientProxy, GradientScores, actor_means
 from bsel.ope.ipw import check_no_support, estimate_from_sums, weighted_estimate, weighted_sums
 from bsel.ope.kernel import KernelizedIPW, gaussian_kernel_log_weights
@@ -225,7 +239,16 @@ class _ZoneContext:
     """Shared, lazily computed pieces for scoring one bank on one zone's rows."""
 
     def __init__(
-        self, bank: PolicyBank, data, reward: str, random_state, n_bootstrap: int, options, methods, credit=None
+        self,
+        bank: PolicyBank,
+        data,
+        reward: str,
+        random_state,
+        n_bootstrap: int,
+        options,
+        methods,
+        credit=None,
+        action_floor=None,
     ):
         if not isinstance(bank, PolicyBank):
             raise TypeError(f"bank must be a PolicyBank, got {type(bank).__name__}")
@@ -247,6 +270,9 @@ class _ZoneContext:
         if inc is not None and not isinstance(inc, bool | np.bool_):
             raise ValueError(f"include_hvac_off must be None, True or False, got {inc!r}")
         states, actions, keep, n_excl = _filter_rows(data, inc)
+        floor = check_action_floor(action_floor, len(keep), self.zone)
+        #: ``[N]`` floor of the clipped policy on the rows used, or None (the policies as they are)
+        self.floor = None if floor is None else floor[keep]
         self.states, self.actions = states, actions
         self.rewards = compute_rewards(data, self.reward, credit=credit)[keep]
         self.rows_excluded = n_excl
@@ -316,7 +342,9 @@ class _ZoneContext:
                 max_log_ratio=self.opts["max_log_ratio"],
                 max_ratio=self.opts["max_ratio"],
             )
-            self._grad = proxy.score(self.bank, self.states, self.actions, self.rewards, self.log_q)
+            self._grad = proxy.score(
+                self.bank, self.states, self.actions, self.rewards, self.log_q, action_floor=self.floor
+            )
         return self._grad
 
     @property
@@ -350,11 +378,20 @@ class _ZoneContext:
             k = beh.action_bin_of_row_
             sigma = self.bank.std.detach().double().numpy()
             clipped = self.bank.clipped.numpy()
+            open_ends = bool(self.opts["open_ends"])
             log_pe = np.empty_like(self.mu)
             for flag in np.unique(clipped):  # the edges in each action map's pre-action space
-                xe = pre_squash_edges(beh.action_edges_, open_ends=bool(self.opts["open_ends"]), clipped=bool(flag))
+                xe = pre_squash_edges(beh.action_edges_, open_ends=open_ends, clipped=bool(flag))
+                x_lo, x_hi = xe[k], xe[k + 1]
+                if self.floor is not None:
+                    # The clipped policy: the mass below the floor sits on the floor's bin (from -inf to its
+                    # upper edge); a bin wholly below the floor gets none (zero width at -inf).
+                    kf = floor_bins(self.floor, beh.action_edges_, open_ends)
+                    below = k < kf
+                    x_lo = np.where((k == kf) | below, -np.inf, x_lo)
+                    x_hi = np.where(below, -np.inf, x_hi)
                 rows = clipped == flag
-                log_pe[rows] = bin_log_mass(self.mu[rows], sigma[rows], xe[k], xe[k + 1])
+                log_pe[rows] = bin_log_mass(self.mu[rows], sigma[rows], x_lo, x_hi)
             log_pb = np.log(beh.prob(self.states, self.actions))
             self._binned_lw = (log_pe - log_pb[None, :], log_pe)
         return self._binned_lw
@@ -401,6 +438,8 @@ class _ZoneContext:
         )
         est._validate()
         a_e = to_action(self.mu, self.bank.clipped.numpy()[:, None] if self.bank.any_clipped else False)
+        if self.floor is not None:
+            a_e = np.maximum(a_e, self.floor[None, :])  # the clipped policy's deterministic action
         log_q = self.log_q if est.behaviour == "density" else None
         log_w = gaussian_kernel_log_weights(self.actions, a_e, float(est.bandwidth), log_q)
         scores, diag = self._weighted(log_w, bool(est.self_normalized))
@@ -448,6 +487,7 @@ class _ZoneContext:
             "ci_level": self.opts["ci_level"],
             "bandwidth": self.opts["bandwidth"] if method == "gk" else None,
             "behaviour": self.opts["behaviour"] if method in ("gk", "gn", "snip") else "binned",
+            "action_floor": _floor_summary(self.floor),
         }
         notes = []
         summ = self.behaviour.summary()
@@ -466,6 +506,14 @@ class _ZoneContext:
         out["notes"] = notes
         out["options"] = dict(self.opts)
         return out
+
+
+def _floor_summary(floor: np.ndarray | None) -> float | dict[str, float] | None:
+    """The floor of ``info["action_floor"]``: None, the floor when it is the same on every row, else its range."""
+    if floor is None:
+        return None
+    lo, hi = float(floor.min()), float(floor.max())
+    return lo if lo == hi else {"min": lo, "max": hi}
 
 
 def _methods_list(methods) -> list[str]:
@@ -529,6 +577,7 @@ def score_policies(
     random_state: int = 0,
     n_bootstrap: int = 200,
     credit: np.ndarray | None = None,
+    action_floor: float | np.ndarray | None = None,
     **options,
 ) -> OPEResult:
     """Score every policy of ``bank`` on one zone's logs with one OPE method (higher = better).
@@ -544,6 +593,10 @@ def score_policies(
     n_bootstrap : bootstrap resamples for the intervals of IPW/SNIPW/GK (0: no interval).
     credit : ``[N]`` per-row zone credit to score on instead of the zone's share (``None``, the default;
         :func:`bsel.ope.credit.zone_credits`, :func:`bsel.ope.compute_rewards`).
+    action_floor : the zone's ventilation floor, a fraction of the maximum air flow, as a number or ``[N]`` per
+        row of ``data`` (before the HVAC-off filter): every policy is scored as the clipped policy
+        ``max(action, floor)`` the building runs (module docstring, "The clipped policy"). ``None`` (the default):
+        the policies as they are.
     **options : see the module docstring (:data:`DEFAULT_OPTIONS`).
 
     Returns
@@ -551,7 +604,7 @@ def score_policies(
     OPEResult with ``scores [P]`` (finite), per-policy ``diagnostics`` and zone-level ``info``.
     """
     m = canonical_method(method)
-    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m], credit)
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, [m], credit, action_floor)
     return _score(ctx, [m])[m]
 
 
@@ -564,12 +617,13 @@ def score_methods(
     random_state: int = 0,
     n_bootstrap: int = 200,
     credit: np.ndarray | None = None,
+    action_floor: float | np.ndarray | None = None,
     **options,
 ) -> dict[str, OPEResult]:
     """:func:`score_policies` for several methods at once, sharing the actor pass, the behaviour model, the
     gradients (GN* and SNIP*) and the bootstrap resamples. Keys are the canonical method names."""
     ms = _methods_list(methods)
-    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms, credit)
+    ctx = _ZoneContext(bank, data, reward, random_state, n_bootstrap, options, ms, credit, action_floor)
     return _score(ctx, ms)
 
 
@@ -608,17 +662,25 @@ def rank_zones(
     zones : ZoneArrays-like records, one per zone (``to_arrays(table, zone)``).
     workers : threads, each scoring whole zones with one torch thread (default ``torch.get_num_threads()``;
         1 scores the zones one after the other in the calling thread, each with the caller's torch threads).
+    action_floor (in ``kw``) : as for :func:`score_policies` (a number for every zone), or a mapping zone -> floor
+        (a number, ``[N]`` or None; a zone it lacks is not clipped).
 
     Every zone gets exactly what ``rank_zone`` gives it with ``torch.set_num_threads(1)``, whatever ``workers``
     (``tests/ope/test_api.py``).
     """
     zones = list(zones)
+    floors = kw.pop("action_floor", None)
+
+    def one(data) -> pd.DataFrame:
+        floor = floors.get(str(getattr(data, "zone", ""))) if isinstance(floors, Mapping) else floors
+        return rank_zone(methods, bank, data, action_floor=floor, **kw)
+
     n_workers = torch.get_num_threads() if workers is None else int(workers)
     if n_workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers!r}")
     n_workers = min(n_workers, len(zones))
     if n_workers <= 1:
-        frames = [rank_zone(methods, bank, z, **kw) for z in zones]
+        frames = [one(z) for z in zones]
     else:
         caller_threads = torch.get_num_threads()
         # Each worker takes one torch thread once, when it starts, and the caller's setting comes back only when
@@ -627,7 +689,7 @@ def rank_zones(
         try:
             pool = ThreadPoolExecutor(n_workers, thread_name_prefix="bsel-ope-zone", initializer=_one_torch_thread)
             with pool:
-                frames = list(pool.map(lambda data: rank_zone(methods, bank, data, **kw), zones))
+                frames = list(pool.map(one, zones))
         finally:
             torch.set_num_threads(caller_threads)
     if not frames:

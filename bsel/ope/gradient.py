@@ -56,6 +56,7 @@ import numpy as np
 import torch
 
 from bsel.ope.base import BaseEstimator, check_1d, check_states
+from bsel.ope.floor import check_action_floor, pre_action_floor
 from bsel.policies.bank import PolicyBank
 from bsel.policies.network import _LOG_SQRT_2PI, OBS_CLIP, OBS_EPS, gaussian_log_prob
 
@@ -202,6 +203,21 @@ def _normalised_returns(lr: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor
     return torch.where(ok, (g - mean) / torch.where(ok, sd, torch.ones_like(sd)), torch.zeros_like(g))
 
 
+def _pre_floor(bank: PolicyBank, floor: np.ndarray) -> torch.Tensor:
+    """The floor ``[N]`` in the policies' pre-action space, float32: ``[N]`` when every policy has the same action
+    map, else ``[P, N]``."""
+    flags = bank.clipped.numpy().astype(bool)
+    if flags.all() or not flags.any():
+        return torch.as_tensor(pre_action_floor(floor, bool(flags.all())), dtype=torch.float32)
+    by_map = {f: pre_action_floor(floor, f) for f in (False, True)}
+    return torch.as_tensor(np.stack([by_map[bool(f)] for f in flags]), dtype=torch.float32)
+
+
+def _clip_mean(mu64: torch.Tensor, x_floor: torch.Tensor | None) -> torch.Tensor:
+    """``max(mu, x_floor)`` in float64 (``mu`` unchanged without a floor)."""
+    return mu64 if x_floor is None else torch.maximum(mu64, x_floor.double().expand_as(mu64))
+
+
 @dataclass
 class GradientScores:
     """Output of :meth:`GradientProxy.score` for P policies.
@@ -212,7 +228,8 @@ class GradientScores:
     log_rho : ``[P, N]`` float64 log importance ratios of the logged actions.
     mean_pre_action : ``[P, N]`` float64 the policies' pre-squash means at the logged states (reusable by the
         value estimators: one actor pass serves all five methods).
-    coverage : ``[P]`` share of logged actions within 3 standard deviations of the policy's pre-squash mean.
+    coverage : ``[P]`` share of logged actions within 3 standard deviations of the policy's pre-squash mean (the
+        clipped mean with an ``action_floor``).
     loss : ``[P]`` the PPO surrogate loss of each policy.
     """
 
@@ -270,7 +287,9 @@ class GradientProxy(BaseEstimator):
         if self.backend not in ("fused", "autograd"):
             raise ValueError(f"backend must be 'fused' or 'autograd', got {self.backend!r}")
 
-    def score(self, bank: PolicyBank, states, actions, rewards, log_behaviour_density) -> GradientScores:
+    def score(
+        self, bank: PolicyBank, states, actions, rewards, log_behaviour_density, *, action_floor=None
+    ) -> GradientScores:
         """GN* and SNIP* of every policy of ``bank`` on one logged trajectory.
 
         Parameters
@@ -280,6 +299,17 @@ class GradientProxy(BaseEstimator):
         actions : ``[N]`` logged actions.
         rewards : ``[N]`` logged rewards.
         log_behaviour_density : ``[N]`` ``log q(a_t | s_t)`` (zeros for ``q = 1``).
+        action_floor : ``None`` (the policies as they are) or the floor, a number or ``[N]`` (fraction of the
+            maximum air flow): the proxies of the clipped policies ``max(action, floor)``.
+
+        The clipped policy here is the Gaussian about the *clipped mean* ``max(mu, x_f)`` (``x_f`` the floor in
+        the policy's pre-action space, :func:`bsel.ope.floor.pre_action_floor`), with zero gradient where the
+        mean is clipped (``mu <= x_f``: there the deployed action does not move with the weights). The exact
+        clipped distribution is ill-posed for these proxies: it has a point mass at the floor, and a mass
+        (``Phi((x_f - mu) / sigma)``) over a density ``q`` is no ratio in the surrogate's sense (its size would
+        depend on the action units), and it keeps a gradient through the Gaussian's tail for a policy whose
+        deployed action never leaves the floor. With the clipped mean, two policies held at the floor on every
+        logged row both get exactly 0, like any deployed policy that does not respond to its weights there.
         """
         self._validate()
         states = check_states(states)
@@ -293,9 +323,10 @@ class GradientProxy(BaseEstimator):
         if n == 0 or p == 0:
             z = np.zeros(p)
             return GradientScores(z, z.copy(), np.zeros((p, n)), np.zeros((p, n)), z.copy(), z.copy())
+        x_floor = None if action_floor is None else _pre_floor(bank, check_action_floor(action_floor, n))
         if self.backend == "autograd":
-            return self._score_autograd(bank, states, actions, rewards, log_q)
-        return self._score_fused(bank, states, actions, rewards, log_q)
+            return self._score_autograd(bank, states, actions, rewards, log_q, x_floor)
+        return self._score_fused(bank, states, actions, rewards, log_q, x_floor)
 
     # -- shared pieces ---------------------------------------------------------------------------------------
     def _returns_ratio_targets(self, log_rho64: torch.Tensor, rewards64: torch.Tensor) -> torch.Tensor:
@@ -310,7 +341,7 @@ class GradientProxy(BaseEstimator):
         return ((xx - mu).abs() <= 3.0 * std.unsqueeze(1)).double().mean(1)
 
     # -- fused forward + analytic backward -------------------------------------------------------------------
-    def _score_fused(self, bank, states, actions, rewards, log_q) -> GradientScores:
+    def _score_fused(self, bank, states, actions, rewards, log_q, x_floor=None) -> GradientScores:
         t = bank.tensors
         p, n = len(bank), len(actions)
         # [N], or [P, N] when the policies' action maps differ (bsel.spaces)
@@ -344,6 +375,11 @@ class GradientProxy(BaseEstimator):
             for lo, hi, xn, h1, h2, mu, v in fwd.chunks():
                 c = hi - lo
                 x, jac = (x_all[lo:hi], jac_all[lo:hi]) if per_policy else (x_all, jac_all)
+                out_mu[lo:hi] = mu
+                if x_floor is not None:  # the clipped mean (see score); mu is not needed unclipped below
+                    xf = x_floor[lo:hi] if x_floor.dim() == 2 else x_floor
+                    free = mu > xf
+                    mu = torch.where(free, mu, xf)
                 grads = [g[:c] for g in grad_bufs]
                 w2, w3 = t["actor_w2"][lo:hi], t["actor_w3"][lo:hi]
                 # log rho = gaussian_log_prob(x, mu, log_std) - jac - lq, in place
@@ -360,6 +396,8 @@ class GradientProxy(BaseEstimator):
                 # the same derivative inside the clip range, and A = 0 outside it); straight-through clamp.
                 g_lr = torch.where(unclipped <= clipped, unclipped, 0.0).mul_(-1.0 / n)
                 g_mu = g_lr.mul_(x - mu).mul_(inv_var_all[lo:hi])
+                if x_floor is not None:
+                    g_mu = torch.where(free, g_mu, 0.0)
                 g3 = g_mu.unsqueeze(1)  # [c, 1, N]
                 torch.bmm(g3, h2.transpose(1, 2), out=grads[2])  # dW3 [c, 1, 64]
                 # h2 is not needed after dW3: its buffer takes gh2 = (1 - h2^2) * (W3^T g3)  [c, 64, N]
@@ -375,19 +413,18 @@ class GradientProxy(BaseEstimator):
                     gr = gr.reshape(c, -1).double()
                     out_gn[lo:hi] += gr.norm(dim=1)
                     out_snip[lo:hi] += gr.mul_(w[lo:hi].reshape(c, -1)).abs_().sum(1)
-                out_mu[lo:hi] = mu
         std = torch.exp(t["log_std"].double())
         return GradientScores(
             gn=out_gn.numpy(),
             snip=out_snip.numpy(),
             log_rho=out_lr.numpy(),
             mean_pre_action=out_mu.numpy(),
-            coverage=self._coverage(x_all.double(), out_mu, std).numpy(),
+            coverage=self._coverage(x_all.double(), _clip_mean(out_mu, x_floor), std).numpy(),
             loss=out_loss.numpy(),
         )
 
     # -- reference: torch autograd over the stacked bank -----------------------------------------------------
-    def _score_autograd(self, bank, states, actions, rewards, log_q) -> GradientScores:
+    def _score_autograd(self, bank, states, actions, rewards, log_q, x_floor=None) -> GradientScores:
         p = len(bank)
         # A shallow copy: new tensor objects sharing storage, so parameters_for_grad leaves `bank` untouched
         # (no data copied; for this read-only use the same guarantee as bank.clone()).
@@ -400,7 +437,8 @@ class GradientProxy(BaseEstimator):
         eps, m = float(self.clip_eps), float(self.max_log_ratio)
         with torch.enable_grad():
             mu = work.mean_pre_action(obs)  # [P, N], graph to the actor weights
-            log_pi = gaussian_log_prob(x, mu, log_std) - work.log_jacobian(x)
+            mu_c = mu if x_floor is None else torch.where(mu > x_floor, mu, x_floor)  # no gradient where clipped
+            log_pi = gaussian_log_prob(x, mu_c, log_std) - work.log_jacobian(x)
             log_rho = log_pi - torch.as_tensor(log_q, dtype=torch.float32)
             with torch.no_grad():
                 g = self._returns_ratio_targets(log_rho.detach().double(), r64)
@@ -423,6 +461,8 @@ class GradientProxy(BaseEstimator):
             snip=snip.numpy(),
             log_rho=log_rho.detach().double().numpy(),
             mean_pre_action=mu64.numpy(),
-            coverage=self._coverage(x.double(), mu64, torch.exp(log_std.squeeze(1).double())).numpy(),
+            coverage=self._coverage(
+                x.double(), _clip_mean(mu64, x_floor), torch.exp(log_std.squeeze(1).double())
+            ).numpy(),
             loss=loss.detach().double().numpy(),
         )
