@@ -46,10 +46,12 @@ def score_clusters(
     data: ZoneArrays,
     zone: str,
     config: SelectionConfig,
+    action_floor: float | None = None,
 ) -> ClusterScores:
     """Step 3: ``config.n_representatives`` representatives of every cluster of ``clustering`` (drawn with
     :func:`zone_rng` of ``config.seed`` and ``zone``), scored with ``config.step3_method`` on ``data``; the
-    clusters' scores are the means of their representatives' finite scores."""
+    clusters' scores are the means of their representatives' finite scores. ``action_floor``: the zone's
+    ventilation floor, the clipped policies are scored (:func:`~bsel.selection.scoring.score_subset`)."""
     reps = pick_representatives(
         clustering.features,
         clustering.labels,
@@ -59,7 +61,7 @@ def score_clusters(
     )
     rep_idx = np.concatenate(reps)
     rep_cluster = np.concatenate([np.full(r.size, c, dtype=np.int64) for c, r in enumerate(reps)])
-    s3 = score_subset(scorer, config.step3_method, bank, rep_idx, data, config, config.options_for(3))
+    s3 = score_subset(scorer, config.step3_method, bank, rep_idx, data, config, config.options_for(3), action_floor)
     cluster_scores = np.full(clustering.k, math.nan)
     for c in range(clustering.k):
         vals = s3.scores[rep_cluster == c]

@@ -74,10 +74,14 @@ def rank_members(
     members: np.ndarray,
     data: ZoneArrays,
     config: SelectionConfig,
+    action_floor: float | None = None,
 ) -> tuple[Scored, list[RankedPolicy]]:
     """Step 5: ``(scored, top_k)``, the top cluster's ``members [n]`` (indices into the library) scored with
-    ``step5_method``, and the best ``config.top_k`` of them, best first (:func:`bsel.ope.rank_order`)."""
-    s5 = score_subset(scorer, step5_method, bank, members, data, config, config.options_for(5, step5_method))
+    ``step5_method``, and the best ``config.top_k`` of them, best first (:func:`bsel.ope.rank_order`); with
+    ``action_floor`` (the zone's ventilation floor) the clipped policies are scored."""
+    s5 = score_subset(
+        scorer, step5_method, bank, members, data, config, config.options_for(5, step5_method), action_floor
+    )
     top_k = []
     for rank, j in enumerate(rank_order(s5.scores)[: config.top_k], start=1):
         d = s5.diagnostics.iloc[int(j)]

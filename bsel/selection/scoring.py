@@ -20,7 +20,18 @@ from bsel.logs.loader import LogTable, ZoneArrays, to_arrays
 from bsel.policies.bank import PolicyBank
 from bsel.selection.config import SelectionConfig
 
-__all__ = ["RANKED_DIAGNOSTICS", "Progress", "Scored", "Scorer", "score_subset", "zone_data", "zone_list"]
+__all__ = [
+    "RANKED_DIAGNOSTICS",
+    "NO_MODEL_FLOOR",
+    "SCHEDULED_FLOOR",
+    "Progress",
+    "Scored",
+    "Scorer",
+    "floor_diagnostic",
+    "score_subset",
+    "zone_data",
+    "zone_list",
+]
 
 #: ``scorer(method, bank, data, *, reward, random_state, n_bootstrap, **options) -> OPEResult`` (an object with
 #: ``scores`` ``[P]``, higher is better, and ``diagnostics``, a DataFrame with one row per policy in bank order
@@ -31,6 +42,24 @@ Progress = Callable[[int, int, str], None]
 #: Per-policy diagnostics carried from the estimators into the ranked lists (a subset of
 #: :data:`bsel.ope.DIAGNOSTIC_COLUMNS`).
 RANKED_DIAGNOSTICS: tuple[str, ...] = ("rows_used", "ess", "coverage", "ci_low", "ci_high")
+
+
+#: The ``floor`` diagnostic of a zone whose ventilation floor is scheduled (its OPE scores the policies unclipped).
+SCHEDULED_FLOOR = "scheduled: not clipped in OPE"
+#: The ``floor`` diagnostic of a zone the building's model lacks.
+NO_MODEL_FLOOR = "not in the model: not clipped in OPE"
+
+
+def floor_diagnostic(floors: Mapping[str, float | None] | None, zone: str) -> tuple[float | None, dict[str, Any]]:
+    """``(action_floor, diagnostics)`` of ``zone`` from the building model's floors (zone -> constant minimum
+    fraction, or None for a scheduled one; :func:`bsel.validation.refine.model_floors`): the floor the OPE clips
+    at (None: not clipped) and the ``floor`` entry of the zone's diagnostics (nothing without ``floors``)."""
+    if floors is None:
+        return None, {}
+    if zone not in floors:
+        return None, {"floor": NO_MODEL_FLOOR}
+    f = floors[zone]
+    return (None, {"floor": SCHEDULED_FLOOR}) if f is None else (float(f), {"floor": float(f)})
 
 
 def zone_list(logs: LogTable, zones: str | Iterable[str] | None) -> list[str]:
@@ -109,9 +138,12 @@ def score_subset(
     data: ZoneArrays,
     config: SelectionConfig,
     options: Mapping[str, Any],
+    action_floor: float | None = None,
 ) -> Scored:
     """The policies ``indices [n]`` of ``bank`` scored with ``method`` on one zone's ``data`` (reward, seed and
-    bootstrap from ``config``, estimator ``options`` as given)."""
+    bootstrap from ``config``, estimator ``options`` as given). With ``action_floor`` (the zone's ventilation
+    floor) the scorer evaluates the clipped policies ``max(action, floor)`` (``action_floor`` of
+    :func:`bsel.ope.score_policies`); ``None`` passes nothing, so a scorer without that option still works."""
     indices = np.asarray(indices, dtype=np.int64)
     sub = bank if indices.size == len(bank) and np.array_equal(indices, np.arange(len(bank))) else bank.subset(indices)
     result = scorer(
@@ -121,6 +153,7 @@ def score_subset(
         reward=config.reward,
         random_state=config.seed,
         n_bootstrap=config.n_bootstrap,
+        **({} if action_floor is None else {"action_floor": float(action_floor)}),
         **dict(options),
     )
     return Scored.from_result(result, indices, method)

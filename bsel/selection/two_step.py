@@ -51,7 +51,7 @@ from bsel.selection.evidence import ANCHOR_METHOD, anchor_evidence, pick_evidenc
 from bsel.selection.features import feature_states, initial_state, policy_features, pooled_feature_states
 from bsel.selection.member_ranking import logged_action_notes, rank_by_anchor, rank_members
 from bsel.selection.records import MAX_INFO_LIST, Selection, ZoneSelection, json_float, jsonable
-from bsel.selection.scoring import Progress, Scorer, zone_data, zone_list
+from bsel.selection.scoring import Progress, Scorer, floor_diagnostic, zone_data, zone_list
 
 __all__ = ["select", "select_zone"]
 
@@ -67,6 +67,7 @@ def select_zone(
     *,
     scorer: Scorer | None = None,
     pooled_states: np.ndarray | None = None,
+    floors: Mapping[str, float | None] | None = None,
 ) -> ZoneSelection:
     """Two-step selection for one target zone.
 
@@ -79,6 +80,10 @@ def select_zone(
     scorer : OPE scorer with the signature of :func:`bsel.ope.score_policies` (the default).
     pooled_states : the m-1 library states of the features, ``[m-1, 6]``; drawn with
         :func:`~bsel.selection.features.pooled_feature_states` when not given (:func:`select` draws them once).
+    floors : the building model's ventilation floors, zone -> constant minimum fraction or None where scheduled
+        (:func:`bsel.validation.refine.model_floors`): steps 3 and 5 score the clipped policies
+        ``max(action, floor)`` the building runs, and the diagnostics' ``floor`` says which floor (or why none:
+        :func:`~bsel.selection.scoring.floor_diagnostic`). ``None``: unclipped, no ``floor`` entry.
 
     Returns
     -------
@@ -112,7 +117,8 @@ def select_zone(
         elbow_on=config.elbow_on,
     )
     # 3: representatives, scored with the step-3 method; clusters ranked by the mean of their representatives
-    step3 = score_clusters(scorer, bank, clus, data, zone, config)
+    action_floor, floor_diag = floor_diagnostic(floors, zone)
+    step3 = score_clusters(scorer, bank, clus, data, zone, config, action_floor)
     rep_idx, rep_cluster, s3, cluster_scores = step3.indices, step3.clusters, step3.scored, step3.cluster_scores
     action_stats, warnings_ = logged_action_notes(data)
     if config.anchor is not None:
@@ -124,7 +130,7 @@ def select_zone(
         top = int(rank_order(cluster_scores)[0])
         members = clus.members(top)
         step5_method = config.step5_for(action_stats["logged_action_std"], action_stats["logged_action_distinct"])
-        s5, top_k = rank_members(scorer, step5_method, bank, members, data, config)
+        s5, top_k = rank_members(scorer, step5_method, bank, members, data, config, action_floor)
         member_scores = s5.scores
     best = top_k[0]
 
@@ -154,6 +160,7 @@ def select_zone(
         "step5_method": step5_method,
         **({"step5_rule": AUTO_RULE} if config.step5_method == AUTO_METHOD else {}),
         "reward": config.reward,
+        **floor_diag,
         "n_policies": len(bank),
         "k_source": clus.k_source,
         "n_scored_step3": int(rep_idx.size),
@@ -210,6 +217,7 @@ def select(
     code_version: str | None = None,
     scorer: Scorer | None = None,
     fingerprint: Mapping[str, Any] | None = None,
+    floors: Mapping[str, float | None] | None = None,
 ) -> Selection:
     """Select a policy for every (or each given) zone of the logs.
 
@@ -224,6 +232,7 @@ def select(
     created_utc : creation time to record (default: now, ``YYYY-MM-DDTHH:MM:SSZ``).
     code_version : code version to record (default: :func:`bsel.provenance.code_version`).
     scorer : OPE scorer (default :func:`bsel.ope.score_policies`).
+    floors : the building model's ventilation floors (:func:`select_zone`); ``None``: the policies unclipped.
 
     Returns
     -------
@@ -244,7 +253,7 @@ def select(
     for i, zone in enumerate(wanted):
         if progress is not None:
             progress(i, len(wanted), f"zone {zone}")
-        out[zone] = select_zone(library, logs, zone, config, scorer=scorer, pooled_states=pooled)
+        out[zone] = select_zone(library, logs, zone, config, scorer=scorer, pooled_states=pooled, floors=floors)
     if progress is not None:
         progress(len(wanted), len(wanted), "done")
     return Selection(

@@ -55,13 +55,20 @@ def select_policies(
     ----------
     spec : the :class:`~bsel.buildings.BuildingSpec` the logs come from (its key and model fingerprint are
         recorded, so validation and export can check the building; its zones that the logs lack are named in
-        ``model_only_zones``); ``None`` records no building.
+        ``model_only_zones``; the OPE scores the clipped policies ``max(action, floor)`` at each zone's
+        constant ventilation floor, :func:`bsel.validation.refine.model_floors`, recorded in the diagnostics'
+        ``floor``, which says so where the floor is scheduled and not clipped); ``None`` records no building.
     library : the :class:`~bsel.policies.PolicyLibrary` to choose from.
     logs : the building's :class:`~bsel.logs.LogTable`.
     config : the :class:`~bsel.selection.SelectionConfig` (methods of the two steps, objective, top-k, seed,
         anchor).
     zones : only these zones (default: every zone of the logs).
     """
+    floors = None
+    if spec is not None:
+        from bsel.validation.refine import model_floors
+
+        floors = model_floors(spec)
     return select_from_logs(
         library,
         logs,
@@ -70,6 +77,7 @@ def select_policies(
         building="" if spec is None else spec.key,
         fingerprint=None if spec is None else spec.fingerprint,
         building_zones=None if spec is None else spec.load().zone_names,
+        floors=floors,
     )
 
 
@@ -82,6 +90,7 @@ def select_from_logs(
     building: str = "",
     fingerprint: Mapping[str, Any] | None = None,
     building_zones: Sequence[str] | None = None,
+    floors: Mapping[str, float | None] | None = None,
 ) -> Selection:
     """:func:`bsel.selection.select` for the zones with a meter-based credit under ``config.reward``, and for the
     others a pick that rests on the model alone (module docstring), all in one :class:`~bsel.selection.Selection`
@@ -89,6 +98,8 @@ def select_from_logs(
 
     ``building_zones`` (the building's VAV zones): those the logs lack are named in ``model_only_zones`` too when
     ``zones`` is not given. A zone of ``zones`` the logs lack is an :class:`~bsel.logs.UnknownZoneError`.
+    ``floors`` (zone -> the model's constant ventilation floor, None where scheduled): the OPE scores the clipped
+    policies and every zone's diagnostics record its ``floor`` (:func:`bsel.selection.two_step.select_zone`).
     """
     wanted = list(dict.fromkeys(zones)) if zones else list(logs.zones)
     for zone in wanted:
@@ -97,7 +108,7 @@ def select_from_logs(
     model_only = zones_without_meter_credit(
         logs, config.reward, zones=zones or None, building_zones=None if zones else building_zones
     )
-    stamp = dict(building=building, fingerprint=dict(fingerprint or {}))
+    stamp = dict(building=building, fingerprint=dict(fingerprint or {}), floors=floors)
     metered = [z for z in wanted if z not in model_only]
     selection = two_step_select(library, logs, config, zones=metered, **stamp)
     picked = dict(selection.zones)

@@ -17,6 +17,8 @@ from bsel.logs import LogTable, to_arrays
 from bsel.logs.credit_basis import NOT_LOGGED
 from bsel.selection import Selection, SelectionConfig, select
 from bsel.selection.evidence import anchor_distances
+from bsel.selection.scoring import SCHEDULED_FLOOR
+from bsel.validation.refine import model_floors
 from bsel.workflows.select import MODEL_ONLY_CREDIT, logged_anchor, select_policies
 from tests.app import TINY_LIBRARY
 from tests.factories import make_library
@@ -67,12 +69,39 @@ def test_zones_without_meters_rest_on_the_model_alone(spec, library, frame):
 def test_zones_with_meters_are_selected_as_before(spec, library, frame):
     logs = LogTable.from_frame(frame, zones=spec.load().zone_names)
     sel = select_policies(spec, library, logs, CONFIG, zones=ZONES)
-    plain = select(library, logs, CONFIG, zones=ZONES, building="B_SF")
+    plain = select(library, logs, CONFIG, zones=ZONES, building="B_SF", floors=model_floors(spec))
     assert sel.model_only_zones == {} and "model_only_zones" not in json.loads(sel.to_json())
     assert sel.assignment() == plain.assignment()
     for zone in ZONES:
         assert "credit" not in sel.zones[zone].diagnostics
         np.testing.assert_array_equal(sel.zones[zone].representative_scores, plain.zones[zone].representative_scores)
+
+
+def test_the_diagnostics_carry_each_zones_floor(spec, library):
+    """The OPE of a selection with the building scores the clipped policies at each zone's constant floor and
+    says so per zone; a scheduled floor (Perimeter_mid_ZN_2 of B_SF) is named and not clipped."""
+    zones = ["Core_mid", "Perimeter_mid_ZN_2"]
+    f = pd.read_csv("sample_logs/B_SF_jan.csv")
+    f = f[f["zone"].isin(zones) & (pd.to_datetime(f["timestamp"]) < "2017-01-03")].reset_index(drop=True)
+    logs = LogTable.from_frame(f, zones=spec.load().zone_names)
+    floors = model_floors(spec)
+    assert floors["Perimeter_mid_ZN_2"] is None and floors["Core_mid"] > 0.1
+    sel = select_policies(spec, library, logs, CONFIG, zones=zones)
+    plain = select(library, logs, CONFIG, zones=zones, building="B_SF")
+    core, sched = sel.zones["Core_mid"].diagnostics, sel.zones["Perimeter_mid_ZN_2"].diagnostics
+    assert core["floor"] == floors["Core_mid"] and core["step3_info"]["action_floor"] == floors["Core_mid"]
+    assert sched["floor"] == SCHEDULED_FLOOR and sched["step3_info"]["action_floor"] is None
+    assert "floor" not in plain.zones["Core_mid"].diagnostics
+    # clipped at Core_mid's floor the scores change; the scheduled zone is scored as without a building
+    assert not np.array_equal(
+        sel.zones["Core_mid"].representative_scores, plain.zones["Core_mid"].representative_scores
+    )
+    np.testing.assert_array_equal(
+        sel.zones["Perimeter_mid_ZN_2"].representative_scores, plain.zones["Perimeter_mid_ZN_2"].representative_scores
+    )
+    again = Selection.from_json(sel.to_json())
+    assert again.zones["Core_mid"].diagnostics["floor"] == floors["Core_mid"]
+    assert again.zones["Perimeter_mid_ZN_2"].diagnostics["floor"] == SCHEDULED_FLOOR
 
 
 def test_zones_of_the_building_the_logs_lack_are_named(spec, library, frame):
