@@ -10,6 +10,7 @@ import streamlit as st
 from bsel.app.charts import cluster_scatter, cluster_sizes_bar, elbow_figure
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
+from bsel.app.labels import policy_labels
 from bsel.app.state import get_options
 from bsel.app.views import current_selection, policy_metadata
 from bsel.ope import method_label
@@ -39,10 +40,11 @@ def _render() -> None:
             width="stretch",
         )
     else:
-        c1.info("Too few distinct policies for an inertia curve: one cluster.")
+        c1.info("Too few distinct policies for an elbow curve: one cluster.")
     c2.plotly_chart(cluster_sizes_bar(zs.cluster_sizes, zs.cluster), width="stretch")
 
     meta = policy_metadata(inputs)
+    names = policy_labels(inputs.library.manifest)
     clus = zs.clustering
     if clus is not None:
         frame = pd.DataFrame(
@@ -53,6 +55,7 @@ def _render() -> None:
                 "cluster": clus.labels,
             }
         ).merge(meta, on="policy_id", how="left")
+        frame.insert(0, "policy", frame["policy_id"].map(lambda p: names.get(p, p)))
         roles = np.full(len(frame), "member", dtype=object)
         roles[np.asarray(zs.representative_indices, dtype=int)] = "representative"
         roles[int(zs.policy_index)] = "selected"
@@ -76,6 +79,7 @@ def _render() -> None:
     reps = pd.DataFrame(
         {
             "cluster": zs.representative_clusters,
+            "policy": [names.get(p, p) for p in zs.representatives],
             "policy_id": zs.representatives,
             f"{label_step3} score": zs.representative_scores,
         }

@@ -100,9 +100,10 @@ def _render() -> None:
     best = best.assign(policy_id=best["policy_id"].astype(object))
     mask = best.set_index(["zone", "method"]).index.isin(tied)
     best.loc[mask, "policy_id"] = "cannot rank (all scores equal)"
-    wide = best.pivot_table(index="zone", columns="method", values="policy_id", aggfunc="first")
-    wide = wide.rename(columns=METHOD_LABELS)
     names = policy_labels(inputs.library.manifest)
+    best["policy"] = best["policy_id"].map(lambda p: names.get(p, p))  # each method's best, in words
+    wide = best.pivot_table(index="zone", columns="method", values="policy", aggfunc="first")
+    wide = wide.rename(columns=METHOD_LABELS)
     agree = pd.DataFrame(
         {
             "selected": {z: s.policy_id for z, s in selection.zones.items()},
@@ -111,8 +112,8 @@ def _render() -> None:
     )
     st.dataframe(wide.join(agree), width="stretch")
     st.caption(
-        "Policy ids read variant_wW_sS/i: the trained variant, its diversity weight W, seed S and the zone i of the "
-        "source building it was trained for; the Rankings page names every policy in words."
+        "Each method's best policy in words; the selected policy also by its id, which reads variant_wW_sS/i: the "
+        "trained variant, its diversity weight W, seed S and the zone i of the source building it was trained for."
     )
     c1, c2, c3 = st.columns(3)
     c1.page_link("pages/rankings.py", label="Rankings and agreement", icon=":material/leaderboard:")

@@ -75,11 +75,12 @@ def _num(v: float, fmt: str) -> str | None:
     return format(float(v), fmt) if v is not None and np.isfinite(float(v)) else None
 
 
-def _evidence(zone_rank: pd.DataFrame, methods: list[str], logged: float) -> pd.DataFrame:
+def _evidence(zone_rank: pd.DataFrame, methods: list[str], logged: float, names: dict[str, str]) -> pd.DataFrame:
     """Per method, the evidence for its best policy in one zone among all the library's policies: effective sample
     size (and its share of the rows), coverage of the logged actions, the estimator's interval, and "supported" or
     "weak" with the reasons, by the rule the selection's pick is judged by
-    (:func:`bsel.selection.evidence.score_evidence`; ``logged``: the logged behaviour's own value)."""
+    (:func:`bsel.selection.evidence.score_evidence`; ``logged``: the logged behaviour's own value; ``names``:
+    policy id -> its plain label)."""
     from bsel.selection.evidence import score_evidence
 
     rows = []
@@ -97,7 +98,8 @@ def _evidence(zone_rank: pd.DataFrame, methods: list[str], logged: float) -> pd.
         rows.append(
             {
                 "method": method_label(m),
-                "best policy": CANNOT_RANK if tied else best["policy_id"],
+                "best policy": CANNOT_RANK if tied else names.get(best["policy_id"], best["policy_id"]),
+                "policy id": "" if tied else best["policy_id"],
                 "rows used": n,
                 "effective sample size": (
                     f"{ess:,.1f} ({100 * ess / n:.1f} % of the rows)" if np.isfinite(ess) and n > 0 else "not computed"
@@ -238,7 +240,7 @@ def _render() -> None:
         st.plotly_chart(agreement_heatmap(mean_agree, "Mean Spearman over zones"), width="stretch")
 
     st.subheader(f"{zone}: evidence for each method's best policy")
-    evidence = _evidence(zone_rank, methods, zone_logged_value(inputs, zone, options))
+    evidence = _evidence(zone_rank, methods, zone_logged_value(inputs, zone, options), names)
     st.dataframe(evidence, hide_index=True, width="stretch", key="rankings_evidence")
     st.caption(
         "Supported / weak: the rule the selection's pick is judged by (every score equal, effective sample size, "
@@ -259,17 +261,21 @@ def _render() -> None:
 
     st.subheader("Diagnostics")
     st.caption(
-        "ESS: effective sample size of the importance weights; coverage: share of logged rows the policy's "
-        "kernel (or bin) supports. Low values mean the logs say little about that policy."
+        "Effective sample size: how many logged rows a score effectively rests on once each row is weighted by how "
+        "likely the policy was to take the logged action; coverage: the share of the logged rows whose logged "
+        "action lies close enough to the policy's own action to count. Low values mean the logs say little about "
+        "that policy."
     )
     diag = _diagnostics(rankings)
     st.dataframe(diag[diag["zone"] == zone], hide_index=True, width="stretch")
     if (diag["distinct scores"] <= 1).any():
-        ties = diag.loc[diag["distinct scores"] <= 1, ["zone", "method"]]
+        ties = diag.loc[diag["distinct scores"] <= 1].groupby("method", sort=False)["zone"].nunique()
+        n_zones = diag["zone"].nunique()
         st.info(
-            f"{len(ties)} (zone, method) pairs score every policy the same (nearly deterministic logs): those "
-            "methods cannot rank there. Logs recorded with exploration (the minimum fraction varied around the "
-            "building's own value) help."
+            "Some methods score every policy the same in some zones (nearly deterministic logs) and cannot rank "
+            "there: "
+            + ", ".join(f"{m} in {n} of the {n_zones} zones" for m, n in ties.items())
+            + ". Logs recorded with exploration (the minimum fraction varied around the building's own value) help."
         )
     with st.expander("Diagnostics of all zones"):
         st.dataframe(diag, hide_index=True, width="stretch")

@@ -15,7 +15,7 @@ from bsel.app.charts import building_energy_figure, kpi_comparison_bar, timeseri
 from bsel.app.context import load_inputs
 from bsel.app.frame import page_guard
 from bsel.app.jobs import list_jobs, read_job, start_job
-from bsel.app.labels import plain_verdict, policy_labels
+from bsel.app.labels import plain_verdict, policy_labels, refinement_start_label
 from bsel.app.loaders import validation_detail, validation_groups, validation_runs
 from bsel.app.state import (
     K_JOB,
@@ -33,6 +33,7 @@ from bsel.app.validation_view import (
     label_runs,
     period_advice,
     saving_text,
+    shipped_counts,
 )
 from bsel.app.views import current_selection
 from bsel.objective import get_objective
@@ -200,10 +201,13 @@ def _job_status() -> str | None:
     if refined:
         st.info(_refinement_line(refined, result.get("default") or {}))
     g = guarded.get("verdict") or {}
-    kept = sum(p is not None for p in guarded.get("assignment", {}).values())
+    counts = shipped_counts(result)
+    to_default = counts["refined_to_default"]
     line = (
-        f"Guarded assignment ({kept} zone(s) keep a policy or a constant fraction, "
-        f"{len(guarded.get('reverted') or {})} handed back, {guarded.get('runs', 0)} extra simulations): "
+        f"Guarded assignment ({counts['kept']} zone(s) keep a policy or a constant fraction, "
+        f"{counts['handed_back']} handed back by the guard"
+        + (f", {to_default} set to the building's own controller by the refinement" if to_default else "")
+        + f", {guarded.get('runs', 0)} extra simulations): "
         f"{plain_verdict(str(g.get('summary', '')))}. This is what Export ships."
     )
     (st.success if g.get("improvement") else st.warning)(line)
@@ -248,7 +252,8 @@ def _refinement_line(refined: dict, default: dict) -> str:
     state = "converged" if refined.get("converged") else "stopped at its simulation budget"
     return (
         f"Refinement in the model: {refined.get('runs', 0)} of at most {refined.get('budget', 0)} simulations, "
-        f"{state}; it started from {refined.get('start')} and made {len(refined.get('moves') or [])} change(s): "
+        f"{state}; it started from {refinement_start_label(refined.get('start'))} and made "
+        f"{len(refined.get('moves') or [])} change(s): "
         f"it {change} against the default controller, discomfort {_fmt(kpis.get('discomfort_kh'))} K*h "
         f"(limit {_fmt(refined.get('discomfort_limit_kh'))} K*h)."
     )
@@ -290,9 +295,10 @@ def _fmt_change(value, base) -> str:
 
 def _columns_kpis(kpis: pd.DataFrame, extras: dict[str, dict]) -> dict[str, dict[str, float]]:
     """KPIs per controller: ``default``, ``selected`` (rotation periods summed) and the extras (guarded, best
-    fixed fraction) of the session's own launch."""
+    fixed fraction) of the validation's report; without a report, the stored run of the assignment that ships
+    (controller :data:`SHIPPED`) stands for ``guarded``."""
     default = kpis[kpis["controller"] == "default"]
-    selected = kpis[kpis["controller"] != "default"]
+    selected = kpis[kpis["controller"].isin(("selected", "rotation"))]
     if default.empty or selected.empty:
         return {}
     cols = [c for c in kpis.columns if c not in ("run_id", "controller")]
@@ -302,7 +308,9 @@ def _columns_kpis(kpis: pd.DataFrame, extras: dict[str, dict]) -> dict[str, dict
         s = sum_kpis(selected[cols].to_dict("records"))
     else:
         s = selected[cols].iloc[0].to_dict()
-    return {"default": default[cols].iloc[0].to_dict(), "selected": dict(s), **extras}
+    shipped = kpis[kpis["controller"] == SHIPPED]
+    stored = {SHIPPED: shipped[cols].iloc[0].to_dict()} if len(shipped) and SHIPPED not in extras else {}
+    return {"default": default[cols].iloc[0].to_dict(), "selected": dict(s), **stored, **extras}
 
 
 def _breakdown_rows() -> list[str]:
@@ -559,8 +567,8 @@ def _shipped_note(names: dict[str, list[str]], report: dict | None, what: str) -
     both = [ns for ns in names.values() if SHIPPED in ns]
     if not both:
         return (
-            f"The guarded assignment (what Export ships) is not on the {what}: its run is not in the results store "
-            "(the guard's own runs are not stored); its totals are in the table above."
+            f"The guarded assignment (what Export ships) is not on the {what}: this validation stored no run of it "
+            "(it was made before bsel stored one); its totals are in the table above."
         )
     if len(both[0]) > 1:
         return f"guarded (what Export ships) is the {both[0][0]} assignment itself, so their bars are the same."
@@ -600,8 +608,8 @@ def _over_time(series: pd.DataFrame, names: dict[str, list[str]], report: dict |
     _building_over_time(series)
     if report and report.get("guarded") and SHIPPED not in set(series["controller"]):
         st.caption(
-            "The guarded assignment (what Export ships) has no time series: the refinement's and the guard's runs "
-            "are stored without them. Its per-zone results are in the chart above where its run is stored."
+            "The guarded assignment (what Export ships) is not on these charts: no stored run of this validation "
+            "holds its time series (it was made before bsel stored one). Its totals are in the table above."
         )
 
 
@@ -643,7 +651,8 @@ def _history(building: str, preferred: str | None) -> None:
     st.dataframe(table, hide_index=True, width="stretch", key="validation_history")
     st.caption(
         "Simulations: every run of the validation (the default and the selected assignment, or one per month with "
-        "rotation; the refinement's; the guard's; the fixed-fraction reference's). The guard's and the "
+        "rotation; the refinement's; the guard's; the run of what ships, stored with its time series when the "
+        "guard ships an assignment no other run holds; the fixed-fraction reference's). The guard's and the "
         "reference's are known from the validation's report, which this app keeps for the validations it ran."
     )
     finished = groups[groups["status"] == "done"]["group_id"].tolist()

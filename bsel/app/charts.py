@@ -68,8 +68,9 @@ def log_zone_figure(zone_frame: pd.DataFrame, zone: str) -> go.Figure:
 
 
 def elbow_figure(k_range: Sequence[int], inertia: Sequence[float], k: int, k_source: str = "") -> go.Figure:
-    """Inertia over k with the chosen k marked."""
-    fig = go.Figure(go.Scatter(x=list(k_range), y=list(inertia), mode="lines+markers", name="inertia"))
+    """K-Means inertia (the spread of the policies within their clusters: the sum of their squared distances to
+    their cluster's centre) over k, with the chosen k marked."""
+    fig = go.Figure(go.Scatter(x=list(k_range), y=list(inertia), mode="lines+markers", name="spread"))
     if k in list(k_range):
         y = list(inertia)[list(k_range).index(k)]
         fig.add_trace(go.Scatter(x=[k], y=[y], mode="markers", marker=dict(size=14, symbol="star"), name=f"k = {k}"))
@@ -77,7 +78,7 @@ def elbow_figure(k_range: Sequence[int], inertia: Sequence[float], k: int, k_sou
     fig.update_layout(
         title=f"Elbow curve (chosen k = {k}{', ' + k_source if k_source else ''})",
         xaxis_title="number of clusters k",
-        yaxis_title="K-Means inertia",
+        yaxis_title="spread of the policies within their clusters",
         height=360,
         **_LAYOUT,
     )
@@ -87,8 +88,8 @@ def elbow_figure(k_range: Sequence[int], inertia: Sequence[float], k: int, k_sou
 def cluster_scatter(frame: pd.DataFrame, *, centroids: np.ndarray | None = None, title: str = "") -> go.Figure:
     """2-D projection of the policy features coloured by cluster.
 
-    ``frame``: columns ``pc1, pc2, cluster, policy_id`` and optionally ``representative`` (bool) and
-    ``selected`` (bool).
+    ``frame``: columns ``pc1, pc2, cluster, policy_id`` and optionally ``policy`` (its plain label), ``variant``,
+    ``diversity weight``, ``seed`` and ``role``. The axes are the first two principal components, named in words.
     """
     f = frame.copy()
     f["cluster"] = f["cluster"].astype(str)
@@ -101,8 +102,8 @@ def cluster_scatter(frame: pd.DataFrame, *, centroids: np.ndarray | None = None,
         y="pc2",
         color="cluster",
         symbol=symbol,
-        hover_data=[c for c in ("policy_id", "variant", "diversity_weight", "seed", "role") if c in f],
-        title=title or "Policies in the first two principal components of their features",
+        hover_data=[c for c in ("policy", "policy_id", "variant", "diversity weight", "seed", "role") if c in f],
+        title=title or "Policies by their actions at the feature states",
     )
     if centroids is not None and len(centroids):
         fig.add_trace(
@@ -114,7 +115,12 @@ def cluster_scatter(frame: pd.DataFrame, *, centroids: np.ndarray | None = None,
                 name="centroids",
             )
         )
-    fig.update_layout(height=440, xaxis_title="PC 1", yaxis_title="PC 2", **_LAYOUT)
+    fig.update_layout(
+        height=440,
+        xaxis_title="the direction in which the policies' actions differ most",
+        yaxis_title="the next such direction, across the first",
+        **_LAYOUT,
+    )
     return fig
 
 
@@ -144,14 +150,14 @@ def score_strip(
     lo, hi = g.transform("min"), g.transform("max")
     ranks = hi > lo
     f, lo, hi = f[ranks], lo[ranks], hi[ranks]
-    f["normalised score"] = (f["score"] - lo) / (hi - lo)
+    f["scaled score"] = (f["score"] - lo) / (hi - lo)
     f["method"] = f["method"].map(lambda m: labels.get(m, m))
     f["policy"] = f["policy_id"].map(lambda p: (policy_names or {}).get(p, p))
     f["pick"] = np.where(f["policy_id"].isin(list(highlight)), "selected", "other")
     fig = px.strip(
         f.sort_values("pick", ascending=True),  # "other" first: the selected policy is drawn on top
         x="method",
-        y="normalised score",
+        y="scaled score",
         color="pick",
         color_discrete_map={"selected": "#d62728", "other": "#1f77b4"},
         category_orders={"pick": ["selected", "other"]},
@@ -159,7 +165,11 @@ def score_strip(
         labels={"pick": ""},
     )
     fig.update_traces(selector=dict(name="selected"), marker=dict(size=12, symbol="star"))
-    fig.update_layout(title="Scores of all policies per method (min-max normalised)", height=380, **_LAYOUT)
+    fig.update_layout(
+        title="Scores of all policies per method, scaled from 0 (lowest score in this zone) to 1 (highest)",
+        height=380,
+        **_LAYOUT,
+    )
     return fig
 
 

@@ -42,8 +42,8 @@ def export_table(
     """One row per zone of the plan: ``zone``, ``in the zip`` (a policy, a constant fraction or
     :data:`HANDED_BACK`), ``policy`` (plain words, :func:`bsel.app.labels.policy_label`), ``policy id`` (the id in
     the manifest, empty for a handed-back zone), ``constant fraction``, ``ventilation floor`` (fraction of the
-    maximum flow the model never goes below) and ``selected policy id`` (the raw pick). ``meta``: policy id -> its
-    library manifest row."""
+    maximum flow the model never goes below), ``selected policy`` (the raw pick in plain words) and ``selected
+    policy id``. ``meta``: policy id -> its library manifest row."""
     rows = []
     for row in plan:
         pid = row["policy_id"]
@@ -61,6 +61,7 @@ def export_table(
                 "policy id": pid or "",
                 "constant fraction": "" if row["fixed_fraction"] is None else f"{row['fixed_fraction']:.2f}",
                 "ventilation floor": _floor_text(row, validated),
+                "selected policy": policy_label(row["selected_policy_id"], meta.get(row["selected_policy_id"])),
                 "selected policy id": row["selected_policy_id"],
             }
         )

@@ -13,11 +13,14 @@ from bsel.selection.assignment import fixed_fraction
 
 __all__ = [
     "ENERGY_FORMAT",
+    "JARGON",
     "METHOD_GLOSSARY",
     "assignment_label",
     "plain_verdict",
     "policy_label",
     "policy_labels",
+    "refinement_start_label",
+    "unlabelled_jargon",
 ]
 
 #: Plotly number format of energies (kWh) on axes, hovers and bar labels: thousands separated, one decimal, never
@@ -40,10 +43,47 @@ METHOD_GLOSSARY: dict[str, str] = {
     "GN*": "gradient norm: how strongly the logged data, re-weighted for the policy, pull the weights of its "
     "network (a zero-cost proxy, larger = better; not an energy value).",
     "SNIP*": "the gradient times the weights, summed (a zero-cost proxy like GN*, larger = better).",
-    "ESS": "effective sample size: how many logged rows the importance weights amount to; a small share of the "
-    "rows means the score rests on a few of them.",
-    "coverage": "the share of the logged rows where the policy's kernel (or bin) supports the logged action.",
+    "ESS": "effective sample size: how many logged rows the score effectively rests on once each row is weighted "
+    "by how likely the policy was to take the logged action; a small share of the rows means the score rests on a "
+    "few of them.",
+    "coverage": "the share of the logged rows whose logged action lies close enough to the policy's own action "
+    "for the row to count in its score.",
 }
+
+#: Terms of the method (and raw names of the code) a page may show only next to the plain words that say what they
+#: are: term -> those plain words, ``None`` for a term no page may show at all (a code name, or words that have
+#: plain ones). The browser test checks every page against this table; most pages show the words alone.
+JARGON: dict[str, str | None] = {
+    "method B auto": None,
+    "importance weights": "weighted by how likely the policy was to take the logged action",
+    "kernel (or bin)": "close enough to the policy's own action",
+    "(zone, method) pairs": None,
+    "min-max normalised": "scaled from 0 (lowest score in this zone) to 1 (highest)",
+    "objective value": "energy plus the comfort weight times the discomfort",
+    "K-Means inertia": "spread of the policies within their clusters",
+    "PC 1": "the direction in which the policies' actions differ most",
+    "diversity_weight": None,
+}
+
+
+def unlabelled_jargon(text: str) -> list[str]:
+    """The terms of :data:`JARGON` that ``text`` (what a page shows) holds without their plain words (or at all,
+    for a term without plain words of its own)."""
+    return sorted(term for term, words in JARGON.items() if term in text and (words is None or words not in text))
+
+
+def refinement_start_label(start: str | None) -> str:
+    """Where the refinement's search began, in words: ``"selected"`` -> ``"the selected assignment"``,
+    ``"uniform 0.30"`` -> ``"the same fraction 0.30 in every zone"``, ``"default"`` -> ``"the building's own
+    controller"``."""
+    text = str(start or "")
+    if text == "selected":
+        return "the selected assignment"
+    if text == "default":
+        return "the building's own controller"
+    if text.startswith("uniform "):
+        return f"the same fraction {text.removeprefix('uniform ')} in every zone"
+    return text or "an unrecorded start"
 
 
 def _num(value: Any) -> str | None:

@@ -14,6 +14,7 @@ import pandas as pd
 import streamlit as st
 
 from bsel.app.uploads import LogSource, load_log_sources
+from bsel.app.validation_view import SHIPPED
 from bsel.logs import LogTable
 from bsel.policies import PolicyLibrary
 from bsel.policies.library import LibraryError
@@ -135,8 +136,8 @@ def store_ground_truth(
 @st.cache_data(ttl=3, show_spinner=False)
 def validation_groups(store_path: str, building: str | None = None) -> pd.DataFrame:
     """One row per validation (group of runs): ``group_id, created_at, status, controllers, n_runs`` (its default,
-    selected and rotation runs), ``n_refinement`` (the refinement's stored runs), ``start, days, rotate, label``,
-    newest first."""
+    selected and rotation runs), ``n_shipped`` (the stored run of the assignment the guard ships, 0 or 1),
+    ``n_refinement`` (the refinement's stored runs), ``start, days, rotate, label``, newest first."""
     runs = _store(store_path).list_runs(kind="validation", building=building)
     if runs.empty:
         return pd.DataFrame(
@@ -147,6 +148,7 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
                 "status",
                 "controllers",
                 "n_runs",
+                "n_shipped",
                 "n_refinement",
                 "start",
                 "days",
@@ -170,7 +172,8 @@ def validation_groups(store_path: str, building: str | None = None) -> pd.DataFr
                 "building": part["building"].iloc[0],
                 "status": status,
                 "controllers": ", ".join(dict.fromkeys(part["controller"][::-1])),
-                "n_runs": len(part),
+                "n_runs": int((part["controller"] != SHIPPED).sum()),
+                "n_shipped": int((part["controller"] == SHIPPED).sum()),
                 "n_refinement": int(n_refinement.get(gid, 0)),
                 "start": cfg.get("start"),
                 "days": cfg.get("days"),
@@ -193,9 +196,9 @@ def validation_runs(store_path: str, group_id: str) -> pd.DataFrame:
 @st.cache_data(ttl=3, show_spinner=False)
 def validation_detail(store_path: str, group_id: str, extra_run_ids: tuple[str, ...] = ()) -> dict:
     """The runs of one validation with their KPIs, zone results and time series, each with a ``controller``
-    column (``default``, ``selected`` or ``rotation``) and ``run_id``. ``extra_run_ids``: refinement runs of the
-    group whose zone results (and time series, where stored) are wanted too (``kpis`` holds only the validation
-    runs)."""
+    column (``default``, ``selected``, ``rotation`` or ``guarded``: the assignment that ships) and ``run_id``.
+    ``extra_run_ids``: refinement runs of the group whose zone results (and time series, where stored) are wanted
+    too (``kpis`` holds only the validation runs)."""
     store = _store(store_path)
     runs = store.list_runs(kind="validation", group_id=group_id)
     done = runs[runs["status"] == "done"]

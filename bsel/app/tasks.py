@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from bsel.objective import DEFAULT_OBJECTIVE
-from bsel.workflows.validate import BASELINE_PHASE
+from bsel.workflows.validate import BASELINE_PHASE, SHIPPED_PHASE
 
 __all__ = ["PhaseProgress", "run_finetune", "run_validation"]
 
@@ -38,7 +38,12 @@ class PhaseProgress:
             what = "simulating the same fixed fraction 0.1 ... 1.0 in every zone (reference, 10 runs in parallel)"
             self.progress(i + frac, total, what)
             return
-        what = "checking each zone's policy (guard)" if phase == "guard" else f"simulating the {phase} controller"
+        if phase == SHIPPED_PHASE:
+            what = "simulating the assignment that ships, for its charts"
+        elif phase == "guard":
+            what = "checking each zone's policy (guard)"
+        else:
+            what = f"simulating the {phase} controller"
         self.progress(i + frac, total, f"{what} ({100 * frac:.0f} %)")
 
 

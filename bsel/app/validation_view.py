@@ -12,6 +12,7 @@ from typing import Any
 import pandas as pd
 
 from bsel.app.labels import assignment_label, policy_label
+from bsel.workflows.validate import SHIPPED_CONTROLLER
 
 __all__ = [
     "SHIPPED",
@@ -23,10 +24,12 @@ __all__ = [
     "report_runs",
     "saving_text",
     "shipped_assignment",
+    "shipped_counts",
 ]
 
-#: The controller name of the assignment that ships (the guarded one; the refined or selected one without guard).
-SHIPPED = "guarded"
+#: The controller name of the assignment that ships (the guarded one; the refined or selected one without guard):
+#: the name of its stored run too.
+SHIPPED = SHIPPED_CONTROLLER
 #: Fewer simulated days than this are too few to trust a verdict: a month covers the weekly cycle four times and
 #: the weather of more than one spell.
 TRUSTWORTHY_DAYS = 28
@@ -74,6 +77,25 @@ def shipped_assignment(report: Mapping[str, Any]) -> dict[str, str | None]:
     return dict(report.get("assignment") or {})
 
 
+def shipped_counts(report: Mapping[str, Any]) -> dict[str, int]:
+    """What the guarded assignment does with the zones of the pick, counted as Export counts them: ``kept`` (a
+    policy or a constant fraction: a model in the zip), ``handed_back`` (by the guard: the report's ``reverted``)
+    and ``refined_to_default`` (set to the building's own controller by the refinement, not by the guard), out of
+    ``picked`` (the zones of the pick). ``report``: a ``bsel-validation/1`` object with a ``guarded`` block."""
+    guarded = report.get("guarded") or {}
+    assignment = dict(guarded.get("assignment") or {})
+    reverted = set(guarded.get("reverted") or {})
+    picked = [z for z, p in (report.get("assignment") or {}).items() if p is not None]
+    kept = [z for z, p in assignment.items() if p is not None]
+    to_default = [z for z in picked if assignment.get(z) is None and z not in reverted]
+    return {
+        "picked": len(picked),
+        "kept": len(kept),
+        "handed_back": len(reverted),
+        "refined_to_default": len(to_default),
+    }
+
+
 def _key(assignment: Mapping[str, Any] | None) -> frozenset:
     """An assignment without the zones at the building's own controller (they are the same run either way)."""
     return frozenset((z, p) for z, p in (assignment or {}).items() if p is not None)
@@ -81,20 +103,24 @@ def _key(assignment: Mapping[str, Any] | None) -> frozenset:
 
 def label_runs(runs: pd.DataFrame, report: Mapping[str, Any] | None) -> dict[str, list[str]]:
     """Run id -> the controller names a done stored run of one validation stands for on the charts: ``default``,
-    ``selected`` (the raw pick; every month of a rotation) and, with the validation's ``report``,
-    :data:`SHIPPED` (when the guard ran) for the run whose assignment is the guarded one (the default or selected
-    run itself, or one of the refinement's runs). A run may carry two names (the guard kept the pick as it was)."""
+    ``selected`` (the raw pick; every month of a rotation) and :data:`SHIPPED` for the run of the assignment that
+    ships: the run stored for it (controller :data:`SHIPPED`, with its time series), else, with the validation's
+    ``report`` (when the guard ran), the run whose assignment is the guarded one (the default or selected run
+    itself, or one of the refinement's runs). A run may carry two names (the guard kept the pick as it was)."""
     ship = _key(shipped_assignment(report)) if report and report.get("guarded") else None
+    done = runs[runs["status"] == "done"] if len(runs) else runs
+    shipped_found = bool(len(done)) and bool((done["controller"] == SHIPPED).any())
     out: dict[str, list[str]] = {}
-    shipped_found = False
-    for r in runs.itertuples():
-        if r.status != "done":
-            continue
+    stored_shipped = False
+    for r in done.itertuples():
         names = []
         if r.controller == "default":
             names.append("default")
         elif r.controller in ("selected", "rotation"):
             names.append("selected")
+        elif r.controller == SHIPPED and not stored_shipped:
+            names.append(SHIPPED)
+            stored_shipped = True
         config = json.loads(r.config_json or "{}")
         assignment = {} if r.controller == "default" else config.get("assignment")
         if ship is not None and not shipped_found and assignment is not None and _key(assignment) == ship:
@@ -138,7 +164,8 @@ def history_table(groups: pd.DataFrame, reports: Mapping[str, Mapping[str, Any]]
     rows = []
     for g in groups.itertuples():
         report = reports.get(g.group_id)
-        stored = int(g.n_runs) + int(getattr(g, "n_refinement", 0) or 0)
+        shipped_runs = int(getattr(g, "n_shipped", 0) or 0)
+        stored = int(g.n_runs) + int(getattr(g, "n_refinement", 0) or 0) + shipped_runs
         extra = report_runs(report) if report else None
         days = int(g.days) if g.days == g.days and g.days is not None else None
         period = f"{g.start} + {days} d" if days is not None else str(g.start)
@@ -156,6 +183,7 @@ def history_table(groups: pd.DataFrame, reports: Mapping[str, Mapping[str, Any]]
                 else f"{stored} stored (guard and reference: no report)",
                 "default and selected": int(g.n_runs),
                 "refinement": int(getattr(g, "n_refinement", 0) or 0),
+                "run of what ships": shipped_runs,
                 "guard": str(extra["guard"]) if extra is not None else "not known (no report)",
                 "reference": str(extra["reference"]) if extra is not None else "not known (no report)",
                 "policy rotation": "yes" if g.rotate else "no",

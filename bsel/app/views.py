@@ -47,10 +47,11 @@ def current_rankings(inputs: Inputs, options: SelectionOptions | None = None, me
 
 
 def policy_metadata(inputs: Inputs) -> pd.DataFrame:
-    """Manifest columns worth showing next to a policy id."""
+    """Manifest columns worth showing next to a policy id, named in words (``trained for zone``, ``variant``,
+    ``diversity weight``, ``seed``)."""
     m = inputs.library.manifest
     cols = [c for c in ("policy_id", "zone", "variant", "diversity_weight", "seed") if c in m.columns]
-    return m[cols].rename(columns={"zone": "trained for zone"})
+    return m[cols].rename(columns={"zone": "trained for zone", "diversity_weight": "diversity weight"})
 
 
 def zone_method_labels(selection) -> dict[str, str]:
@@ -61,14 +62,14 @@ def zone_method_labels(selection) -> dict[str, str]:
 
 def step5_text(selection) -> str:
     """Step-5 method as the selection used it: its label, or for ``"auto"`` the methods it chose and in how many zones
-    (``"SNIP* in 12 zones, SNIPW in 3 zones (step-5 method auto)"``)."""
+    (``"SNIP* in 12 zones, SNIPW in 3 zones (chosen per zone from its logs: ...)"``)."""
     if selection.config.anchor is not None:
         return f"the policies acting most like the fixed fraction {selection.config.anchor:g} (anchored)"
     if selection.config.step5_method != AUTO_METHOD:
         return method_label(selection.config.step5_method)
     counts = pd.Series(zone_method_labels(selection), dtype=object).value_counts(sort=False)
     parts = [f"{label} in {n} zone{'s' if n != 1 else ''}" for label, n in counts.items()]
-    return f"{', '.join(parts)} (step-5 method auto)"
+    return f"{', '.join(parts)} (chosen per zone from its logs: SNIPW where they explore, SNIP* otherwise)"
 
 
 def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
@@ -98,7 +99,7 @@ def assignment_table(selection, inputs: Inputs) -> pd.DataFrame:
     table["notes"] = table["zone"].map(warnings)
     names = policy_labels(inputs.library.manifest)
     table.insert(1, "policy", table["policy_id"].map(lambda p: names.get(p, p)))
-    front = ["zone", "policy", "policy_id", "trained for zone", "variant", "diversity_weight"]
+    front = ["zone", "policy", "policy_id", "trained for zone", "variant", "diversity weight"]
     return table[[c for c in front if c in table] + [c for c in table.columns if c not in front]]
 
 

@@ -26,6 +26,7 @@ from tests.app import ZONES, make_tiny_library
 
 ROOT = Path(__file__).resolve().parents[2]
 UPLOAD = ROOT / "sample_logs" / "B_Denver_jan_explore.csv"
+SF_LOGS = ROOT / "sample_logs" / "B_SF_jan.csv"
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",
@@ -149,6 +150,8 @@ def _page_text(page) -> str:
     charts = page.evaluate(
         """() => Array.from(document.querySelectorAll('.js-plotly-plot')).map(el => [
             el.layout && el.layout.title ? (el.layout.title.text || '') : '',
+            ...Object.keys(el.layout || {}).filter(k => /^[xy]axis\\d*$/.test(k))
+                .map(k => (el.layout[k].title && el.layout[k].title.text) || ''),
             ...((el.data || []).map(t => (t.name || '') + ' '
                 + (Array.isArray(t.text) ? t.text.join(' ') : (t.text || '')))),
         ].join(' | '))"""
@@ -156,8 +159,12 @@ def _page_text(page) -> str:
     return "\n".join([body, *cells.all_text_contents(), *charts])
 
 
-def _check_page(page, where: str) -> str:
-    """No traceback and nothing of :data:`FORBIDDEN` on the page; returns its text."""
+def _check_page(page, where: str, labels: dict[str, str] | None = None) -> str:
+    """No traceback, nothing of :data:`FORBIDDEN`, no term of :data:`bsel.app.labels.JARGON` without its plain
+    words and, with ``labels`` (policy id -> its plain label), no policy id without its label on the page;
+    returns its text."""
+    from bsel.app.labels import unlabelled_jargon
+
     assert page.locator('[data-testid="stException"]').count() == 0, f"{where}: a traceback is shown"
     errors = page.locator('[data-testid="stAlertContentError"]').all_inner_texts()
     assert not errors, f"{where}: errors shown: {errors}"
@@ -165,7 +172,19 @@ def _check_page(page, where: str) -> str:
     for what, pattern in FORBIDDEN.items():
         found = sorted({m.group(0).strip() for m in pattern.finditer(text)})
         assert not found, f"{where}: the page shows {what}: {found}"
+    jargon = unlabelled_jargon(text)
+    assert not jargon, f"{where}: the page shows {jargon} without saying in plain words what they are"
+    if labels:
+        bare = sorted(pid for pid in _policy_ids(text, labels) if labels[pid] not in text)
+        assert not bare, f"{where}: policy ids shown without their plain label: {bare[:5]}"
     return text
+
+
+def _policy_ids(text: str, labels: dict[str, str]) -> set[str]:
+    """The policy ids of ``labels`` that ``text`` shows (whole ids: ``r0/1`` is not ``r0/10``)."""
+    ids = sorted(labels, key=len, reverse=True)
+    pattern = re.compile(r"(?<![\w/:.-])(?:" + "|".join(re.escape(i) for i in ids) + r")(?![\w/.-])")
+    return {m.group(0) for m in pattern.finditer(text)}
 
 
 def _settle(page, timeout_s: float = 150) -> None:
@@ -238,14 +257,86 @@ def _chart(page, title_start: str) -> list[dict]:
     return found[0]["traces"]
 
 
+#: Two zones of B_SF whose one-day validation from Tuesday 3 January refines the pick into constant fractions the
+#: guard keeps (so that what ships differs from the pick and has a zip to download).
+SF_ZONES = ("Perimeter_bot_ZN_2", "Perimeter_top_ZN_2")
+
+
 def _two_zone_log(folder: Path) -> Path:
-    """Three working days (Monday 2 January 2017 on) of two zones of the exploration sample log."""
-    frame = pd.read_csv(UPLOAD)
+    """Three working days (Tuesday 3 January 2017 on) of :data:`SF_ZONES` of B_SF's sample log."""
+    frame = pd.read_csv(SF_LOGS)
     t = pd.to_datetime(frame["timestamp"])
-    keep = frame["zone"].isin(ZONES[:2]) & (t >= "2017-01-02") & (t < "2017-01-05")
-    path = folder / "B_Denver_two_zones.csv"
+    keep = frame["zone"].isin(SF_ZONES) & (t >= "2017-01-03") & (t < "2017-01-06")
+    path = folder / "B_SF_two_zones.csv"
     frame[keep].to_csv(path, index=False)
     return path
+
+
+def _choose_building(page, key: str) -> None:
+    """The Building page's bundled building ``key``, chosen as an engineer does (open the list, click it)."""
+    _go(page, "Building")
+    page.get_by_role("combobox", name="Bundled building").click()
+    page.get_by_role("option", name=re.compile(rf"^{re.escape(key)}:")).click()
+    page.get_by_role("heading", name=re.compile(rf"^{re.escape(key)}:")).first.wait_for()
+    _settle(page)
+
+
+def _rows(page, column: str) -> list[dict[str, str]]:
+    """Every row (column name -> cell text) of the first table that has a column ``column``."""
+    for table in page.locator('[data-testid="stDataFrame"]').all():
+        head = [h.strip() for h in table.locator('[role="columnheader"]').all_text_contents()]
+        if column not in head:
+            continue
+        out = []
+        for row in table.locator('[role="row"]').all():
+            cells = [c.strip() for c in row.locator('[role="gridcell"]').all_text_contents()]
+            if cells:
+                out.append(dict(zip(head[-len(cells) :], cells, strict=True)))
+        return out
+    raise AssertionError(f"no table with a column {column!r}")
+
+
+def _kwh(text: str) -> float:
+    return float(text.replace(",", ""))
+
+
+#: The line the Validation page shows when the job ends: what the guard keeps, hands back and ships.
+GUARDED_LINE = re.compile(
+    r"Guarded assignment \((\d+) zone\(s\) keep a policy or a constant fraction, (\d+) handed back by the guard"
+    r"(?:, (\d+) set to the building's own controller by the refinement)?, \d+ extra simulations\): (.+?)\. "
+    r"This is what Export ships\."
+)
+#: The Export page's message on a validated selection.
+EXPORT_LINE = re.compile(
+    r"Validated (\d+) day\(s\) from ([\d-]+): (.+?)\. The zip holds (\d+) of the (\d+) zone\(s\) in the table"
+    r"[^;.]*(?:; (\d+) go back to the building's own controller)?\."
+)
+
+
+def _stored_validation(root: Path, building: str) -> tuple[dict, dict[str, dict]]:
+    """The report of the latest validation job of ``building`` (as the app keeps it) and the store's KPIs of its
+    runs by what they stand for: ``default``, ``selected`` and ``guarded`` (the stored run of what ships: its own
+    run when the guard ships an assignment of its own, else the default or selected run it equals)."""
+    from bsel.app.jobs import list_jobs
+    from bsel.store import ResultsStore
+
+    reports = [j.result for j in list_jobs(root / "results" / "jobs", "validation") if j.state == "done"]
+    report = next(r for r in reports if r["building"] == building)
+    store = ResultsStore(root / "results" / "bsel.duckdb", lock_timeout=30)
+    runs = store.list_runs(kind="validation", group_id=report["group_id"])
+    runs = runs[runs["status"] == "done"]
+    kpis = store.kpis(runs["run_id"].tolist()).set_index("controller")
+    out = {c: kpis.loc[c].to_dict() for c in ("default", "selected")}
+    held = {z: p for z, p in report["guarded"]["assignment"].items() if p is not None}
+    picked = {z: p for z, p in report["assignment"].items() if p is not None}
+    if not held:
+        out["guarded"] = out["default"]
+    elif held == picked:
+        out["guarded"] = out["selected"]
+    else:
+        assert "guarded" in kpis.index, "the guard ships an assignment of its own, yet no run of it is stored"
+        out["guarded"] = kpis.loc["guarded"].to_dict()
+    return report, out
 
 
 @pytest.mark.browser
@@ -253,7 +344,11 @@ def _two_zone_log(folder: Path) -> Path:
 def test_every_page_validation_and_export(server, tmp_path):
     from playwright.sync_api import sync_playwright
 
-    url, _library, _root = server
+    from bsel.app.labels import policy_labels
+    from bsel.policies import PolicyLibrary
+
+    url, library, root = server
+    labels = policy_labels(PolicyLibrary.load(library).manifest)
     t0 = time.perf_counter()
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=_chromium(), args=CHROMIUM_ARGS)
@@ -280,7 +375,8 @@ def test_every_page_validation_and_export(server, tmp_path):
                 _settle(page)
                 text = _check_page(page, title)
                 _screenshot(page, tmp_path, title.lower())
-            # an uploaded log (two zones, three days) for the export and the one-day validation
+            # B_SF with two zones of its sample logs (uploaded) for the export and the one-day validation
+            _choose_building(page, "B_SF")
             _go(page, "Logs")
             page.locator('[data-testid="stFileUploaderDropzoneInput"]').first.set_input_files(
                 str(_two_zone_log(tmp_path))
@@ -288,13 +384,13 @@ def test_every_page_validation_and_export(server, tmp_path):
             page.get_by_role("button", name="Use these logs").click()
             page.get_by_text("Using 1 uploaded file(s)").wait_for()
             _settle(page)
-            _check_page(page, "logs after the upload")
+            _check_page(page, "logs after the upload", labels)
             _screenshot(page, tmp_path, "logs")
 
             _go(page, "Export")
             page.get_by_text("has not been validated").wait_for()
             _settle(page)
-            _check_page(page, "export before validation")
+            _check_page(page, "export before validation", labels)
             assert page.get_by_role("button", name="Build the zip").count() == 0, "an unchecked pick is handed out"
             page.get_by_text("Export without validation").click()
             page.get_by_role("button", name="Build the zip").wait_for()
@@ -302,7 +398,7 @@ def test_every_page_validation_and_export(server, tmp_path):
             _go(page, "Validation")
             page.get_by_role("button", name="Launch the validation").wait_for()
             _settle(page)
-            _check_page(page, "validation form")
+            _check_page(page, "validation form", labels)
             days = page.get_by_label("Days")
             days.fill("1")
             days.press("Tab")
@@ -315,21 +411,34 @@ def test_every_page_validation_and_export(server, tmp_path):
             page.get_by_text("Validation finished").first.wait_for(timeout=400_000)
             page.get_by_text("Building HVAC energy per hour").first.wait_for()
             _settle(page)
-            text = _check_page(page, "validation results")
+            text = _check_page(page, "validation results", labels)
             assert "Guarded assignment" in text and "best fixed fraction" in text
-            kept = int(re.search(r"Guarded assignment \((\d+) zone\(s\) keep", text).group(1))
+            guarded_line = GUARDED_LINE.search(text)
+            assert guarded_line, "the Validation page does not say what the guard keeps and hands back"
+            kept, handed_back = int(guarded_line.group(1)), int(guarded_line.group(2))
+            to_default, shipped_summary = int(guarded_line.group(3) or 0), guarded_line.group(4)
 
-            # the chart over time adds up to the KPI table's total, controller by controller
+            # what the page says is what the store holds: the guard's counts are the report's, the energy of the
+            # default, the pick and what ships is that of their stored runs (to the page's two decimals)
+            report, stored = _stored_validation(root, "B_SF")
+            assert kept == sum(p is not None for p in report["guarded"]["assignment"].values())
+            assert handed_back == len(report["guarded"]["reverted"])
             total = _table_row(page, "HVAC energy, all carriers (kWh)")
+            for controller in ("default", "selected", "guarded"):
+                shown, kwh = _kwh(total[controller]), float(stored[controller]["total_kwh"])
+                assert abs(shown - kwh) <= 0.005 + 1e-9 * kwh, f"{controller}: page {shown} kWh, store {kwh} kWh"
+
+            # the charts show what ships beside the pick and the default, and the chart over time adds up to the
+            # KPI table's total, controller by controller
             traces = {t["name"]: t for t in _chart(page, "Building HVAC energy per hour")}
-            # the guarded assignment is charted too when its run has a time series (the guard kept the pick or
-            # the default as it was)
-            assert {"default", "selected"} <= set(traces) <= {"default", "selected", "guarded"}
+            assert set(traces) == {"default", "selected", "guarded"}, set(traces)
             for controller in traces:
-                table_kwh = float(total[controller].replace(",", ""))
+                table_kwh = _kwh(total[controller])
                 chart_kwh = sum(traces[controller]["y"])
                 assert len(traces[controller]["y"]) == 24, "a one-day run is charted per hour"
                 assert chart_kwh == pytest.approx(table_kwh, rel=0.005), f"{controller}: chart {chart_kwh} vs table"
+            zone_traces = {t["name"] for t in _chart(page, "Share of the building's HVAC energy per zone")}
+            assert zone_traces == {"default", "selected", "guarded"}, zone_traces
             energy = {t["name"]: t for t in _chart(page, "HVAC energy: total and end uses")}
             for controller, trace in energy.items():
                 values = dict(zip(trace["x"], trace["y"], strict=True))
@@ -340,21 +449,70 @@ def test_every_page_validation_and_export(server, tmp_path):
             _go(page, "Fine-tune")
             page.get_by_text("Starting point: the guarded assignment of your latest validation").wait_for()
             _settle(page)
-            nothing = "nothing to fine-tune from it" in _check_page(page, "fine-tune start")
-            assert nothing or kept > 0, "the guard kept no zone, yet the page offers to fine-tune"
+            nothing = "nothing to fine-tune from it" in _check_page(page, "fine-tune start", labels)
+            library_kept = sum(
+                p is not None and not p.startswith("fixed:") for p in report["guarded"]["assignment"].values()
+            )
+            assert nothing == (library_kept == 0), "the page offers to fine-tune what the guard did not keep"
             if nothing:  # no library policy kept: the page offers to start from the pick instead
                 page.get_by_text("Fine-tune the selection as picked").click()
             page.get_by_role("button", name="Launch the fine-tuning").wait_for()
             _settle(page)
-            text = _check_page(page, "fine-tune form")
+            text = _check_page(page, "fine-tune form", labels)
             assert "the guarded assignment of your latest validation" in text
             _screenshot(page, tmp_path, "finetune")
 
             _go(page, "Export")
             page.get_by_text("Validated 1 day(s)").wait_for()
             _settle(page)
-            _check_page(page, "export after validation")
+            text = _check_page(page, "export after validation", labels)
             _screenshot(page, tmp_path, "export")
+            _check_export(page, text, report, kept, handed_back, to_default, shipped_summary)
         finally:
             browser.close()
     print(f"every page, validation and export in the browser: {time.perf_counter() - t0:.0f} s")
+
+
+def _check_export(page, text: str, report: dict, kept: int, handed_back: int, to_default: int, summary: str) -> None:
+    """The Export page after the validation: its table, its message, the zip it hands out and the zip's
+    ``manifest.json`` and ``selection.json`` tell what the Validation page told (``kept``, ``handed_back``,
+    ``to_default`` and the verdict's ``summary`` it showed) and what the validation's ``report`` holds."""
+    import json
+    import zipfile
+
+    from bsel.app.export_view import HANDED_BACK
+
+    rows = _rows(page, "in the zip")
+    zones = [r["zone"] for r in rows]
+    in_zip = sorted(r["zone"] for r in rows if r["in the zip"] != HANDED_BACK)
+    going_back = sorted(r["zone"] for r in rows if r["in the zip"] == HANDED_BACK)
+    line = EXPORT_LINE.search(text)
+    assert line, "the Export page does not say what the zip holds"
+    assert (int(line.group(1)), line.group(2)) == (report["days"], report["start"])
+    assert line.group(3) == summary, "Export and Validation state different verdicts of what ships"
+    assert int(line.group(4)) == kept == len(in_zip) and int(line.group(5)) == len(rows)
+    assert int(line.group(6) or 0) == handed_back + to_default == len(going_back)
+    if not kept:
+        page.get_by_text("Nothing to export").wait_for()
+        return
+    page.get_by_role("button", name="Build the zip").click()
+    download = page.get_by_role("button", name=re.compile(r"^Download the policies zip"))
+    download.wait_for()
+    with page.expect_download() as event:
+        download.click()
+    with zipfile.ZipFile(event.value.path()) as z:
+        manifest = json.loads(z.read("manifest.json"))
+        selection = json.loads(z.read("selection.json"))
+        onnx = sorted(n for n in z.namelist() if n.endswith(".onnx"))
+    assert len(onnx) == kept == len(manifest["zones"]), (onnx, sorted(manifest["zones"]))
+    assert sorted(manifest["zones"]) == in_zip
+    assert sorted(manifest["zones"][z]["file"] for z in in_zip) == onnx
+    validation = manifest["validation"]
+    assert validation["group_id"] == report["group_id"] and validation["guarded"] is True
+    assert len(validation["reverted"]) == handed_back and set(validation["reverted"]) <= set(going_back)
+    assert sorted(validation["default_controller_zones"]) == going_back
+    by_zone = {r["zone"]: r for r in rows}
+    for zone, entry in manifest["zones"].items():
+        assert entry["policy_id"] == by_zone[zone]["policy id"] == report["guarded"]["assignment"][zone]
+    picks = {z: s["policy_id"] for z, s in selection["zones"].items()}  # the pick the validation checked
+    assert sorted(picks) == sorted(zones) and picks == {z: p for z, p in report["assignment"].items() if p}

@@ -752,20 +752,24 @@ def _guarded_report(picks: dict[str, str], group: str) -> dict:
     }
 
 
-def _store_guarded_validation(store_path: Path, report: dict) -> None:
+def _store_guarded_validation(store_path: Path, report: dict, shipped_run: bool = False) -> None:
     """The stored runs of ``report``'s validation: default, selected, and the refinement's run of the assignment
-    the guard ships (its zone results differ from both)."""
+    the guard ships (its zone results differ from both); with ``shipped_run``, also the run of that assignment
+    with its time series that the validation workflow stores (controller ``guarded``)."""
     from bsel.store import ResultsStore
 
     store = ResultsStore(store_path)
     group = report["group_id"]
     zones = list(report["assignment"])
     config = {"start": report["start"], "days": report["days"], "assignment": report["assignment"]}
+    shipped = {**config, "assignment": report["guarded"]["assignment"]}
     runs = [
         ("validation", "default", config, 1.0),
         ("validation", "selected", config, 0.8),
-        ("refinement", "candidate", {**config, "assignment": report["guarded"]["assignment"]}, 0.7),
+        ("refinement", "candidate", shipped, 0.7),
     ]
+    if shipped_run:
+        runs.append(("validation", "guarded", shipped, 0.7))
     for kind, controller, cfg, scale in runs:
         run = store.start_run(kind, "B_Denver", controller, cfg, group_id=group)
         kpis = {"total_kwh": 100 * scale, "discomfort_kh": 1.0, "reheat_kwh": 50 * scale, "floor_area_m2": 1000.0}
@@ -829,6 +833,40 @@ def test_validation_page_separates_handed_back_zones_from_notes_and_charts_what_
     assert "What ships (the guarded assignment): improvement: saves 30.0 % of HVAC energy" in text
     assert "total_kwh" not in text
     assert not re.search(r"\+\s?\d[\d,.]*\s?kWh", text), "a saving written as a signed kWh figure"
+
+
+def test_validation_page_charts_the_stored_run_of_what_ships_over_time(env):
+    """A validation whose guard ships a refined assignment, with the run of that assignment stored with its time
+    series (as :func:`bsel.workflows.validate.validate_selection` stores it): the per-zone and time-series charts
+    show it as "guarded" beside the pick and the default, the energy chart over time adds up to the table's
+    guarded total, and the history counts the run."""
+    import json
+
+    from bsel.app.loaders import validation_detail, validation_groups, validation_runs
+    from bsel.app.state import K_LAST_VALIDATION
+
+    picks = {z: f"tiny_r0/{i}" for i, z in enumerate(ZONES[:3])}
+    report = _guarded_report(picks, "val-shipped-run")
+    _store_guarded_validation(env / "results" / "bsel.duckdb", report, shipped_run=True)
+    for cached in (validation_groups, validation_runs, validation_detail):  # the pages cache the store for 3 s
+        cached.clear()
+    at = _app()
+    at.session_state[K_LAST_VALIDATION] = report
+    at.session_state["bsel_validation_group"] = "val-shipped-run"
+    at.switch_page("pages/validation.py").run()
+    _clean(at, "validation with the run of what ships")
+    specs = {c.proto.id: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    zone_chart = next(s for k, s in specs.items() if "validation_zone_chart" in k)
+    assert {t["name"] for t in zone_chart["data"]} == {"default", "selected", "guarded"}
+    over_time = [s for s in specs.values() if s["layout"]["title"]["text"].startswith("Building HVAC energy per")]
+    assert over_time, "no chart of the building's energy over time"
+    assert {t["name"] for t in over_time[0]["data"]} == {"default", "selected", "guarded"}
+    assert "guarded 70.00 kWh" in over_time[0]["layout"]["title"]["text"]  # the stored run's total
+    temperature = [s for s in specs.values() if "zone temperature" in s["layout"]["title"]["text"]]
+    assert {t["name"] for t in temperature[0]["data"]} == {"default", "selected", "guarded"}
+    assert not any("is not on these charts" in c.value for c in at.caption)
+    row = _frame(at, "simulations").set_index("id").loc["val-shipped-run"]
+    assert row["simulations"] == "7" and row["run of what ships"] == 1 and row["default and selected"] == 2
 
 
 def _spy_media(monkeypatch) -> list[bytes]:
@@ -1007,6 +1045,15 @@ def test_the_shipped_assignment_is_found_among_the_stored_runs():
     assert names["r-refined"] == ["guarded"] and names["r-selected"] == ["selected"]
     assert label_runs(runs, guarded({"A": None, "B": "p2"})).keys() == {"r-default", "r-selected"}  # not stored
     assert "guarded" not in sum(label_runs(runs, {"assignment": pick}).values(), [])
+    # the run the validation stored for what ships (with its time series) is the one charted, report or not
+    shipped = pd.DataFrame(
+        [("r-shipped", "guarded", "done", json.dumps({"assignment": {"A": "fixed:0.30", "B": None}}))],
+        columns=["run_id", "controller", "status", "config_json"],
+    )
+    with_run = pd.concat([runs, shipped], ignore_index=True)
+    names = label_runs(with_run, guarded({"A": "fixed:0.30", "B": None}))
+    assert names["r-shipped"] == ["guarded"] and "r-refined" not in names
+    assert label_runs(with_run, None)["r-shipped"] == ["guarded"]
 
 
 def test_the_history_counts_what_it_knows_and_says_what_it_does_not():
@@ -1036,3 +1083,111 @@ def test_the_history_counts_what_it_knows_and_says_what_it_does_not():
     row = history_table(groups, {"val-0669ce2da512": report}).iloc[0]
     assert row["simulations"] == str(2 + 40 + 2 + 11)  # default + selected, refinement, guard, reference
     assert row["validation"] == "B_SF, 01-15 + 1 d: ships 1 of 2 zones with a policy"
+
+
+# ------------------------------------------------------------------------------------------- plain words
+
+
+def _shown(at: AppTest) -> str:
+    """Everything a page shows an engineer, collapsed parts included: its texts, the column names and cells of
+    its tables, its metrics and its charts (the figure's JSON: titles, axis titles, trace names, hover data)."""
+    kinds = (at.title, at.header, at.subheader, at.markdown, at.caption, at.info, at.success, at.warning, at.error)
+    parts = [str(e.value) for kind in kinds for e in kind]
+    parts += [f"{m.label} {m.value}" for m in at.metric]
+    for table in at.dataframe:
+        frame = table.value
+        parts.append(" | ".join(map(str, [*frame.index.names, *frame.columns])))
+        parts += [str(v) for v in frame.reset_index().to_numpy().ravel()]
+    parts += [str(c.proto.spec) for c in at.get("plotly_chart")]
+    return "\n".join(parts)
+
+
+def _no_jargon_or_bare_ids(at: AppTest, where: str, labels: dict[str, str]) -> None:
+    """No term of :data:`bsel.app.labels.JARGON` without its plain words, and no policy id of ``labels`` (policy
+    id -> plain label) without its label, anywhere on the page."""
+    import re
+
+    from bsel.app.labels import unlabelled_jargon
+
+    text = _shown(at)
+    assert not unlabelled_jargon(text), f"{where}: {unlabelled_jargon(text)} without their plain words"
+    ids = re.findall(r"(?<![\w/])tiny_r\d+/\d+(?![\w/])", text)
+    bare = sorted({i for i in ids if labels[i] not in text})
+    assert not bare, f"{where}: policy ids without their plain label: {bare[:5]}"
+
+
+def test_jargon_is_shown_only_with_its_plain_words():
+    from bsel.app.labels import JARGON, unlabelled_jargon
+
+    assert unlabelled_jargon("ESS: effective sample size of the importance weights") == ["importance weights"]
+    assert unlabelled_jargon("12 (zone, method) pairs score every policy the same") == ["(zone, method) pairs"]
+    assert unlabelled_jargon("trained for zone | variant | diversity_weight") == ["diversity_weight"]
+    assert unlabelled_jargon(f"y: {JARGON['K-Means inertia']} (K-Means inertia)") == []
+    assert unlabelled_jargon("diversity weight 1, seed 0") == []
+
+
+@pytest.mark.slow
+def test_no_page_shows_jargon_or_a_bare_policy_id(env):
+    """Every page on the sample data, its collapsed help and full tables included: the method's terms only with
+    their plain words (:data:`bsel.app.labels.JARGON`), every policy id next to its plain label."""
+    from bsel.app.labels import policy_labels
+    from bsel.policies import PolicyLibrary
+
+    labels = policy_labels(PolicyLibrary.load(env / "library").manifest)
+    at = _app()
+    for page in PAGES:
+        at.switch_page(f"pages/{page}.py").run()
+        _clean(at, page)
+        _no_jargon_or_bare_ids(at, page, labels)
+
+
+# ----------------------------------------------------------------------------------- a model by path
+
+
+@pytest.mark.slow
+def test_a_model_of_ones_own_with_generated_logs_reaches_rankings_and_selection(env, tmp_path):
+    """An EnergyPlus model bsel does not bundle (the ASHRAE 90.1-2019 large office that ships with
+    pyenergyplus, 15 VAV zones on 3 air loops), loaded by path through the Building page's upload, with one day
+    of its own logs generated in EnergyPlus (the default controller with exploration), uploaded on the Logs page:
+    Rankings and Selection work on its zones without an error, the method's terms only with their plain words and
+    every policy id next to its plain label."""
+    from bsel.app.labels import policy_labels
+    from bsel.buildings import get_building
+    from bsel.buildings.registry import pyenergyplus_data_dir
+    from bsel.logs.generate import GenerateConfig, generate_logs
+    from bsel.policies import PolicyLibrary
+
+    data = pyenergyplus_data_dir()
+    model = data / "model" / "ASHRAE901_OfficeLarge_STD2019_Denver.idf"
+    weather = data / "weather" / "USA_CO_Denver-Aurora-Buckley.AFB.724695_TMY3.epw"
+    spec = get_building(str(model), weather)
+    zones = sorted(spec.load().zone_names)
+    logs = tmp_path / "large_office.csv"
+    generate_logs(spec, GenerateConfig(start="01-03", days=1, explore_band=0.1, seed=0), logs)
+    labels = policy_labels(PolicyLibrary.load(env / "library").manifest)
+
+    at = _app()
+    at.switch_page("pages/building.py").run()
+    at.radio(key="building_mode").set_value("Upload a model").run()
+    at.file_uploader(key="model_upload").set_value((model.name, model.read_bytes(), "text/plain"))
+    at.file_uploader(key="weather_upload").set_value((weather.name, weather.read_bytes(), "text/plain"))
+    at.run()
+    [b for b in at.button if b.label == "Use this building"][0].click().run()
+    _clean(at, "the large office by path")
+    assert at.metric[0].value == "15" and at.metric[1].value == "3"
+    at.switch_page("pages/logs.py").run()
+    at.file_uploader(key="log_upload").set_value((logs.name, logs.read_bytes(), "text/csv")).run()
+    at.button[0].click().run()
+    _clean(at, "its generated logs")
+    assert any("Using 1 uploaded file(s)" in m.value for m in at.success)
+
+    at.switch_page("pages/rankings.py").run()
+    _clean(at, "rankings of the large office")
+    _no_jargon_or_bare_ids(at, "rankings of the large office", labels)
+    assert at.selectbox(key="rankings_zone").options == zones
+    at.switch_page("pages/selection.py").run()
+    _clean(at, "selection of the large office")
+    _no_jargon_or_bare_ids(at, "selection of the large office", labels)
+    assignment = _frame(at, "policy_id")
+    assert sorted(assignment["zone"]) == zones and assignment["policy_id"].isin(list(labels)).all()
+    assert any(f"Assignment: {len(zones)} zones" in h.value for h in at.subheader)

@@ -11,7 +11,7 @@ from bsel.workflows.validate import ValidateOptions
 
 def test_validate_options_count_the_phases_a_job_reports():
     assert ValidateOptions().objective.name == DEFAULT_OBJECTIVE == "site"
-    assert ValidateOptions().phases() == 4  # default, selected, refinement, guard
+    assert ValidateOptions().phases() == 5  # default, selected, refinement, guard, the shipped run
     assert ValidateOptions(guard=False, refine=False, baseline=True).phases() == 3
     # rotation: the default and one run per calendar month (January 15 + 31 days: January and February)
     assert ValidateOptions(start="01-15", days=31, rotate=True).phases() == 3

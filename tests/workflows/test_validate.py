@@ -65,4 +65,4 @@ def test_cli_and_app_job_give_the_same_report(tmp_path):
     assert from_cli["refined"] is None  # --no-refine / "refine": False
     assert _stable(from_cli) == _stable(from_app)
     # the job's progress ends at its last phase of the workflow's count
-    assert messages[-1][1] == ValidateOptions(guard=True, refine=False).phases() == 3
+    assert messages[-1][1] == ValidateOptions(guard=True, refine=False).phases() == 4
