@@ -106,8 +106,8 @@ def _render() -> None:
     wide = wide.rename(columns=METHOD_LABELS)
     agree = pd.DataFrame(
         {
-            "selected": {z: s.policy_id for z, s in selection.zones.items()},
             "selected policy": {z: names.get(s.policy_id, s.policy_id) for z, s in selection.zones.items()},
+            "selected": {z: s.policy_id for z, s in selection.zones.items()},
         }
     )
     st.dataframe(wide.join(agree), width="stretch")

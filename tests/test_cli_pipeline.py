@@ -109,7 +109,11 @@ def test_rank_select_export_validate(tmp_path):
     for side in ("default", "selected"):
         assert report[side]["hvac_electricity_kwh"] > 0 and "discomfort_kh" in report[side]
     runs = ResultsStore(db).list_runs(kind="validation")
-    assert len(runs) == 2 and set(runs["status"]) == {"done"}
+    shipped = {z: p for z, p in report["guarded"]["assignment"].items() if p is not None}
+    own_run = bool(shipped) and shipped != {z: p for z, p in report["assignment"].items() if p is not None}
+    # the default, the pick and, when the guard ships an assignment of its own, its run with the time series
+    assert sorted(runs["controller"]) == sorted(["default", "selected", *(["guarded"] * own_run)])
+    assert set(runs["status"]) == {"done"} and (report["run_ids"].get("guarded") is not None) == own_run
 
     # the guarded assignment of that validation, simulated over another day without a new guard
     again = ["validate", "--selection", str(sel_path), "-b", "B_Denver", "--start", "01-17", "--days", "1"]

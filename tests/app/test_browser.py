@@ -1,8 +1,12 @@
 """The app in a real browser: start ``streamlit run app.py``, then (1) upload a log, run a selection, see the
-assignment table; (2) walk every page on the sample data, upload a log, try to export the unvalidated pick, run
-a one-day validation in EnergyPlus (guard and fixed-fraction reference on) and check what an engineer reads: no
-traceback, no "nan", no file names, equation numbers or server paths in the page text, the chart over time
-adding up to the KPI table's total. A screenshot of every page is saved.
+assignment table; (2) walk every page on the sample data, switch to B_SF, upload two zones of its logs, try to
+export the unvalidated pick, run a one-day validation in EnergyPlus (refinement, guard and fixed-fraction
+reference on) and check what an engineer reads: no traceback, no "nan", no file names, equation numbers or server
+paths in the page text, no term of the method without its plain words and no policy id without its plain label;
+the Validation page's counts and energy figures (default, pick, what ships) equal the store's, its charts show
+what ships beside the pick and the default and add up to the KPI table's total; the Export page's table and
+message, the zip it hands out and the zip's ``manifest.json`` and ``selection.json`` say what the Validation page
+said. A screenshot of every page is saved.
 
 Needs Debian's ``chromium`` (``scripts/setup.sh`` installs it); the test fails, not skips, without it. Set
 ``BSEL_SAVE_SCREENSHOT=1`` to also copy the screenshots to ``docs/screenshots/<page>.png``, and
@@ -360,7 +364,7 @@ def test_every_page_validation_and_export(server, tmp_path):
             page.get_by_text("Best policy per zone by each method").wait_for()
             page.locator('[data-testid="stDataFrame"]').nth(1).wait_for()  # every method's rankings, in the background
             _settle(page)
-            text = _check_page(page, "overview")
+            text = _check_page(page, "overview", labels)
             assert "Selected policy per zone" in text
             _screenshot(page, tmp_path, "overview")
             for title, ready in (
@@ -373,7 +377,7 @@ def test_every_page_validation_and_export(server, tmp_path):
                 _go(page, title)
                 page.get_by_text(ready).first.wait_for()
                 _settle(page)
-                text = _check_page(page, title)
+                text = _check_page(page, title, labels)
                 _screenshot(page, tmp_path, title.lower())
             # B_SF with two zones of its sample logs (uploaded) for the export and the one-day validation
             _choose_building(page, "B_SF")

@@ -66,3 +66,72 @@ def test_cli_and_app_job_give_the_same_report(tmp_path):
     assert _stable(from_cli) == _stable(from_app)
     # the job's progress ends at its last phase of the workflow's count
     assert messages[-1][1] == ValidateOptions(guard=True, refine=False).phases() == 4
+
+
+def test_a_run_of_what_ships_is_needed_only_when_no_stored_run_holds_it():
+    from types import SimpleNamespace
+
+    from bsel.workflows.validate import shipped_run_needed
+
+    pick = {"A": "p1", "B": "p2", "C": None}
+
+    def report(shipped):
+        guarded = None if shipped is None else SimpleNamespace(assignment=shipped)
+        return SimpleNamespace(assignment=pick, guarded=guarded)
+
+    assert not shipped_run_needed(report(None))  # no guard: the pick ships, its run is stored
+    assert not shipped_run_needed(report({"A": "p1", "B": "p2"}))  # the pick as it was: the selected run
+    assert not shipped_run_needed(report({"A": None, "B": None}))  # the building's controller: the default run
+    assert shipped_run_needed(report({"A": "p1", "B": None}))  # a zone handed back
+    assert shipped_run_needed(report({"A": "fixed:0.40", "B": "p2"}))  # refined
+
+
+@pytest.mark.slow
+def test_what_ships_is_stored_with_its_time_series(tmp_path):
+    """A one-day validation of two zones of B_SF whose refinement turns the pick into constant fractions the guard
+    keeps: the assignment that ships is simulated once more and stored in the validation's group (controller
+    ``guarded``) with its per-zone results and time series, and its KPIs are the guard's (the same simulation)."""
+    import pandas as pd
+
+    from bsel.logs import load_logs
+    from bsel.store import ResultsStore
+    from bsel.workflows.validate import SHIPPED_CONTROLLER, validate_selection
+    from tests.app import make_tiny_library
+
+    spec = get_building("B_SF")
+    library = PolicyLibrary.load(make_tiny_library(tmp_path / "lib"))
+    zones = ["Perimeter_bot_ZN_2", "Perimeter_top_ZN_2"]
+    frame = pd.read_csv("sample_logs/B_SF_jan.csv")
+    t = pd.to_datetime(frame["timestamp"])
+    frame[frame["zone"].isin(zones) & (t >= "2017-01-03") & (t < "2017-01-06")].to_csv(tmp_path / "l.csv", index=False)
+    logs = load_logs(tmp_path / "l.csv", zones=spec.load().zone_names)
+    selection = select_policies(spec, library, logs, SelectionConfig())
+    store = ResultsStore(tmp_path / "s.duckdb")
+    phases = []
+    outcome = validate_selection(
+        spec,
+        selection,
+        library,
+        store,
+        ValidateOptions(start="01-03", days=1, refine_budget=20),
+        progress=lambda phase, _k, _n: phases.append(phase),
+    )
+    report = outcome.report
+    shipped = {z: p for z, p in report.guarded.assignment.items() if p is not None}
+    assert shipped and shipped != {z: p for z, p in report.assignment.items() if p is not None}
+    run_id = report.run_ids[SHIPPED_CONTROLLER]
+    run = store.get_run(run_id)
+    assert (run["kind"], run["controller"], run["group_id"]) == ("validation", "guarded", report.group_id)
+    assert "shipped" in phases
+    # the same simulation as the guard's last one (same model, period and assignment; constant fractions, so no
+    # network whose thread count could reorder a sum): the same sums in the same order, equal to float64 rounding
+    kpis = store.kpis(run_id).iloc[0]
+    for k in ("total_kwh", "discomfort_kh", "ventilation_short_h"):
+        assert kpis[k] == pytest.approx(report.guarded.kpis[k], rel=1e-9, abs=1e-12), k
+    zone_results = store.zone_results(run_id).set_index("zone")
+    assert zone_results.loc[zones, "policy_id"].tolist() == [report.guarded.assignment[z] for z in zones]
+    series = store.timeseries(run_id)
+    assert len(series) == 96 * len(spec.load().zone_names)  # one day of 15-minute steps, every zone
+    # the zones' step shares of the metered HVAC energy add up to the run's total (a float64 sum of 1 440 shares,
+    # each split by air flow: far inside 1e-6 on any CPU)
+    assert series["hvac_kwh"].sum() == pytest.approx(kpis["total_kwh"], rel=1e-6)
