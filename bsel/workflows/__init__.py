@@ -3,7 +3,7 @@ background jobs (:mod:`bsel.app.tasks`) both call these and only format what the
 
 - :mod:`~bsel.workflows.select`: the two-step selection (or an anchor at a fixed fraction) from logs.
 - :mod:`~bsel.workflows.validate`: a selection simulated against the building's controller, with the refinement
-  in the model, the guard and, optionally, the fixed-fraction reference.
+  in the model, the guard, the stored run of what ships and, optionally, the fixed-fraction reference.
 - :mod:`~bsel.workflows.baseline`: the references: one fixed fraction in every zone, or per-zone constants.
 - :mod:`~bsel.workflows.finetune`: fine-tuning in the target building and the reference methods.
 - :mod:`~bsel.workflows.export`: the deployable zip of ONNX models.
