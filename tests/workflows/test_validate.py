@@ -95,10 +95,10 @@ def test_what_ships_is_stored_with_its_time_series(tmp_path):
     from bsel.logs import load_logs
     from bsel.store import ResultsStore
     from bsel.workflows.validate import SHIPPED_CONTROLLER, validate_selection
-    from tests.app import make_tiny_library
+    from tests.app import TINY_LIBRARY
 
     spec = get_building("B_SF")
-    library = PolicyLibrary.load(make_tiny_library(tmp_path / "lib"))
+    library = make_library(tmp_path / "lib", **TINY_LIBRARY)
     zones = ["Perimeter_bot_ZN_2", "Perimeter_top_ZN_2"]
     frame = pd.read_csv("sample_logs/B_SF_jan.csv")
     t = pd.to_datetime(frame["timestamp"])
@@ -128,7 +128,8 @@ def test_what_ships_is_stored_with_its_time_series(tmp_path):
     for k in ("total_kwh", "discomfort_kh", "ventilation_short_h"):
         assert kpis[k] == pytest.approx(report.guarded.kpis[k], rel=1e-9, abs=1e-12), k
     zone_results = store.zone_results(run_id).set_index("zone")
-    assert zone_results.loc[zones, "policy_id"].tolist() == [report.guarded.assignment[z] for z in zones]
+    stored_ids = [None if pd.isna(p) else p for p in zone_results.loc[zones, "policy_id"]]  # NaN: the default
+    assert stored_ids == [report.guarded.assignment[z] for z in zones]
     series = store.timeseries(run_id)
     assert len(series) == 96 * len(spec.load().zone_names)  # one day of 15-minute steps, every zone
     # the zones' step shares of the metered HVAC energy add up to the run's total (a float64 sum of 1 440 shares,
