@@ -349,6 +349,14 @@ def discover(source: Path, epjson: dict) -> BuildingModel:
                 f"{source.name}: terminal {term_name!r} uses minimum-flow input method {method!r}; "
                 "bsel supports Constant and Scheduled"
             )
+        constant = term.get("constant_minimum_air_flow_fraction", 0.3) if method == "Constant" else None
+        if isinstance(constant, str):
+            raise ModelError(
+                f"{source.name}: terminal {term_name!r} (zone {zone}): field 'Constant Minimum Air Flow Fraction' is "
+                f"{constant!r}; bsel needs the number (the building controller's minimum, its ventilation floor): "
+                "write the value EnergyPlus sized it to (eplusout.eio, 'Design Size Constant Minimum Air Flow "
+                "Fraction') into the model"
+            )
         zones.append(
             ZoneInfo(
                 name=zone,
@@ -357,9 +365,7 @@ def discover(source: Path, epjson: dict) -> BuildingModel:
                 reheat_coil_type=term["reheat_coil_object_type"],
                 air_loop=loop,
                 min_flow_method=method,
-                min_flow_fraction=float(term.get("constant_minimum_air_flow_fraction", 0.3))
-                if method == "Constant"
-                else None,
+                min_flow_fraction=float(constant) if constant is not None else None,
                 min_flow_schedule=term.get("minimum_air_flow_fraction_schedule_name")
                 if method == "Scheduled"
                 else None,

@@ -223,3 +223,17 @@ def test_runs_release_their_energyplus_callbacks():
     gc.collect()
     assert len(runtime.all_callbacks) == n_after_first
     assert ref() is None  # the controller (and what it holds) is freed after the run
+
+
+def test_an_autosized_minimum_fraction_is_refused_with_what_to_do():
+    """A terminal whose constant minimum fraction is ``Autosize`` (RefBldgPrimarySchoolNew2004 has them) is refused
+    with the terminal, the field and where EnergyPlus reports the sized value, never a bare conversion error."""
+    from bsel.sim.model import ModelError, discover
+
+    cached = get_building("B_SF").load()
+    epjson = cached.copy_epjson()
+    term = epjson["AirTerminal:SingleDuct:VAV:Reheat"]["Core_mid VAV Box Component"]
+    term["zone_minimum_air_flow_input_method"] = "Constant"
+    term["constant_minimum_air_flow_fraction"] = "Autosize"
+    with pytest.raises(ModelError, match=r"Core_mid VAV Box Component.*Constant Minimum Air Flow Fraction.*Autosize"):
+        discover(cached.source, epjson)
