@@ -1,13 +1,16 @@
 """Print the headroom table of docs/RESULTS.md from the validation and per-zone reference files it names.
 
     python scripts/results_table.py docs/refinement
+    python scripts/results_table.py docs/refinement --credit docs/results_credit.csv
 
 For every ``<building>_<month>_validation.json`` (written by ``bsel validate --baseline --out``) in the folder,
 and the ``<building>_<month>_per_zone.json`` next to it (the last line of ``bsel baseline --per-zone``), one row:
 the building's own controller, the best uniform fraction, the per-zone reference, the raw pick, the default
 flow's refined and guarded result, the runs and wall time of each, and how many zones of the shipped assignment
 hold a library policy (the rest hold a constant or the building's own controller). Energy is the objective's
-energy (site HVAC energy, kWh); a change is against the building's own controller.
+energy (site HVAC energy, kWh); a change is against the building's own controller. With ``--credit`` (the zone
+credit study's per-zone CSV, ``scripts/credit_study.py``) it also prints, per credit and exploration band, the
+mean Spearman and Regret@1 over zones, methods and buildings against the building's value.
 """
 
 from __future__ import annotations
@@ -60,9 +63,25 @@ def row(validation: dict, per_zone: dict | None, label: str) -> str:
     )
 
 
+def credit_table(path: Path) -> None:
+    """Mean Spearman and Regret@1 per credit (rows) and exploration band (columns), against the building's value."""
+    import pandas as pd
+
+    data = pd.read_csv(path)
+    data = data[data["truth"] == "building"]
+    means = data.groupby(["credit", "band"])[["spearman", "regret@1"]].mean()
+    bands = sorted(data["band"].unique())
+    print("| credit | " + " | ".join(f"Spearman, band {b:g} | Regret@1, band {b:g}" for b in bands) + " |")
+    print("|---|" + "---|---|" * len(bands))
+    for credit in data["credit"].unique():
+        cells = [f"{means.loc[(credit, b), 'spearman']:.2f} | {means.loc[(credit, b), 'regret@1']:.2f}" for b in bands]
+        print(f"| {credit} | " + " | ".join(cells) + " |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
+    parser.add_argument("--credit", type=Path, default=None, help="the credit study's CSV")
     args = parser.parse_args(argv)
     print(
         "| building, month | default controller | best uniform fraction | per-zone constants (`--per-zone`) | "
@@ -81,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         per_zone = json.loads(ref.read_text()) if ref.exists() else None
         label = f"{building}, {MONTHS[month]}" + (", exploration logs" if explore else "")
         print(row(validation, per_zone, label))
+    if args.credit is not None:
+        print()
+        credit_table(args.credit)
     return 0
 
 
