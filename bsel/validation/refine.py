@@ -221,6 +221,7 @@ def coordinate_search(
     group_size: int | None = None,
     loops: Mapping[str, str] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
+    parallel: int = 1,
 ) -> RefineResult:
     """Coordinate search over per-zone candidates (see the module docstring).
 
@@ -249,6 +250,10 @@ def coordinate_search(
         Only a sweep of single-zone moves that moves nothing is convergence.
     loops : zone -> its air loop; a group holds zones of one loop (:func:`move_groups`).
     progress : ``progress(runs_done, max_runs, what)`` after every batch.
+    parallel : simulations that run at once. A batch with fewer new runs is filled with the moves of the groups
+        that follow, against the same current assignment (run ahead): they are used when the search reaches their
+        group and the current assignment has not changed since, else they are spent runs. The search decides
+        exactly as with ``parallel=1``; only its run count (and so where a budget stops it) can differ.
     """
     t0 = time.perf_counter()
     objective = get_objective(objective)
@@ -362,20 +367,34 @@ def coordinate_search(
             """One sweep over the groups of the current size; ``budget``: runs this sweep may use."""
             self.sweeps += 1
             size, moved, used = self.size, False, 0
-            for group in move_groups(visit, size, loops):
+            groups = move_groups(visit, size, loops)
+
+            def batch_of(group: list[str]) -> tuple[dict[str, Assignment], list[dict[str, str | None]]]:
                 moves = group_moves(group, self.current)
+                labels = (f"{self.start}: {'+'.join(group)}#{i}" for i in range(len(moves)))
+                return {lb: Assignment({**self.current, **m}) for lb, m in zip(labels, moves, strict=True)}, moves
+
+            for index, group in enumerate(groups):
+                batch, moves = batch_of(group)
                 if not moves:
                     continue
-                batch = {
-                    f"{self.start}: {'+'.join(group)}#{i}": Assignment({**self.current, **m})
-                    for i, m in enumerate(moves)
-                }
                 new = sum(1 for a in batch.values() if _assignment_key(a.assignment()) not in cache)
                 if used + new > budget:
                     self.exhausted = True
                     break
+                ahead: dict[str, Assignment] = {}  # the next groups' moves, to fill the parallel runs
+                seen = {_assignment_key(a.assignment()) for a in batch.values()}
+                for later in groups[index + 1 :]:
+                    if new + len(ahead) >= parallel:
+                        break
+                    for label, a in batch_of(later)[0].items():
+                        key = _assignment_key(a.assignment())
+                        room = new + len(ahead) < parallel and used + new + len(ahead) < budget
+                        if key not in cache and key not in seen and room:
+                            ahead[label] = a
+                            seen.add(key)
                 before = runs
-                results = simulate(batch)
+                results = simulate({**batch, **ahead})
                 used += runs - before
                 self.runs += runs - before
                 best_m, best_k = None, None
@@ -507,6 +526,19 @@ def _session(workers: int | None, ray_address: str | None):
     return ray_session(workers, ray_address)
 
 
+def _parallel_slots(workers: int | None) -> int:
+    """Simulations that run at once in the search's session: the CPUs of the Ray it runs on (a local one with
+    ``workers`` CPUs, or a cluster), 1 in this process (``workers=0`` without Ray)."""
+    try:
+        import ray
+
+        if ray.is_initialized():
+            return max(1, int(ray.cluster_resources().get("CPU", 1)))
+    except Exception:  # noqa: BLE001 - no Ray: one at a time
+        pass
+    return max(1, int(workers or 1))
+
+
 def _zone_order(zone_kpis, zones: Sequence[str]) -> list[str]:
     """Zones by the default run's reheat, largest first (where the most energy is), then the rest."""
     if zone_kpis is None or "reheat_kwh" not in getattr(zone_kpis, "columns", ()):
@@ -619,6 +651,7 @@ def refine_in_model(
             group_size=group_size,
             loops=loops,
             progress=progress,
+            parallel=_parallel_slots(workers),
         )
         if screening:  # the end point over the whole period
             if any(p is not None for p in result.assignment.values()):

@@ -279,3 +279,32 @@ def test_a_run_stopped_by_its_wall_limit_is_never_accepted():
     assert result.assignment["b"] != stopped["b"]
     assert math.isfinite(result.kpis["total_kwh"]) and result.kpis["total_kwh"] < default["total_kwh"]
     assert json.loads(json.dumps(result.to_dict(), allow_nan=False))["format"] == "bsel-refinement/1"
+
+
+def test_running_ahead_fills_the_parallel_runs_and_decides_the_same():
+    """With ``parallel=2`` a batch with fewer new runs is filled with the next groups' moves: the search takes the
+    same moves to the same end (its decisions use only runs of the current assignment) in fewer batches."""
+    zones, _best, loop_of, kpis = _many_zone_problem(24, 2)
+    fractions = (0.1, 0.2, 0.3, 0.4, 0.5)
+    cands = zone_candidates(zones, {z: 0.1 for z in zones}, fractions=fractions)
+    starts = {"default": Assignment({z: None for z in zones})}
+    starts.update({f"uniform {f}": Assignment({z: fixed_id(f) for z in zones}) for f in fractions})
+    default = kpis({})
+    outcomes = {}
+    for parallel in (1, 2):
+        batches: list[int] = []
+
+        def evaluate(batch, batches=batches):
+            batches.append(len(batch))
+            return {label: kpis(a.assignment()) for label, a in batch.items()}
+
+        result = coordinate_search(
+            zones, cands, starts, evaluate, default, known={"default": default}, floors={z: 0.1 for z in zones},
+            loops=loop_of, max_runs=2000, max_sweeps=6, descents=1, group_size=4, parallel=parallel,
+        )  # fmt: skip
+        outcomes[parallel] = (result, batches)
+    (one, one_batches), (two, two_batches) = outcomes[1], outcomes[2]
+    assert two.assignment == one.assignment and two.kpis == one.kpis and two.converged
+    assert [(m["zone"], m["after"]) for m in two.moves] == [(m["zone"], m["after"]) for m in one.moves]
+    assert len(two_batches) < len(one_batches) and two.runs >= one.runs
+    assert sum(1 for n in two_batches if n == 1) < sum(1 for n in one_batches if n == 1)
