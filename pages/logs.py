@@ -30,6 +30,7 @@ from bsel.app.ui import page_help
 from bsel.app.uploads import LOG_TYPES, check_log_uploads, issues_frame
 from bsel.energy import CARRIER_GROUPS
 from bsel.logs import format_table_markdown
+from bsel.logs.credit_basis import zones_by_reason
 from bsel.logs.pointmap import ROLES
 
 _FLASH = "bsel_logs_flash"
@@ -333,9 +334,7 @@ def _show_provenance(report) -> None:
         if report.ignored_points:
             st.caption(f"Ignored points: {', '.join(report.ignored_points)}")
         if report.model_only_zones:
-            by_reason: dict[str, list[str]] = {}
-            for zone, why in report.model_only_zones.items():
-                by_reason.setdefault(why, []).append(zone)
+            by_reason = zones_by_reason(report.model_only_zones)
             st.warning(
                 f"{len(report.model_only_zones)} zone(s) have no credit under the whole-building objectives from "
                 "these points: their picks rest on the model alone (the Selection page names them; validation "

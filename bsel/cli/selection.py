@@ -157,9 +157,9 @@ def select(
             for reason in sel.diagnostics.get("evidence_reasons", []):
                 typer.echo(f"    weak evidence: {reason}")
     if selection.model_only_zones:
-        by_reason: dict[str, list[str]] = {}
-        for z, why in selection.model_only_zones.items():
-            by_reason.setdefault(why, []).append(z)
+        from bsel.logs.credit_basis import zones_by_reason
+
+        by_reason = zones_by_reason(selection.model_only_zones)
         typer.echo(
             f"{len(selection.model_only_zones)} zone(s) without meter-based credit under {reward} (the pick of such "
             "a zone rests on the model alone: no OPE score, the policy acting like the anchor, else like the zone's "

@@ -13,12 +13,12 @@ the selection (``model_only_zones``) and into each such zone's diagnostics.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 from bsel.energy import CARRIER_GROUPS, group_column
 from bsel.objective import get_objective
 
-__all__ = ["NOT_LOGGED", "missing_credit_columns", "zones_without_meter_credit"]
+__all__ = ["NOT_LOGGED", "missing_credit_columns", "zones_by_reason", "zones_without_meter_credit"]
 
 #: Why a zone of the building that is not in the logs has no credit from them.
 NOT_LOGGED = (
@@ -38,6 +38,14 @@ def _why(column: str) -> str:
     if column == "discomfort_kh":
         return "the logs have no heating_setpoint_c / cooling_setpoint_c for the objective's comfort term"
     return f"the logs have no {column}"
+
+
+def zones_by_reason(model_only: Mapping[str, str]) -> dict[str, list[str]]:
+    """Reason -> the zones it applies to, in order, of a ``zone -> reason`` mapping (``model_only_zones``)."""
+    by_reason: dict[str, list[str]] = {}
+    for zone, why in model_only.items():
+        by_reason.setdefault(why, []).append(zone)
+    return by_reason
 
 
 def missing_credit_columns(columns: Iterable[str], objective) -> list[str]:

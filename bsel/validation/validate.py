@@ -51,6 +51,7 @@ __all__ = [
     "COMFORT_KPIS",
     "ValidationReport",
     "kpi_change",
+    "run_stored",
     "validate",
     "validate_many",
     "verdict",
@@ -220,7 +221,7 @@ def _zone_comparison(default_zones: pd.DataFrame, selected_zones: pd.DataFrame, 
     return out.reset_index(drop=True)
 
 
-def _run_stored(store, kind, building, controller, config, group_id, label, simulate, policy_ids, timeseries):
+def run_stored(store, kind, building, controller, config, group_id, label, simulate, policy_ids, timeseries):
     """Simulate with the run life cycle in the store (or without a store); returns (result, run_id)."""
     if store is None:
         return simulate(), None
@@ -340,7 +341,7 @@ def validate(
         def cb(phase):
             return (lambda k, n: progress(phase, k, n)) if progress is not None else None
 
-        default_result, default_id = _run_stored(
+        default_result, default_id = run_stored(
             store,
             "validation",
             building,
@@ -355,7 +356,7 @@ def validate(
         monthly: list[dict[str, str | None]] = []
         if not rotate:
             controller = AssignmentController(library, indices, constants)
-            selected_result, sel_id = _run_stored(
+            selected_result, sel_id = run_stored(
                 store,
                 "validation",
                 building,

@@ -216,7 +216,7 @@ def store_shipped_run(
 
     from bsel.sim import PatchOptions, build_runner
     from bsel.validation.controllers import AssignmentController, resolve_assignment, resolve_fixed
-    from bsel.validation.records import result_to_store
+    from bsel.validation.validate import run_stored
 
     shipped = Assignment({z: p for z, p in report.guarded.assignment.items() if p is not None})
     with tempfile.TemporaryDirectory(prefix="bsel-model-") as work_dir:
@@ -239,16 +239,8 @@ def store_shipped_run(
             "objective": report.objective.to_dict(),
             "shipped": True,
         }
-        run_id = store.start_run(
-            "validation", spec.key, SHIPPED_CONTROLLER, config, label=label, group_id=report.group_id
-        )
-        try:
-            result = runner.run(controller, progress=progress)
-            result_to_store(store, run_id, result, ids, timeseries=True)
-        except BaseException as exc:
-            try:
-                store.fail_run(run_id, f"{type(exc).__name__}: {exc}")
-            except Exception:  # noqa: BLE001 - the original error matters more
-                pass
-            raise
+        _, run_id = run_stored(
+            store, "validation", spec.key, SHIPPED_CONTROLLER, config, report.group_id, label,
+            lambda: runner.run(controller, progress=progress), ids, True,
+        )  # fmt: skip
     return run_id

@@ -20,8 +20,7 @@ from bsel.app.jobs import cancel_job, list_jobs, read_job, start_job
 from bsel.app.state import K_PAGE_ERROR
 from bsel.app.tasks import PhaseProgress
 from bsel.app.uploads import UploadError, check_log_uploads, safe_name, save_upload
-from tests.app import TINY_LIBRARY, ZONES
-from tests.factories import make_library
+from tests.app import ZONES
 
 ROOT = Path(__file__).resolve().parents[2]
 APP = str(ROOT / "app.py")
@@ -31,15 +30,9 @@ TIMEOUT = 240
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory):
-    root = tmp_path_factory.mktemp("app")
-    library = make_library(root / "library", **TINY_LIBRARY).directory
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("BSEL_LIBRARY_DIR", str(library))
-        mp.setenv("BSEL_STORE", str(root / "results" / "bsel.duckdb"))
-        mp.setenv("BSEL_APP_TMP", str(root / "tmp"))
-        mp.delenv("BSEL_MAX_CSV_MB", raising=False)
-        yield root
+def env(app_env):
+    """The app's environment for this module (``tests/app/conftest.py``)."""
+    return app_env
 
 
 def _app() -> AppTest:
